@@ -1,0 +1,1 @@
+"""Mocap Path: bend motion capture onto any path the animator draws."""

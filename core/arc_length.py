@@ -1,0 +1,127 @@
+"""Arc length of a curve, s(u), and its inverse u(s), vectorized.
+
+The table holds the exact arc length (Gauss-Legendre quadrature, ``nodes`` points on
+each of ``subdivisions`` pieces of every knot span) at breakpoints ``u_j``, plus the
+speed ``|C'(u_j)|``. Between breakpoints ``s(u)`` is the cubic Hermite interpolant of
+those values and slopes (error O(h^4)), and ``u(s)`` inverts that cubic by Newton's
+method, so ``u(s(u)) = u`` to rounding whatever the curve. Units: ``s`` in scene units.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+SpeedFunction = Callable[[np.ndarray], np.ndarray]
+
+
+def curve_speed(curve) -> SpeedFunction:
+    """``|dC/du|`` of a curve from ``core.curves``."""
+
+    def speed(u: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(curve.evaluate(u, derivatives=1)[1], axis=1)
+
+    return speed
+
+
+@dataclass(frozen=True)
+class ArcLengthTable:
+    """Breakpoints ``u`` (M,), cumulative arc length ``s`` (M,), speed ``ds/du`` (M,)."""
+
+    u: np.ndarray
+    s: np.ndarray
+    speed: np.ndarray
+
+    @property
+    def length(self) -> float:
+        """Total arc length, scene units."""
+        return float(self.s[-1])
+
+    @classmethod
+    def from_speed(
+        cls,
+        speed: SpeedFunction,
+        breakpoints: np.ndarray,
+        subdivisions: int | None = None,
+        nodes: int = 6,
+    ) -> ArcLengthTable:
+        """Integrate ``speed`` between breakpoints, each span cut in ``subdivisions`` pieces.
+
+        By default at least 8 pieces a span and 256 in all (Hermite error ~1e-8 relative).
+        """
+        spans = np.asarray(breakpoints, dtype=float)
+        if subdivisions is None:
+            subdivisions = max(8, -(-256 // max(len(spans) - 1, 1)))
+        fractions = np.linspace(0.0, 1.0, subdivisions + 1)[:-1]
+        starts = (spans[:-1, None] + np.diff(spans)[:, None] * fractions).ravel()
+        u = np.append(starts, spans[-1])
+        widths = np.diff(u)
+        gauss_nodes, gauss_weights = np.polynomial.legendre.leggauss(nodes)
+        samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
+        piece_speed = speed(samples.ravel()).reshape(samples.shape)
+        pieces = piece_speed @ gauss_weights * widths / 2.0
+        s = np.concatenate(([0.0], np.cumsum(pieces)))
+        return cls(u=u, s=s, speed=speed(u))
+
+    @classmethod
+    def for_curve(cls, curve, subdivisions: int | None = None, nodes: int = 6) -> ArcLengthTable:
+        """Table of a curve from ``core.curves`` over its knot spans or segments."""
+        return cls.from_speed(curve_speed(curve), curve.breakpoints(), subdivisions, nodes)
+
+    def _pieces(self, index: np.ndarray):
+        width = self.u[index + 1] - self.u[index]
+        return (
+            self.s[index],
+            self.s[index + 1],
+            self.speed[index] * width,
+            self.speed[index + 1] * width,
+            width,
+        )
+
+    def s_of_u(self, u: np.ndarray) -> np.ndarray:
+        """Arc length from the start to parameter ``u`` (clamped to [0, 1])."""
+        u = np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1])
+        index = np.clip(np.searchsorted(self.u, u, side="right") - 1, 0, len(self.u) - 2)
+        s0, s1, m0, m1, width = self._pieces(index)
+        t = (u - self.u[index]) / width
+        return _hermite(s0, s1, m0, m1, t)
+
+    def u_of_s(self, s: np.ndarray, iterations: int = 2) -> np.ndarray:
+        """Parameter at arc length ``s`` (clamped to [0, length]); inverse of ``s_of_u``."""
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+        index = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        s0, s1, m0, m1, width = self._pieces(index)
+        chord = s1 - s0
+        safe_chord = np.where(chord > 0.0, chord, 1.0)
+        fraction = np.where(chord > 0.0, (s - s0) / safe_chord, 0.0)
+        # Start from the Hermite interpolant of the inverse function (slopes 1 / speed),
+        # already O(h^4) accurate; Newton then polishes to rounding.
+        inverse_m0 = np.where(m0 > 0.0, chord * chord / np.where(m0 > 0.0, m0, 1.0), 0.0)
+        inverse_m1 = np.where(m1 > 0.0, chord * chord / np.where(m1 > 0.0, m1, 1.0), 0.0)
+        guess = _hermite(0.0, chord, inverse_m0, inverse_m1, fraction) / safe_chord
+        t = np.clip(np.where(chord > 0.0, guess, 0.0), 0.0, 1.0)
+        floor = 1e-3 * np.maximum(chord, 1e-300)
+        for _ in range(iterations):
+            value = _hermite(s0, s1, m0, m1, t) - s
+            slope = np.maximum(_hermite_slope(s0, s1, m0, m1, t), floor)
+            t = np.clip(t - value / slope, 0.0, 1.0)
+        return self.u[index] + t * width
+
+
+def _hermite(s0, s1, m0, m1, t):
+    """Cubic Hermite with end values s0, s1 and end slopes m0, m1 (per unit t)."""
+    t2 = t * t
+    t3 = t2 * t
+    return (
+        (2 * t3 - 3 * t2 + 1) * s0
+        + (t3 - 2 * t2 + t) * m0
+        + (-2 * t3 + 3 * t2) * s1
+        + (t3 - t2) * m1
+    )
+
+
+def _hermite_slope(s0, s1, m0, m1, t):
+    t2 = t * t
+    return (6 * t2 - 6 * t) * (s0 - s1) + (3 * t2 - 4 * t + 1) * m0 + (3 * t2 - 2 * t) * m1

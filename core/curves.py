@@ -1,0 +1,215 @@
+"""The curves the animator drags: rational B-splines (Blender NURBS) and cubic Beziers.
+
+Both are parameterized on ``u`` in [0, 1], exactly as Blender samples them (uniform
+in knot space for NURBS, uniform per segment for Bezier), so what Blender draws is
+what the motion follows. ``evaluate(u, derivatives)`` returns the point and its
+first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import bspline
+
+
+def _power_basis_inverse(order: int) -> np.ndarray:
+    """Inverse Vandermonde (k, k) mapping values at Chebyshev nodes of [0, 1] to t^m terms."""
+    nodes = 0.5 - 0.5 * np.cos(np.pi * (np.arange(order) + 0.5) / order)
+    return np.linalg.inv(np.vander(nodes, order, increasing=True)), nodes
+
+
+def _evaluate_pieces(
+    coefficients: np.ndarray, u: np.ndarray, derivatives: int
+) -> list[np.ndarray]:
+    """Values and u-derivatives of a piecewise polynomial on uniform pieces of [0, 1].
+
+    ``coefficients`` (k, D, S): piece j is ``sum_m c[m, :, j] t^m`` with ``t = u S - j``.
+    Horner's rule on all parameters at once; each derivative brings a factor S.
+    """
+    order, _, count = coefficients.shape
+    scaled = np.asarray(u, dtype=float) * count
+    index = np.clip(scaled.astype(np.intp), 0, count - 1)
+    t = scaled - index
+    local = np.take(coefficients, index, axis=2)
+    results = []
+    powers = np.arange(order, dtype=float)
+    factor = np.ones(order)
+    for level in range(derivatives + 1):
+        if level >= order:
+            results.append(np.zeros((len(t), coefficients.shape[1])))
+            continue
+        value = factor[order - 1] * local[order - 1]
+        for m in range(order - 2, level - 1, -1):
+            value *= t
+            value += factor[m] * local[m]
+        results.append(value.T * float(count) ** level)
+        factor = factor * np.maximum(powers - level, 0.0)
+    return results
+
+
+def _as_points(points: np.ndarray, name: str, minimum: int) -> np.ndarray:
+    array = np.array(points, dtype=float)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must be an (N, 3) array, got shape {array.shape}")
+    if len(array) < minimum:
+        raise ValueError(f"{name} needs at least {minimum} points, got {len(array)}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or infinite coordinates")
+    return array
+
+
+@dataclass(frozen=True)
+class NurbsCurve:
+    """Uniform rational B-spline: ``points`` (K, 3), ``weights`` (K,), ``order`` k.
+
+    ``endpoint=True`` is Blender's *Endpoint* (clamped knots: the curve starts and
+    ends on the first and last points).
+    """
+
+    points: np.ndarray
+    order: int = 4
+    weights: np.ndarray | None = None
+    endpoint: bool = True
+    knots: np.ndarray = field(init=False, repr=False)
+    _pieces: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        points = _as_points(self.points, "NURBS control points", 2)
+        bspline.check_order(self.order, len(points))
+        weights = np.ones(len(points)) if self.weights is None else np.array(self.weights, float)
+        if weights.shape != (len(points),) or not np.all(np.isfinite(weights)):
+            raise ValueError("NURBS weights must be one finite number per control point")
+        if np.any(weights <= 0.0):
+            raise ValueError("NURBS weights must be positive")
+        make_knots = (
+            bspline.clamped_uniform_knots if self.endpoint else bspline.unclamped_uniform_knots
+        )
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "knots", make_knots(len(points), self.order))
+        object.__setattr__(self, "_pieces", self._power_coefficients())
+
+    def _power_coefficients(self) -> np.ndarray:
+        """Polynomial coefficients per knot span (k, D, S) of (x w, y w, z w, w).
+
+        Non-rational curves keep only (x, y, z): no division when evaluating.
+        """
+        spans = len(self.breakpoints()) - 1
+        inverse, nodes = _power_basis_inverse(self.order)
+        u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
+        t, _ = self._knot_parameter(u)
+        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        values = bspline.evaluate(homogeneous, self.knots, self.order, t)
+        pieces = inverse @ values.reshape(spans, self.order, 4)
+        if not self.is_rational:
+            pieces = pieces[:, :, :3] / self.weights[0]
+        return np.ascontiguousarray(pieces.transpose(1, 2, 0))
+
+    @property
+    def is_rational(self) -> bool:
+        return bool(np.any(self.weights != self.weights[0]))
+
+    def _knot_parameter(self, u: np.ndarray) -> tuple[np.ndarray, float]:
+        start, end = bspline.knot_domain(self.knots, self.order)
+        return start + np.asarray(u, dtype=float) * (end - start), end - start
+
+    def breakpoints(self) -> np.ndarray:
+        """Parameters u of the knots inside the domain (span ends), sorted."""
+        start, end = bspline.knot_domain(self.knots, self.order)
+        inside = self.knots[(self.knots >= start) & (self.knots <= end)]
+        return (np.unique(inside) - start) / (end - start)
+
+    def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
+        """Point and derivatives d^i C / du^i (up to 2) at ``u`` (Q,), each (Q, 3)."""
+        values = _evaluate_pieces(self._pieces, u, derivatives)
+        return _rational_derivatives(values) if self.is_rational else values
+
+    def evaluate_reference(self, u: np.ndarray) -> np.ndarray:
+        """Points by Cox-de Boor directly (slow, independent check of ``evaluate``)."""
+        t, _ = self._knot_parameter(u)
+        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        values = bspline.evaluate(homogeneous, self.knots, self.order, t)
+        return values[:, :3] / values[:, 3:]
+
+
+def _rational_derivatives(values: list[np.ndarray]) -> list[np.ndarray]:
+    """Derivatives of ``A / w`` from those of homogeneous ``(A, w)`` (up to second)."""
+    numerator = [v[:, :3] for v in values]
+    weight = [v[:, 3:] for v in values]
+    point = numerator[0] / weight[0]
+    result = [point]
+    if len(values) > 1:
+        first = (numerator[1] - weight[1] * point) / weight[0]
+        result.append(first)
+    if len(values) > 2:
+        second = (numerator[2] - 2.0 * weight[1] * first - weight[2] * point) / weight[0]
+        result.append(second)
+    return result
+
+
+@dataclass(frozen=True)
+class BezierCurve:
+    """Blender cubic Bezier: per point ``co``, ``left`` and ``right`` handles (P, 3).
+
+    Segment i runs from ``co[i]`` through handles ``right[i]``, ``left[i+1]`` to
+    ``co[i+1]``; each segment covers an equal share of u in [0, 1].
+    """
+
+    co: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    _pieces: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        co = _as_points(self.co, "Bezier points", 2)
+        left = _as_points(self.left, "Bezier left handles", 2)
+        right = _as_points(self.right, "Bezier right handles", 2)
+        if not (co.shape == left.shape == right.shape):
+            raise ValueError("Bezier points and handles must have the same count")
+        object.__setattr__(self, "co", co)
+        object.__setattr__(self, "left", left)
+        object.__setattr__(self, "right", right)
+        p0, p1, p2, p3 = np.moveaxis(self.segments(), 1, 0)
+        pieces = np.stack((p0, 3 * (p1 - p0), 3 * (p0 - 2 * p1 + p2), p3 - p0 + 3 * (p1 - p2)))
+        pieces = np.ascontiguousarray(pieces.transpose(0, 2, 1))
+        object.__setattr__(self, "_pieces", pieces)
+
+    @property
+    def segment_count(self) -> int:
+        return len(self.co) - 1
+
+    def segments(self) -> np.ndarray:
+        """Bernstein control points (S, 4, 3) of each segment."""
+        return np.stack((self.co[:-1], self.right[:-1], self.left[1:], self.co[1:]), axis=1)
+
+    def breakpoints(self) -> np.ndarray:
+        return np.linspace(0.0, 1.0, self.segment_count + 1)
+
+    def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
+        """Point and derivatives with respect to u (up to 2) at ``u`` (Q,), each (Q, 3)."""
+        return _evaluate_pieces(self._pieces, u, derivatives)
+
+
+Curve = NurbsCurve | BezierCurve
+
+
+def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:
+    """Exact cubic Bezier of a clamped, non-rational, order-4 NURBS."""
+    if curve.order != 4 or not curve.endpoint or curve.is_rational:
+        raise ValueError(
+            "only a non-rational cubic NURBS (order 4) with Endpoint on converts exactly to "
+            "Bezier: set the order to 4"
+        )
+    segments = bspline.bezier_segments(curve.points, curve.knots, curve.order)
+    co = np.vstack((segments[:, 0], segments[-1:, 3]))
+    right = np.vstack((segments[:, 1], 2 * segments[-1:, 3] - segments[-1:, 2]))
+    left = np.vstack((2 * segments[:1, 0] - segments[:1, 1], segments[:, 2]))
+    return BezierCurve(co=co, left=left, right=right)
+
+
+def sample(curve: Curve, count: int) -> np.ndarray:
+    """Points (count, 3) at uniform u, e.g. for drawing or tests."""
+    return curve.evaluate(np.linspace(0.0, 1.0, count), derivatives=0)[0]

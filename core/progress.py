@@ -1,0 +1,88 @@
+"""Progress: where along the path each frame sits.
+
+* ``TIME``: the path parameter is normalized time (Gleicher 2001, section 3); the
+  speed changes when the path length changes.
+* ``ARC_LENGTH``: the arc length of the fitted path at the frame's time (section 4):
+  the speed along the path is kept.
+* ``PROJECTED``: the arc length of the root's closest point on the path, searched
+  near the frame's time (local, never jumping across a wandering path) and kept
+  monotone within a tolerance: a standing actor stays put instead of sliding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arc_length import ArcLengthTable
+
+TIME = "TIME"
+ARC_LENGTH = "ARC_LENGTH"
+PROJECTED = "PROJECTED"
+PROGRESS_MODES = (TIME, ARC_LENGTH, PROJECTED)
+
+
+def check_progress_mode(mode: str) -> None:
+    if mode not in PROGRESS_MODES:
+        raise ValueError(f"unknown progress mode {mode!r}: use TIME, ARC_LENGTH or PROJECTED")
+
+
+def project_onto_curve(
+    curve,
+    positions: np.ndarray,
+    u_guess: np.ndarray,
+    window: float,
+    candidates: int = 9,
+    iterations: int = 6,
+) -> np.ndarray:
+    """Parameters (N,) of the horizontally closest curve points within ``window`` of ``u_guess``.
+
+    A coarse search over ``candidates`` parameters in the window picks the start, then
+    Newton steps on ``g(u) = (C(u) - p) . C'(u)`` (xy only) refine it, clamped to the window.
+    """
+    positions = np.asarray(positions, dtype=float)
+    low = np.clip(u_guess - window, 0.0, 1.0)
+    high = np.clip(u_guess + window, 0.0, 1.0)
+    grid = low[:, None] + (high - low)[:, None] * np.linspace(0.0, 1.0, candidates)
+    points = curve.evaluate(grid.ravel(), derivatives=0)[0].reshape(grid.shape + (3,))
+    distance = np.sum((points[..., :2] - positions[:, None, :2]) ** 2, axis=2)
+    u = grid[np.arange(len(grid)), np.argmin(distance, axis=1)]
+    for _ in range(iterations):
+        point, first, second = curve.evaluate(u, derivatives=2)
+        offset = (point - positions)[:, :2]
+        gradient = np.sum(offset * first[:, :2], axis=1)
+        speed_squared = np.sum(first[:, :2] ** 2, axis=1)
+        hessian = speed_squared + np.sum(offset * second[:, :2], axis=1)
+        hessian = np.maximum(hessian, 0.1 * speed_squared)
+        step = np.where(hessian > 0.0, gradient / np.where(hessian > 0.0, hessian, 1.0), 0.0)
+        u = np.clip(u - step, low, high)
+    return u
+
+
+def monotone_within(distance: np.ndarray, tolerance: float) -> np.ndarray:
+    """Distances never more than ``tolerance`` behind their running maximum."""
+    return np.maximum(distance, np.maximum.accumulate(distance) - tolerance)
+
+
+def progress_distances(
+    mode: str,
+    curve,
+    table: ArcLengthTable,
+    positions: np.ndarray,
+    u_time: np.ndarray,
+    backtrack_tolerance: float | None = None,
+    window: float | None = None,
+) -> np.ndarray:
+    """Arc length s_f (N,) along ``curve`` for each frame, scene units.
+
+    For ``TIME`` this is the arc length at the time parameter (reported only; TIME
+    solves by parameter). ``window`` (in u) defaults to two knot spans or segments.
+    """
+    check_progress_mode(mode)
+    if mode != PROJECTED:
+        return table.s_of_u(u_time)
+    if window is None:
+        window = 2.0 / max(len(curve.breakpoints()) - 1, 1)
+    u = project_onto_curve(curve, positions, u_time, window)
+    if backtrack_tolerance is None:
+        backtrack_tolerance = 0.01 * table.length
+    return monotone_within(table.s_of_u(u), backtrack_tolerance)

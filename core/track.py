@@ -1,0 +1,73 @@
+"""The motion bone's world track: the input every fit and solve starts from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .rotations import quat_make_continuous, quat_normalize
+
+UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class RootTrack:
+    """Per-frame world motion of the motion bone. World up is +Z (Blender).
+
+    ``frames`` (N,) frame numbers (may be fractional), strictly increasing;
+    ``positions`` (N, 3) scene units; ``rotations`` (N, 4) unit quaternions (w, x, y, z).
+    """
+
+    frames: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+
+    def __post_init__(self) -> None:
+        frames = np.asarray(self.frames, dtype=float).reshape(-1)
+        positions = np.asarray(self.positions, dtype=float)
+        rotations = np.asarray(self.rotations, dtype=float)
+        count = len(frames)
+        if count < 3:
+            raise ValueError(
+                f"the motion has {count} frame(s): a path needs at least 3 frames of motion"
+            )
+        if positions.shape != (count, 3):
+            raise ValueError(f"positions must be ({count}, 3), got {positions.shape}")
+        if rotations.shape != (count, 4):
+            raise ValueError(f"rotations must be ({count}, 4) quaternions, got {rotations.shape}")
+        for name, array in (("frames", frames), ("positions", positions), ("rotations", rotations)):
+            bad = ~np.all(np.isfinite(array.reshape(count, -1)), axis=1)
+            if bad.any():
+                raise ValueError(
+                    f"{name} contain NaN or infinite values at {int(bad.sum())} frame(s), "
+                    f"first at index {int(np.argmax(bad))}: fix or trim those frames"
+                )
+        if np.any(np.diff(frames) <= 0):
+            raise ValueError("frame numbers must be strictly increasing")
+        if np.ptp(positions, axis=0).max() == 0.0:
+            raise ValueError(
+                "the motion bone never moves (all positions are equal): pick the bone that "
+                "carries the root translation, or a clip that travels"
+            )
+        object.__setattr__(self, "frames", frames)
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "rotations", quat_make_continuous(quat_normalize(rotations)))
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def time_parameter(self) -> np.ndarray:
+        """Normalized time u_f = (f - f_0) / (f_last - f_0) in [0, 1], (N,)."""
+        return (self.frames - self.frames[0]) / (self.frames[-1] - self.frames[0])
+
+    def travel(self) -> float:
+        """Summed frame-to-frame horizontal distance, scene units."""
+        return float(np.linalg.norm(np.diff(self.positions[:, :2], axis=0), axis=1).sum())
+
+    def slice(self, start: int, stop: int) -> RootTrack:
+        """Frames with indices start..stop-1."""
+        return RootTrack(
+            self.frames[start:stop], self.positions[start:stop], self.rotations[start:stop]
+        )

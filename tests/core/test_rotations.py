@@ -1,0 +1,70 @@
+"""Quaternions, matrices and Euler angles in Blender's conventions."""
+
+import numpy as np
+import pytest
+
+from core import rotations as rot
+
+RNG = np.random.default_rng(11)
+
+
+def random_quats(count):
+    return rot.quat_normalize(RNG.normal(size=(count, 4)))
+
+
+def test_quaternion_algebra():
+    a, b = random_quats(50), random_quats(50)
+    matrix_product = rot.quat_to_matrix(a) @ rot.quat_to_matrix(b)
+    assert np.allclose(rot.quat_to_matrix(rot.quat_multiply(a, b)), matrix_product)
+    identity = rot.quat_multiply(a, rot.quat_inverse(a))
+    assert np.allclose(identity, [1, 0, 0, 0])
+    v = RNG.normal(size=(50, 3))
+    assert np.allclose(rot.quat_rotate(a, v), np.einsum("nij,nj->ni", rot.quat_to_matrix(a), v))
+
+
+def test_matrix_quaternion_round_trip_including_half_turns():
+    q = np.vstack((random_quats(200), [[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]))
+    back = rot.quat_from_matrix(rot.quat_to_matrix(q))
+    assert np.allclose(np.abs(np.sum(back * q, axis=1)), 1.0)
+
+
+@pytest.mark.parametrize("order", rot.EULER_ORDERS)
+def test_euler_semantics_and_round_trip(order):
+    angles = RNG.uniform(-np.pi, np.pi, size=(300, 3))
+    angles[:, "XYZ".index(order[1])] *= 0.45  # stay away from gimbal lock
+    matrices = rot.euler_to_matrix(angles, order)
+    # Blender: the first letter is applied first (M = R_last @ R_mid @ R_first)
+    single = [rot.euler_to_matrix(np.eye(3)[i] * angles[:, [i]], order) for i in range(3)]
+    first, second, third = ("XYZ".index(letter) for letter in order)
+    assert np.allclose(matrices, single[third] @ single[second] @ single[first])
+    back = rot.matrix_to_euler(matrices, order)
+    assert np.allclose(rot.euler_to_matrix(back, order), matrices, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", rot.EULER_ORDERS)
+def test_euler_continuity_over_many_turns(order):
+    t = np.linspace(0, 1, 2000)
+    angles = np.stack((0.3 * np.sin(9 * t), 0.2 * np.cos(7 * t), 8 * np.pi * t), axis=1)
+    angles = angles[:, ["XYZ".index(c) for c in "XYZ"]]
+    matrices = rot.euler_to_matrix(angles, order)
+    result = rot.matrix_to_euler(matrices, order, reference=angles[0])
+    assert np.abs(np.diff(result, axis=0)).max() < 0.1  # no +-180 degree jumps
+    assert np.allclose(rot.euler_to_matrix(result, order), matrices, atol=1e-12)
+
+
+def test_euler_reference_picks_the_nearest_whole_turn():
+    angles = np.array([[0.1, 0.2, 4 * np.pi + 0.3]])
+    result = rot.matrix_to_euler(rot.euler_to_matrix(angles, "XYZ"), "XYZ", reference=angles[0])
+    assert np.allclose(result, angles)
+
+
+def test_quaternion_hemisphere_continuity():
+    q = random_quats(100)
+    flipped = q * np.where(RNG.random(100) < 0.5, -1, 1)[:, None]
+    smooth = rot.quat_make_continuous(flipped)
+    assert np.all(np.sum(smooth[1:] * smooth[:-1], axis=1) >= 0)
+
+
+def test_unknown_order():
+    with pytest.raises(ValueError, match="unknown Euler order"):
+        rot.euler_to_matrix(np.zeros(3), "XXY")

@@ -1,0 +1,158 @@
+"""Binding and re-solving: identity, speed kept, standing still, path frames."""
+
+import numpy as np
+import pytest
+
+from core.arc_length import ArcLengthTable
+from core.curves import NurbsCurve
+from core.fit import fit_bspline, fit_path
+from core.frames import path_frames
+from core.rotations import quat_multiply, quat_rotate, yaw_quat
+from core.solve import bind, solve
+from core.track import RootTrack
+
+MODES = ["TIME", "ARC_LENGTH", "PROJECTED"]
+
+
+def walk(count=600, length=6.0, sway=0.03, seed=0):
+    """A straight walk along +X with lateral sway, bobbing and yaw wobble."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, count)
+    positions = np.stack(
+        (length * t, sway * np.sin(2 * np.pi * 6 * t), 0.95 + 0.02 * np.sin(2 * np.pi * 12 * t)), 1
+    )
+    yaw = 0.1 * np.sin(2 * np.pi * 6 * t) + rng.normal(scale=1e-3, size=count)
+    tilt = quat_multiply(yaw_quat(yaw), np.array([np.cos(0.05), np.sin(0.05), 0, 0]))
+    return RootTrack(np.arange(count) + 1.0, positions, tilt)
+
+
+def arc_curve(radius, angle, points=16):
+    """A B-spline circular arc from the origin heading +X, turning left."""
+    theta = np.linspace(0, angle, 400)
+    samples = np.stack((radius * np.sin(theta), radius * (1 - np.cos(theta)), 0 * theta), 1)
+    track = RootTrack(np.arange(400), samples, yaw_quat(theta))
+    return fit_bspline(track, points, follow_height=True, smoothing=0.0)
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("orientation", ["HEADING", "TANGENT"])
+@pytest.mark.parametrize("curve_type", ["NURBS", "BEZIER"])
+def test_identity_unedited_curve_reproduces_the_motion(mode, orientation, curve_type):
+    track = walk()
+    fit = fit_path(track, degree=3, control_points=8, curve_type=curve_type)
+    solved = solve(bind(track, fit.curve, mode, orientation), fit.curve)
+    scale = np.abs(track.positions).max()
+    assert np.abs(solved.positions - track.positions).max() < 1e-9 * scale
+    dots = np.abs(np.sum(solved.rotations * track.rotations, axis=1))
+    assert np.abs(dots - 1).max() < 1e-12
+
+
+def speed_along(positions):
+    return np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1)
+
+
+@pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
+def test_straight_walk_onto_an_arc_of_the_same_length_keeps_speed(mode):
+    track = walk(sway=0.0)
+    fit = fit_path(track, degree=1, control_points=4)
+    length = ArcLengthTable.for_curve(fit.curve).length
+    arc = arc_curve(radius=length / (np.pi / 2), angle=np.pi / 2)
+    solved = solve(bind(track, fit.curve, mode), arc)
+    before = speed_along(track.positions)
+    after = speed_along(solved.positions)
+    assert np.abs(after / before - 1).max() < 0.005
+    end = arc.evaluate(np.array([1.0]), 0)[0][0]
+    assert np.linalg.norm(solved.positions[-1, :2] - end[:2]) < 1e-3 * length
+
+
+def test_twice_as_long_path_keeps_speed_in_arc_length_and_doubles_it_in_time():
+    track = walk(sway=0.0)
+    fit = fit_path(track, degree=1, control_points=4)
+    longer = NurbsCurve(fit.curve.points * np.array([2.0, 1.0, 1.0]), order=fit.curve.order)
+    before = speed_along(track.positions)
+    arc_length = solve(bind(track, fit.curve, "ARC_LENGTH"), longer)
+    time = solve(bind(track, fit.curve, "TIME"), longer)
+    assert np.abs(speed_along(arc_length.positions) / before - 1).max() < 1e-6
+    assert np.abs(speed_along(time.positions) / before - 2).max() < 1e-6
+
+
+def test_past_the_end_continues_straight_along_the_end_tangent():
+    track = walk(sway=0.0)
+    fit = fit_path(track, degree=1, control_points=4)
+    shorter = NurbsCurve(fit.curve.points * np.array([0.5, 1.0, 1.0]), order=4)
+    solved = solve(bind(track, fit.curve, "ARC_LENGTH"), shorter)
+    assert np.all(np.isfinite(solved.positions))
+    assert np.abs(speed_along(solved.positions) / speed_along(track.positions) - 1).max() < 1e-6
+    assert solved.positions[-1, 0] == pytest.approx(track.positions[-1, 0], abs=1e-9)
+
+
+def stop_and_go(count_walk=120, count_stand=60, fps=60):
+    """Walk 2 s, stand 1 s (tiny sway), walk 2 s, along +X at 1 m/s."""
+    t_walk = np.arange(count_walk) / fps
+    first = t_walk
+    stand = np.full(count_stand, first[-1] + 1 / fps)
+    second = stand[-1] + 1 / fps + t_walk
+    x = np.concatenate((first, stand, second))
+    count = len(x)
+    standing = np.zeros(count, bool)
+    standing[count_walk : count_walk + count_stand] = True
+    y = np.where(standing, 0.002 * np.sin(np.arange(count) * 0.3), 0.0)
+    positions = np.stack((x, y, np.full(count, 0.95)), axis=1)
+    return RootTrack(np.arange(count), positions, yaw_quat(np.zeros(count))), standing
+
+
+def bend_left_90(curve, pivot_fraction=0.5):
+    """Rotate the control points after the pivot by 90 degrees about the pivot point."""
+    points = curve.points.copy()
+    pivot_index = int(round(pivot_fraction * (len(points) - 1)))
+    pivot = points[pivot_index].copy()
+    rotation = np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    points[pivot_index + 1 :] = (points[pivot_index + 1 :] - pivot) @ rotation.T + pivot
+    return NurbsCurve(points, order=curve.order)
+
+
+def standing_drift(positions, standing):
+    segment = positions[standing, :2]
+    return np.linalg.norm(segment - segment[0], axis=1).max()
+
+
+def test_projected_progress_keeps_a_standing_actor_still_where_arc_length_slides():
+    track, standing = stop_and_go()
+    fit = fit_path(track, degree=3, control_points=9)
+    bent = bend_left_90(fit.curve)
+    source = standing_drift(track.positions, standing)
+    projected = standing_drift(solve(bind(track, fit.curve, "PROJECTED"), bent).positions, standing)
+    arc_length = standing_drift(
+        solve(bind(track, fit.curve, "ARC_LENGTH"), bent).positions, standing
+    )
+    assert projected <= source + 1e-3  # stays within the source's own sway
+    assert arc_length > 10 * (source + 1e-3)  # the original method's failure, reproduced
+
+
+def test_zero_tangent_keeps_the_last_heading():
+    tangents = np.array([[1.0, 1.0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 5.0], [-1.0, 0, 0]])
+    matrices, quats = path_frames(tangents, "HEADING")
+    assert np.all(np.isfinite(matrices)) and np.all(np.isfinite(quats))
+    assert np.allclose(matrices[1], matrices[0]) and np.allclose(matrices[3], matrices[0])
+    assert np.allclose(matrices[4][:, 0], [-1, 0, 0])
+    forward = quat_rotate(quats, np.array([1.0, 0, 0]))
+    assert np.allclose(forward, matrices[:, :, 0])
+    matrices, _ = path_frames(np.zeros((4, 3)), "TANGENT")
+    assert np.allclose(matrices, np.eye(3))
+
+
+def test_heading_frames_do_not_pitch_but_tangent_frames_do():
+    tangents = np.array([[1.0, 0, 1.0]])
+    heading, _ = path_frames(tangents, "HEADING")
+    tangent, _ = path_frames(tangents, "TANGENT")
+    assert np.allclose(heading[0], np.eye(3))
+    assert np.allclose(tangent[0][:, 0], np.array([1, 0, 1]) / np.sqrt(2))
+
+
+def test_bad_modes():
+    track = walk()
+    fit = fit_path(track, control_points=6)
+    with pytest.raises(ValueError, match="unknown progress mode"):
+        bind(track, fit.curve, "SPEED")
+    with pytest.raises(ValueError, match="unknown orientation"):
+        bind(track, fit.curve, "TIME", "ROLL")
