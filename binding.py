@@ -1,0 +1,473 @@
+"""Fit, re-solve, reset, bake and remove: the add-on's actions on one armature.
+
+Operators, the live handler and the batch CLI all call these functions. Each takes the
+armature object and looks everything else up through ``ob.mocap_path``; the only state
+kept in Python is a cache of numpy arrays (the core binding) keyed by the armature's
+``session_uid`` and a fingerprint, rebuilt from the stored data whenever it is missing.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import warnings
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from . import blender_io as io
+from .core import fit as core_fit
+from .core.arc_length import ArcLengthTable
+from .core.solve import PathBinding, bind, solve
+from .core.track import RootTrack
+
+GHOST_COLOR = (0.55, 0.55, 0.55, 1.0)
+
+
+@dataclass
+class CachedBinding:
+    """Arrays derived from the source action, valid while ``fingerprint`` matches."""
+
+    fingerprint: str
+    bone: str
+    frames: np.ndarray  # every key frame of the motion bone (N,)
+    fitted: slice  # the fitted range within ``frames``
+    source_world: np.ndarray  # (N, 4, 4) at the fit-time object matrix
+    parent_rest: np.ndarray  # (N, 4, 4) parent pose @ rest, armature space
+    euler_reference: np.ndarray | None
+    path_binding: PathBinding
+    last_solved: str = ""
+
+
+_cache: dict[int, CachedBinding] = {}
+
+
+def clear_cache() -> None:
+    """Forget every cached binding (file load, undo): they are rebuilt on demand."""
+    _cache.clear()
+
+
+def forget(ob) -> None:
+    """Drop the cached binding of one armature (its source changed)."""
+    _cache.pop(ob.session_uid, None)
+
+
+def bound_armatures():
+    """Armature objects in the file that carry a binding."""
+    return [
+        ob
+        for ob in bpy.data.objects
+        if ob.type == "ARMATURE" and ob.mocap_path.source_action is not None
+    ]
+
+
+# --- validation ---------------------------------------------------------------------------
+
+
+def check_armature(ob) -> str | None:
+    """Why ``ob`` cannot get a path, or None."""
+    if ob is None or ob.type != "ARMATURE":
+        return "select an armature with a mocap action"
+    if ob.library is not None or ob.override_library is not None:
+        return f"{ob.name!r} is linked from a library and read-only: make it local first"
+    settings = ob.mocap_path
+    action = settings.source_action or (ob.animation_data and ob.animation_data.action)
+    if action is None:
+        return f"{ob.name!r} has no action: import or assign a mocap clip first"
+    return None
+
+
+def _source(ob):
+    settings = ob.mocap_path
+    if settings.source_action is not None:
+        action = settings.source_action
+        slot = action.slots.get(settings.source_slot) if settings.source_slot else None
+    else:
+        action = ob.animation_data.action
+        slot = ob.animation_data.action_slot
+    bag = io.channelbag(action, slot)
+    if bag is None:
+        raise io.MotionError(f"action {action.name!r} has no animation for {ob.name!r}")
+    return action, slot, bag
+
+
+# --- fitting ------------------------------------------------------------------------------
+
+
+def _fit_range(frames: np.ndarray, settings, skip: int) -> slice:
+    start = int(np.searchsorted(frames, settings.frame_start - 1e-4)) if settings.frame_start \
+        else skip
+    stop = (
+        int(np.searchsorted(frames, settings.frame_end + 1e-4, side="right"))
+        if settings.frame_end
+        else len(frames)
+    )
+    if stop - start < 3:
+        raise io.MotionError(
+            f"the frame range {settings.frame_start}-{settings.frame_end} holds {stop - start} "
+            "keyed frame(s): widen it to at least 3"
+        )
+    return slice(start, stop)
+
+
+def _root_track(world: io.WorldTrack, fitted: slice) -> RootTrack:
+    return RootTrack(
+        world.frames[fitted], world.positions[fitted], world.quaternions[fitted]
+    )
+
+
+def fit(ob, scene=None) -> list[str]:
+    """Fit Path: create or refit the path curve, ghost, output action and binding.
+
+    Returns warnings for the user. Raises ``MotionError``/``ValueError`` with a clear
+    message and leaves nothing half-made behind.
+    """
+    problem = check_armature(ob)
+    if problem:
+        raise io.MotionError(problem)
+    settings = ob.mocap_path
+    action, slot, bag = _source(ob)
+    bone = settings.bone or io.find_motion_bone(ob, bag)
+    if not bone:
+        raise io.MotionError(
+            f"no bone of {ob.name!r} moves in {action.name!r}: the clip has no root "
+            "translation to fit a path to"
+        )
+    if bone not in ob.data.bones:
+        raise io.MotionError(f"{ob.name!r} has no bone named {bone!r}")
+    object_matrix = np.array(ob.matrix_world)
+    if settings.source_action is not None:
+        object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    world = io.read_world_track(ob, bag, bone, object_matrix)
+    skip = io.leading_rest_frames(ob, bag, bone, world.frames)
+    fitted = _fit_range(world.frames, settings, skip)
+    track = _root_track(world, fitted)
+    fps = scene.render.fps / scene.render.fps_base if scene else 30.0
+    units_per_metre = 1.0 / (scene.unit_settings.scale_length if scene else 1.0)
+    control_points = settings.control_points or core_fit.default_control_points(
+        track, settings.order, units_per_metre, fps
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        path_fit = core_fit.fit_path(
+            track,
+            degree=settings.degree,
+            control_points=control_points,
+            order=4 if settings.curve_type == "BEZIER" else settings.order,
+            method=settings.method,
+            curve_type=settings.curve_type,
+            follow_height=settings.follow_height,
+            floor_height=float(object_matrix[2, 3]),
+        )
+    notes = [str(w.message) for w in caught]
+    created = []
+    try:
+        _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
+    except Exception:
+        for datablock in reversed(created):
+            _remove_id(datablock)
+        raise
+    _cache.pop(ob.session_uid, None)
+    resolve(ob)
+    if skip and not settings.frame_start:
+        notes.append("the first frame is a T-pose: left out of the fitted range")
+    return notes
+
+
+def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created):
+    settings = ob.mocap_path
+    first_fit = settings.source_action is None
+    collection = ob.users_collection[0] if ob.users_collection else bpy.context.scene.collection
+    name = f"{ob.name}_path"
+    curve_object = _replace_curve(settings.curve, name, path_fit.curve, collection, created)
+    ghost = _replace_curve(settings.ghost, f"{name}_original", path_fit.curve, collection, created)
+    _style_ghost(ghost)
+    if first_fit:
+        output = action.copy()
+        created.append(output)
+        output.name = f"{action.name}_path"
+        output.use_fake_user = False
+        settings.source_had_fake_user = action.use_fake_user
+        settings.source_slot = slot.identifier if slot is not None else ""
+        action.use_fake_user = True
+        settings.source_action = action
+        settings.output_action = output
+        ob.animation_data.action = output
+        if slot is not None:
+            ob.animation_data.action_slot = output.slots[slot.identifier]
+    settings.curve = curve_object
+    settings.ghost = ghost
+    settings.bone = bone
+    settings.fit_matrix = object_matrix.ravel().tolist()
+    settings.fitted_frame_start = float(world.frames[fitted][0])
+    settings.fitted_frame_end = float(world.frames[fitted][-1])
+    stored = io.read_curve(curve_object)  # as Blender stores it (float32)
+    _store_points(settings, stored)
+    settings.fit_rms = path_fit.rms
+    settings.fit_max = path_fit.max
+    settings.original_length = ArcLengthTable.for_curve(stored).length
+
+
+def _replace_curve(existing, name, curve, collection, created):
+    data = io.new_curve_data(name, curve)
+    created.append(data)
+    if existing is not None:
+        old = existing.data
+        existing.data = data
+        existing.matrix_world = np.eye(4).T.tolist()
+        if old.users == 0:
+            bpy.data.curves.remove(old)
+        return existing
+    curve_object = bpy.data.objects.new(name, data)
+    created.append(curve_object)
+    collection.objects.link(curve_object)
+    return curve_object
+
+
+def _style_ghost(ghost) -> None:
+    ghost.hide_select = True
+    ghost.color = GHOST_COLOR
+    ghost.show_in_front = False
+    ghost.lock_location = ghost.lock_rotation = ghost.lock_scale = (True, True, True)
+    ghost.data.bevel_depth = 0.0
+
+
+def _store_points(settings, curve) -> None:
+    settings.original_points.clear()
+    if isinstance(curve, io.BezierCurve):
+        for co, left, right in zip(curve.co, curve.left, curve.right, strict=True):
+            point = settings.original_points.add()
+            point.co, point.handle_left, point.handle_right = co, left, right
+    else:
+        for co, weight in zip(curve.points, curve.weights, strict=True):
+            point = settings.original_points.add()
+            point.co, point.weight = co, weight
+
+
+def original_curve(settings):
+    """The fitted path as stored in the binding (world coordinates)."""
+    points = settings.original_points
+    co = np.array([p.co for p in points], dtype=float)
+    if settings.curve_type == "BEZIER":
+        left = np.array([p.handle_left for p in points], dtype=float)
+        right = np.array([p.handle_right for p in points], dtype=float)
+        return io.BezierCurve(co, left, right)
+    weights = np.array([p.weight for p in points], dtype=float)
+    return io.NurbsCurve(co, order=min(settings.order, len(co)), weights=weights)
+
+
+def _remove_id(datablock) -> None:
+    try:
+        if isinstance(datablock, bpy.types.Object):
+            bpy.data.objects.remove(datablock)
+        elif isinstance(datablock, bpy.types.Curve):
+            bpy.data.curves.remove(datablock)
+        elif isinstance(datablock, bpy.types.Action):
+            bpy.data.actions.remove(datablock)
+    except ReferenceError:
+        pass
+
+
+# --- solving ------------------------------------------------------------------------------
+
+
+def _fingerprint(ob) -> str:
+    settings = ob.mocap_path
+    action = settings.source_action
+    bag = io.channelbag(action, action.slots.get(settings.source_slot))
+    key_count = sum(len(fc.keyframe_points) for fc in bag.fcurves) if bag else 0
+    parts = (
+        action.name, settings.bone, settings.progress, settings.orientation,
+        settings.fitted_frame_start, settings.fitted_frame_end, key_count,
+        tuple(settings.fit_matrix), settings.curve_type, settings.order,
+        tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
+    )
+    return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def _build_cache(ob, fingerprint: str) -> CachedBinding:
+    settings = ob.mocap_path
+    action, _slot, bag = _source(ob)
+    bone = settings.bone
+    object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    world = io.read_world_track(ob, bag, bone, object_matrix)
+    start = int(np.searchsorted(world.frames, settings.fitted_frame_start - 1e-4))
+    stop = int(np.searchsorted(world.frames, settings.fitted_frame_end + 1e-4, side="right"))
+    fitted = slice(start, stop)
+    bone_data = ob.data.bones[bone]
+    parent_rest = np.broadcast_to(io.rest_relative(bone_data), world.matrices.shape).copy()
+    if bone_data.parent is not None:
+        parent_rest = io.pose_matrices(ob, bag, bone_data.parent.name, world.frames) @ parent_rest
+    path_binding = bind(
+        _root_track(world, fitted), original_curve(settings), settings.progress,
+        settings.orientation,
+    )
+    return CachedBinding(
+        fingerprint, bone, world.frames, fitted, world.matrices, parent_rest,
+        io.first_euler(bag, bone), path_binding,
+    )
+
+
+def cached_binding(ob) -> CachedBinding:
+    fingerprint = _fingerprint(ob)
+    entry = _cache.get(ob.session_uid)
+    if entry is None or entry.fingerprint != fingerprint:
+        entry = _build_cache(ob, fingerprint)
+        _cache[ob.session_uid] = entry
+    return entry
+
+
+def solved_world(entry: CachedBinding, curve) -> np.ndarray:
+    """World matrices (N, 4, 4) of the motion bone with the fitted range on ``curve``.
+
+    Frames outside the fitted range follow the nearest end rigidly.
+    """
+    solved = solve(entry.path_binding, curve)
+    world = entry.source_world.copy()
+    source = entry.source_world[entry.fitted]
+    scale = np.linalg.norm(source[:, :3, :3], axis=1)
+    new = np.zeros_like(source)
+    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations) * scale[:, None, :]
+    new[:, :3, 3] = solved.positions
+    new[:, 3, 3] = 1.0
+    world[entry.fitted] = new
+    start, stop = entry.fitted.start, entry.fitted.stop
+    if start > 0:
+        delta = new[0] @ np.linalg.inv(source[0])
+        world[:start] = delta @ entry.source_world[:start]
+    if stop < len(world):
+        delta = new[-1] @ np.linalg.inv(source[-1])
+        world[stop:] = delta @ entry.source_world[stop:]
+    return world, solved.path_length
+
+
+def curve_fingerprint(ob) -> tuple[str, object]:
+    """The current curve (world) and a hash of what the solve depends on live."""
+    settings = ob.mocap_path
+    curve = io.read_curve(settings.curve)
+    data = io.curve_points_array(curve)
+    matrix = np.array(ob.matrix_world).ravel()
+    return hashlib.sha1(data.tobytes() + matrix.tobytes()).hexdigest(), curve
+
+
+def _set_status(settings, status: str, message: str = "") -> None:
+    if settings.status != status:
+        settings.status = status
+    if settings.status_message != message:
+        settings.status_message = message
+
+
+def resolve(ob, force: bool = True) -> bool:
+    """Re-solve the motion bone onto the current curve and rewrite the output action.
+
+    Returns True when keys were written. Errors mark the binding broken and re-raise.
+    """
+    settings = ob.mocap_path
+    if settings.source_action is None:
+        return False
+    try:
+        if settings.curve is None or not settings.curve.users_collection:
+            raise io.MotionError("the path curve was deleted: Remove Path restores the source")
+        if settings.output_action is None:
+            raise io.MotionError("the output action was deleted: Fit Path again")
+        entry = cached_binding(ob)
+        fingerprint, curve = curve_fingerprint(ob)
+        if not force and fingerprint == entry.last_solved:
+            return False
+        world, path_length = solved_world(entry, curve)
+        object_matrix = np.array(ob.matrix_world)
+        basis = np.linalg.solve(object_matrix @ entry.parent_rest, world)
+        output = settings.output_action
+        output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
+        io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
+                             entry.euler_reference)
+        entry.last_solved = fingerprint
+    except Exception as error:
+        _set_status(settings, "BROKEN", str(error))
+        raise
+    if abs(settings.edited_length - path_length) > 1e-9:
+        settings.edited_length = path_length
+    _set_status(settings, "LIVE")
+    return True
+
+
+def request_resolve(ob) -> None:
+    """Re-solve after a settings change; errors only mark the binding broken."""
+    if ob is None or ob.mocap_path.source_action is None:
+        return
+    try:
+        resolve(ob)
+    except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
+        print(f"Mocap Path: {ob.name}: {error}")
+
+
+# --- reset, bake, remove ------------------------------------------------------------------
+
+
+def reset(ob) -> None:
+    """Put the curve back to the fitted original."""
+    settings = ob.mocap_path
+    if settings.curve is None:
+        raise io.MotionError("the path curve was deleted: Fit Path again or Remove Path")
+    original = original_curve(settings)
+    curve_object = settings.curve
+    curve_object.matrix_world = np.eye(4).tolist()
+    spline = curve_object.data.splines[0]
+    count = len(spline.bezier_points) if spline.type == "BEZIER" else len(spline.points)
+    if count != len(settings.original_points):
+        new = io.new_curve_data(curve_object.data.name, original)
+        old = curve_object.data
+        curve_object.data = new
+        if old.users == 0:
+            bpy.data.curves.remove(old)
+    else:
+        io.set_curve_points(curve_object.data, original)
+    resolve(ob)
+
+
+def bake(ob, keep_binding: bool = True) -> bpy.types.Action:
+    """Copy the current result into a standalone action; optionally drop the binding."""
+    settings = ob.mocap_path
+    resolve(ob)
+    baked = settings.output_action.copy()
+    baked.name = f"{settings.source_action.name}_baked"
+    baked.use_fake_user = True
+    if not keep_binding:
+        slot_identifier = settings.source_slot
+        remove(ob)
+        ob.animation_data.action = baked
+        if slot_identifier and baked.slots.get(slot_identifier):
+            ob.animation_data.action_slot = baked.slots[slot_identifier]
+    return baked
+
+
+def remove(ob) -> None:
+    """Remove curve, ghost, output action and binding; re-assign the source action."""
+    settings = ob.mocap_path
+    source = settings.source_action
+    slot_identifier = settings.source_slot
+    for pointer in ("curve", "ghost"):
+        curve_object = getattr(settings, pointer)
+        if curve_object is not None:
+            data = curve_object.data
+            setattr(settings, pointer, None)
+            bpy.data.objects.remove(curve_object)
+            if data is not None and data.users == 0:
+                bpy.data.curves.remove(data)
+    output = settings.output_action
+    if ob.animation_data is None:
+        ob.animation_data_create()
+    if source is not None:
+        ob.animation_data.action = source
+        if slot_identifier and source.slots.get(slot_identifier):
+            ob.animation_data.action_slot = source.slots[slot_identifier]
+        source.use_fake_user = settings.source_had_fake_user
+    settings.output_action = None
+    if output is not None:
+        bpy.data.actions.remove(output)
+    settings.source_action = None
+    settings.original_points.clear()
+    settings.source_slot = ""
+    settings.status = "NONE"
+    settings.status_message = ""
+    _cache.pop(ob.session_uid, None)

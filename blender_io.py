@@ -1,0 +1,348 @@
+"""The only module that knows Blender's data layout: channelbags, rest matrices, curves.
+
+Reads a bone's world motion from F-curves in bulk (``foreach_get``, no ``frame_set``),
+writes re-solved channels back in bulk, and converts curve objects to and from
+``core.curves``. Pose math: for a bone with parent ``p``,
+``pose_b = pose_p @ (rest_p^-1 @ rest_b) @ basis_b`` and ``world_b = object @ pose_b``,
+with ``basis = T(location) R(rotation)`` (scale is kept at the source's value).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+from bpy_extras import anim_utils
+
+from .core import rotations
+from .core.curves import BezierCurve, NurbsCurve
+
+EULER_MODES = rotations.EULER_ORDERS
+
+
+class MotionError(ValueError):
+    """The armature or its action cannot be used; the message says what to change."""
+
+
+# --- actions and F-curves -----------------------------------------------------------------
+
+
+def channelbag(action: bpy.types.Action, slot, ensure: bool = False):
+    """The channelbag of ``slot`` in ``action`` (Blender 4.4+ slotted actions)."""
+    if slot is None:
+        if not action.slots:
+            if not ensure:
+                return None
+            slot = action.slots.new("OBJECT", "Slot")
+        else:
+            slot = action.slots[0]
+    if ensure:
+        return anim_utils.action_ensure_channelbag_for_slot(action, slot)
+    return anim_utils.action_get_channelbag_for_slot(action, slot)
+
+
+def bone_path(bone_name: str, prop: str) -> str:
+    return f'pose.bones["{bpy.utils.escape_identifier(bone_name)}"].{prop}'
+
+
+def read_keys(fcurve) -> tuple[np.ndarray, np.ndarray]:
+    """Key frames and values (K,) of an F-curve, in bulk."""
+    co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
+    fcurve.keyframe_points.foreach_get("co", co)
+    return co[0::2].astype(float), co[1::2].astype(float)
+
+
+def _curve_values(fcurve, frames: np.ndarray) -> np.ndarray:
+    """Values of an F-curve at ``frames``: the keys themselves when they line up."""
+    key_frames, values = read_keys(fcurve)
+    if len(key_frames) == len(frames) and np.allclose(key_frames, frames, atol=1e-4):
+        return values
+    return np.array([fcurve.evaluate(frame) for frame in frames])
+
+
+def _channel_values(bag, bone_name, prop, count, frames, default):
+    values = np.tile(np.asarray(default, dtype=float), (len(frames), 1))
+    if bag is None:
+        return values
+    for index in range(count):
+        fcurve = bag.fcurves.find(bone_path(bone_name, prop), index=index)
+        if fcurve is not None and len(fcurve.keyframe_points):
+            values[:, index] = _curve_values(fcurve, frames)
+    return values
+
+
+def bone_key_frames(bag, bone_name: str) -> np.ndarray:
+    """Sorted frames keyed on any location or rotation channel of the bone."""
+    frames = []
+    for prop in ("location", "rotation_quaternion", "rotation_euler"):
+        for index in range(4):
+            fcurve = bag.fcurves.find(bone_path(bone_name, prop), index=index)
+            if fcurve is not None and len(fcurve.keyframe_points):
+                frames.append(read_keys(fcurve)[0])
+    if not frames:
+        return np.zeros(0)
+    return np.unique(np.round(np.concatenate(frames), 4))
+
+
+def read_basis(ob, bag, bone_name: str, frames: np.ndarray) -> np.ndarray:
+    """Local basis matrices (N, 4, 4) of a pose bone at ``frames`` from the action."""
+    pose_bone = ob.pose.bones[bone_name]
+    location = _channel_values(bag, bone_name, "location", 3, frames, pose_bone.location)
+    mode = pose_bone.rotation_mode
+    if mode == "QUATERNION":
+        quat = _channel_values(
+            bag, bone_name, "rotation_quaternion", 4, frames, pose_bone.rotation_quaternion
+        )
+        rotation = rotations.quat_to_matrix(quat)
+    elif mode in EULER_MODES:
+        euler = _channel_values(
+            bag, bone_name, "rotation_euler", 3, frames, pose_bone.rotation_euler
+        )
+        rotation = rotations.euler_to_matrix(euler, mode)
+    else:
+        raise MotionError(
+            f"bone {bone_name!r} uses {mode} rotation: set it to Quaternion or an Euler order"
+        )
+    scale = _channel_values(bag, bone_name, "scale", 3, frames, pose_bone.scale)
+    basis = np.zeros((len(frames), 4, 4))
+    basis[:, :3, :3] = rotation * scale[:, None, :]
+    basis[:, :3, 3] = location
+    basis[:, 3, 3] = 1.0
+    return basis
+
+
+def rest_relative(bone) -> np.ndarray:
+    """Rest matrix (4, 4) of a bone relative to its parent's rest (armature space if root)."""
+    rest = np.array(bone.matrix_local)
+    if bone.parent is None:
+        return rest
+    return np.linalg.inv(np.array(bone.parent.matrix_local)) @ rest
+
+
+def pose_matrices(ob, bag, bone_name: str, frames: np.ndarray) -> np.ndarray:
+    """Armature-space pose matrices (N, 4, 4) of a bone, its parents' F-curves included."""
+    bone = ob.data.bones[bone_name]
+    own = rest_relative(bone) @ read_basis(ob, bag, bone_name, frames)
+    if bone.parent is None:
+        return own
+    return pose_matrices(ob, bag, bone.parent.name, frames) @ own
+
+
+# --- the motion bone ----------------------------------------------------------------------
+
+
+def find_motion_bone(ob, bag) -> str | None:
+    """Topmost bone (breadth first) whose location F-curves actually move."""
+    size = max(ob.dimensions) or 1.0
+    queue = [bone for bone in ob.data.bones if bone.parent is None]
+    while queue:
+        for bone in queue:
+            for index in range(3):
+                fcurve = bag.fcurves.find(bone_path(bone.name, "location"), index=index)
+                if fcurve is None or len(fcurve.keyframe_points) < 2:
+                    continue
+                if np.ptp(read_keys(fcurve)[1]) > 1e-4 * size:
+                    return bone.name
+        queue = [child for bone in queue for child in bone.children]
+    return None
+
+
+def leading_rest_frames(ob, bag, bone_name: str, frames: np.ndarray) -> int:
+    """1 when the first frame is a T-pose, else 0.
+
+    Many CMU conversions put a rest pose (every rotation zero) before the motion: the
+    motion bone's rotation is zero there and jumps to frame 1 far more than it ever
+    changes between later frames.
+    """
+    if len(frames) < 4:
+        return 0
+    rotation = read_basis(ob, bag, bone_name, frames)[:, :3, :3]
+    if not np.allclose(rotation[0], np.eye(3), atol=1e-5):
+        return 0
+    change = np.arccos(np.clip((np.einsum("nij,nij->n", rotation[1:], rotation[:-1]) - 1) / 2,
+                               -1.0, 1.0))
+    typical = np.percentile(change[1:], 95)
+    return int(change[0] > max(5.0 * typical, np.radians(2.0)))
+
+
+@dataclass(frozen=True)
+class WorldTrack:
+    """World matrices (N, 4, 4) of the motion bone at key ``frames`` (N,)."""
+
+    frames: np.ndarray
+    matrices: np.ndarray
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.matrices[:, :3, 3]
+
+    @property
+    def quaternions(self) -> np.ndarray:
+        rotation = self.matrices[:, :3, :3]
+        rotation = rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
+        return rotations.quat_from_matrix(rotation)
+
+
+def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> WorldTrack:
+    """The motion bone's world motion at its key frames, in bulk."""
+    frames = bone_key_frames(bag, bone_name)
+    if len(frames) < 3:
+        raise MotionError(
+            f"bone {bone_name!r} has {len(frames)} keyed frame(s): a path needs at least 3"
+        )
+    return WorldTrack(frames, object_matrix @ pose_matrices(ob, bag, bone_name, frames))
+
+
+def world_to_basis(ob, bag, bone_name, frames, world, object_matrix) -> np.ndarray:
+    """Local basis (N, 4, 4) that puts the bone at ``world`` (N, 4, 4)."""
+    bone = ob.data.bones[bone_name]
+    parent = np.eye(4)
+    if bone.parent is not None:
+        parent = pose_matrices(ob, bag, bone.parent.name, frames)
+    frame_of_basis = object_matrix @ parent @ rest_relative(bone)
+    return np.linalg.solve(frame_of_basis, world)
+
+
+def _write_curve(bag, data_path, index, group, frames, values, template_interpolation):
+    fcurve = bag.fcurves.find(data_path, index=index)
+    if fcurve is None:
+        fcurve = bag.fcurves.new(data_path, index=index, group_name=group)
+    points = fcurve.keyframe_points
+    if len(points) != len(frames):
+        points.clear()
+        points.add(len(frames))
+        points.foreach_set("interpolation", np.full(len(frames), template_interpolation, np.int32))
+    co = np.empty(2 * len(frames), dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    points.foreach_set("co", co)
+    fcurve.update()
+
+
+def write_bone_motion(
+    ob, bag, bone_name: str, frames: np.ndarray, basis: np.ndarray, euler_reference=None
+) -> None:
+    """Write location and rotation keys (frames (N,), basis (N, 4, 4)) in bulk."""
+    pose_bone = ob.pose.bones[bone_name]
+    rotation = basis[:, :3, :3]
+    rotation = rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
+    linear = 1  # 'LINEAR' in the interpolation enum
+    group = bone_name
+    for index in range(3):
+        _write_curve(
+            bag, bone_path(bone_name, "location"), index, group, frames, basis[:, index, 3], linear
+        )
+    mode = pose_bone.rotation_mode
+    if mode == "QUATERNION":
+        quats = rotations.quat_make_continuous(rotations.quat_from_matrix(rotation))
+        for index in range(4):
+            _write_curve(
+                bag, bone_path(bone_name, "rotation_quaternion"), index, group, frames,
+                quats[:, index], linear,
+            )
+    else:
+        euler = rotations.matrix_to_euler(rotation, mode, euler_reference)
+        for index in range(3):
+            _write_curve(
+                bag, bone_path(bone_name, "rotation_euler"), index, group, frames,
+                euler[:, index], linear,
+            )
+
+
+def first_euler(bag, bone_name: str):
+    """The bone's Euler values at its first key, the reference for continuity."""
+    values = []
+    for index in range(3):
+        fcurve = bag.fcurves.find(bone_path(bone_name, "rotation_euler"), index=index)
+        if fcurve is None or not len(fcurve.keyframe_points):
+            return None
+        values.append(fcurve.keyframe_points[0].co[1])
+    return np.array(values, dtype=float)
+
+
+# --- curves -------------------------------------------------------------------------------
+
+
+def read_curve(curve_object) -> NurbsCurve | BezierCurve:
+    """The first spline of a curve object as a core curve in world coordinates."""
+    data = curve_object.data
+    if not data.splines:
+        raise MotionError(f"curve {curve_object.name!r} has no spline")
+    spline = data.splines[0]
+    matrix = np.array(curve_object.matrix_world)
+    if spline.type == "BEZIER":
+        count = len(spline.bezier_points)
+        arrays = []
+        for attribute in ("co", "handle_left", "handle_right"):
+            flat = np.empty(3 * count, dtype=np.float32)
+            spline.bezier_points.foreach_get(attribute, flat)
+            arrays.append(_transform(matrix, flat.reshape(count, 3)))
+        return BezierCurve(*arrays)
+    count = len(spline.points)
+    flat = np.empty(4 * count, dtype=np.float32)
+    spline.points.foreach_get("co", flat)
+    homogeneous = flat.reshape(count, 4).astype(float)
+    order = min(spline.order_u, count)
+    return NurbsCurve(
+        _transform(matrix, homogeneous[:, :3]),
+        order=order,
+        weights=homogeneous[:, 3],
+        endpoint=spline.use_endpoint_u,
+    )
+
+
+def _transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points.astype(float) @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def curve_points_array(curve) -> np.ndarray:
+    """Flat float array describing a core curve, for storage and comparison."""
+    if isinstance(curve, BezierCurve):
+        return np.hstack((curve.co, curve.left, curve.right)).ravel()
+    return np.hstack((curve.points, curve.weights[:, None])).ravel()
+
+
+def curve_from_array(kind: str, order: int, flat: np.ndarray):
+    """Inverse of ``curve_points_array``."""
+    if kind == "BEZIER":
+        rows = np.asarray(flat, dtype=float).reshape(-1, 9)
+        return BezierCurve(rows[:, 0:3], rows[:, 3:6], rows[:, 6:9])
+    rows = np.asarray(flat, dtype=float).reshape(-1, 4)
+    return NurbsCurve(rows[:, :3], order=order, weights=rows[:, 3])
+
+
+def new_curve_data(name: str, curve) -> bpy.types.Curve:
+    """A 3D curve datablock holding ``curve`` (world coordinates, object at identity)."""
+    data = bpy.data.curves.new(name, type="CURVE")
+    data.dimensions = "3D"
+    data.resolution_u = 16
+    if isinstance(curve, BezierCurve):
+        spline = data.splines.new("BEZIER")
+        spline.bezier_points.add(len(curve.co) - 1)
+        for point in spline.bezier_points:
+            point.handle_left_type = "FREE"
+            point.handle_right_type = "FREE"
+    else:
+        spline = data.splines.new("NURBS")
+        spline.points.add(len(curve.points) - 1)
+        spline.order_u = curve.order
+        spline.use_endpoint_u = True
+    set_curve_points(data, curve)
+    return data
+
+
+def set_curve_points(data: bpy.types.Curve, curve) -> None:
+    """Overwrite the first spline's points with a core curve of the same size."""
+    spline = data.splines[0]
+    if isinstance(curve, BezierCurve):
+        for attribute, values in (
+            ("co", curve.co),
+            ("handle_left", curve.left),
+            ("handle_right", curve.right),
+        ):
+            spline.bezier_points.foreach_set(attribute, values.astype(np.float32).ravel())
+    else:
+        homogeneous = np.hstack((curve.points, curve.weights[:, None]))
+        spline.points.foreach_set("co", homogeneous.astype(np.float32).ravel())
+    data.update_tag()

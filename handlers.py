@@ -1,0 +1,99 @@
+"""The live re-solve: a persistent ``depsgraph_update_post`` handler.
+
+When a bound curve's geometry or transform, the armature's transform or the source
+action changes, the motion bone is re-solved in core and its F-curves rewritten in bulk.
+Playback then reads ordinary keys: nothing runs per frame. The handler is re-entry
+guarded, looks everything up on each call and never raises into Blender.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.app.handlers import persistent
+
+from . import binding
+
+_running = False
+
+
+def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str]]:
+    objects: set[str] = set()
+    curves: set[str] = set()
+    actions: set[str] = set()
+    for update in depsgraph.updates:
+        datablock = update.id.original
+        if isinstance(datablock, bpy.types.Object):
+            if update.is_updated_transform or update.is_updated_geometry:
+                objects.add(datablock.name)
+        elif isinstance(datablock, bpy.types.Curve):
+            curves.add(datablock.name)
+        elif isinstance(datablock, bpy.types.Action):
+            actions.add(datablock.name)
+    return objects, curves, actions
+
+
+def resolve_changed(depsgraph) -> int:
+    """Re-solve every binding touched by this update; returns how many were rewritten."""
+    objects, curves, actions = _changed_ids(depsgraph)
+    if not (objects or curves or actions):
+        return 0
+    rewritten = 0
+    for ob in binding.bound_armatures():
+        settings = ob.mocap_path
+        curve_object = settings.curve
+        touched = (
+            ob.name in objects
+            or settings.source_action.name in actions
+            or curve_object is None
+            or curve_object.name in objects
+            or (curve_object.data is not None and curve_object.data.name in curves)
+        )
+        if not touched:
+            continue
+        source_changed = settings.source_action.name in actions
+        if source_changed:
+            binding.forget(ob)
+        try:
+            rewritten += binding.resolve(ob, force=source_changed)
+        except Exception as error:  # noqa: BLE001 - never raise into Blender
+            print(f"Mocap Path: {ob.name}: {error}")
+    return rewritten
+
+
+@persistent
+def on_depsgraph_update(scene, depsgraph) -> None:
+    global _running
+    if _running:
+        return
+    _running = True
+    try:
+        resolve_changed(depsgraph)
+    finally:
+        _running = False
+
+
+@persistent
+def on_load_or_undo(*_args) -> None:
+    """Cached bindings describe the old file state: drop them."""
+    binding.clear_cache()
+
+
+_HANDLERS = (
+    (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
+    (bpy.app.handlers.load_post, on_load_or_undo),
+    (bpy.app.handlers.undo_post, on_load_or_undo),
+    (bpy.app.handlers.redo_post, on_load_or_undo),
+)
+
+
+def register() -> None:
+    for handlers, function in _HANDLERS:
+        if function not in handlers:
+            handlers.append(function)
+
+
+def unregister() -> None:
+    for handlers, function in _HANDLERS:
+        while function in handlers:
+            handlers.remove(function)
+    binding.clear_cache()

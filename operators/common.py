@@ -1,0 +1,22 @@
+"""Shared poll and error handling for the operators."""
+
+from __future__ import annotations
+
+from .. import binding
+
+
+def active_armature(context):
+    ob = context.active_object
+    return ob if ob is not None and ob.type == "ARMATURE" else None
+
+
+def poll_armature(cls, context, need_binding: bool) -> bool:
+    """True when the active object can take the operator; otherwise say why."""
+    ob = active_armature(context)
+    problem = binding.check_armature(ob)
+    if problem is None and need_binding and not ob.mocap_path.is_bound:
+        problem = f"{ob.name!r} has no path: press Fit Path first"
+    if problem is not None:
+        cls.poll_message_set(problem[0].upper() + problem[1:])
+        return False
+    return True

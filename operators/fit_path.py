@@ -1,0 +1,40 @@
+"""Fit Path: fit a draggable path curve to the active armature's root motion."""
+
+from __future__ import annotations
+
+import bpy
+
+from .. import binding
+from .common import active_armature, poll_armature
+
+
+class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
+    """Fit a path to the root motion and bind the motion to it (refits a bound armature)"""
+
+    bl_idname = "mocap_path.fit_path"
+    bl_label = "Fit Path"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return poll_armature(cls, context, need_binding=False)
+
+    def execute(self, context):
+        ob = active_armature(context)
+        try:
+            notes = binding.fit(ob, context.scene)
+        except ValueError as error:
+            self.report({"ERROR"}, f"Fit Path: {error}")
+            return {"CANCELLED"}
+        for note in notes:
+            self.report({"WARNING"}, note)
+        settings = ob.mocap_path
+        self.report(
+            {"INFO"},
+            f"Path fitted to {settings.bone!r}: RMS {settings.fit_rms:.3f}, "
+            f"max {settings.fit_max:.3f}",
+        )
+        return {"FINISHED"}
+
+
+classes = (MOCAP_PATH_OT_fit_path,)

@@ -1,0 +1,148 @@
+"""The binding stored on the armature: ``Object.mocap_path``.
+
+Everything needed to rebuild the live path after save and reload lives here (pointers,
+settings, the fitted control points and the fit-time object matrix); the add-on keeps
+no Blender references in Python.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+PROGRESS_ITEMS = (
+    ("PROJECTED", "Projected", "Distance of the root's closest point on the path, kept monotone: "
+     "a standing actor stays put (recommended)"),
+    ("ARC_LENGTH", "Arc Length", "Arc length of the fitted path at the frame's time (Gleicher "
+     "2001): keeps the speed, but pauses can slide"),
+    ("TIME", "Time", "The path parameter is time: speed changes with the path's length"),
+)
+ORIENTATION_ITEMS = (
+    ("HEADING", "Heading", "Turn the character about the up axis only: slopes do not pitch it"),
+    ("TANGENT", "Tangent", "Follow the full 3D tangent, pitch included (the original method)"),
+)
+METHOD_ITEMS = (
+    ("POLYNOMIAL", "Polynomial", "Least-squares polynomial in time (Gleicher 2001): a smooth, "
+     "abstract path"),
+    ("BSPLINE", "B-Spline", "Least-squares B-spline of the root: follows turns and wandering "
+     "paths closely"),
+)
+CURVE_ITEMS = (
+    ("NURBS", "NURBS", "A NURBS curve with Endpoint on: drag its control points"),
+    ("BEZIER", "Bezier", "A cubic Bezier curve: drag its points and handles"),
+)
+STATUS_ITEMS = (
+    ("NONE", "None", "No path"),
+    ("LIVE", "Live", "The motion follows the curve"),
+    ("BROKEN", "Broken", "The binding cannot be solved; see the message"),
+)
+
+
+def _resolve_now(self, context):
+    """Settings that need no refit re-solve at once (new progress, orientation, feet)."""
+    from . import binding
+
+    binding.request_resolve(self.id_data)
+
+
+class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):
+    """One control point of the fitted (original) path, world coordinates."""
+
+    co: FloatVectorProperty(name="Point", size=3, subtype="TRANSLATION", unit="LENGTH")
+    handle_left: FloatVectorProperty(name="Left Handle", size=3, subtype="TRANSLATION",
+                                     unit="LENGTH")
+    handle_right: FloatVectorProperty(name="Right Handle", size=3, subtype="TRANSLATION",
+                                      unit="LENGTH")
+    weight: FloatProperty(name="Weight", default=1.0, min=1e-6)
+
+
+class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
+    """Path settings and the live binding of one armature."""
+
+    # binding
+    curve: PointerProperty(name="Path Curve", type=bpy.types.Object,
+                           description="The editable path: drag its control points")
+    ghost: PointerProperty(name="Original Path", type=bpy.types.Object,
+                           description="A locked copy of the fitted path, for reference")
+    source_action: PointerProperty(name="Source Action", type=bpy.types.Action,
+                                   description="The mocap action; never modified")
+    source_slot: StringProperty(name="Source Slot", description="Slot identifier of the source")
+    source_had_fake_user: BoolProperty(name="Source Had Fake User")
+    output_action: PointerProperty(name="Output Action", type=bpy.types.Action,
+                                   description="The re-solved copy of the source action")
+    bone: StringProperty(name="Motion Bone",
+                         description="Bone carrying the root motion (empty: found from the data)")
+    original_points: CollectionProperty(type=MOCAP_PATH_PG_point)
+    fit_matrix: FloatVectorProperty(name="Fit Matrix", size=16,
+                                    description="The armature's world matrix at fit time")
+    fitted_frame_start: FloatProperty(name="First Fitted Frame")
+    fitted_frame_end: FloatProperty(name="Last Fitted Frame")
+
+    # fit settings
+    method: EnumProperty(name="Fit", items=METHOD_ITEMS, default="POLYNOMIAL",
+                         description="How the path is fitted to the root's translation")
+    degree: IntProperty(name="Degree", default=3, min=1, max=12,
+                        description="Polynomial degree in time: low is smooth and abstract")
+    control_points: IntProperty(name="Control Points", default=0, min=0, max=64,
+                                description="Control points of the curve (0: about one per "
+                                "metre of travel or per second)")
+    order: IntProperty(name="Order", default=4, min=2, max=6,
+                       description="B-spline order (degree + 1); Bezier paths use 4")
+    curve_type: EnumProperty(name="Curve", items=CURVE_ITEMS, default="NURBS",
+                             description="Kind of curve the path is drawn as")
+    follow_height: BoolProperty(name="Follow Height", default=False,
+                                description="Fit the vertical axis too (stairs, slopes); off: "
+                                "the path lies on the ground")
+    frame_start: IntProperty(name="Start", default=0, min=0,
+                             description="First frame to fit (0: the clip's first, skipping "
+                             "a leading T-pose)")
+    frame_end: IntProperty(name="End", default=0, min=0,
+                           description="Last frame to fit (0: the clip's last)")
+
+    # solve settings (live)
+    progress: EnumProperty(name="Progress", items=PROGRESS_ITEMS, default="PROJECTED",
+                           update=_resolve_now,
+                           description="How each frame maps to a distance along the path")
+    orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default="HEADING",
+                              update=_resolve_now,
+                              description="How the path turns the character")
+    lock_feet: BoolProperty(name="Lock Feet", default=False, update=_resolve_now,
+                            description="Keep planted feet where the actor planted them")
+
+    # results (written by the solver, shown in the panel)
+    fit_rms: FloatProperty(name="Fit RMS", unit="LENGTH",
+                           description="Root-mean-square distance of the root from the path")
+    fit_max: FloatProperty(name="Fit Max", unit="LENGTH",
+                           description="Largest distance of the root from the path")
+    original_length: FloatProperty(name="Original Length", unit="LENGTH")
+    edited_length: FloatProperty(name="Edited Length", unit="LENGTH")
+    status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
+    status_message: StringProperty(name="Message")
+
+    @property
+    def is_bound(self) -> bool:
+        return self.source_action is not None
+
+
+classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_binding)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Object.mocap_path = PointerProperty(type=MOCAP_PATH_PG_binding)
+
+
+def unregister() -> None:
+    del bpy.types.Object.mocap_path
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,91 @@
+"""View3D > Sidebar > Mocap Path. ``draw()`` only reads."""
+
+from __future__ import annotations
+
+import bpy
+
+
+def _armature(context):
+    ob = context.active_object
+    return ob if ob is not None and ob.type == "ARMATURE" else None
+
+
+class MOCAP_PATH_PT_main(bpy.types.Panel):
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mocap Path"
+    bl_label = "Mocap Path"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        layout.operator("mocap_path.import_bvh", icon="IMPORT")
+        ob = _armature(context)
+        if ob is None:
+            layout.label(text="Select a mocap armature", icon="INFO")
+            return
+        settings = ob.mocap_path
+        column = layout.column()
+        column.prop(settings, "method")
+        if settings.method == "POLYNOMIAL":
+            column.prop(settings, "degree")
+        column.prop(settings, "control_points")
+        column.prop(settings, "curve_type")
+        text = "Refit Path" if settings.is_bound else "Fit Path"
+        layout.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        column = layout.column()
+        column.prop(settings, "progress")
+        column.prop(settings, "orientation")
+        column.prop(settings, "lock_feet")
+        if not settings.is_bound:
+            return
+        box = layout.box()
+        if settings.status == "BROKEN":
+            box.label(text="Broken", icon="ERROR")
+            box.label(text=settings.status_message)
+        else:
+            box.label(text=f"Live on {settings.bone}", icon="CHECKMARK")
+        unit = context.scene.unit_settings
+        fmt = bpy.utils.units.to_string
+        system = unit.system if unit.system != "NONE" else "METRIC"
+        def length(value):
+            return fmt(system, "LENGTH", value * unit.scale_length, precision=3)
+        box.label(text=f"Fit RMS {length(settings.fit_rms)}, max {length(settings.fit_max)}")
+        box.label(text=f"Path {length(settings.original_length)} -> "
+                  f"{length(settings.edited_length)}")
+        row = layout.row(align=True)
+        row.operator("mocap_path.reset_path", text="Reset", icon="LOOP_BACK")
+        row.operator("mocap_path.bake", text="Bake", icon="ACTION")
+        row.operator("mocap_path.remove_path", text="Remove", icon="X")
+
+
+class MOCAP_PATH_PT_advanced(bpy.types.Panel):
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mocap Path"
+    bl_label = "Advanced"
+    bl_parent_id = "MOCAP_PATH_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        return _armature(context) is not None
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.active_object.mocap_path
+        layout.prop(settings, "order")
+        layout.prop(settings, "follow_height")
+        layout.prop_search(settings, "bone", context.active_object.data, "bones")
+        column = layout.column(align=True)
+        column.prop(settings, "frame_start", text="Frames Start")
+        column.prop(settings, "frame_end", text="End")
+        if settings.is_bound:
+            layout.prop(settings, "source_action")
+            layout.prop(settings, "output_action")
+
+
+classes = (MOCAP_PATH_PT_main, MOCAP_PATH_PT_advanced)
