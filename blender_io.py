@@ -346,3 +346,34 @@ def set_curve_points(data: bpy.types.Curve, curve) -> None:
         homogeneous = np.hstack((curve.points, curve.weights[:, None]))
         spline.points.foreach_set("co", homogeneous.astype(np.float32).ravel())
     data.update_tag()
+
+
+# --- whole-skeleton poses (export, preview, foot work) -------------------------------------
+
+
+def all_pose_matrices(ob, bag, frames: np.ndarray) -> dict[str, np.ndarray]:
+    """Armature-space pose matrices (N, 4, 4) of every bone, parents before children."""
+    poses: dict[str, np.ndarray] = {}
+    for bone in ob.data.bones:  # Blender lists parents before their children
+        own = rest_relative(bone) @ read_basis(ob, bag, bone.name, frames)
+        poses[bone.name] = own if bone.parent is None else poses[bone.parent.name] @ own
+    return poses
+
+
+def changed_bones(source_bag, output_bag) -> set[str]:
+    """Bones whose F-curves differ between two channelbags."""
+    changed = set()
+    for fcurve in output_bag.fcurves:
+        if not fcurve.data_path.startswith("pose.bones["):
+            continue
+        name = fcurve.data_path.split('"')[1]
+        other = source_bag.fcurves.find(fcurve.data_path, index=fcurve.array_index)
+        if other is None:
+            changed.add(name)
+            continue
+        ours, theirs = read_keys(fcurve), read_keys(other)
+        if len(ours[0]) != len(theirs[0]) or not (
+            np.array_equal(ours[0], theirs[0]) and np.array_equal(ours[1], theirs[1])
+        ):
+            changed.add(name)
+    return changed

@@ -1089,20 +1089,27 @@ def motion_joint(clip: BvhClip, rel_threshold: float = 1e-3) -> int:
 def leading_tpose_frames(clip: BvhClip) -> int:
     """Number of leading T-pose frames (CMU conversions put one at frame 0).
 
-    A T-pose frame has every rotation channel of the motion joint and its ancestors
-    exactly zero and every other rotation channel a whole number of degrees (the
-    cgspeed T-pose frame sets a few joints, e.g. the upper legs, to values like -21).
+    Leading frames with every rotation channel exactly zero count.  So do those of the
+    cgspeed form -- the motion joint and its ancestors unrotated and every rotation a
+    whole number of degrees (e.g. -21 on the upper legs) -- when the clip's other
+    frames are not whole-degree data.
     """
     skel = clip.skeleton
+    n = clip.num_frames
     rot_cols = [c for j in range(skel.num_joints) for _, c in skel.rotation_columns(j)]
-    if not rot_cols or clip.num_frames == 0:
+    if not rot_cols or n == 0:
         return 0
     chain = skel.ancestors(motion_joint(clip))
     chain_cols = [c for j in chain for _, c in skel.rotation_columns(j)]
     rot = clip.motion[:, rot_cols]
-    is_tpose = np.all(rot == np.round(rot), axis=1)
+    whole = np.all(rot == np.round(rot), axis=1)
     if chain_cols:
-        is_tpose &= np.all(clip.motion[:, chain_cols] == 0.0, axis=1)
-    if is_tpose.all():
-        return clip.num_frames
-    return int(np.argmin(is_tpose))
+        whole &= np.all(clip.motion[:, chain_cols] == 0.0, axis=1)
+    n_whole = _leading_true(whole)
+    if n_whole < n and whole[n_whole:].mean() < 0.5:
+        return n_whole
+    return _leading_true(np.all(rot == 0.0, axis=1))
+
+
+def _leading_true(flags: np.ndarray) -> int:
+    return len(flags) if flags.all() else int(np.argmin(flags))

@@ -1,0 +1,29 @@
+"""The report JSON of a batch ``apply``: what was done to a clip, measured."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import blender_io as io
+
+
+def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, float]) -> dict:
+    settings = ob.mocap_path
+    frames = io.bone_key_frames(source_bag, settings.bone)
+    matrix = np.array(ob.matrix_world)
+    before = (matrix @ io.pose_matrices(ob, source_bag, settings.bone, frames))[:, :3, 3]
+    after = (matrix @ io.pose_matrices(ob, output_bag, settings.bone, frames))[:, :3, 3]
+    speed_before = np.linalg.norm(np.diff(before[:, :2], axis=0), axis=1)
+    speed_after = np.linalg.norm(np.diff(after[:, :2], axis=0), axis=1)
+    return {
+        "frames": int(clip.num_frames),
+        "fps": round(1.0 / clip.frame_time, 6),
+        "motion_bone": settings.bone,
+        "fitted_frames": [settings.fitted_frame_start, settings.fitted_frame_end],
+        "progress": settings.progress,
+        "orientation": settings.orientation,
+        "fit": {"rms": settings.fit_rms, "max": settings.fit_max, "units": "m"},
+        "path_length": {"original": settings.original_length, "new": settings.edited_length},
+        "root_travel": {"original": float(speed_before.sum()), "new": float(speed_after.sum())},
+        "timings_s": {name: round(value, 4) for name, value in timings.items()},
+    }
