@@ -130,6 +130,9 @@ def _temporary_beside(target: Path) -> Path:
 
 
 def _commit(temporary: Path, target: Path) -> None:
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(temporary, 0o666 & ~umask)  # mkstemp made it 0600
     os.replace(temporary, target)
 
 
@@ -158,7 +161,7 @@ def _import(input_path: Path, scale: float):
     return scene, ob, clip, scale
 
 
-def _apply_fit_settings(ob, fit: dict, clip_frames: int) -> None:
+def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
     settings = ob.mocap_path
     settings.degree = int(fit.get("degree", 3))
     settings.control_points = int(fit.get("control_points", 0))
@@ -169,13 +172,14 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int) -> None:
     bone = fit.get("bone")
     if bone:
         if bone not in ob.data.bones:
-            raise CliError(f"bone {bone!r} is not in the clip's skeleton")
+            raise CliError(f"{where}: bone {bone!r} is not in the clip's skeleton")
         settings.bone = bone
     frames = fit.get("frames")
     if frames:
         first, last = int(frames[0]), int(frames[1])
         if not (1 <= first < last <= clip_frames):
-            raise CliError(f"frames {first}:{last} lie outside the clip's 1:{clip_frames}")
+            raise CliError(f"{where}: frames {first}:{last} lie outside the clip's "
+                           f"1:{clip_frames}")
         settings.frame_start, settings.frame_end = first, last
 
 
@@ -208,7 +212,7 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
     fit = {"degree": args.degree, "control_points": args.control_points, "order": args.order,
            "curve": args.curve, "method": args.method, "follow_height": args.follow_height,
            "bone": args.bone, "frames": frames}
-    _apply_fit_settings(ob, fit, clip.num_frames)
+    _apply_fit_settings(ob, fit, clip.num_frames, str(input_path))
     try:
         binding.fit(ob, scene)
     except ValueError as error:
@@ -253,13 +257,24 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         raise CliError(f"{out}: unknown output format (use .bvh, .blend, .fbx or .glb)")
     if not out.parent.is_dir():
         raise CliError(f"{out.parent}: output folder does not exist")
+    for option, value in (("--report", args.report), ("--preview", args.preview)):
+        if value and not Path(value).parent.is_dir():
+            raise CliError(f"{Path(value).parent}: {option} folder does not exist")
     try:
         curve, fit = path_json.read_path_file(path_file)
     except path_json.PathFileError as error:
         raise CliError(str(error)) from error
-    scene, ob, clip, scale = _import(input_path, float(fit.get("scale", 0.0)))
+    try:
+        scale = float(fit.get("scale", 0.0))
+    except (TypeError, ValueError) as error:
+        raise CliError(f"{path_file}: fit section: scale must be a number") from error
+    scene, ob, clip, scale = _import(input_path, scale)
     timings["import"] = time.perf_counter() - started
-    _apply_fit_settings(ob, fit, clip.num_frames)
+    try:
+        _apply_fit_settings(ob, fit, clip.num_frames,
+                            f"{path_file} (fit section, for {input_path})")
+    except (TypeError, ValueError) as error:  # a number or a name of the wrong kind
+        raise CliError(f"{path_file}: fit section: {error}") from error
     ob.mocap_path.progress = _progress_mode(args.progress)
     ob.mocap_path.orientation = args.orientation.upper()
     mark = time.perf_counter()
@@ -287,6 +302,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         elif suffix == ".blend":
             import bpy
 
+            temporary.unlink()  # else Blender keeps the empty placeholder as a .blend1 backup
             bpy.ops.wm.save_as_mainfile(filepath=str(temporary), copy=True)
         else:
             _export_baked(ob, temporary, suffix)
@@ -353,10 +369,11 @@ def run_one(command: str, input_path: Path, target: Path, path_file, args) -> st
     return apply_clip(input_path, path_file, target, args)
 
 
-def _worker_command(command: str, input_path: Path, target: Path, path_file, argv) -> list[str]:
+def _worker_command(command: str, input_path: Path, target: Path, path_file, argv,
+                    input_text: str) -> list[str]:
     import bpy
 
-    options = [a for a in argv[2:]] if argv else []
+    options = _without_input(argv[1:], input_text) if argv else []
     clip_args = [command, str(input_path), "--out", str(target), "--jobs", "1"]
     if path_file is not None:
         clip_args += ["--path", str(path_file)]
@@ -366,6 +383,20 @@ def _worker_command(command: str, input_path: Path, target: Path, path_file, arg
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python", __file__, "--",
                 *clip_args]
     return [sys.executable, __file__, *clip_args]
+
+
+def _without_input(options: list[str], input_text: str) -> list[str]:
+    """``options`` minus the positional INPUT, wherever it was given."""
+    result, value_next = list(options), False
+    for index, option in enumerate(options):
+        if value_next:
+            value_next = False
+        elif option.startswith("-") and len(option) > 1:
+            value_next = "=" not in option and option != "--follow-height"
+        elif option == input_text:
+            del result[index]
+            break
+    return result
 
 
 def _passthrough(options: list[str]) -> list[str]:
@@ -400,11 +431,14 @@ def run_many(command: str, jobs, args, argv) -> int:
                       flush=True)
         return failures
 
-    def work(job):
-        input_path, target, path_file = job
+    # built here, in the main thread: importing bpy first in a pool thread makes the
+    # process crash at exit (SIGSEGV)
+    commands = [_worker_command(command, *job, argv, args.input) for job in jobs]
+
+    def work(job_and_command):
+        (input_path, target, path_file), worker = job_and_command
         started = time.perf_counter()
-        result = subprocess.run(_worker_command(command, input_path, target, path_file, argv),
-                                capture_output=True, text=True)
+        result = subprocess.run(worker, capture_output=True, text=True)
         elapsed = time.perf_counter() - started
         lines = [line for line in result.stdout.splitlines() if line.startswith(("ok ", "FAIL"))]
         errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
@@ -415,7 +449,7 @@ def run_many(command: str, jobs, args, argv) -> int:
         return False, f"FAIL {input_path.name} ({elapsed:.2f} s): {reason}"
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        for ok, line in pool.map(work, jobs):
+        for ok, line in pool.map(work, zip(jobs, commands, strict=True)):
             failures += not ok
             print(line, flush=True)
     return failures

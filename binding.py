@@ -33,7 +33,7 @@ class CachedBinding:
     frames: np.ndarray  # every key frame of the motion bone (N,)
     fitted: slice  # the fitted range within ``frames``
     source_world: np.ndarray  # (N, 4, 4) at the fit-time object matrix
-    parent_rest: np.ndarray  # (N, 4, 4) parent pose @ rest, armature space
+    basis_from_armature: np.ndarray  # (N, 4, 4) inverse of parent pose @ rest
     euler_reference: np.ndarray | None
     path_binding: PathBinding
     last_solved: str = ""
@@ -160,6 +160,13 @@ def fit(ob, scene=None) -> list[str]:
             floor_height=float(object_matrix[2, 3]),
         )
     notes = [str(w.message) for w in caught]
+    # A root that only moves up and down fits a floor path whose points coincide: its
+    # length is rounding noise, which core's exact zero test lets through.
+    if not ArcLengthTable.for_curve(path_fit.curve).length > 1e-6 * (max(ob.dimensions) or 1.0):
+        raise io.MotionError(
+            f"the root of {ob.name!r} does not travel across the floor in {action.name!r}: "
+            "the path would have zero length"
+        )
     created = []
     try:
         _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
@@ -303,7 +310,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
         settings.orientation,
     )
     return CachedBinding(
-        fingerprint, bone, world.frames, fitted, world.matrices, parent_rest,
+        fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),
         io.first_euler(bag, bone), path_binding,
     )
 
@@ -376,7 +383,7 @@ def resolve(ob, force: bool = True) -> bool:
             return False
         world, path_length = solved_world(entry, curve)
         object_matrix = np.array(ob.matrix_world)
-        basis = np.linalg.solve(object_matrix @ entry.parent_rest, world)
+        basis = entry.basis_from_armature @ (np.linalg.inv(object_matrix) @ world)
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,

@@ -194,16 +194,6 @@ def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> Worl
     return WorldTrack(frames, object_matrix @ pose_matrices(ob, bag, bone_name, frames))
 
 
-def world_to_basis(ob, bag, bone_name, frames, world, object_matrix) -> np.ndarray:
-    """Local basis (N, 4, 4) that puts the bone at ``world`` (N, 4, 4)."""
-    bone = ob.data.bones[bone_name]
-    parent = np.eye(4)
-    if bone.parent is not None:
-        parent = pose_matrices(ob, bag, bone.parent.name, frames)
-    frame_of_basis = object_matrix @ parent @ rest_relative(bone)
-    return np.linalg.solve(frame_of_basis, world)
-
-
 def _write_curve(bag, data_path, index, group, frames, values, template_interpolation):
     fcurve = bag.fcurves.find(data_path, index=index)
     if fcurve is None:

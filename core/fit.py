@@ -9,8 +9,9 @@
   at ``u_f``, a tighter smooth path for wandering motions.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
-heights stay in the residual. Errors are distances from the root to the path point
-at the same ``u``: horizontal on the ground plane, 3D with ``follow_height``.
+heights stay in the residual. Errors are distances from the root to the path (its
+closest point near the frame's time): horizontal on the ground plane, 3D with
+``follow_height``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from . import bspline
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
+from .progress import project_onto_curve
 from .track import RootTrack
 
 MAX_DEGREE = 12
@@ -153,8 +155,16 @@ def fit_bspline(
 
 
 def fit_error(track: RootTrack, curve, follow_height: bool = False) -> tuple[float, float]:
-    """RMS and max distance from the root to the path point at the same time u."""
-    points = curve.evaluate(track.time_parameter, derivatives=0)[0]
+    """RMS and max distance from the root to the path, scene units.
+
+    The distance is to the closest point of the path near the frame's time (the same
+    local projection as ``PROJECTED`` progress), so a path that is geometrically right
+    but lags in time through a pause is not counted as wrong.
+    """
+    u_time = track.time_parameter
+    window = 2.0 / max(len(curve.breakpoints()) - 1, 1)
+    u = project_onto_curve(curve, track.positions, u_time, window)
+    points = curve.evaluate(u, derivatives=0)[0]
     offset = track.positions - points
     if not follow_height:
         offset = offset[:, :2]

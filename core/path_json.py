@@ -112,6 +112,8 @@ def read_path_file(path: str | os.PathLike) -> tuple[object, dict]:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as error:
         raise PathFileError(f"{name}: cannot read the path file ({error.strerror})") from error
+    except UnicodeDecodeError as error:
+        raise PathFileError(f"{name}: not a text file (byte {error.start} is not UTF-8)") from error
     try:
         document = json.loads(text)
     except json.JSONDecodeError as error:
@@ -141,6 +143,9 @@ def write_json_atomic(path: str | os.PathLike, document: dict) -> None:
         with os.fdopen(handle, "w", encoding="utf-8") as stream:
             json.dump(document, stream, indent=2)
             stream.write("\n")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp made it 0600
         os.replace(temporary, target)
     except BaseException:
         if os.path.exists(temporary):

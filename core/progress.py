@@ -31,21 +31,29 @@ def project_onto_curve(
     positions: np.ndarray,
     u_guess: np.ndarray,
     window: float,
-    candidates: int = 9,
+    candidates: int | None = None,
     iterations: int = 6,
 ) -> np.ndarray:
     """Parameters (N,) of the horizontally closest curve points within ``window`` of ``u_guess``.
 
     A coarse search over ``candidates`` parameters in the window picks the start, then
-    Newton steps on ``g(u) = (C(u) - p) . C'(u)`` (xy only) refine it, clamped to the window.
+    Newton steps on ``g(u) = (C(u) - p) . C'(u)`` (xy only) refine it inside a trust
+    region (the grid spacing, shrunk whenever a step does not bring the point closer), so
+    a cusp or a path doubling back cannot throw the projection across the window.
     """
     positions = np.asarray(positions, dtype=float)
+    if candidates is None:  # four per knot span (or Bezier segment) in the window
+        spans = max(len(curve.breakpoints()) - 1, 1)
+        candidates = int(np.ceil(8 * window * spans)) + 1
     low = np.clip(u_guess - window, 0.0, 1.0)
     high = np.clip(u_guess + window, 0.0, 1.0)
     grid = low[:, None] + (high - low)[:, None] * np.linspace(0.0, 1.0, candidates)
     points = curve.evaluate(grid.ravel(), derivatives=0)[0].reshape(grid.shape + (3,))
     distance = np.sum((points[..., :2] - positions[:, None, :2]) ** 2, axis=2)
-    u = grid[np.arange(len(grid)), np.argmin(distance, axis=1)]
+    best = np.argmin(distance, axis=1)
+    u = grid[np.arange(len(grid)), best]
+    best_distance = distance[np.arange(len(grid)), best]
+    trust = (high - low) / (candidates - 1)
     for _ in range(iterations):
         point, first, second = curve.evaluate(u, derivatives=2)
         offset = (point - positions)[:, :2]
@@ -54,7 +62,13 @@ def project_onto_curve(
         hessian = speed_squared + np.sum(offset * second[:, :2], axis=1)
         hessian = np.maximum(hessian, 0.1 * speed_squared)
         step = np.where(hessian > 0.0, gradient / np.where(hessian > 0.0, hessian, 1.0), 0.0)
-        u = np.clip(u - step, low, high)
+        candidate = np.clip(u - np.clip(step, -trust, trust), low, high)
+        moved = curve.evaluate(candidate, derivatives=0)[0]
+        candidate_distance = np.sum((moved[:, :2] - positions[:, :2]) ** 2, axis=1)
+        better = candidate_distance < best_distance
+        u = np.where(better, candidate, u)
+        best_distance = np.where(better, candidate_distance, best_distance)
+        trust = np.where(better, trust, 0.25 * trust)
     return u
 
 

@@ -23,6 +23,16 @@ def cubic_positions(count=400):
     return np.stack((x, y, np.full(count, 0.95)), axis=1), t
 
 
+def test_a_pause_is_not_a_fit_error():
+    t = np.linspace(0, 1, 300)
+    x = np.clip(t * 3 - 1, 0, 1) * 4  # stands, walks 4 m along x, stands
+    positions = np.stack((x, np.zeros_like(x), np.ones_like(x)), axis=1)
+    fit = fit_path(make_track(positions), degree=3, control_points=6)
+    time_matched = np.abs(fit.curve.evaluate(t, 0)[0][:, 0] - x)
+    # the geometry is right: most frames sit on the path whatever their timing
+    assert fit.rms < 0.25 * np.sqrt(np.mean(time_matched**2))
+
+
 def test_known_polynomial_is_recovered_exactly():
     positions, _ = cubic_positions()
     track = make_track(positions)
@@ -42,13 +52,14 @@ def test_fit_error_is_reported_correctly():
     lateral = 0.1 * np.sin(2 * np.pi * 40 * t)  # high-frequency sway no cubic can follow
     positions[:, 1] += lateral
     fit = fit_path(make_track(positions), degree=3, control_points=8)
-    assert fit.rms == pytest.approx(0.1 / np.sqrt(2), rel=0.03)
-    # the same numbers, measured independently: root to the drawn curve at the same time
-    points = fit.curve.evaluate_reference(t)
-    distance = np.linalg.norm(positions[:, :2] - points[:, :2], axis=1)
-    assert fit.rms == pytest.approx(np.sqrt(np.mean(distance**2)), rel=1e-9)
-    assert fit.max == pytest.approx(distance.max(), rel=1e-9)
-    assert fit.max == pytest.approx(0.1, rel=0.08)
+    assert fit.rms == pytest.approx(0.1 / np.sqrt(2), rel=0.15)
+    # the same numbers, measured independently: brute-force closest point on the curve
+    dense = fit.curve.evaluate_reference(np.linspace(0, 1, 20001))
+    gaps = positions[:, None, :2] - dense[None, ::1, :2]
+    distance = np.sqrt((gaps**2).sum(axis=2).min(axis=1))
+    assert fit.rms == pytest.approx(np.sqrt(np.mean(distance**2)), rel=1e-4)
+    assert fit.max == pytest.approx(distance.max(), rel=1e-4)
+    assert fit.max == pytest.approx(0.1, rel=0.15)
 
 
 def test_follow_height_fits_the_vertical_axis():
