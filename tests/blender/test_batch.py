@@ -1,0 +1,515 @@
+"""The headless batch CLI, ``batch.py fit | apply``, run as a user runs it: in subprocesses.
+
+Every call is ``[sys.executable, batch.py, ...]`` (the venv's Python with the bpy module)
+with a temporary folder as working directory, so the add-on is loaded the way the CLI
+loads it (``batch.load_addon``), not as the extension the other Blender tests enable.
+
+Clips: the generated walk (``core.sample_clip``, written once per module) and two short
+shared clips, ``cmu_02_01_walk_straight`` (CMU units, ``Frame Time: .0083333``, leading
+T-pose) and ``bandai2_walk_turn_left_normal_007`` (cm, static ``joint_Root`` above the
+moving ``Hips``, tab after ``Frames:``); those tests skip without ../shared/mocap.
+
+Leg length, the scale of the identity tolerance, is measured on the rest skeleton: the
+hip->knee plus knee->ankle OFFSETs above the first joint named like a foot (LeftFoot,
+Foot_L).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+import tomllib
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from core import bvh, path_json
+from core.sample_clip import make_walk_clip
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+BATCH = REPO_ROOT / "batch.py"
+PYTHON = sys.executable
+REAL_CLIPS = ("cmu_02_01_walk_straight.bvh", "bandai2_walk_turn_left_normal_007.bvh")
+# batch.py has no size option: the requested size is preview.render_preview's default
+PREVIEW_SIZE = (1280, 800)
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+PROGRESS_LINE = re.compile(r"^(ok   (?P<ok>\S+) -> \S+|FAIL (?P<fail>\S+)) \(\d+\.\d+ s\)")
+
+_MIN_VERSION = tomllib.loads((REPO_ROOT / "blender_manifest.toml").read_text())[
+    "blender_version_min"]
+pytestmark = pytest.mark.skipif(
+    tuple(bpy.app.version) < tuple(int(part) for part in _MIN_VERSION.split(".")),
+    reason=f"Blender {bpy.app.version_string} < blender_version_min {_MIN_VERSION}",
+)
+
+
+def run_cli(cwd: Path, *args, timeout: float = 180) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, str(BATCH), *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def check_ok(result: subprocess.CompletedProcess) -> subprocess.CompletedProcess:
+    assert result.returncode == 0, f"exit {result.returncode}\n{result.stdout}\n{result.stderr}"
+    return result
+
+
+def progress_lines(stdout: str) -> list[str]:
+    return [line for line in stdout.splitlines() if line.startswith(("ok ", "FAIL"))]
+
+
+# --- clips and their geometry ---------------------------------------------------------------
+
+
+def leg_length(skeleton: bvh.BvhSkeleton) -> float:
+    foot = next(j for j, name in enumerate(skeleton.names) if "foot" in name.lower())
+    knee = int(skeleton.parents[foot])
+    return float(np.linalg.norm(skeleton.offsets[foot]) + np.linalg.norm(skeleton.offsets[knee]))
+
+
+def world_points(clip: bvh.BvhClip) -> np.ndarray:
+    """(N, joints + End Sites, 3) world positions by core.bvh forward kinematics."""
+    world = bvh.forward_kinematics(clip)
+    ends = bvh.end_site_positions(clip, world)
+    return np.concatenate([world[:, :, :3, 3]] + [p[:, None] for p in ends.values()], axis=1)
+
+
+def to_blender(points: np.ndarray, scale: float) -> np.ndarray:
+    """BVH (x, y, z) -> Blender world (x, -z, y) * scale, as the importer maps it."""
+    return np.stack([points[..., 0], -points[..., 2], points[..., 1]], axis=-1) * scale
+
+
+def curve_position(curve: dict, point: np.ndarray) -> tuple[float, float, float]:
+    """Floor distance of ``point`` from a path-JSON curve, the arc length from the curve's
+    start to the nearest point, and the curve's length (dense sampling)."""
+    samples = path_json.curve_from_dict(curve).evaluate(np.linspace(0.0, 1.0, 4001), 0)[0]
+    floor = samples[:, :2]
+    distance = np.linalg.norm(floor - point[:2], axis=1)
+    nearest = int(np.argmin(distance))
+    steps = np.linalg.norm(np.diff(floor, axis=0), axis=1)
+    return float(distance[nearest]), float(steps[:nearest].sum()), float(steps.sum())
+
+
+def bvh_parts(path: Path) -> tuple[list[str], list[str]]:
+    """(hierarchy + MOTION + Frames + Frame Time lines, motion lines), line ends kept."""
+    lines = path.read_bytes().decode("latin-1").splitlines(keepends=True)
+    motion = next(i for i, line in enumerate(lines) if line.strip() == "MOTION")
+    return lines[: motion + 3], lines[motion + 3 :]
+
+
+def assert_only_motion_differs(source: Path, output: Path, moved_joint: str) -> int:
+    """The output's text equals the input's but for the moved joint's motion values.
+
+    The other joints' values are the same numbers, and the same text except on a leading
+    T-pose line (CMU writes it in whole degrees, "0"; core.bvh writes it in the clip's
+    number style, "0.0000"). Returns how many motion lines differ.
+    """
+    head_in, motion_in = bvh_parts(source)
+    head_out, motion_out = bvh_parts(output)
+    assert head_out == head_in  # hierarchy, frame count and frame time text, byte for byte
+    assert head_in[-1].split(":", 1)[0].strip().lower() == "frame time"
+    assert len(motion_out) == len(motion_in)
+    clip = bvh.parse_bvh(source)
+    skeleton = clip.skeleton
+    tpose = bvh.leading_tpose_frames(clip)
+    moved = set(skeleton.channel_columns(moved_joint).values())
+    changed = 0
+    for frame, (line_in, line_out) in enumerate(zip(motion_in, motion_out, strict=True)):
+        values_in, values_out = line_in.split(), line_out.split()
+        assert len(values_out) == len(values_in) == skeleton.num_channels
+        kept_in = [v for k, v in enumerate(values_in) if k not in moved]
+        kept_out = [v for k, v in enumerate(values_out) if k not in moved]
+        where = f"frame {frame}: a joint other than {moved_joint} was rewritten"
+        assert [float(v) for v in kept_out] == [float(v) for v in kept_in], where
+        assert frame < tpose or kept_out == kept_in, where
+        changed += line_out != line_in
+    return changed
+
+
+def bend_nurbs(document: dict, degrees: float = 90.0) -> dict:
+    """The path document with the control points after the middle one turned left about it
+    (what ``batch.bend_curve`` does to a NURBS path)."""
+    curve = document["curve"]
+    assert curve["type"] == "NURBS"
+    points = np.array(curve["points"])
+    middle = len(points) // 2
+    angle = np.radians(degrees)
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0.0],
+                         [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
+    points[middle + 1:] = (points[middle + 1:] - points[middle]) @ rotation.T + points[middle]
+    bent = json.loads(json.dumps(document))
+    bent["curve"]["points"] = points.tolist()
+    return bent
+
+
+# --- module fixtures --------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """Working directory holding the generated walk, ``walk.bvh``."""
+    folder = tmp_path_factory.mktemp("batch")
+    bvh.write_bvh(folder / "walk.bvh", make_walk_clip())
+    return folder
+
+
+@pytest.fixture(scope="module")
+def walk_fit(work) -> Path:
+    """``fit walk.bvh``: the walk's own path JSON."""
+    result = check_ok(run_cli(work, "fit", "walk.bvh", "--out", "walk_path.json"))
+    assert re.search(r"fit RMS \d+\.\d+ m, max \d+\.\d+ m", result.stdout)
+    return work / "walk_path.json"
+
+
+@pytest.fixture(scope="module")
+def bent(work, walk_fit) -> dict:
+    """``apply`` of the walk onto its path bent 90 degrees left, with report and preview."""
+    document = json.loads(walk_fit.read_text())
+    (work / "bent_path.json").write_text(json.dumps(bend_nurbs(document)))
+    (work / "bent").mkdir()
+    check_ok(run_cli(work, "apply", "walk.bvh", "--path", "bent_path.json",
+                     "--out", "bent/walk_bent.bvh", "--report", "bent/report.json",
+                     "--preview", "bent/preview.png"))
+    return {"document": document, "bent": bend_nurbs(document),
+            "bvh": work / "bent" / "walk_bent.bvh", "report": work / "bent" / "report.json",
+            "preview": work / "bent" / "preview.png"}
+
+
+# --- fit -> apply reproduces the input ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("clip_name", ["generated", *REAL_CLIPS])
+def test_identity_fit_then_apply_reproduces_the_clip(clip_name, work, tmp_path, request):
+    if clip_name == "generated":
+        source = work / "walk.bvh"
+    else:
+        source = request.getfixturevalue("shared_clip")(clip_name)
+    check_ok(run_cli(tmp_path, "fit", source, "--out", "path.json"))
+    fit = json.loads((tmp_path / "path.json").read_text())["fit"]
+    check_ok(run_cli(tmp_path, "apply", source, "--path", "path.json", "--out", "same.bvh"))
+    original, output = bvh.parse_bvh(source), bvh.parse_bvh(tmp_path / "same.bvh")
+    assert output.num_frames == original.num_frames
+    assert output.frame_time_text == original.frame_time_text
+    tolerance = 1e-4 * leg_length(original.skeleton)
+    error = np.linalg.norm(world_points(output) - world_points(original), axis=-1)
+    frame, joint = np.unravel_index(np.argmax(error), error.shape)
+    assert error.max() <= tolerance, (
+        f"point {joint} is {error.max():.3g} off on frame {frame} (tolerance {tolerance:.3g})")
+    assert_only_motion_differs(source, tmp_path / "same.bvh", fit["bone"])
+
+
+# --- a bent path --------------------------------------------------------------------------------
+
+
+def test_bent_path_moves_the_root_onto_the_bent_curve(work, bent):
+    fit = bent["document"]["fit"]
+    original, output = bvh.parse_bvh(work / "walk.bvh"), bvh.parse_bvh(bent["bvh"])
+    root = original.skeleton.index(fit["bone"])
+    before = to_blender(bvh.joint_positions(original)[:, root], fit["scale"])
+    after = to_blender(bvh.joint_positions(output)[:, root], fit["scale"])
+    # the first half of the walk stays, the end moves by metres
+    assert np.linalg.norm(after[0] - before[0]) < 0.05
+    assert np.linalg.norm(after[-1] - before[-1]) > 1.0
+    # the last root lies on the bent curve as it lay on the original one, at the same
+    # distance along it (progress is distance along the path): near the bent curve's end
+    lateral, along, length = curve_position(bent["document"]["curve"], before[-1])
+    lateral_bent, along_bent, length_bent = curve_position(bent["bent"]["curve"], after[-1])
+    print(f"last root: {lateral:.3f} m off the path, {length - along:.3f} m before its end; "
+          f"bent: {lateral_bent:.3f} m off, {length_bent - along_bent:.3f} m before the end")
+    assert lateral_bent < lateral + 0.01
+    assert along_bent == pytest.approx(along, abs=0.02)
+    assert length_bent - along_bent < 0.3
+    # and walks off 90 degrees to the left of where it went
+    heading_before = before[-1, :2] - before[-16, :2]
+    heading_after = after[-1, :2] - after[-16, :2]
+    cross = heading_before[0] * heading_after[1] - heading_before[1] * heading_after[0]
+    turn = np.degrees(np.arctan2(cross, np.dot(heading_before, heading_after)))
+    print(f"turned {turn:.1f} degrees")
+    assert abs(turn - 90.0) < 15.0, turn
+
+
+def test_bent_bvh_changes_only_the_motion_lines(work, bent):
+    changed = assert_only_motion_differs(work / "walk.bvh", bent["bvh"],
+                                         bent["document"]["fit"]["bone"])
+    assert changed > bvh.parse_bvh(work / "walk.bvh").num_frames // 3
+
+
+def test_report_json(work, bent):
+    report = json.loads(bent["report"].read_text())
+    clip = bvh.parse_bvh(work / "walk.bvh")
+    fit = bent["document"]["fit"]
+    assert report["frames"] == clip.num_frames
+    assert report["fps"] == pytest.approx(clip.fps, rel=1e-5)
+    assert report["motion_bone"] == fit["bone"]
+    assert report["fit"]["rms"] == pytest.approx(fit["rms"], abs=1e-4)
+    assert report["fit"]["max"] == pytest.approx(fit["max"], abs=1e-4)
+    assert 0.0 <= report["fit"]["rms"] <= report["fit"]["max"]
+    lengths = report["path_length"]
+    assert lengths["original"] > 1.0 and lengths["new"] > 1.0
+    timings = report["timings_s"]
+    assert {"import", "fit", "solve", "write", "preview", "total"} <= set(timings)
+    assert all(value >= 0.0 for value in timings.values())
+    assert timings["total"] >= max(value for name, value in timings.items() if name != "total")
+
+
+def test_preview_png(bent):
+    data = bent["preview"].read_bytes()
+    assert data[:8] == PNG_MAGIC and data[12:16] == b"IHDR"
+    size = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert size == PREVIEW_SIZE
+    assert not [p.name for p in bent["preview"].parent.iterdir() if p.name.startswith(".")]
+
+
+# --- other output formats -------------------------------------------------------------------
+
+CHECK_BLEND = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, sys.argv[1])
+    import batch
+    import bpy
+    batch.load_addon()  # registers Object.mocap_path, as the CLI does
+    bpy.ops.wm.open_mainfile(filepath=sys.argv[2])
+    from mocap_path import binding
+    from mocap_path.blender_io import read_curve
+    ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    s = ob.mocap_path
+    action = ob.animation_data.action if ob.animation_data else None
+    print("RESULT " + json.dumps({
+        "bound": s.is_bound, "bone": s.bone, "status": s.status,
+        "curve": s.curve.name if s.curve else None,
+        "ghost": s.ghost.name if s.ghost else None,
+        "output_is_active": action is not None and action == s.output_action,
+        "source_kept": s.source_action is not None and s.source_action != s.output_action,
+        "original_points": len(s.original_points),
+        "curve_points": read_curve(s.curve).points.tolist(),
+        "resolves": binding.resolve(ob),
+    }))
+""")
+
+
+def test_blend_output_keeps_the_binding(work, bent, tmp_path):
+    (tmp_path / "bent_path.json").write_text(json.dumps(bent["bent"]))
+    check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "bent_path.json",
+                     "--out", "walk.blend"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bent_path.json", "walk.blend"]
+    result = subprocess.run([PYTHON, "-c", CHECK_BLEND, str(REPO_ROOT), "walk.blend"],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
+    assert result.returncode == 0 and lines, f"{result.stdout}\n{result.stderr}"
+    data = json.loads(lines[-1][len("RESULT "):])
+    assert data["bound"] and data["curve"] and data["ghost"]
+    assert data["bone"] == bent["document"]["fit"]["bone"]
+    assert data["output_is_active"] and data["source_kept"]
+    assert data["original_points"] == len(bent["document"]["curve"]["points"])
+    np.testing.assert_allclose(data["curve_points"], bent["bent"]["curve"]["points"], atol=1e-5)
+    assert data["resolves"] and data["status"] == "LIVE"
+
+
+@pytest.mark.parametrize("suffix", [".fbx", ".glb"])
+def test_baked_exports_are_written(suffix, work, walk_fit, tmp_path):
+    check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", walk_fit,
+                     "--out", f"walk{suffix}"))
+    assert [p.name for p in tmp_path.iterdir()] == [f"walk{suffix}"]
+    data = (tmp_path / f"walk{suffix}").read_bytes()
+    assert len(data) > 1000
+    assert data.startswith(b"Kaydara FBX Binary" if suffix == ".fbx" else b"glTF")
+
+
+# --- bad input --------------------------------------------------------------------------------
+# Each case runs in its own folder holding walk.bvh, walk_path.json and an empty ``out``
+# folder; all are run at once by one module fixture (each costs a Python + bpy start).
+
+
+def _motion_line(text: str) -> int:
+    """0-based index of the MOTION line."""
+    return text.split("\n").index("MOTION")
+
+
+def _edit_frame(text: str, frame: int, edit) -> tuple[str, int]:
+    """Text with frame line ``frame`` (0-based) replaced by edit(values); its 1-based line."""
+    lines = text.split("\n")
+    index = _motion_line(text) + 3 + frame
+    lines[index] = " ".join(edit(lines[index].split()))
+    return "\n".join(lines), index + 1
+
+
+def _bad_bvh(kind: str, walk: str) -> tuple[str, int | None, str]:
+    """(file text, line the error must name or None, text the message must contain)."""
+    motion = _motion_line(walk)
+    if kind == "truncated":
+        lines = walk.split("\n")[: motion + 3 + 50]
+        return "\n".join(lines) + "\n", motion + 3 + 50 + 1, "truncated"
+    if kind == "value_count":
+        text, line = _edit_frame(walk, 10, lambda values: values[:-1])
+        return text, line, "values"
+    if kind == "not_a_number":
+        text, line = _edit_frame(walk, 20, lambda values: [*values[:5], "abc", *values[6:]])
+        return text, line, "abc"
+    if kind == "empty":
+        return "", 1, "empty"
+    if kind == "no_motion":
+        return "\n".join(walk.split("\n")[:motion]) + "\n", None, "MOTION"
+    raise ValueError(kind)
+
+
+def _bad_path_json(kind: str, walk_path: dict) -> tuple[bytes, str, int | None]:
+    """(file bytes, text the message must contain, line it must name or None)."""
+    document = json.loads(json.dumps(walk_path))
+    if kind == "not_json":
+        return b'{\n  "format": "mocap-path/1",\n  "curve": [1, 2,,\n}\n', "JSON", 3
+    if kind == "not_text":
+        return b"\xff\xfe garbage", "UTF-8", None
+    if kind == "other_format":
+        document["format"] = "geojson"
+        return json.dumps(document).encode(), "geojson", None
+    if kind == "not_an_object":
+        return b"[1, 2, 3]", "mocap-path/1", None
+    if kind == "too_few_points":
+        document["curve"]["points"] = document["curve"]["points"][:2]
+        document["curve"]["weights"] = document["curve"]["weights"][:2]
+        return json.dumps(document).encode(), "too few", None
+    if kind == "bezier_one_point":
+        document["curve"] = {"type": "BEZIER", "points": [
+            {"co": [0, 0, 0], "left": [-1, 0, 0], "right": [1, 0, 0]}]}
+        return json.dumps(document).encode(), "at least 2", None
+    if kind == "unknown_bone":
+        document["fit"]["bone"] = "NoSuchBone"
+        return json.dumps(document).encode(), "NoSuchBone", None
+    raise ValueError(kind)
+
+
+BAD_BVH = ("missing", "truncated", "value_count", "not_a_number", "empty", "no_motion")
+BAD_PATH_JSON = ("missing", "not_json", "not_text", "other_format", "not_an_object",
+                 "too_few_points", "bezier_one_point", "unknown_bone")
+BAD_OUTPUT = ("fit_out", "apply_out", "report", "preview", "output_format", "fit_bone")
+BAD_CASES = ([f"bvh-{kind}-{command}" for kind in BAD_BVH for command in ("fit", "apply")]
+             + [f"json-{kind}" for kind in BAD_PATH_JSON] + [f"out-{kind}" for kind in BAD_OUTPUT])
+
+
+def _prepare_bad_case(case: str, folder: Path) -> dict:
+    """Write the case's files into ``folder``; what to run and what the error must say."""
+    group, kind = case.split("-")[:2]
+    out = folder / "out"
+    spec = {"target": out / "walk.bvh", "line": None, "regex": None}
+    walk_args = ["apply", "walk.bvh", "--path", "walk_path.json", "--out", "out/walk.bvh"]
+    if group == "bvh":
+        name, mention = f"{kind}.bvh", "no such"
+        if kind != "missing":
+            text, spec["line"], mention = _bad_bvh(kind, (folder / "walk.bvh").read_text())
+            (folder / name).write_text(text)
+        if kind == "no_motion":
+            spec["regex"] = rf"{re.escape(name)}:\d+: "
+        if case.endswith("-fit"):
+            spec["target"] = out / "path.json"
+            spec["args"] = ["fit", name, "--out", "out/path.json"]
+        else:
+            spec["args"] = ["apply", name, *walk_args[2:]]
+        spec["mentions"] = [name, mention]
+    elif group == "json":
+        name, mention = f"{kind}.json", "cannot read"
+        if kind != "missing":
+            data, mention, spec["line"] = _bad_path_json(
+                kind, json.loads((folder / "walk_path.json").read_text()))
+            (folder / name).write_bytes(data)
+        spec["args"] = ["apply", "walk.bvh", "--path", name, "--out", "out/walk.bvh"]
+        spec["mentions"] = [name, mention]
+    elif kind == "fit_out":
+        spec["target"] = folder / "missing" / "path.json"
+        spec["args"], spec["mentions"] = ["fit", "walk.bvh", "--out", "missing/path.json"], [
+            "missing", "folder"]
+    elif kind == "fit_bone":
+        spec["target"] = out / "path.json"
+        spec["args"] = ["fit", "walk.bvh", "--bone", "NoSuchBone", "--out", "out/path.json"]
+        spec["mentions"] = ["walk.bvh", "NoSuchBone"]
+    elif kind == "apply_out":
+        spec["target"] = folder / "missing" / "walk.bvh"
+        spec["args"], spec["mentions"] = [*walk_args[:-1], "missing/walk.bvh"], ["missing"]
+    elif kind == "output_format":
+        spec["target"] = out / "walk.txt"
+        spec["args"], spec["mentions"] = [*walk_args[:-1], "out/walk.txt"], ["walk.txt", "format"]
+    else:  # --report / --preview into a missing folder: nothing may be written at all
+        option = {"report": "--report", "preview": "--preview"}[kind]
+        spec["args"] = [*walk_args, option, f"missing/{kind}.file"]
+        spec["mentions"] = ["missing", option]
+    return spec
+
+
+@pytest.fixture(scope="module")
+def bad_runs(work, walk_fit, tmp_path_factory) -> dict:
+    """case -> (CompletedProcess, case folder, spec), all cases run concurrently."""
+    specs = {}
+    for case in BAD_CASES:
+        folder = tmp_path_factory.mktemp(case)
+        shutil.copy(work / "walk.bvh", folder / "walk.bvh")
+        shutil.copy(walk_fit, folder / "walk_path.json")
+        (folder / "out").mkdir()
+        specs[case] = folder, _prepare_bad_case(case, folder)
+    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1)) as pool:
+        futures = {case: pool.submit(run_cli, folder, *spec["args"])
+                   for case, (folder, spec) in specs.items()}
+        return {case: (futures[case].result(), *specs[case]) for case in BAD_CASES}
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+def test_bad_input(case, bad_runs):
+    """Exit code 2, one ``error:`` line saying what and where, no output, no stray files."""
+    result, folder, spec = bad_runs[case]
+    errors = result.stderr.strip().splitlines()
+    assert result.returncode == 2, f"exit {result.returncode}\n{result.stdout}\n{result.stderr}"
+    assert len(errors) == 1 and errors[0].startswith("error: "), result.stderr
+    for mention in spec["mentions"]:
+        assert mention in errors[0], (mention, errors[0])
+    if spec["line"] is not None:
+        assert f":{spec['line']}:" in errors[0], (spec["line"], errors[0])
+    if spec["regex"]:
+        assert re.search(spec["regex"], errors[0]), errors[0]
+    assert not spec["target"].exists()
+    assert list((folder / "out").iterdir()) == [], "stray files in the output folder"
+    assert not (folder / "missing").exists()
+
+
+# --- many clips ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_folder_batch_with_one_broken_clip(jobs, work, tmp_path):
+    clips, fits, outs = (tmp_path / name for name in ("clips", "fits", "outs"))
+    for folder in (clips, fits, outs):
+        folder.mkdir()
+    walk = (work / "walk.bvh").read_text()
+    (clips / "walk_a.bvh").write_text(walk)
+    (clips / "walk_b.bvh").write_text(walk)
+    broken, broken_line, _ = _bad_bvh("value_count", walk)
+    (clips / "broken.bvh").write_text(broken)
+    good = {"walk_a.bvh", "walk_b.bvh"}
+
+    def check(result, produced: Path, suffix: str) -> None:
+        assert result.returncode == 1, f"{result.stdout}\n{result.stderr}"
+        lines = progress_lines(result.stdout)
+        matches = [PROGRESS_LINE.match(line) for line in lines]
+        assert all(matches) and len(lines) == 3, lines
+        assert {m["ok"] for m in matches if m["ok"]} == good
+        failed = [text for text, m in zip(lines, matches, strict=True) if m["fail"]]
+        assert len(failed) == 1, failed
+        assert "broken.bvh" in failed[0] and f":{broken_line}:" in failed[0], failed
+        assert sorted(p.name for p in produced.iterdir()) == sorted(
+            name.replace(".bvh", suffix) for name in good)
+
+    # a folder in, a folder out
+    result = run_cli(tmp_path, "fit", "clips", "--out", "fits", "--jobs", jobs)
+    check(result, fits, ".json")
+    shutil.copy(fits / "walk_a.json", fits / "broken.json")  # the clip, not its path, is bad
+    # a glob in (options first), a path JSON per clip from a folder
+    result = run_cli(tmp_path, "apply", "--jobs", jobs, "--path", "fits", "--out", "outs",
+                     "clips/*.bvh")
+    check(result, outs, ".bvh")
+    same = bvh.parse_bvh(outs / "walk_b.bvh")
+    np.testing.assert_allclose(same.motion, bvh.parse_bvh(clips / "walk_b.bvh").motion,
+                               atol=1e-2)
