@@ -332,9 +332,14 @@ def solved_world(entry: CachedBinding, curve) -> np.ndarray:
     solved = solve(entry.path_binding, curve)
     world = entry.source_world.copy()
     source = entry.source_world[entry.fitted]
-    scale = np.linalg.norm(source[:, :3, :3], axis=1)
+    # Turn each frame's matrix as a whole, from the rotation it was bound with to the
+    # solved one: scale, and the shear a non-uniformly scaled object adds, stay the
+    # source's (rebuilding rotation * column scale dropped the shear: no identity).
+    bound = io.rotations.quat_to_matrix(io.WorldTrack(entry.frames[entry.fitted], source)
+                                        .quaternions)
+    turn = io.rotations.quat_to_matrix(solved.rotations) @ np.swapaxes(bound, 1, 2)
     new = np.zeros_like(source)
-    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations) * scale[:, None, :]
+    new[:, :3, :3] = turn @ source[:, :3, :3]
     new[:, :3, 3] = solved.positions
     new[:, 3, 3] = 1.0
     world[entry.fitted] = new

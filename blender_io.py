@@ -232,7 +232,10 @@ def write_bone_motion(
                 quats[:, index], linear,
             )
     else:
-        euler = rotations.matrix_to_euler(rotation, mode, euler_reference)
+        # Through a quaternion: an orthonormal matrix. Near gimbal lock the Euler split
+        # of a merely column-normalized one amplifies float32 noise (up to radians).
+        quats = rotations.quat_from_matrix(rotation)
+        euler = rotations.quat_to_euler(quats, mode, euler_reference)
         for index in range(3):
             _write_curve(
                 bag, bone_path(bone_name, "rotation_euler"), index, group, frames,

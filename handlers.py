@@ -39,6 +39,8 @@ def resolve_changed(depsgraph) -> int:
         return 0
     rewritten = 0
     for ob in binding.bound_armatures():
+        if ob.library is not None or ob.override_library is not None:
+            continue  # linked: read-only, it shows the library file's result
         settings = ob.mocap_path
         curve_object = settings.curve
         touched = (

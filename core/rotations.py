@@ -173,7 +173,7 @@ def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.nda
     parity = 1.0 if (j - i) % 3 == 1 else -1.0
     m = np.asarray(m, dtype=float)
     cos_b = np.hypot(m[..., i, i], m[..., j, i])
-    singular = cos_b < 1e-9
+    singular = cos_b < 2e-6  # like Blender (16 FLT_EPSILON): float32 input is noisy
     a = np.where(singular, 0.0, np.arctan2(parity * m[..., k, j], m[..., k, k]))
     b = np.arctan2(-parity * m[..., k, i], cos_b)
     c = np.where(
