@@ -4,9 +4,10 @@
   speed changes when the path length changes.
 * ``ARC_LENGTH``: the arc length of the fitted path at the frame's time (section 4):
   the speed along the path is kept.
-* ``PROJECTED``: the arc length of the root's closest point on the path, searched
-  near the frame's time (local, never jumping across a wandering path) and kept
-  monotone within a tolerance: a standing actor stays put instead of sliding.
+* ``PROJECTED``: the arc length of the root's closest point on the path, found by
+  descent from the frame's time (local, never jumping across a wandering path), kept
+  monotone within a tolerance and never faster than 1.5x the root's own speed: a
+  standing actor stays put instead of sliding.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ TIME = "TIME"
 ARC_LENGTH = "ARC_LENGTH"
 PROJECTED = "PROJECTED"
 PROGRESS_MODES = (TIME, ARC_LENGTH, PROJECTED)
+SPEED_LIMIT = 1.5  # progress along the path at most this times the root's own speed
 
 
 def check_progress_mode(mode: str) -> None:
@@ -31,29 +33,25 @@ def project_onto_curve(
     positions: np.ndarray,
     u_guess: np.ndarray,
     window: float,
-    candidates: int | None = None,
-    iterations: int = 6,
+    iterations: int = 10,
 ) -> np.ndarray:
-    """Parameters (N,) of the horizontally closest curve points within ``window`` of ``u_guess``.
+    """Parameters (N,) of the locally closest curve points (horizontal), from ``u_guess``.
 
-    A coarse search over ``candidates`` parameters in the window picks the start, then
-    Newton steps on ``g(u) = (C(u) - p) . C'(u)`` (xy only) refine it inside a trust
-    region (the grid spacing, shrunk whenever a step does not bring the point closer), so
-    a cusp or a path doubling back cannot throw the projection across the window.
+    Descent from the frame's own time parameter: Newton steps on
+    ``g(u) = (C(u) - p) . C'(u)`` (xy only) inside a trust region that starts at a
+    quarter of ``window``, doubles after a step that brings the point closer and shrinks
+    after one that does not, never leaving ``u_guess +- window``. Following the branch of
+    the curve the frame's time points at (instead of the closest point anywhere in the
+    window) keeps the projection continuous where the path turns tighter than the
+    root's offset from it, and where a low-degree path doubles back.
     """
     positions = np.asarray(positions, dtype=float)
-    if candidates is None:  # four per knot span (or Bezier segment) in the window
-        spans = max(len(curve.breakpoints()) - 1, 1)
-        candidates = int(np.ceil(8 * window * spans)) + 1
     low = np.clip(u_guess - window, 0.0, 1.0)
     high = np.clip(u_guess + window, 0.0, 1.0)
-    grid = low[:, None] + (high - low)[:, None] * np.linspace(0.0, 1.0, candidates)
-    points = curve.evaluate(grid.ravel(), derivatives=0)[0].reshape(grid.shape + (3,))
-    distance = np.sum((points[..., :2] - positions[:, None, :2]) ** 2, axis=2)
-    best = np.argmin(distance, axis=1)
-    u = grid[np.arange(len(grid)), best]
-    best_distance = distance[np.arange(len(grid)), best]
-    trust = (high - low) / (candidates - 1)
+    u = np.clip(np.asarray(u_guess, dtype=float), 0.0, 1.0)
+    point = curve.evaluate(u, derivatives=0)[0]
+    best_distance = np.sum((point[:, :2] - positions[:, :2]) ** 2, axis=1)
+    trust = np.full(len(u), 0.25 * window)
     for _ in range(iterations):
         point, first, second = curve.evaluate(u, derivatives=2)
         offset = (point - positions)[:, :2]
@@ -63,13 +61,26 @@ def project_onto_curve(
         hessian = np.maximum(hessian, 0.1 * speed_squared)
         step = np.where(hessian > 0.0, gradient / np.where(hessian > 0.0, hessian, 1.0), 0.0)
         candidate = np.clip(u - np.clip(step, -trust, trust), low, high)
+        if np.abs(candidate - u).max(initial=0.0) < 1e-12:
+            break  # converged everywhere
         moved = curve.evaluate(candidate, derivatives=0)[0]
         candidate_distance = np.sum((moved[:, :2] - positions[:, :2]) ** 2, axis=1)
         better = candidate_distance < best_distance
         u = np.where(better, candidate, u)
         best_distance = np.where(better, candidate_distance, best_distance)
-        trust = np.where(better, trust, 0.25 * trust)
+        trust = np.where(better, np.minimum(2.0 * trust, window), 0.25 * trust)
     return u
+
+
+def speed_limited(distance: np.ndarray, allowed_steps: np.ndarray) -> np.ndarray:
+    """Distances that never advance more than ``allowed_steps`` (N - 1,) in one frame.
+
+    ``s'_f = min(s_f, s'_{f-1} + m_f)``, solved without a loop: with ``c = cumsum(m)``,
+    ``s'_f - c_f = min over k <= f of (s_k - c_k)``, a running minimum. A projection that
+    jumps across a tight turn becomes a glide at the allowed speed instead of a teleport.
+    """
+    budget = np.concatenate(([0.0], np.cumsum(allowed_steps)))
+    return np.minimum.accumulate(distance - budget) + budget
 
 
 def monotone_within(distance: np.ndarray, tolerance: float) -> np.ndarray:
@@ -99,4 +110,7 @@ def progress_distances(
     u = project_onto_curve(curve, positions, u_time, window)
     if backtrack_tolerance is None:
         backtrack_tolerance = 0.01 * table.length
-    return monotone_within(table.s_of_u(u), backtrack_tolerance)
+    distance = monotone_within(table.s_of_u(u), backtrack_tolerance)
+    steps = np.linalg.norm(np.diff(np.asarray(positions)[:, :2], axis=0), axis=1)
+    slack = 0.1 * float(np.median(steps)) if len(steps) else 0.0
+    return speed_limited(distance, SPEED_LIMIT * steps + slack)
