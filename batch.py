@@ -547,5 +547,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def _exit(code: int) -> None:
+    """End the process with ``code``. With bpy loaded, skip interpreter teardown: the
+    Blender 4.5 module can hang there after its leak report (seen with bpy 4.5.17)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if "bpy" in sys.modules:
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())

@@ -37,9 +37,14 @@ def channelbag(action: bpy.types.Action, slot, ensure: bool = False):
             slot = action.slots.new("OBJECT", "Slot")
         else:
             slot = action.slots[0]
-    if ensure:
-        return anim_utils.action_ensure_channelbag_for_slot(action, slot)
-    return anim_utils.action_get_channelbag_for_slot(action, slot)
+    if not ensure:
+        return anim_utils.action_get_channelbag_for_slot(action, slot)
+    ensure_channelbag = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if ensure_channelbag is not None:  # Blender 5.0
+        return ensure_channelbag(action, slot)
+    layer = action.layers[0] if action.layers else action.layers.new("Layer")  # 4.5
+    strip = layer.strips[0] if layer.strips else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
 
 
 def bone_path(bone_name: str, prop: str) -> str:

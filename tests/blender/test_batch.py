@@ -290,7 +290,8 @@ CHECK_BLEND = textwrap.dedent("""
         "original_points": len(s.original_points),
         "curve_points": read_curve(s.curve).points.tolist(),
         "resolves": binding.resolve(ob),
-    }))
+    }), flush=True)
+    batch._exit(0)  # the bpy 4.5 module can hang in interpreter teardown
 """)
 
 

@@ -1,0 +1,920 @@
+"""Foot locking: planted feet stay put on the re-solved motion (no footskate).
+
+One pure function of arrays, called by both the Blender handler and batch:
+
+    plan = plan_foot_lock(skeleton, legs, source_world, source_path, contacts)  # at bind
+    basis, report = lock_feet(plan, basis, edited_path, object_matrix)          # per solve
+
+``foot_lock(...)`` does both in one call; ``lock_feet_changes`` returns only the changed
+joints (no copy of the whole basis). The plan holds everything that depends only on the
+source motion and its contacts (detected once, ``detect_leg_contacts``); the per-solve
+part is vectorized over frames (loops run over legs only).
+
+In each contact interval of a leg the foot gets a world target:
+
+* anchor: the edited (re-solved, unlocked) ankle position at the middle of the
+  contact, horizontally; its height follows the source frame by frame (offset so that
+  it agrees with the edited height at the middle: zero on a flat path);
+* orientation: the source foot orientation carried by the path's rotation at the
+  middle of the contact, ``R(q'_mid) R(q_mid)^T R_source``: the foot keeps its source
+  orientation relative to the path (the toe stays down) and does not pivot with the
+  path during the contact;
+* pivot: the point of the foot that is planted in the source (ankle, toe, or a point
+  between, weighted by which one moves less) stays fixed horizontally, so a foot that
+  rolls over its ball (toe-off, walking backwards) rolls as in the source; with the
+  ankle planted (a flat foot) the ankle target is simply fixed.
+
+The correction (target minus the unlocked foot, in position and in rotation) applies
+fully inside a contact and blends out over ``blend_frames`` frames on each side
+(smoothstep; between close contacts the two boundary corrections are interpolated).
+The hip-knee-ankle chain is then solved with ``leg_ik.two_bone_ik`` (knee kept in its
+bend plane, leaning on the knee's hinge axis learnt from the source when straight) and
+the ankle's local rotation set so the foot takes the target orientation. Where a target
+lies beyond ``reach`` of the leg's extension (or the unlocked pose's own extension, if
+straighter), the motion joint is moved toward the targets, spread and smoothed over
+the blend frames and capped at ``max_root_offset`` leg lengths (as Kovar et al. 2002
+do), instead of over-stretching; what remains is absorbed by the IK's soft reach limit
+(the foot then falls short of its target, reported as ``max_miss``). Only the legs'
+hip, knee and ankle rotations and the motion joint's translation change.
+
+Transforms may carry the object's uniform scale; bones carry no scale.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from . import contacts as contacts_module
+from .arc_length import ArcLengthTable
+from .frames import path_frames
+from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
+from .progress import TIME
+from .rotations import quat_from_matrix, quat_to_matrix
+from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
+
+BLEND_SECONDS = 0.1
+SPLIT_STEP = 0.1  # leg lengths: an unlocked foot jumping this far in one frame splits a contact
+RELEASE = (0.25, 0.5)  # leg lengths: corrections this large fade the lock out (broken re-solve)
+REACH = 0.98  # share of the leg's full extension a target may ask for without moving the root
+MAX_ROOT_OFFSET = 0.15  # leg lengths: the motion joint never moves further than this
+
+
+@dataclass(frozen=True)
+class LegPlan:
+    """Per-leg data of a plan. ``frames`` (M,) are the frames the lock touches, the
+    ``contact_count`` frames inside contacts first, then the blend frames around them;
+    per-frame arrays follow that order. Arrays over contacts are (K, ...)."""
+
+    leg: Leg
+    intervals: np.ndarray  # (K, 2) inclusive, sorted, disjoint
+    middle: np.ndarray  # (K,) anchor frame of each contact
+    frames: np.ndarray  # (M,)
+    contact_count: int
+    which: np.ndarray  # (Mc,) contact of each contact frame
+    before: np.ndarray  # (Mb,) contact ending before each blend frame
+    after: np.ndarray  # (Mb,) contact starting after it
+    weight_before: np.ndarray  # (Mb,)
+    weight_after: np.ndarray  # (Mb,)
+    weight: np.ndarray  # (M,) lock weight: 1 inside contacts
+    contact_height: np.ndarray  # (Mc,) source ankle heights
+    contact_roll: np.ndarray  # (Mc, 2) ankle offsets from the anchor when the foot rolls
+    contact_rotation: np.ndarray  # (Mc, 3, 3) source ankle world rotations (unit)
+    middle_height: np.ndarray  # (K,)
+    boundary_height: np.ndarray  # (2, K) at the starts and the ends
+    boundary_roll: np.ndarray  # (2, K, 2)
+    boundary_rotation: np.ndarray  # (2, K, 3, 3)
+    source_path_middle: np.ndarray  # (K, 3, 3) inverse source path frames at the anchors
+    hinge: np.ndarray  # (3,) knee bend axis in the hip joint's frame
+    source: LegSource  # per-frame source data, to re-plan contacts split by a jump
+
+
+@dataclass(frozen=True)
+class LegSource:
+    """Per-frame (N, ...) source data of one leg."""
+
+    ankle: np.ndarray  # (N, 3)
+    rotation: np.ndarray  # (N, 3, 3) unit
+    toe: np.ndarray | None  # (N, 3)
+    path: np.ndarray  # (N, 4) source path frames
+
+
+@dataclass(frozen=True)
+class FootLockPlan:
+    """Everything ``lock_feet`` needs from the source motion (see ``plan_foot_lock``)."""
+
+    skeleton: Skeleton
+    motion_joint: int
+    legs: tuple[LegPlan, ...]
+    blend_frames: int
+    frame_count: int
+    reach: float
+    max_root_offset: float
+    split_step: float
+    release: tuple[float, float]
+    joints: tuple[int, ...]  # joints FK must give: motion joint's parent, hips, knees, ankles
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _unit_rotations(matrices: np.ndarray) -> np.ndarray:
+    """Rotation parts (..., 3, 3) of similarity transforms, scale divided out."""
+    linear = matrices[..., :3, :3]
+    column = linear[..., :, 0]
+    scale = np.sqrt(np.einsum("...i,...i->...", column, column))
+    return linear / scale[..., None, None]
+
+
+def default_blend_frames(fps: float) -> int:
+    """``BLEND_SECONDS`` in frames, at least 2."""
+    return max(2, int(round(BLEND_SECONDS * fps)))
+
+
+def path_rotations(binding, curve, parameters: np.ndarray | None = None) -> np.ndarray:
+    """Path frame rotations (N, 4) of a binding on ``curve``, as ``core.solve`` uses them.
+
+    ``parameters`` (N,): the curve parameters of the frames (``SolvedMotion.parameters``);
+    computed from the binding when omitted. The source frames are
+    ``path_rotations(binding, original_curve)``.
+    """
+    if parameters is None:
+        if binding.progress == TIME:
+            parameters = binding.u_time
+        else:
+            table = ArcLengthTable.for_curve(curve)
+            parameters = table.u_of_s(np.clip(binding.distance, 0.0, table.length))
+    tangent = curve.evaluate(np.asarray(parameters, dtype=float), derivatives=1)[1]
+    return path_frames(tangent, binding.orientation)[1]
+
+
+def with_root_motion(
+    skeleton: Skeleton,
+    basis: np.ndarray,
+    motion_joint: int | str,
+    positions: np.ndarray,
+    rotations: np.ndarray,
+    object_matrix: np.ndarray | None = None,
+) -> np.ndarray:
+    """Copy of ``basis`` whose motion joint has the world ``positions`` (N, 3) and
+    ``rotations`` (N, 4) of a ``core.solve.SolvedMotion`` (the object's scale kept)."""
+    motion = skeleton.index(motion_joint)
+    basis = np.array(basis, dtype=float, copy=True)
+    parent = int(skeleton.parents[motion])
+    top = np.eye(4) if object_matrix is None else np.asarray(object_matrix, dtype=float)
+    if parent >= 0:
+        frame = world_transforms(skeleton, basis, object_matrix, [parent])[parent]
+        frame = frame @ skeleton.rest_local[motion]
+    else:
+        frame = np.broadcast_to(top @ skeleton.rest_local[motion], (len(basis), 4, 4))
+    scale = np.linalg.norm((frame @ basis[:, motion])[:, :3, 0], axis=1)
+    world = np.zeros((len(basis), 4, 4))
+    world[:, :3, :3] = quat_to_matrix(rotations) * scale[:, None, None]
+    world[:, :3, 3] = positions
+    world[:, 3, 3] = 1.0
+    basis[:, motion] = inverse_similarity(frame) @ world
+    return basis
+
+
+def detect_leg_contacts(
+    legs, source_world: np.ndarray, fps: float, options=None
+) -> list[contacts_module.ContactResult]:
+    """Contacts of each leg (see ``contacts.detect_contacts``) on the source motion.
+
+    A foot whose own floor lies clearly above the others' (it never touches the
+    ground) is measured against the lowest foot's floor instead.
+    """
+    options = options or contacts_module.ContactOptions()
+    source_world = np.asarray(source_world, dtype=float)
+    tracks = []
+    for leg in legs:
+        ankle = source_world[:, leg.ankle, :3, 3]
+        toe = None if leg.toe is None else source_world[:, leg.toe, :3, 3]
+        tracks.append((ankle, toe))
+    percentile = options.floor_percentile
+    floors = [float(np.percentile(a[:, 2], percentile)) for a, _ in tracks]
+    toe_floors = [
+        None if t is None else float(np.percentile(t[:, 2], percentile)) for _, t in tracks
+    ]
+    lowest = min(floors) if floors else 0.0
+    known = [f for f in toe_floors if f is not None]
+    lowest_toe = min(known) if known else 0.0
+    results = []
+    for leg, (ankle, toe), floor, toe_floor in zip(legs, tracks, floors, toe_floors):
+        if floor - lowest > options.height_exit * leg.leg_length:
+            floor = lowest
+        if toe_floor is not None and toe_floor - lowest_toe > options.height_exit * leg.leg_length:
+            toe_floor = lowest_toe
+        results.append(
+            contacts_module.detect_contacts(
+                ankle, toe, leg.leg_length, fps, options, floor=floor, toe_floor=toe_floor
+            )
+        )
+    return results
+
+
+def _frame_weights(intervals: np.ndarray, count: int, blend: int) -> dict:
+    """Contact and blend frames with their contacts and weights (vectorized over frames).
+
+    A frame ``d`` frames after a contact ends gets ``smoothstep(1 - d / (blend + 1))`` of
+    that contact's end correction, likewise before the next contact starts; where both
+    overlap the two weights are scaled to sum to at most 1.
+    """
+    frames = np.arange(count)
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    last = np.searchsorted(starts, frames, side="right") - 1
+    previous = np.maximum(last, 0)
+    following = np.minimum(last + 1, len(intervals) - 1)
+    inside = (last >= 0) & (frames <= ends[previous])
+    weight_before = np.where(
+        last >= 0, _smoothstep(1.0 - (frames - ends[previous]) / (blend + 1.0)), 0.0
+    )
+    weight_after = np.where(
+        last + 1 < len(intervals),
+        _smoothstep(1.0 - (starts[following] - frames) / (blend + 1.0)),
+        0.0,
+    )
+    scale = np.maximum(weight_before + weight_after, 1.0)
+    weight_before = weight_before / scale
+    weight_after = weight_after / scale
+    blending = ~inside & (weight_before + weight_after > 0.0)
+    contact_frames = np.flatnonzero(inside)
+    blend_frames = np.flatnonzero(blending)
+    return {
+        "frames": np.concatenate((contact_frames, blend_frames)),
+        "contact_count": len(contact_frames),
+        "which": last[contact_frames],
+        "before": previous[blend_frames],
+        "after": following[blend_frames],
+        "weight_before": weight_before[blend_frames],
+        "weight_after": weight_after[blend_frames],
+        "weight": np.concatenate(
+            (np.ones(len(contact_frames)), weight_before[blend_frames] + weight_after[blend_frames])
+        ),
+    }
+
+
+def _roll_offsets(ankle, toe, rotation, intervals, middle, leg_length) -> np.ndarray:
+    """Horizontal ankle offsets (N, 2) from each contact's anchor that keep the planted
+    point of the source foot (between ankle and toe) fixed while the foot rolls."""
+    count = len(ankle)
+    roll = np.zeros((count, 2))
+    if toe is None or count < 2 or len(intervals) == 0:
+        return roll
+    toe_local = np.einsum("nji,nj->ni", rotation, toe - ankle)
+    ankle_step = np.sum(np.diff(ankle[:, :2], axis=0) ** 2, axis=1)
+    toe_step = np.sum(np.diff(toe[:, :2], axis=0) ** 2, axis=1)
+    tiny = (1e-6 * leg_length) ** 2
+    toe_share = ankle_step / (ankle_step + toe_step + tiny)
+    pivot = toe_share[:, None] * toe_local[:-1]
+    step = -np.einsum("nij,nj->ni", rotation[1:] - rotation[:-1], pivot)[:, :2]
+    run = contacts_module.mask_of(intervals, count)
+    label = np.cumsum(np.concatenate(([0], np.diff(run.astype(np.int8)) == 1)))
+    same = run[1:] & run[:-1] & (label[1:] == label[:-1])
+    step = np.where(same[:, None], step, 0.0)
+    total = np.concatenate((np.zeros((1, 2)), np.cumsum(step, axis=0)))
+    inside = np.flatnonzero(run)
+    which = np.searchsorted(intervals[:, 0], inside, side="right") - 1
+    roll[inside] = total[inside] - total[middle[which]]
+    return roll
+
+
+def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int) -> LegPlan:
+    """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2)."""
+    count = len(source.ankle)
+    middle = (intervals[:, 0] + intervals[:, 1]) // 2
+    roll = _roll_offsets(
+        source.ankle, source.toe, source.rotation, intervals, middle, leg.leg_length
+    )
+    if len(intervals):
+        weights = _frame_weights(intervals, count, blend)
+    else:
+        none = np.zeros(0, dtype=np.int64)
+        weights = {
+            "frames": none, "contact_count": 0, "which": none, "before": none,
+            "after": none, "weight_before": np.zeros(0), "weight_after": np.zeros(0),
+            "weight": np.zeros(0),
+        }  # fmt: skip
+    at = weights["frames"][: weights["contact_count"]]
+    bounds = intervals.T  # (2, K): starts, ends
+    ankle = source.ankle
+    return LegPlan(
+        leg=leg,
+        intervals=intervals,
+        middle=middle,
+        **weights,
+        contact_height=ankle[at, 2].copy(),
+        contact_roll=roll[at],
+        contact_rotation=source.rotation[at],
+        middle_height=ankle[middle, 2].copy(),
+        boundary_height=ankle[bounds, 2],
+        boundary_roll=roll[bounds],
+        boundary_rotation=source.rotation[bounds],
+        source_path_middle=np.swapaxes(quat_to_matrix(source.path[middle]), 1, 2),
+        hinge=hinge,
+        source=source,
+    )
+
+
+def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -> LegPlan:
+    """``plan`` without the contact frames where the unlocked ankle (N, 3) jumps further
+    than ``step`` from the frame before: the contacts split there, each part anchored
+    on its own, and the jump is blended over instead of stretched toward a far anchor.
+    Parts of a single frame are dropped. The same plan when nothing jumps."""
+    inside = plan.frames[: plan.contact_count]
+    later = inside[inside > 0]
+    moved = ankle[later, :2] - ankle[later - 1, :2]
+    jumps = later[np.einsum("ni,ni->n", moved, moved) > step * step]
+    if len(jumps) == 0:
+        return plan
+    count = len(ankle)
+    mask = contacts_module.mask_of(plan.intervals, count)
+    mask[jumps] = False
+    intervals = contacts_module.intervals_of(mask)
+    intervals = intervals[intervals[:, 1] > intervals[:, 0]]
+    return _leg_plan(plan.leg, intervals, plan.source, plan.hinge, blend)
+
+
+def _edited_only(
+    plan: LegPlan, ankle: np.ndarray, edited_path: np.ndarray, tolerance: float
+) -> LegPlan:
+    """``plan`` restricted to the contacts the edit moved: where the unlocked ankle (N, 3)
+    and the path frames equal the source's on every frame of a contact, that contact
+    keeps the source motion (and its blend frames lose its share)."""
+    inside = plan.frames[: plan.contact_count]
+    if len(inside) == 0:
+        return plan
+    moved = ankle[inside] - plan.source.ankle[inside]
+    moved = np.einsum("ni,ni->n", moved, moved) > tolerance * tolerance
+    turned = np.abs(np.einsum("ni,ni->n", edited_path[inside], plan.source.path[inside]))
+    changed = moved | (turned < 1.0 - 1e-12)
+    touched = np.zeros(len(plan.middle), dtype=bool)
+    touched[plan.which[changed]] = True
+    if touched.all():
+        return plan
+    keep_contact = touched[plan.which]
+    w_before = plan.weight_before * touched[plan.before]
+    w_after = plan.weight_after * touched[plan.after]
+    keep_blend = (w_before + w_after) > 0.0
+    keep = np.concatenate((keep_contact, keep_blend))
+    fields = {
+        "frames": plan.frames[keep],
+        "contact_count": int(keep_contact.sum()),
+        "which": plan.which[keep_contact],
+        "before": plan.before[keep_blend],
+        "after": plan.after[keep_blend],
+        "weight_before": w_before[keep_blend],
+        "weight_after": w_after[keep_blend],
+        "weight": np.concatenate(
+            (np.ones(int(keep_contact.sum())), (w_before + w_after)[keep_blend])
+        ),
+        "contact_height": plan.contact_height[keep_contact],
+        "contact_roll": plan.contact_roll[keep_contact],
+        "contact_rotation": plan.contact_rotation[keep_contact],
+    }
+    return replace(plan, **fields)
+
+
+def plan_foot_lock(
+    skeleton: Skeleton,
+    legs,
+    source_world: np.ndarray,
+    source_path: np.ndarray,
+    contacts,
+    blend_frames: int | None = None,
+    fps: float = 30.0,
+    motion_joint: int | str | None = None,
+    reach: float = REACH,
+    max_root_offset: float = MAX_ROOT_OFFSET,
+    split_step: float = SPLIT_STEP,
+    release: tuple[float, float] = RELEASE,
+) -> FootLockPlan:
+    """Everything ``lock_feet`` needs from the source, computed once (at bind time).
+
+    ``source_world`` (N, J, 4, 4): world transforms of the unedited source motion (only
+    the legs' and the motion joint's entries are read). ``source_path`` (N, 4): the
+    source path frames (``path_rotations(binding, original_curve)``). ``contacts``: per
+    leg, a ``ContactResult`` or a list of inclusive (start, end) intervals.
+    ``blend_frames`` defaults to ``BLEND_SECONDS`` at ``fps``. ``motion_joint``: the
+    joint ``core.solve`` moves (default: the deepest common ancestor of the hips).
+    ``reach``, ``max_root_offset`` (leg lengths): see the module docstring.
+    ``split_step`` (leg lengths per frame): where the unlocked foot of a re-solve moves
+    further than this in one frame within a contact (the re-solved root jumps or swings
+    fast: a sharp bend, a wandering fit), those frames leave the contact, which splits
+    into parts anchored on their own; the foot follows the jump, blended, instead of
+    stretching the leg toward a far anchor. ``release`` (leg lengths): a correction
+    larger than ``release[0]`` fades the lock out, completely at ``release[1]``.
+    """
+    source_world = np.asarray(source_world, dtype=float)
+    count = len(source_world)
+    if source_world.shape[1:] != (skeleton.joint_count, 4, 4):
+        raise ValueError(
+            f"source_world must be (N, {skeleton.joint_count}, 4, 4), got {source_world.shape}"
+        )
+    source_path = np.asarray(source_path, dtype=float)
+    if source_path.shape != (count, 4):
+        raise ValueError(f"source_path must be ({count}, 4) quaternions, got {source_path.shape}")
+    legs = list(legs)
+    contacts = list(contacts)
+    if len(contacts) != len(legs):
+        raise ValueError(f"{len(contacts)} contact lists for {len(legs)} legs")
+    if motion_joint is None:
+        common = None
+        for leg in legs:
+            path = ancestors(skeleton, leg.hip)[:-1]
+            common = path if common is None else [j for j in common if j in path]
+        if not common:
+            raise ValueError("the legs share no ancestor: pass motion_joint")
+        motion = common[-1]
+    else:
+        motion = skeleton.index(motion_joint)
+    blend = default_blend_frames(fps) if blend_frames is None else max(0, int(blend_frames))
+    leg_plans = []
+    for leg, contact in zip(legs, contacts):
+        if motion not in ancestors(skeleton, leg.hip):
+            raise ValueError(f"leg {leg.side} is not below the motion joint")
+        raw = contact.intervals if hasattr(contact, "intervals") else contact
+        intervals = np.clip(np.asarray(raw, dtype=np.int64).reshape(-1, 2), 0, count - 1)
+        # Sorted, disjoint runs (overlapping or touching intervals merge).
+        intervals = contacts_module.intervals_of(contacts_module.mask_of(intervals, count))
+        source = LegSource(
+            ankle=source_world[:, leg.ankle, :3, 3].copy(),
+            rotation=_unit_rotations(source_world[:, leg.ankle]),
+            toe=None if leg.toe is None else source_world[:, leg.toe, :3, 3].copy(),
+            path=source_path,
+        )
+        hinge = hinge_axis(
+            _unit_rotations(source_world[:, leg.hip]),
+            source_world[:, leg.hip, :3, 3],
+            source_world[:, leg.knee, :3, 3],
+            source.ankle,
+        )
+        leg_plans.append(_leg_plan(leg, intervals, source, hinge, blend))
+    parent = int(skeleton.parents[motion])
+    joints = [motion] + ([parent] if parent >= 0 else [])
+    for leg in legs:
+        joints += [leg.hip, leg.knee, leg.ankle]
+    return FootLockPlan(
+        skeleton=skeleton,
+        motion_joint=motion,
+        legs=tuple(leg_plans),
+        blend_frames=blend,
+        frame_count=count,
+        reach=float(reach),
+        max_root_offset=float(max_root_offset),
+        split_step=float(split_step),
+        release=(float(release[0]), float(release[1])),
+        joints=tuple(dict.fromkeys(joints)),
+    )
+
+
+def _rotation_vectors(matrices: np.ndarray) -> np.ndarray:
+    """Rotation vectors (K, 3) (axis times angle) of rotation matrices (K, 3, 3).
+
+    From the skew part and the trace; near half a turn (where that loses the axis)
+    through the quaternion instead.
+    """
+    m = matrices
+    skew = np.stack((m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]), 1)
+    cosine = 0.5 * (m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2] - 1.0)
+    double_sine = np.sqrt(np.einsum("ni,ni->n", skew, skew))
+    angle = np.arctan2(0.5 * double_sine, cosine)
+    factor = np.where(double_sine > 1e-12, angle / np.maximum(double_sine, 1e-300), 0.5)
+    vectors = skew * factor[:, None]
+    wide = cosine < -0.9
+    if np.any(wide):
+        q = quat_from_matrix(m[wide])
+        sine = np.linalg.norm(q[:, 1:], axis=1)
+        half = np.arctan2(sine, q[:, 0])
+        vectors[wide] = q[:, 1:] * (2.0 * half / np.maximum(sine, 1e-300))[:, None]
+    return vectors
+
+
+def _rotation_matrices(vectors: np.ndarray) -> np.ndarray:
+    angle = np.linalg.norm(vectors, axis=1)
+    axis = vectors / np.maximum(angle, 1e-300)[:, None]
+    axis[angle <= 1e-300] = (1.0, 0.0, 0.0)
+    return axis_angle_matrix(axis, np.cos(angle), np.sin(angle))
+
+
+@dataclass
+class _LegState:
+    plan: LegPlan
+    frames: np.ndarray
+    hip: np.ndarray
+    knee: np.ndarray
+    ankle: np.ndarray
+    offset: np.ndarray  # target minus hip, before the root offset (M, 3)
+    orientation: np.ndarray  # target world rotation of the foot (M, 3, 3), unit
+    hip_rotation: np.ndarray  # (M, 3, 3) world rotations of the unlocked pose, scaled
+    knee_rotation: np.ndarray  # (M, 3, 3) scaled (times the object's scale)
+    ankle_rotation: np.ndarray  # (M, 3, 3) unit
+    inverse_scale: float  # 1 / the object's scale
+    weight: np.ndarray
+    reach: np.ndarray  # distance the leg may reach without moving the root (M,)
+
+
+def _leg_targets(
+    plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release
+) -> _LegState:
+    """Lock targets of one leg on its frames (ankle position and foot orientation)."""
+    leg = plan.leg
+    frames = plan.frames
+    ankle_world = world[leg.ankle]
+    ankle_all = ankle_world[:, :3, 3]
+    hip_world = world[leg.hip][frames]
+    knee_world = world[leg.knee][frames]
+    foot_world = ankle_world[frames]
+    hip = hip_world[:, :3, 3]
+    ankle = foot_world[:, :3, 3]
+    # One scale (the object's) for the whole leg and clip: bones carry no scale.
+    inverse_scale = 1.0 / float(np.linalg.norm(hip_world[0, :3, 0])) if len(frames) else 1.0
+
+    def unit(matrices: np.ndarray) -> np.ndarray:
+        rotation = np.ascontiguousarray(matrices[:, :3, :3])
+        if inverse_scale != 1.0:
+            rotation *= inverse_scale
+        return rotation
+
+    ankle_rotation = unit(foot_world)
+    middle = plan.middle
+    turn = quat_to_matrix(edited_path[middle]) @ plan.source_path_middle
+    anchor = ankle_all[middle]
+    lift = anchor[:, 2] - plan.middle_height
+
+    def targets(roll: np.ndarray, height: np.ndarray, which) -> np.ndarray:
+        flat = turn[which, :2, :2] if which is not None else turn[:, :2, :2]
+        base = anchor if which is None else anchor[which]
+        point = np.empty((len(roll), 3))
+        point[:, 0] = base[:, 0] + flat[:, 0, 0] * roll[:, 0] + flat[:, 0, 1] * roll[:, 1]
+        point[:, 1] = base[:, 1] + flat[:, 1, 0] * roll[:, 0] + flat[:, 1, 1] * roll[:, 1]
+        point[:, 2] = height + (lift if which is None else lift[which])
+        return point
+
+    inside = plan.contact_count
+    which = plan.which
+    target = np.empty((len(frames), 3))
+    orientation = np.empty((len(frames), 3, 3))
+    target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
+    np.matmul(turn[which], plan.contact_rotation, out=orientation[:inside])
+    # Release: a contact whose correction reaches release[0] leg lengths is locked only
+    # partly, not at all from release[1] on (a broken re-solve: keep the unlocked motion
+    # rather than stretch and pop). One factor per contact, so the release is smooth.
+    shift = target[:inside] - ankle[:inside]
+    size = np.sqrt(np.einsum("ni,ni->n", shift, shift)) / leg.leg_length
+    largest = np.zeros(len(middle))
+    if inside:
+        first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
+        largest[which[first]] = np.maximum.reduceat(size, first)
+    keep = _smoothstep((release[1] - largest) / (release[1] - release[0]))
+    weight = plan.weight
+    if np.any(keep < 1.0):
+        weight = weight.copy()
+        weight[:inside] = keep[which]
+        partly = np.flatnonzero(keep[which] < 1.0)
+        factor = keep[which[partly], None]
+        target[partly] = ankle[partly] + factor * shift[partly]
+        natural = ankle_rotation[partly]
+        turn_back = _rotation_vectors(orientation[partly] @ np.swapaxes(natural, 1, 2))
+        orientation[partly] = _rotation_matrices(factor * turn_back) @ natural
+    if len(frames) > inside:
+        bounds = plan.intervals.T
+        shift = [
+            keep[:, None]
+            * (
+                targets(plan.boundary_roll[side], plan.boundary_height[side], None)
+                - ankle_all[bounds[side]]
+            )
+            for side in (0, 1)
+        ]
+        natural = _unit_rotations(ankle_world[bounds.ravel()]).reshape(2, -1, 3, 3)
+        turns = [
+            keep[:, None]
+            * _rotation_vectors(
+                turn @ plan.boundary_rotation[side] @ np.swapaxes(natural[side], 1, 2)
+            )
+            for side in (0, 1)
+        ]
+        w_before = plan.weight_before[:, None]
+        w_after = plan.weight_after[:, None]
+        target[inside:] = (
+            ankle[inside:] + w_before * shift[1][plan.before] + w_after * shift[0][plan.after]
+        )
+        correction = _rotation_matrices(
+            w_before * turns[1][plan.before] + w_after * turns[0][plan.after]
+        )
+        np.matmul(correction, ankle_rotation[inside:], out=orientation[inside:])
+        if weight is not plan.weight:
+            weight[inside:] = (
+                plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
+            )
+    offset = ankle - hip
+    natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
+    return _LegState(
+        plan=plan,
+        frames=frames,
+        hip=hip,
+        knee=knee_world[:, :3, 3],
+        ankle=ankle,
+        offset=target - hip,
+        orientation=orientation,
+        hip_rotation=hip_world[:, :3, :3],
+        knee_rotation=knee_world[:, :3, :3],
+        ankle_rotation=ankle_rotation,
+        inverse_scale=inverse_scale,
+        weight=weight,
+        reach=np.maximum(reach * leg.leg_length, natural_distance),
+    )
+
+
+def _project(offset, weight, reach, shift) -> np.ndarray:
+    """Move ``shift`` so that ``|offset - weight * shift| <= reach`` (one leg)."""
+    error = offset - weight[:, None] * shift
+    length = np.sqrt(np.einsum("ni,ni->n", error, error))
+    over = np.flatnonzero((length > reach) & (weight > 1e-3))
+    if len(over) == 0:
+        return shift
+    shift = shift.copy()
+    step = (length[over] - reach[over]) / (weight[over] * np.maximum(length[over], 1e-300))
+    shift[over] += step[:, None] * error[over]
+    return shift
+
+
+def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
+    """Offsets ``extra`` (N, 3), non-zero on the ``needed`` frames, spread smoothly over
+    ``radius`` frames on each side: a normalized convolution with a unit-peak triangle,
+    so each needed frame keeps (about) its own offset and the neighbours ease in."""
+    if radius <= 0:
+        return extra
+    kernel = 1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0)
+    indicator = np.zeros(len(extra))
+    indicator[needed] = 1.0
+    cover = np.maximum(np.convolve(indicator, kernel, mode="same"), 1.0)
+    return np.stack(
+        [np.convolve(extra[:, axis], kernel, mode="same") / cover for axis in range(3)], axis=1
+    )
+
+
+def _violations(states: list[_LegState], shift: np.ndarray | None) -> np.ndarray:
+    """Frames where some lock target lies beyond its leg's reach."""
+    found = []
+    for state in states:
+        offset = state.offset
+        if shift is not None:
+            offset = offset - state.weight[:, None] * shift[state.frames]
+        length = np.einsum("ni,ni->n", offset, offset)
+        over = (length > (state.reach * (1.0 + 1e-9)) ** 2) & (state.weight > 1e-3)
+        found.append(state.frames[over])
+    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+
+
+def _root_offsets(
+    states: list[_LegState], count: int, radius: int, cap: float
+) -> np.ndarray | None:
+    """Motion-joint offsets (N, 3) that bring every lock target within reach, or None.
+
+    On the frames that need it, alternating projections onto each leg's reach ball
+    give the offset; it is then spread over ``radius`` frames on each side (so the
+    root eases in and out) and capped at ``cap``. A second pass spreads what is still
+    missing, a third adds the (small) remainder on the frames that need it.
+    """
+    need = _violations(states, None)
+    if len(need) == 0:
+        return None
+    shift = np.zeros((count, 3))
+    for attempt in range(3):
+        if attempt:
+            need = _violations(states, shift)
+            if len(need) == 0:
+                break
+        legs = []
+        for state in states:
+            lookup = np.full(count, -1)
+            lookup[state.frames] = np.arange(len(state.frames))
+            index = lookup[need]
+            present = index >= 0
+            safe = np.maximum(index, 0)
+            legs.append(
+                (
+                    np.where(present[:, None], state.offset[safe], 0.0),
+                    np.where(present, state.weight[safe], 0.0),
+                    np.where(present, state.reach[safe], np.inf),
+                )
+            )
+        base = shift[need]
+        moved = base.copy()
+        for _ in range(4 if len(legs) > 1 else 1):
+            for offset, weight, reach in legs:
+                moved = _project(offset, weight, reach, moved)
+        extra = np.zeros((count, 3))
+        extra[need] = moved - base
+        # Spread twice; the last pass adds the small remainder where it is needed.
+        shift = shift + (_spread(extra, need, radius) if attempt < 2 else extra)
+        length = np.sqrt(np.einsum("ni,ni->n", shift, shift))
+        shift *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
+    return shift
+
+
+def lock_feet(
+    plan: FootLockPlan,
+    basis: np.ndarray,
+    edited_path: np.ndarray,
+    object_matrix: np.ndarray | None = None,
+    edited_only: bool = False,
+) -> tuple[np.ndarray, dict]:
+    """Lock the planted feet of the re-solved motion ``basis`` (N, J, 4, 4).
+
+    ``edited_path`` (N, 4): path frames on the edited curve (``path_rotations(binding,
+    edited_curve, solved.parameters)``). Returns a new basis (a copy: only the legs'
+    hip, knee and ankle and the motion joint's translation differ) and a report.
+
+    ``edited_only``: lock only the contacts the edit moved; a contact where the
+    re-solved foot and path equal the source's on every frame (outside a dragged
+    control point's reach, say) keeps the source motion, its own small slide
+    included. Much cheaper while dragging; lock everything for the final result.
+    """
+    started = time.perf_counter()
+    changes, report = lock_feet_changes(plan, basis, edited_path, object_matrix, edited_only)
+    result = np.array(basis, dtype=float, copy=True)
+    for joint, (frames, values) in changes.items():
+        result[frames, joint] = values
+    report["time_ms"] = (time.perf_counter() - started) * 1e3
+    return result, report
+
+
+def lock_feet_changes(
+    plan: FootLockPlan,
+    basis: np.ndarray,
+    edited_path: np.ndarray,
+    object_matrix: np.ndarray | None = None,
+    edited_only: bool = False,
+) -> tuple[dict, dict]:
+    """``lock_feet`` without the copy: ``{joint: (frames (M,), bases (M, 4, 4))}`` of the
+    changed joints and the report (for callers that write only what changed).
+
+    Report: per leg (``legs``) the contacts (after splits at jumps; ``source_contacts``
+    before), ``locked_contacts``, ``contact_frames``, ``locked_frames`` (with blends),
+    ``max_miss`` / ``max_miss_pct`` (ankle short of its target, scene units / % leg),
+    ``clamped_frames`` (soft reach limit used); ``root_offset_frames``,
+    ``max_root_offset`` / ``max_root_offset_pct``; ``time_ms``.
+    """
+    started = time.perf_counter()
+    skeleton = plan.skeleton
+    basis = np.asarray(basis, dtype=float)
+    count = plan.frame_count
+    if basis.shape != (count, skeleton.joint_count, 4, 4):
+        raise ValueError(
+            f"basis must be ({count}, {skeleton.joint_count}, 4, 4), got {basis.shape}"
+        )
+    edited_path = np.asarray(edited_path, dtype=float)
+    if edited_path.shape != (count, 4):
+        raise ValueError(f"edited_path must be ({count}, 4) quaternions, got {edited_path.shape}")
+    world = world_transforms(skeleton, basis, object_matrix, plan.joints)
+    leg_plans = [
+        _split_at_jumps(
+            leg_plan,
+            world[leg_plan.leg.ankle][:, :3, 3],
+            plan.split_step * leg_plan.leg.leg_length,
+            plan.blend_frames,
+        )
+        for leg_plan in plan.legs
+    ]
+    if edited_only:
+        leg_plans = [
+            _edited_only(
+                leg_plan,
+                world[leg_plan.leg.ankle][:, :3, 3],
+                edited_path,
+                1e-9 * leg_plan.leg.leg_length,
+            )
+            for leg_plan in leg_plans
+        ]
+    states = [
+        _leg_targets(leg_plan, world, edited_path, plan.reach, plan.release)
+        for leg_plan in leg_plans
+        if len(leg_plan.frames)
+    ]
+    mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
+    shift = (
+        _root_offsets(states, count, plan.blend_frames, plan.max_root_offset * mean_leg)
+        if states
+        else None
+    )
+    changes: dict = {}
+    leg_reports = []
+    moved = np.zeros(0, dtype=np.int64)
+    if shift is not None:
+        moved = np.flatnonzero(np.any(shift != 0.0, axis=1))
+    if len(moved):
+        motion = plan.motion_joint
+        parent = int(skeleton.parents[motion])
+        if parent >= 0:
+            frame = world[parent][moved] @ skeleton.rest_local[motion]
+        else:
+            top = np.eye(4) if object_matrix is None else np.asarray(object_matrix, dtype=float)
+            frame = np.broadcast_to(top @ skeleton.rest_local[motion], (len(moved), 4, 4))
+        linear = frame[:, :3, :3]
+        scale_squared = np.sum(linear[:, :, 0] ** 2, axis=1)
+        local_shift = np.einsum("nji,nj->ni", linear, shift[moved]) / scale_squared[:, None]
+        values = basis[moved, motion]
+        values[:, :3, 3] += local_shift
+        changes[motion] = (moved, values)
+    for state in states:
+        leg = state.plan.leg
+        frames = state.frames
+        target = state.hip + state.offset
+        if shift is not None:
+            target = target - state.weight[:, None] * shift[frames]
+        unscale = state.inverse_scale
+        hinge = state.hip_rotation @ (state.plan.hinge * unscale)
+        solution = two_bone_ik(
+            state.hip, state.knee, state.ankle, target, None, state.reach, hinge=hinge
+        )
+        # A world rotation about a joint is, in the joint's own frame, the same angle
+        # about the axis seen from that frame: R^T rot(axis) R = rot(R^T axis).
+        thigh_local = axis_angle_matrix(
+            np.einsum("nji,nj->ni", state.hip_rotation, solution.thigh_axis * unscale),
+            solution.thigh_cos,
+            solution.thigh_sin,
+        )
+        knee_local = axis_angle_matrix(
+            np.einsum("nji,nj->ni", state.knee_rotation, solution.knee_axis * unscale),
+            solution.knee_cos,
+            solution.knee_sin,
+        )
+        # Ankle: its parent turns by shin_delta; the foot must end at the target.
+        ankle_local = np.swapaxes(state.ankle_rotation, 1, 2) @ (
+            np.swapaxes(solution.shin_delta, 1, 2) @ state.orientation
+        )
+        for joint, local in (
+            (leg.hip, thigh_local),
+            (leg.knee, knee_local),
+            (leg.ankle, ankle_local),
+        ):
+            values = basis[frames, joint]
+            values[:, :3, :3] = values[:, :3, :3] @ local
+            changes[joint] = (frames, values)
+        miss = solution.ankle - target
+        miss = float(np.sqrt(np.einsum("ni,ni->n", miss, miss).max(initial=0.0)))
+        leg_reports.append(
+            {
+                "side": leg.side,
+                "contacts": int(len(state.plan.intervals)),
+                "locked_contacts": int(len(np.unique(state.plan.which))),
+                "source_contacts": int(len(next(p for p in plan.legs if p.leg is leg).intervals)),
+                "contact_frames": int(state.plan.contact_count),
+                "locked_frames": int(len(frames)),
+                "max_miss": miss,
+                "max_miss_pct": miss * 100.0 / leg.leg_length,
+                "clamped_frames": int(np.sum(solution.clamped)),
+            }
+        )
+    reported = {entry["side"] for entry in leg_reports}
+    for leg_plan in plan.legs:
+        if leg_plan.leg.side not in reported:  # nothing to lock on this leg this time
+            leg_reports.append(
+                {
+                    "side": leg_plan.leg.side,
+                    "contacts": int(len(leg_plan.intervals)),
+                    "locked_contacts": 0,
+                    "source_contacts": int(len(leg_plan.intervals)),
+                    "contact_frames": 0,
+                    "locked_frames": 0,
+                    "max_miss": 0.0,
+                    "max_miss_pct": 0.0,
+                    "clamped_frames": 0,
+                }
+            )
+    root = np.zeros(1) if shift is None else np.sqrt(np.einsum("ni,ni->n", shift, shift))
+    report = {
+        "legs": leg_reports,
+        "root_offset_frames": int(len(moved)),
+        "max_root_offset": float(root.max(initial=0.0)),
+        "max_root_offset_pct": float(root.max(initial=0.0)) * 100.0 / mean_leg,
+        "time_ms": (time.perf_counter() - started) * 1e3,
+    }
+    return changes, report
+
+
+def foot_lock(
+    skeleton: Skeleton,
+    legs,
+    basis: np.ndarray,
+    source_world: np.ndarray,
+    source_path: np.ndarray,
+    edited_path: np.ndarray,
+    contacts,
+    blend_frames: int | None = None,
+    object_matrix: np.ndarray | None = None,
+    fps: float = 30.0,
+    motion_joint: int | str | None = None,
+) -> tuple[np.ndarray, dict]:
+    """``plan_foot_lock`` then ``lock_feet`` in one call (see both)."""
+    plan = plan_foot_lock(
+        skeleton, legs, source_world, source_path, contacts, blend_frames, fps, motion_joint
+    )
+    return lock_feet(plan, basis, edited_path, object_matrix)

@@ -1,0 +1,429 @@
+"""core.foot_lock: planted feet stay planted on a bent path; no NaN, no stretch, fast."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from core import bvh
+from core.contacts import foot_slide, mask_of
+from core.curves import NurbsCurve
+from core.fit import fit_path
+from core.foot_lock import (
+    detect_leg_contacts,
+    foot_lock,
+    lock_feet,
+    lock_feet_changes,
+    path_rotations,
+    plan_foot_lock,
+    with_root_motion,
+)
+from core.leg_ik import MAX_EXTENSION, knee_angle
+from core.rotations import quat_from_matrix
+from core.sample_clip import make_walk
+from core.skeleton import bvh_object_matrix, find_feet, forward_kinematics, from_bvh, rest_pose
+from core.solve import bind, solve
+from core.track import RootTrack
+
+
+@dataclass
+class Case:
+    skeleton: object
+    legs: list
+    motion: int
+    top: np.ndarray
+    fps: float
+    source_basis: np.ndarray
+    source_world: np.ndarray
+    binding: object
+    curve: object
+    contacts: list
+
+    def edit(self, curve):
+        solved = solve(self.binding, curve)
+        basis = with_root_motion(
+            self.skeleton,
+            self.source_basis,
+            self.motion,
+            solved.positions,
+            solved.rotations,
+            self.top,
+        )
+        return basis, path_rotations(self.binding, curve, solved.parameters)
+
+    def plan(self, contacts=None, **options):
+        return plan_foot_lock(
+            self.skeleton,
+            self.legs,
+            self.source_world,
+            path_rotations(self.binding, self.curve),
+            self.contacts if contacts is None else contacts,
+            fps=self.fps,
+            motion_joint=self.motion,
+            **options,
+        )
+
+    def world(self, basis):
+        return forward_kinematics(self.skeleton, basis, self.top)
+
+
+def make_case(skeleton, basis, motion, top, fps, progress="PROJECTED"):
+    world = forward_kinematics(skeleton, basis, top)
+    linear = world[:, motion, :3, :3]
+    rotation = quat_from_matrix(linear / np.linalg.norm(linear[:, :, 0], axis=1)[:, None, None])
+    track = RootTrack(np.arange(len(basis), dtype=float), world[:, motion, :3, 3], rotation)
+    curve = fit_path(track).curve
+    binding = bind(track, curve, progress)
+    legs = find_feet(skeleton, motion, rest_pose(skeleton, top))
+    contacts = detect_leg_contacts(legs, world, fps)
+    return Case(skeleton, legs, motion, top, fps, basis, world, binding, curve, contacts)
+
+
+def bent(curve, degrees=90.0):
+    """The curve with every control point after the middle one turned about it."""
+    points = curve.points.copy()
+    middle = len(points) // 2
+    angle = np.radians(degrees)
+    turn = np.array(
+        [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    )
+    points[middle + 1 :] = (points[middle + 1 :] - points[middle]) @ turn.T + points[middle]
+    return NurbsCurve(points, order=curve.order, weights=curve.weights)
+
+
+@dataclass
+class Contact:
+    mask: np.ndarray
+
+
+def sample_case(fps=30.0, progress="PROJECTED", **walk):
+    sample = make_walk(fps=fps, **walk)
+    skeleton, basis = from_bvh(sample.clip)
+    return sample, make_case(skeleton, basis, 0, bvh_object_matrix(0.01), fps, progress)
+
+
+def clip_case(path, scale):
+    clip = bvh.parse_bvh(path)
+    skeleton, basis = from_bvh(clip)
+    basis = basis[bvh.leading_tpose_frames(clip) :]
+    return make_case(skeleton, basis, bvh.motion_joint(clip), bvh_object_matrix(scale), clip.fps)
+
+
+def slide(case, world, leg, contact):
+    toe = None if leg.toe is None else world[:, leg.toe, :3, 3]
+    return foot_slide(world[:, leg.ankle, :3, 3], contact.mask, leg.leg_length, case.fps, toe)
+
+
+def knee_steps(world, leg):
+    bend = knee_angle(
+        world[:, leg.hip, :3, 3], world[:, leg.knee, :3, 3], world[:, leg.ankle, :3, 3]
+    )
+    return np.degrees(np.abs(np.diff(bend)))
+
+
+def bone_lengths(skeleton, world, skip):
+    joints = [j for j in range(skeleton.joint_count) if skeleton.parents[j] >= 0 and j not in skip]
+    parents = skeleton.parents[joints]
+    return np.linalg.norm(world[:, joints, :3, 3] - world[:, parents, :3, 3], axis=2)
+
+
+def check_rig_intact(case, before, after):
+    """No NaN; only hips, knees, ankles rotate and the motion joint translates; no bone
+    changes length (the motion joint's offset from its parent is a translation)."""
+    assert np.all(np.isfinite(after))
+    changed = set(np.flatnonzero(np.any(np.abs(after - before) > 1e-12, axis=(0, 2, 3))))
+    allowed = {j for leg in case.legs for j in (leg.hip, leg.knee, leg.ankle)} | {case.motion}
+    assert changed <= allowed, changed - allowed
+    np.testing.assert_allclose(
+        after[:, case.motion, :3, :3], before[:, case.motion, :3, :3], atol=1e-12
+    )
+    skip = {case.motion}
+    scale = np.mean([leg.leg_length for leg in case.legs])
+    lengths_before = bone_lengths(case.skeleton, case.world(before), skip)
+    lengths_after = bone_lengths(case.skeleton, case.world(after), skip)
+    assert np.abs(lengths_after - lengths_before).max() < 1e-9 * scale
+
+
+def test_unedited_path_changes_nothing():
+    sample, case = sample_case()
+    truth = [sample.contacts[case.skeleton.names[leg.ankle]] for leg in case.legs]
+    basis, edited_path = case.edit(case.curve)
+    locked, report = lock_feet(case.plan(truth), basis, edited_path, case.top)
+    np.testing.assert_allclose(locked, basis, atol=1e-9)
+    assert report["max_root_offset"] < 1e-9
+
+
+def test_bent_path_plants_the_sample_walk():
+    sample, case = sample_case()
+    basis, edited_path = case.edit(bent(case.curve))
+    before = case.world(basis)
+    truth = [sample.contacts[case.skeleton.names[leg.ankle]] for leg in case.legs]
+    for contacts, limit in ((case.contacts, 0.1), (truth, 1e-6)):
+        locked, report = lock_feet(case.plan(contacts), basis, edited_path, case.top)
+        check_rig_intact(case, basis, locked)
+        after = case.world(locked)
+        for leg, contact in zip(case.legs, contacts):
+            contact = Contact(mask_of(getattr(contact, "intervals", contact), len(basis)))
+            slid = slide(case, before, leg, contact)
+            kept = slide(case, after, leg, contact)
+            assert slid["max_pct"] > 0.5  # the bend makes the feet skate
+            assert kept["max_pct"] < limit and kept["mean_pct"] < limit
+        for entry in report["legs"]:
+            assert entry["max_miss_pct"] < 1e-4
+    # The ground-truth plants are flat: the ankle itself is fixed during each one.
+    for leg, intervals in zip(case.legs, truth):
+        ankle = after[:, leg.ankle, :3, 3]
+        for start, end in intervals:
+            spread = np.ptp(ankle[start : end + 1], axis=0)
+            assert spread.max() < 1e-6 * leg.leg_length
+
+
+def test_plan_once_lock_many():
+    """Contacts and the plan are made once; each re-solve reuses them."""
+    _, case = sample_case()
+    plan = case.plan()
+    for degrees in (30.0, -60.0, 90.0):
+        basis, edited_path = case.edit(bent(case.curve, degrees))
+        locked, _ = lock_feet(plan, basis, edited_path, case.top)
+        again, _ = foot_lock(
+            case.skeleton,
+            case.legs,
+            basis,
+            case.source_world,
+            path_rotations(case.binding, case.curve),
+            edited_path,
+            case.contacts,
+            object_matrix=case.top,
+            fps=case.fps,
+            motion_joint=case.motion,
+        )
+        np.testing.assert_array_equal(locked, again)
+        changes, _ = lock_feet_changes(plan, basis, edited_path, case.top)
+        rebuilt = basis.copy()
+        for joint, (frames, values) in changes.items():
+            rebuilt[frames, joint] = values
+        np.testing.assert_array_equal(rebuilt, locked)
+
+
+def test_out_of_reach_moves_the_root_without_nan_or_stretch():
+    """TIME progress on a path twice as long: the root runs away from planted feet."""
+    _, case = sample_case(progress="TIME")
+    longer = NurbsCurve(case.curve.points * [2.0, 2.0, 1.0], order=case.curve.order)
+    basis, edited_path = case.edit(bent(longer, 45.0))
+    plan = case.plan()
+    locked, report = lock_feet(plan, basis, edited_path, case.top)
+    check_rig_intact(case, basis, locked)
+    assert report["max_root_offset"] > 0.0
+    assert report["max_root_offset_pct"] <= 100 * plan.max_root_offset + 1e-9
+    assert sum(entry["clamped_frames"] for entry in report["legs"]) > 0
+    world = case.world(locked)
+    for leg in case.legs:
+        reach = np.linalg.norm(world[:, leg.ankle, :3, 3] - world[:, leg.hip, :3, 3], axis=1)
+        assert reach.max() <= MAX_EXTENSION * leg.leg_length * (1 + 1e-9)
+        assert (
+            knee_angle(
+                world[:, leg.hip, :3, 3], world[:, leg.knee, :3, 3], world[:, leg.ankle, :3, 3]
+            ).min()
+            >= 0.0
+        )
+
+
+def test_blending_is_smooth():
+    """Around contacts the foot eases in and out: no jump bigger than the motion's own."""
+    _, case = sample_case()
+    basis, edited_path = case.edit(bent(case.curve))
+    locked, _ = lock_feet(case.plan(), basis, edited_path, case.top)
+    before, after = case.world(basis), case.world(locked)
+    for leg in case.legs:
+        step_before = np.linalg.norm(np.diff(before[:, leg.ankle, :3, 3], axis=0), axis=1)
+        step_after = np.linalg.norm(np.diff(after[:, leg.ankle, :3, 3], axis=0), axis=1)
+        assert step_after.max() <= 1.5 * step_before.max()
+        assert knee_steps(after, leg).max() <= knee_steps(before, leg).max() + 5.0
+
+
+# Real clips with the path bent 90 degrees: (file, scale to metres).
+REAL = {
+    "bandai2_walk_turn_left_normal_007.bvh": 0.01,
+    "bandai2_walk_normal_001_straight.bvh": 0.01,
+    "bandai1_walk_back_happy_001.bvh": 0.01,
+    "cmu_02_01_walk_straight.bvh": 0.056444,
+}
+
+
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_real_clip_bent_90_degrees_meets_the_targets(shared_clip, name):
+    case = clip_case(shared_clip(name), REAL[name])
+    basis, edited_path = case.edit(bent(case.curve))
+    locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
+    check_rig_intact(case, basis, locked)
+    source, after = case.source_world, case.world(locked)
+    for leg, contact in zip(case.legs, case.contacts):
+        own = slide(case, source, leg, contact)
+        kept = slide(case, after, leg, contact)
+        assert kept["mean"] <= 2.0 * own["mean"]
+        assert kept["max_pct"] <= 1.0
+        assert kept["skating_ratio"] == 0.0
+        # ankle alone too (a rolling foot moves its ankle as in the source)
+        ankle_own = foot_slide(source[:, leg.ankle, :3, 3], contact.mask, leg.leg_length, case.fps)
+        ankle_kept = foot_slide(after[:, leg.ankle, :3, 3], contact.mask, leg.leg_length, case.fps)
+        assert ankle_kept["mean"] <= 2.0 * ankle_own["mean"]
+        assert knee_steps(after, leg).max() <= knee_steps(source, leg).max() + 5.0
+    assert report["max_root_offset_pct"] < 10.0
+
+
+def test_bend_without_lock_skates_on_the_turning_walk(shared_clip):
+    """The problem being solved: bending the turn walk 90 degrees makes the feet skate."""
+    case = clip_case(shared_clip("bandai2_walk_turn_left_normal_007.bvh"), 0.01)
+    basis, _ = case.edit(bent(case.curve))
+    before = case.world(basis)
+    worst = max(slide(case, before, leg, c)["max_pct"] for leg, c in zip(case.legs, case.contacts))
+    assert worst > 2.0
+
+
+def time_lock(plan, basis, edited_path, top, repeat=7):
+    best = np.inf
+    for _ in range(repeat):
+        started = time.perf_counter()
+        lock_feet_changes(plan, basis, edited_path, top)
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def test_per_resolve_cost_for_3600_frames():
+    """3,600 frames x 2 legs: the per-re-solve locking (plan made once)."""
+    _, case = sample_case(fps=120.0, walk_seconds=14.5)
+    assert len(case.source_basis) >= 3600
+    count = 3600
+    case.source_basis = case.source_basis[:count]
+    case = make_case(case.skeleton, case.source_basis, 0, case.top, 120.0)
+    basis, edited_path = case.edit(bent(case.curve))
+    plan = case.plan()
+    seconds = time_lock(plan, basis, edited_path, case.top)
+    print(f"\nlock_feet_changes, {count} frames x 2 legs: {seconds * 1e3:.2f} ms")
+    assert seconds < 0.1  # generous: a loaded test machine; see the report for the figure
+
+
+def test_real_long_clip_cost_and_sanity(shared_clip):
+    """The longest shared clip (3,602 frames at 120 fps, a wandering dance)."""
+    case = clip_case(shared_clip("cmu_94_01_indian_dance_long.bvh"), 0.056444)
+    basis, edited_path = case.edit(bent(case.curve))
+    plan = case.plan()
+    locked, report = lock_feet(plan, basis, edited_path, case.top)
+    check_rig_intact(case, basis, locked)
+    seconds = time_lock(plan, basis, edited_path, case.top)
+    print(f"\nlock_feet_changes, cmu_94_01 ({len(basis)} frames): {seconds * 1e3:.2f} ms")
+    assert seconds < 0.1
+
+
+def test_contacts_from_intervals_or_results_and_bad_inputs():
+    sample, case = sample_case()
+    truth = [sample.contacts[case.skeleton.names[leg.ankle]] for leg in case.legs]
+    from_lists = case.plan(truth)
+    count = len(case.source_basis)
+    for leg_plan, intervals in zip(from_lists.legs, truth):
+        np.testing.assert_array_equal(mask_of(leg_plan.intervals, count), mask_of(intervals, count))
+    with pytest.raises(ValueError, match="contact lists"):
+        case.plan(truth[:1])
+    basis, edited_path = case.edit(case.curve)
+    with pytest.raises(ValueError, match="basis"):
+        lock_feet(from_lists, basis[:-1], edited_path, case.top)
+    empty = case.plan([[], []])
+    locked, report = lock_feet(empty, basis, edited_path, case.top)
+    np.testing.assert_array_equal(locked, basis)
+    assert report["root_offset_frames"] == 0
+
+
+def test_path_rotations_are_the_solve_path_frames():
+    """Root rotation = path frame * residual: the frames foot_lock uses are solve's."""
+    _, case = sample_case()
+    from core.rotations import quat_multiply
+
+    source = path_rotations(case.binding, case.curve)
+    rebuilt = quat_multiply(source, case.binding.residual_rotation)
+    linear = case.source_world[:, case.motion, :3, :3]
+    root = quat_from_matrix(linear / np.linalg.norm(linear[:, :, 0], axis=1)[:, None, None])
+    assert np.abs(np.abs(np.sum(rebuilt * root, axis=1)) - 1.0).max() < 1e-9
+    solved = solve(case.binding, case.curve)
+    np.testing.assert_allclose(
+        path_rotations(case.binding, case.curve, solved.parameters), source, atol=1e-12
+    )
+
+
+def test_a_leg_without_a_toe():
+    from core.skeleton import Leg
+
+    _, case = sample_case()
+    case.legs = [
+        Leg(leg.hip, leg.knee, leg.ankle, None, leg.side, leg.thigh_length, leg.shin_length)
+        for leg in case.legs
+    ]
+    case.contacts = detect_leg_contacts(case.legs, case.source_world, case.fps)
+    assert all(len(c.intervals) >= 5 for c in case.contacts)
+    basis, edited_path = case.edit(bent(case.curve))
+    locked, _ = lock_feet(case.plan(), basis, edited_path, case.top)
+    check_rig_intact(case, basis, locked)
+    after = case.world(locked)
+    for leg, contact in zip(case.legs, case.contacts):
+        assert slide(case, after, leg, contact)["max_pct"] < 0.1
+
+
+def test_a_jump_of_the_re_solved_root_is_followed_once_not_stretched():
+    """A broken re-solve teleports the root mid-contact: the contact splits there, the
+    foot jumps with the body once, the knee does not pop and no bone stretches."""
+    _, case = sample_case()
+    basis, edited_path = case.edit(bent(case.curve))
+    leg, contact = case.legs[0], case.contacts[0]
+    start, end = max(contact.intervals, key=lambda run: run[1] - run[0])
+    jump_frame = (start + end) // 2 + 3
+    jump = np.array([0.6 * leg.leg_length, 0.0, 0.0])
+    jumped = basis.copy()
+    jumped[jump_frame:, case.motion, :3, 3] += jump / 0.01  # object scale 0.01
+    locked, report = lock_feet(case.plan(), jumped, edited_path, case.top)
+    check_rig_intact(case, jumped, locked)
+    assert report["legs"][0]["contacts"] > report["legs"][0]["source_contacts"]
+    before, after = case.world(jumped), case.world(locked)
+    for other in case.legs:
+        step = np.linalg.norm(np.diff(after[:, other.ankle, :3, 3], axis=0), axis=1)
+        assert step.max() <= 1.25 * np.linalg.norm(jump)
+        assert knee_steps(after, other).max() <= knee_steps(before, other).max() + 5.0
+        reach = np.linalg.norm(after[:, other.ankle, :3, 3] - after[:, other.hip, :3, 3], axis=1)
+        assert reach.max() <= MAX_EXTENSION * other.leg_length * (1 + 1e-9)
+    # the contact's two parts are each planted
+    ankle = after[:, leg.ankle, :3, 3]
+    assert np.ptp(ankle[start + 1 : jump_frame - 1, :2], axis=0).max() < 0.01 * leg.leg_length
+    assert np.ptp(ankle[jump_frame + 1 : end, :2], axis=0).max() < 0.01 * leg.leg_length
+
+
+def test_edited_only_keeps_untouched_contacts_and_locks_the_rest(shared_clip):
+    case = clip_case(shared_clip("bandai2_walk_turn_left_normal_007.bvh"), 0.01)
+    plan = case.plan()
+    basis, edited_path = case.edit(case.curve)
+    same, report = lock_feet(plan, basis, edited_path, case.top, edited_only=True)
+    np.testing.assert_array_equal(same, basis)  # nothing edited, nothing changed
+    assert all(entry["locked_frames"] == 0 for entry in report["legs"])
+    # Bend only the end of the path: the contacts before the bend are untouched.
+    points = case.curve.points.copy()
+    pivot = len(points) - 3
+    turn = np.radians(60.0)
+    rotation = np.array(
+        [[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]]
+    )
+    points[pivot + 1 :] = (points[pivot + 1 :] - points[pivot]) @ rotation.T + points[pivot]
+    basis, edited_path = case.edit(NurbsCurve(points, order=case.curve.order))
+    full, _ = lock_feet(plan, basis, edited_path, case.top)
+    quick, report = lock_feet(plan, basis, edited_path, case.top, edited_only=True)
+    check_rig_intact(case, basis, quick)
+    untouched = np.all(np.abs(quick - basis) == 0.0, axis=(1, 2, 3))
+    assert 0.2 < untouched.mean() < 0.9  # the start keeps the source exactly
+    assert sum(e["locked_contacts"] for e in report["legs"]) < sum(
+        e["contacts"] for e in report["legs"]
+    )
+    source, after, locked_all = case.source_world, case.world(quick), case.world(full)
+    for leg, contact in zip(case.legs, case.contacts):
+        own = slide(case, source, leg, contact)
+        kept = slide(case, after, leg, contact)
+        assert kept["mean"] <= 2.0 * own["mean"]
+        assert kept["max"] <= max(own["max"], slide(case, locked_all, leg, contact)["max"]) + 1e-9
