@@ -16,6 +16,7 @@ import bpy
 import numpy as np
 
 from . import blender_io as io
+from . import feet as feet_io
 from .core import fit as core_fit
 from .core.arc_length import ArcLengthTable
 from .core.solve import PathBinding, bind, solve
@@ -36,6 +37,7 @@ class CachedBinding:
     basis_from_armature: np.ndarray  # (N, 4, 4) inverse of parent pose @ rest
     euler_reference: np.ndarray | None
     path_binding: PathBinding
+    feet: object = None  # feet.FeetCache when Lock Feet is on
     last_solved: str = ""
 
 
@@ -142,7 +144,7 @@ def fit(ob, scene=None) -> list[str]:
     skip = io.leading_rest_frames(ob, bag, bone, world.frames)
     fitted = _fit_range(world.frames, settings, skip)
     track = _root_track(world, fitted)
-    fps = scene.render.fps / scene.render.fps_base if scene else 30.0
+    fps = scene_fps(scene)
     units_per_metre = 1.0 / (scene.unit_settings.scale_length if scene else 1.0)
     control_points = settings.control_points or core_fit.default_control_points(
         track, settings.order, units_per_metre, fps
@@ -175,10 +177,30 @@ def fit(ob, scene=None) -> list[str]:
             _remove_id(datablock)
         raise
     _cache.pop(ob.session_uid, None)
+    _store_contacts(ob, bag, world.frames[fitted], fps, notes)
     resolve(ob)
     if skip and not settings.frame_start:
         notes.append("the first frame is a T-pose: left out of the fitted range")
     return notes
+
+
+def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
+    """Detect the source's foot contacts into the binding (the panel lists them)."""
+    settings = ob.mocap_path
+    settings.contacts.clear()
+    try:
+        rows = feet_io.detect(ob, bag, frames, settings, fps)
+    except ValueError as error:
+        notes.append(f"no foot contacts found ({error}): Lock Feet is unavailable")
+        return
+    for foot, first, last in rows:
+        row = settings.contacts.add()
+        row.foot, row.frame_start, row.frame_end = foot, first, last
+
+
+def scene_fps(scene=None) -> float:
+    scene = scene or bpy.context.scene
+    return scene.render.fps / scene.render.fps_base
 
 
 def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created):
@@ -288,6 +310,8 @@ def _fingerprint(ob) -> str:
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.curve_type, settings.order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
+        settings.lock_feet, settings.foot_bones,
+        tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
     )
     return hashlib.sha1(repr(parts).encode()).hexdigest()
 
@@ -309,10 +333,14 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
         _root_track(world, fitted), original_curve(settings), settings.progress,
         settings.orientation,
     )
-    return CachedBinding(
+    entry = CachedBinding(
         fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),
         io.first_euler(bag, bone), path_binding,
     )
+    if settings.lock_feet:
+        entry.feet = feet_io.build(ob, bag, entry, settings, original_curve(settings),
+                                   scene_fps())
+    return entry
 
 
 def cached_binding(ob) -> CachedBinding:
@@ -350,7 +378,7 @@ def solved_world(entry: CachedBinding, curve) -> np.ndarray:
     if stop < len(world):
         delta = new[-1] @ np.linalg.inv(source[-1])
         world[stop:] = delta @ entry.source_world[stop:]
-    return world, solved.path_length
+    return world, solved
 
 
 def curve_fingerprint(ob) -> tuple[str, object]:
@@ -386,13 +414,25 @@ def resolve(ob, force: bool = True) -> bool:
         fingerprint, curve = curve_fingerprint(ob)
         if not force and fingerprint == entry.last_solved:
             return False
-        world, path_length = solved_world(entry, curve)
+        world, solved = solved_world(entry, curve)
+        path_length = solved.path_length
         object_matrix = np.array(ob.matrix_world)
         basis = entry.basis_from_armature @ (np.linalg.inv(object_matrix) @ world)
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
+        leg_bases = {}
+        if entry.feet is not None:
+            leg_bases, after = feet_io.lock(entry.feet, entry, basis, solved, curve,
+                                            object_matrix, measure=force)
+            if after is not None:
+                _store_slide(settings, entry.feet.source_slide, after)
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
                              entry.euler_reference)
+        if entry.feet is None and force:
+            _restore_unlocked(ob, settings, output_bag, entry.bone)
+        for name, (indices, bone_basis) in leg_bases.items():
+            io.write_rotation_frames(ob, output_bag, name, entry.feet.leg_keys[name], indices,
+                                     bone_basis)
         entry.last_solved = fingerprint
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))
@@ -401,6 +441,26 @@ def resolve(ob, force: bool = True) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
+    def mean(reports, key):
+        values = [r[key] for r in reports if r.get("steps")]
+        return float(np.mean(values)) if values else 0.0
+
+    for name, value in (("slide_before", mean(before, "mean_pct")),
+                        ("slide_after", mean(after, "mean_pct")),
+                        ("skating_after", 100.0 * mean(after, "skating_ratio"))):
+        if abs(getattr(settings, name) - value) > 1e-6:
+            setattr(settings, name, value)
+
+
+def _restore_unlocked(ob, settings, output_bag, motion_bone: str) -> None:
+    """Lock Feet off: bones other than the motion bone get the source's keys back."""
+    source = settings.source_action
+    source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
+    for name in io.changed_bones(source_bag, output_bag) - {motion_bone}:
+        io.copy_bone_keys(source_bag, output_bag, name)
 
 
 def request_resolve(ob) -> None:

@@ -216,7 +216,8 @@ def _write_curve(bag, data_path, index, group, frames, values, template_interpol
 
 
 def write_bone_motion(
-    ob, bag, bone_name: str, frames: np.ndarray, basis: np.ndarray, euler_reference=None
+    ob, bag, bone_name: str, frames: np.ndarray, basis: np.ndarray, euler_reference=None,
+    write_location: bool = True,
 ) -> None:
     """Write location and rotation keys (frames (N,), basis (N, 4, 4)) in bulk."""
     pose_bone = ob.pose.bones[bone_name]
@@ -224,7 +225,7 @@ def write_bone_motion(
     rotation = rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
     linear = 1  # 'LINEAR' in the interpolation enum
     group = bone_name
-    for index in range(3):
+    for index in range(3 if write_location else 0):
         _write_curve(
             bag, bone_path(bone_name, "location"), index, group, frames, basis[:, index, 3], linear
         )
@@ -375,3 +376,93 @@ def changed_bones(source_bag, output_bag) -> set[str]:
         ):
             changed.add(name)
     return changed
+
+
+def armature_skeleton(ob):
+    """The armature as a ``core.skeleton.Skeleton`` (bone order: parents first)."""
+    from .core.skeleton import Skeleton
+
+    bones = list(ob.data.bones)
+    index = {bone.name: i for i, bone in enumerate(bones)}
+    parents = [index[bone.parent.name] if bone.parent else -1 for bone in bones]
+    rest = np.stack([rest_relative(bone) for bone in bones])
+    return Skeleton(tuple(bone.name for bone in bones), np.array(parents), rest)
+
+
+def read_all_basis(ob, bag, frames: np.ndarray) -> np.ndarray:
+    """Local basis (N, J, 4, 4) of every bone at ``frames``, bones in armature order."""
+    return np.stack([read_basis(ob, bag, bone.name, frames) for bone in ob.data.bones], axis=1)
+
+
+def rotation_keys(ob, bag, bone_name: str) -> list[np.ndarray]:
+    """The bone's rotation F-curve keys as flat float32 ``co`` arrays, one per channel."""
+    mode = ob.pose.bones[bone_name].rotation_mode
+    prop, count = ("rotation_quaternion", 4) if mode == "QUATERNION" else ("rotation_euler", 3)
+    keys = []
+    for index in range(count):
+        fcurve = bag.fcurves.find(bone_path(bone_name, prop), index=index)
+        if fcurve is None:
+            raise MotionError(f"bone {bone_name!r} has no {prop} keys to lock the foot with")
+        co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
+        fcurve.keyframe_points.foreach_get("co", co)
+        keys.append(co)
+    return keys
+
+
+def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray],
+                          indices: np.ndarray, basis: np.ndarray) -> None:
+    """Write a bone's rotation keys: the source's, with keys ``indices`` replaced.
+
+    ``basis`` (M, 4, 4) gives the new rotations; each takes the Euler triple (or
+    quaternion sign) nearest the source key it replaces, so the curve stays continuous.
+    """
+    mode = ob.pose.bones[bone_name].rotation_mode
+    prop = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
+    keys = [co.copy() for co in source_keys]
+    if len(indices):
+        current = np.stack([co[1::2][indices] for co in keys], axis=1).astype(float)
+        quats = rotations.quat_from_matrix(basis[:, :3, :3])
+        if mode == "QUATERNION":
+            values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
+        else:
+            values = rotations.matrix_to_euler_near(rotations.quat_to_matrix(quats), mode,
+                                                    current)
+        for index, co in enumerate(keys):
+            co[1::2][indices] = values[:, index]
+    for index, co in enumerate(keys):
+        fcurve = bag.fcurves.find(bone_path(bone_name, prop), index=index)
+        if len(fcurve.keyframe_points) != len(co) // 2:
+            fcurve.keyframe_points.clear()
+            fcurve.keyframe_points.add(len(co) // 2)
+        fcurve.keyframe_points.foreach_set("co", co)
+        fcurve.update()
+
+
+def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:
+    """Give a bone in ``output_bag`` exactly the source's keys again."""
+    prefix = f'pose.bones["{bpy.utils.escape_identifier(bone_name)}"].'
+    for fcurve in source_bag.fcurves:
+        if not fcurve.data_path.startswith(prefix):
+            continue
+        target = output_bag.fcurves.find(fcurve.data_path, index=fcurve.array_index)
+        if target is None:
+            continue
+        count = len(fcurve.keyframe_points)
+        co = np.empty(2 * count, dtype=np.float32)
+        fcurve.keyframe_points.foreach_get("co", co)
+        if len(target.keyframe_points) != count:
+            target.keyframe_points.clear()
+            target.keyframe_points.add(count)
+        target.keyframe_points.foreach_set("co", co)
+        for attribute in ("handle_left", "handle_right"):
+            fcurve.keyframe_points.foreach_get(attribute, co)
+            target.keyframe_points.foreach_set(attribute, co)
+        interpolation = np.empty(count, dtype=np.int32)
+        fcurve.keyframe_points.foreach_get("interpolation", interpolation)
+        target.keyframe_points.foreach_set("interpolation", interpolation)
+        target.update()
+    for fcurve in list(output_bag.fcurves):
+        if fcurve.data_path.startswith(prefix) and source_bag.fcurves.find(
+            fcurve.data_path, index=fcurve.array_index
+        ) is None:
+            output_bag.fcurves.remove(fcurve)

@@ -65,6 +65,16 @@ class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):
     weight: FloatProperty(name="Weight", default=1.0, min=1e-6)
 
 
+class MOCAP_PATH_PG_contact(bpy.types.PropertyGroup):
+    """One foot contact of the source motion: the foot stays planted on these frames."""
+
+    foot: StringProperty(name="Foot", description="Ankle bone of the planted foot",
+                         update=_resolve_now)
+    frame_start: IntProperty(name="Start", description="First planted frame",
+                             update=_resolve_now)
+    frame_end: IntProperty(name="End", description="Last planted frame", update=_resolve_now)
+
+
 class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     """Path settings and the live binding of one armature."""
 
@@ -116,7 +126,13 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                               update=_resolve_now,
                               description="How the path turns the character")
     lock_feet: BoolProperty(name="Lock Feet", default=False, update=_resolve_now,
-                            description="Keep planted feet where the actor planted them")
+                            description="Keep planted feet where the actor planted them "
+                            "(two-bone IK on the legs during the contacts)")
+    foot_bones: StringProperty(name="Foot Bones", default="", update=_resolve_now,
+                               description="Ankle bones of the feet, comma separated (empty: "
+                               "the lowest leg chains below the motion bone)")
+    contacts: CollectionProperty(type=MOCAP_PATH_PG_contact)
+    contact_index: IntProperty(name="Active Contact")
 
     # results (written by the solver, shown in the panel)
     fit_rms: FloatProperty(name="Fit RMS", unit="LENGTH",
@@ -125,6 +141,15 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                            description="Largest distance of the root from the path")
     original_length: FloatProperty(name="Original Length", unit="LENGTH")
     edited_length: FloatProperty(name="Edited Length", unit="LENGTH")
+    slide_before: FloatProperty(name="Foot Slide Before", subtype="PERCENTAGE",
+                                description="Mean foot slide per frame during contacts, "
+                                "% of leg length, in the source clip")
+    slide_after: FloatProperty(name="Foot Slide After", subtype="PERCENTAGE",
+                               description="Mean foot slide per frame during contacts, "
+                               "% of leg length, with the feet locked")
+    skating_after: FloatProperty(name="Skating", subtype="PERCENTAGE",
+                                 description="Share of contact frames whose foot moves more "
+                                 "than 2.5 cm (scaled by leg length), feet locked")
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
     status_message: StringProperty(name="Message")
 
@@ -133,7 +158,7 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
         return self.source_action is not None
 
 
-classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_binding)
+classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_contact, MOCAP_PATH_PG_binding)
 
 
 def register() -> None:

@@ -237,3 +237,17 @@ def yaw_quat(heading: np.ndarray) -> np.ndarray:
     half = 0.5 * np.asarray(heading, dtype=float)
     zero = np.zeros_like(half)
     return np.stack((np.cos(half), zero, zero, np.sin(half)), axis=-1)
+
+
+def matrix_to_euler_near(matrices: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
+    """Euler angles (N, 3) of matrices (N, 3, 3), each frame nearest its own reference.
+
+    Of the two solutions, each shifted by whole turns toward ``references`` (N, 3), the
+    nearer one: unchanged rotations give back their reference values exactly.
+    """
+    references = np.asarray(references, dtype=float)
+    first, second = _matrix_to_euler_pair(matrices, order)
+    turn = 2.0 * np.pi
+    candidates = [c + turn * np.round((references - c) / turn) for c in (first, second)]
+    distances = [np.abs(c - references).sum(axis=-1) for c in candidates]
+    return np.where((distances[1] < distances[0])[..., None], candidates[1], candidates[0])

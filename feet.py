@@ -1,0 +1,145 @@
+"""Foot locking for a bound armature: the Blender side of ``core.foot_lock``.
+
+At bind time the armature becomes a ``core.skeleton.Skeleton``, the legs are found from
+it (or from the user's foot bones), and the contact intervals stored in the binding
+(detected at Fit Path, editable in the panel) make a ``FootLockPlan``. Each re-solve
+then locks the feet on the re-solved motion and returns the leg bones' new bases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import blender_io as io
+from .core import contacts as core_contacts
+from .core import foot_lock
+from .core.skeleton import Leg, find_feet, forward_kinematics, rest_pose, world_transforms
+
+
+@dataclass
+class FeetCache:
+    """Arrays for locking one binding's feet; rebuilt with the binding cache."""
+
+    skeleton: object
+    legs: list[Leg]
+    motion: int  # the motion bone's joint index
+    fitted_basis: np.ndarray  # (M, J, 4, 4) source basis of every bone, fitted frames
+    leg_names: dict[int, str]  # leg joint index -> bone name
+    leg_keys: dict[str, list[np.ndarray]]  # leg bone -> source rotation keys (float32 co)
+    plan: object
+    contacts: list[list[tuple[int, int]]]  # per leg, fitted frame indices
+    fps: float
+    source_slide: list[dict]
+
+
+def _foot_names(settings) -> list[str] | None:
+    names = [name.strip() for name in settings.foot_bones.split(",") if name.strip()]
+    return names or None
+
+
+def find_legs(ob, skeleton, bone: str, source_world: np.ndarray, settings) -> list[Leg]:
+    """The legs below the motion bone (or ending at the user's foot bones)."""
+    object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    names = _foot_names(settings)
+    if names:
+        missing = [name for name in names if name not in skeleton.names]
+        if missing:
+            raise io.MotionError(f"foot bone(s) {', '.join(missing)} not in {ob.name!r}")
+    sample = source_world[:: max(1, len(source_world) // 16)]
+    return find_feet(skeleton, bone, rest_pose(skeleton, object_matrix), foot_names=names,
+                     poses=sample)
+
+
+def source_world_of(ob, bag, frames: np.ndarray, settings):
+    skeleton = io.armature_skeleton(ob)
+    basis = io.read_all_basis(ob, bag, frames)
+    object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    return skeleton, basis, forward_kinematics(skeleton, basis, object_matrix)
+
+
+def detect(ob, bag, frames: np.ndarray, settings, fps: float) -> list[tuple[str, int, int]]:
+    """Contact intervals ``(ankle bone, first frame, last frame)`` of the source motion."""
+    skeleton, _basis, world = source_world_of(ob, bag, frames, settings)
+    legs = find_legs(ob, skeleton, settings.bone, world, settings)
+    results = foot_lock.detect_leg_contacts(legs, world, fps)
+    rows = []
+    for leg, result in zip(legs, results, strict=True):
+        name = skeleton.names[leg.ankle]
+        rows += [(name, int(frames[a]), int(frames[b])) for a, b in result.intervals]
+    return rows
+
+
+def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
+    """Everything the lock needs that depends only on the source and the contacts."""
+    frames = entry.frames
+    fitted_frames = frames[entry.fitted]
+    skeleton, basis, world = source_world_of(ob, bag, fitted_frames, settings)
+    legs = find_legs(ob, skeleton, settings.bone, world, settings)
+    contacts = []
+    for leg in legs:
+        ankle = skeleton.names[leg.ankle]
+        intervals = []
+        for row in settings.contacts:
+            if row.foot != ankle:
+                continue
+            first = int(np.searchsorted(fitted_frames, row.frame_start - 1e-4))
+            last = int(np.searchsorted(fitted_frames, row.frame_end + 1e-4, side="right")) - 1
+            if last >= first:
+                intervals.append((first, last))
+        contacts.append(sorted(intervals))
+    source_path = foot_lock.path_rotations(entry.path_binding, original_curve)
+    plan = foot_lock.plan_foot_lock(skeleton, legs, world, source_path, contacts, fps=fps,
+                                    motion_joint=settings.bone)
+    leg_names = {j: skeleton.names[j] for leg in legs for j in (leg.hip, leg.knee, leg.ankle)}
+    leg_keys = {name: io.rotation_keys(ob, bag, name) for name in leg_names.values()}
+    source_slide = [slide(world, leg, contact, fps) for leg, contact in
+                    zip(legs, contacts, strict=True)]
+    return FeetCache(skeleton, legs, skeleton.index(settings.bone), basis, leg_names,
+                     leg_keys, plan, contacts, fps, source_slide)
+
+
+def slide(world: np.ndarray, leg: Leg, intervals, fps: float) -> dict:
+    """Foot slide during contacts (``core.contacts.foot_slide``) of one leg."""
+    mask = core_contacts.mask_of(intervals, len(world))
+    toe = None if leg.toe is None else world[:, leg.toe, :3, 3]
+    return core_contacts.foot_slide(world[:, leg.ankle, :3, 3], mask, leg.leg_length, fps,
+                                    toe_positions=toe)
+
+
+def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
+         object_matrix: np.ndarray, measure: bool = True):
+    """Lock the feet on the re-solved motion.
+
+    ``motion_basis`` (N, 4, 4): the motion bone's new basis on every key frame (changed
+    in place where the lock moves the root). Returns ``{leg bone: (key frame indices,
+    (M, 4, 4) bases)}`` for every leg bone (indices empty where nothing changed), and the
+    per-leg foot slide after locking (None unless ``measure``: the measurement costs an
+    FK pass, skipped while dragging).
+    """
+    fitted = entry.fitted
+    basis = feet.fitted_basis.copy()
+    basis[:, feet.motion] = motion_basis[fitted]
+    edited_path = foot_lock.path_rotations(entry.path_binding, curve, solved.parameters)
+    changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, edited_path, object_matrix)
+    skeleton = feet.skeleton
+    bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
+             for name in feet.leg_names.values()}
+    for joint, (indices, new) in changes.items():
+        basis[indices, joint] = new
+        if joint == feet.motion:
+            motion_basis[fitted.start + indices] = new
+        elif joint in feet.leg_names:
+            bases[feet.leg_names[joint]] = (fitted.start + indices, new)
+    if not measure:
+        return bases, None
+    ankles = [leg.ankle for leg in feet.legs] + [leg.toe for leg in feet.legs if leg.toe]
+    world = world_transforms(skeleton, basis, object_matrix, ankles)
+    after = []
+    for leg, intervals in zip(feet.legs, feet.contacts, strict=True):
+        mask = core_contacts.mask_of(intervals, len(basis))
+        toe = None if leg.toe is None else world[leg.toe][:, :3, 3]
+        after.append(core_contacts.foot_slide(world[leg.ankle][:, :3, 3], mask,
+                                              leg.leg_length, feet.fps, toe_positions=toe))
+    return bases, after
