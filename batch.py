@@ -93,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     apply.add_argument("--progress", choices=("time", "arclength", "projected"),
                        default="projected")
     apply.add_argument("--orientation", choices=("heading", "tangent"), default="heading")
+    apply.add_argument("--feet", choices=("off", "lock"), default="off",
+                       help="lock planted feet with leg IK (default: off)")
+    apply.add_argument("--foot-bones", default="",
+                       help="ankle bones, comma separated (default: found from the skeleton)")
     apply.add_argument("--report", help="write a report JSON here")
     apply.add_argument("--preview", help="render a top-view PNG here")
     apply.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
@@ -277,6 +281,11 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         raise CliError(f"{path_file}: fit section: {error}") from error
     ob.mocap_path.progress = _progress_mode(args.progress)
     ob.mocap_path.orientation = args.orientation.upper()
+    ob.mocap_path.foot_bones = args.foot_bones
+    if args.foot_bones:
+        missing = [n for n in args.foot_bones.split(",") if n.strip() not in ob.data.bones]
+        if missing:
+            raise CliError(f"{input_path}: --foot-bones: no bone {missing[0].strip()!r}")
     mark = time.perf_counter()
     try:
         binding.fit(ob, scene)
@@ -292,6 +301,21 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
                                settings.source_action.slots.get(settings.source_slot))
     output_bag = io.channelbag(settings.output_action,
                                settings.output_action.slots.get(settings.source_slot))
+    feet_report = {}
+    if args.report:
+        fps = binding.scene_fps(scene)
+        feet_report = {"source": report.feet_metrics(ob, source_bag, fps),
+                       "unlocked": report.feet_metrics(ob, output_bag, fps)}
+    if args.feet == "lock":
+        mark = time.perf_counter()
+        if not settings.contacts:
+            raise CliError(f"{input_path}: no foot contacts found: --feet lock needs planted "
+                           "feet (try --foot-bones)")
+        settings.lock_feet = True
+        binding.resolve(ob)
+        timings["feet"] = time.perf_counter() - mark
+        if args.report:
+            feet_report["locked"] = report.feet_metrics(ob, output_bag, binding.scene_fps(scene))
     mark = time.perf_counter()
     temporary = _temporary_beside(out)
     try:
@@ -320,6 +344,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     timings["total"] = time.perf_counter() - started
     if args.report:
         document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
+        document["feet"] = feet_report
         path_json.write_json_atomic(args.report, document)
     return (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
             f"{clip.num_frames} frames")
@@ -483,6 +508,7 @@ def demo(args) -> int:
         if name.endswith(".bvh"):
             apply_args.report = str(out / "report.json")
             apply_args.preview = str(out / "preview.png")
+        apply_args.feet = "lock"
         print(f"apply: {name}: {apply_clip(walk, bent_file, out / name, apply_args)}")
         written.append(out / name)
     written += [out / "report.json", out / "preview.png"]

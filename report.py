@@ -27,3 +27,31 @@ def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, floa
         "root_travel": {"original": float(speed_before.sum()), "new": float(speed_after.sum())},
         "timings_s": {name: round(value, 4) for name, value in timings.items()},
     }
+
+
+def feet_metrics(ob, bag, fps: float) -> dict:
+    """Per foot: contact intervals (frames) and the foot slide during them in ``bag``."""
+    from . import feet as feet_io
+    from .core.skeleton import forward_kinematics
+
+    settings = ob.mocap_path
+    frames = io.bone_key_frames(bag, settings.bone)
+    skeleton = io.armature_skeleton(ob)
+    world = forward_kinematics(skeleton, io.read_all_basis(ob, bag, frames),
+                               np.array(ob.matrix_world))
+    legs = feet_io.find_legs(ob, skeleton, settings.bone, world, settings)
+    result = {}
+    for leg in legs:
+        name = skeleton.names[leg.ankle]
+        rows = [(c.frame_start, c.frame_end) for c in settings.contacts if c.foot == name]
+        intervals = [(int(np.searchsorted(frames, a - 1e-4)),
+                      int(np.searchsorted(frames, b + 1e-4, side="right")) - 1) for a, b in rows]
+        slide = feet_io.slide(world, leg, intervals, fps)
+        result[name] = {
+            "contacts": [list(row) for row in rows],
+            "contact_frames": int(sum(b - a + 1 for a, b in rows)),
+            "leg_length": leg.leg_length,
+            "slide": {key: slide[key] for key in ("mean", "max", "mean_pct", "max_pct",
+                                                  "skating_ratio") if key in slide},
+        }
+    return result

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from . import bake, fit_path, import_bvh, remove_path, reset_path
+from . import bake, contacts, fit_path, import_bvh, remove_path, reset_path
 
-_modules = (import_bvh, fit_path, reset_path, bake, remove_path)
+_modules = (import_bvh, fit_path, reset_path, bake, remove_path, contacts)
 classes = tuple(cls for module in _modules for cls in module.classes)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -37,7 +37,6 @@ class MOCAP_PATH_PT_main(bpy.types.Panel):
         column = layout.column()
         column.prop(settings, "progress")
         column.prop(settings, "orientation")
-        column.prop(settings, "lock_feet")
         if not settings.is_bound:
             return
         box = layout.box()
@@ -58,6 +57,49 @@ class MOCAP_PATH_PT_main(bpy.types.Panel):
         row.operator("mocap_path.reset_path", text="Reset", icon="LOOP_BACK")
         row.operator("mocap_path.bake", text="Bake", icon="ACTION")
         row.operator("mocap_path.remove_path", text="Remove", icon="X")
+
+
+class MOCAP_PATH_UL_contacts(bpy.types.UIList):
+    """Foot contacts: which foot is planted on which frames."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property,
+                  index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.prop(item, "foot", text="", emboss=False)
+        row.prop(item, "frame_start", text="")
+        row.prop(item, "frame_end", text="")
+
+
+class MOCAP_PATH_PT_feet(bpy.types.Panel):
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mocap Path"
+    bl_label = "Feet"
+    bl_parent_id = "MOCAP_PATH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        ob = _armature(context)
+        return ob is not None and ob.mocap_path.is_bound
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.active_object.mocap_path
+        layout.prop(settings, "lock_feet")
+        layout.prop(settings, "foot_bones")
+        if settings.lock_feet:
+            column = layout.column(align=True)
+            column.label(text=f"Slide: source {settings.slide_before:.2f}%, locked "
+                         f"{settings.slide_after:.2f}% of leg/frame")
+            column.label(text=f"Skating frames: {settings.skating_after:.1f}%")
+        row = layout.row()
+        row.template_list("MOCAP_PATH_UL_contacts", "", settings, "contacts", settings,
+                          "contact_index", rows=4)
+        column = row.column(align=True)
+        column.operator("mocap_path.contact_add", icon="ADD", text="")
+        column.operator("mocap_path.contact_remove", icon="REMOVE", text="")
 
 
 class MOCAP_PATH_PT_advanced(bpy.types.Panel):
@@ -88,4 +130,5 @@ class MOCAP_PATH_PT_advanced(bpy.types.Panel):
             layout.prop(settings, "output_action")
 
 
-classes = (MOCAP_PATH_PT_main, MOCAP_PATH_PT_advanced)
+classes = (MOCAP_PATH_PT_main, MOCAP_PATH_UL_contacts, MOCAP_PATH_PT_feet,
+           MOCAP_PATH_PT_advanced)

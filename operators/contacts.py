@@ -1,0 +1,58 @@
+"""Add and remove foot contacts of the binding (the panel's contact list)."""
+
+from __future__ import annotations
+
+import bpy
+
+from .. import binding
+from .common import active_armature, poll_armature
+
+
+class MOCAP_PATH_OT_contact_add(bpy.types.Operator):
+    """Add a foot contact at the current frame (copies the active one's foot)"""
+
+    bl_idname = "mocap_path.contact_add"
+    bl_label = "Add Contact"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return poll_armature(cls, context, need_binding=True)
+
+    def execute(self, context):
+        settings = active_armature(context).mocap_path
+        active = settings.contacts[settings.contact_index] if settings.contacts else None
+        row = settings.contacts.add()
+        row.foot = active.foot if active else ""
+        row.frame_start = context.scene.frame_current
+        row.frame_end = context.scene.frame_current + 10
+        settings.contact_index = len(settings.contacts) - 1
+        binding.request_resolve(active_armature(context))
+        return {"FINISHED"}
+
+
+class MOCAP_PATH_OT_contact_remove(bpy.types.Operator):
+    """Remove the active foot contact"""
+
+    bl_idname = "mocap_path.contact_remove"
+    bl_label = "Remove Contact"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not poll_armature(cls, context, need_binding=True):
+            return False
+        if not active_armature(context).mocap_path.contacts:
+            cls.poll_message_set("There is no contact to remove")
+            return False
+        return True
+
+    def execute(self, context):
+        settings = active_armature(context).mocap_path
+        settings.contacts.remove(settings.contact_index)
+        settings.contact_index = max(0, min(settings.contact_index, len(settings.contacts) - 1))
+        binding.request_resolve(active_armature(context))
+        return {"FINISHED"}
+
+
+classes = (MOCAP_PATH_OT_contact_add, MOCAP_PATH_OT_contact_remove)
