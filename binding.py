@@ -39,6 +39,15 @@ class CachedBinding:
     path_binding: PathBinding
     feet: object = None  # feet.FeetCache when Lock Feet is on
     last_solved: str = ""
+    unrotated: np.ndarray | None = None  # (M, 3, 3) R_bound^T @ linear part, fitted frames
+    end_inverses: np.ndarray | None = None  # (2, 4, 4) inverses of the first, last fitted
+
+    def __post_init__(self) -> None:
+        source = self.source_world[self.fitted]
+        bound = io.rotations.quat_to_matrix(io.WorldTrack(self.frames[self.fitted], source)
+                                            .quaternions)
+        self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
+        self.end_inverses = np.linalg.inv(source[[0, -1]])
 
 
 _cache: dict[int, CachedBinding] = {}
@@ -195,7 +204,9 @@ def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
         return
     for foot, first, last in rows:
         row = settings.contacts.add()
-        row.foot, row.frame_start, row.frame_end = foot, first, last
+        # Item assignment skips the rows' update callbacks: each would re-solve the
+        # binding (three per row, with a half-filled contact list); fit re-solves once.
+        row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
 
 
 def scene_fps(scene=None) -> float:
@@ -363,21 +374,16 @@ def solved_world(entry: CachedBinding, curve) -> np.ndarray:
     # Turn each frame's matrix as a whole, from the rotation it was bound with to the
     # solved one: scale, and the shear a non-uniformly scaled object adds, stay the
     # source's (rebuilding rotation * column scale dropped the shear: no identity).
-    bound = io.rotations.quat_to_matrix(io.WorldTrack(entry.frames[entry.fitted], source)
-                                        .quaternions)
-    turn = io.rotations.quat_to_matrix(solved.rotations) @ np.swapaxes(bound, 1, 2)
     new = np.zeros_like(source)
-    new[:, :3, :3] = turn @ source[:, :3, :3]
+    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations) @ entry.unrotated
     new[:, :3, 3] = solved.positions
     new[:, 3, 3] = 1.0
     world[entry.fitted] = new
     start, stop = entry.fitted.start, entry.fitted.stop
     if start > 0:
-        delta = new[0] @ np.linalg.inv(source[0])
-        world[:start] = delta @ entry.source_world[:start]
+        world[:start] = new[0] @ entry.end_inverses[0] @ entry.source_world[:start]
     if stop < len(world):
-        delta = new[-1] @ np.linalg.inv(source[-1])
-        world[stop:] = delta @ entry.source_world[stop:]
+        world[stop:] = new[-1] @ entry.end_inverses[1] @ entry.source_world[stop:]
     return world, solved
 
 
@@ -417,7 +423,7 @@ def resolve(ob, force: bool = True) -> bool:
         world, solved = solved_world(entry, curve)
         path_length = solved.path_length
         object_matrix = np.array(ob.matrix_world)
-        basis = entry.basis_from_armature @ (np.linalg.inv(object_matrix) @ world)
+        basis = entry.basis_from_armature @ (np.array(ob.matrix_world.inverted()) @ world)
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         leg_bases = {}

@@ -1,0 +1,1 @@
+"""Mocap Path benchmark (make bench): see run.py."""

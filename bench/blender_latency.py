@@ -1,0 +1,187 @@
+"""Latency inside Blender (the bpy module), measured side by side in one process.
+
+* Drag: one control-point move -> ``view_layer.update()`` -> the handler re-solves and
+  rewrites the motion bone's F-curves, against the floor: Blender's bulk write of the
+  same keys alone (``foreach_set('co')`` + ``update()`` on the same F-curves).
+* Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
+* Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+SHARED = REPO.parent / "shared" / "mocap"
+LONG_CLIP = "cmu_94_01_indian_dance_long.bvh"
+
+
+def _median_ms(function, repeats: int) -> float:
+    samples = []
+    for index in range(repeats):
+        started = time.perf_counter()
+        function(index)
+        samples.append(time.perf_counter() - started)
+    return 1e3 * statistics.median(samples)
+
+
+def _setup():
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="mocap_bench_"))
+    sys.path.insert(0, str(REPO))
+    import batch
+
+    batch.load_addon()
+
+
+def _clips(quick: bool, folder: Path) -> list[tuple[str, Path]]:
+    from mocap_path.core import bvh, sample_clip
+
+    clips = []
+    long_clip = SHARED / LONG_CLIP
+    if long_clip.is_file():
+        clips.append((f"{LONG_CLIP} (3,602 frames)", long_clip))
+        source = bvh.parse_bvh(long_clip)
+    else:
+        source = sample_clip.make_walk_clip()
+        path = folder / "sample.bvh"
+        bvh.write_bvh(path, source)
+        clips.append((f"sample walk ({source.num_frames} frames)", path))
+    if not quick:
+        import numpy as np
+
+        repeats = -(-10_000 // source.num_frames)
+        motion = np.tile(source.motion, (repeats, 1))[:10_000]
+        path = folder / "long_10k.bvh"
+        bvh.write_bvh(path, bvh.with_motion(source, motion))
+        clips.append(("the same clip tiled to 10,000 frames", path))
+    return clips
+
+
+def _drag_row(name: str, path: Path, repeats: int) -> dict:
+    import bpy
+    import numpy as np
+
+    from mocap_path import binding, bvh_import
+    from mocap_path import blender_io as io
+
+    ob, clip, _ = bvh_import.import_clip(str(path), 0.0, bpy.context.scene)
+    binding.fit(ob, bpy.context.scene)
+    settings = ob.mocap_path
+    points = settings.curve.data.splines[0].points
+    index = len(points) // 2
+
+    def drag(step: int) -> None:
+        co = list(points[index].co)
+        co[0] += 0.01 if step % 2 else -0.01
+        points[index].co = co
+        bpy.context.view_layer.update()
+
+    drag(0)
+    edit_ms = _median_ms(drag, repeats)
+    bag = io.channelbag(
+        settings.output_action, settings.output_action.slots.get(settings.source_slot)
+    )
+    curves = [
+        fc
+        for fc in bag.fcurves
+        if f'["{settings.bone}"]' in fc.data_path and not fc.data_path.endswith("scale")
+    ]
+    keys = [np.empty(2 * len(fc.keyframe_points), np.float32) for fc in curves]
+    for fcurve, co in zip(curves, keys, strict=True):
+        fcurve.keyframe_points.foreach_get("co", co)
+
+    def floor(step: int) -> None:
+        for fcurve, co in zip(curves, keys, strict=True):
+            co[1::2] += 1e-6 if step % 2 else -1e-6
+            fcurve.keyframe_points.foreach_set("co", co)
+            fcurve.update()
+
+    floor_ms = _median_ms(floor, repeats)
+    locked_ms = None
+    if settings.contacts:
+        settings.lock_feet = True
+        drag(0)
+        locked_ms = _median_ms(drag, repeats)
+        settings.lock_feet = False
+    scene = bpy.context.scene
+    frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
+
+    def playback(_step: int) -> None:
+        for frame in frames:
+            scene.frame_set(frame)
+
+    bound_ms = _median_ms(playback, 3) / len(frames)
+    binding.remove(ob)
+    unbound_ms = _median_ms(playback, 3) / len(frames)
+    bpy.data.objects.remove(ob)
+    return {
+        "clip": name,
+        "frames": clip.num_frames,
+        "drag -> keys (ms)": round(edit_ms, 2),
+        "floor: bulk key write (ms)": round(floor_ms, 2),
+        "ratio": round(edit_ms / floor_ms, 2),
+        "drag, feet locked (ms)": "-" if locked_ms is None else round(locked_ms, 2),
+        "target": "<= 2x floor, <= 10 ms at 3.6k, <= 25 ms at 10k",
+        "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
+    }
+
+
+def _batch_row(name: str, path: Path, folder: Path) -> dict:
+    import bpy
+
+    import batch
+    from mocap_path.core import path_json
+
+    path_file = folder / "path.json"
+    fit_args = batch.build_parser().parse_args(["fit", str(path), "--out", str(path_file)])
+    batch.fit_clip(path, path_file, fit_args)
+    curve, fit = path_json.read_path_file(path_file)
+    path_json.write_json_atomic(
+        path_file, path_json.make_document(batch.bend_curve(curve, 90), fit)
+    )
+    out = folder / "out.bvh"
+    apply_args = batch.build_parser().parse_args(
+        ["apply", str(path), "--path", str(path_file), "--out", str(out)]
+    )
+    started = time.perf_counter()
+    batch.apply_clip(path, path_file, out, apply_args)
+    apply_s = time.perf_counter() - started
+    batch._fresh_scene()
+    started = time.perf_counter()
+    bpy.ops.import_anim.bvh(filepath=str(path))
+    bpy.ops.export_anim.bvh(filepath=str(folder / "blender.bvh"))
+    plain_s = time.perf_counter() - started
+    return {
+        "clip": name,
+        "batch apply (s)": round(apply_s, 3),
+        "Blender import + export alone (s)": round(plain_s, 3),
+        "ratio": round(apply_s / plain_s, 2),
+    }
+
+
+def run(quick: bool = False):
+    """The drag/playback table and the batch table."""
+    _setup()
+    with tempfile.TemporaryDirectory() as name:
+        folder = Path(name)
+        clips = _clips(quick, folder)
+        drag_rows = [_drag_row(title, path, 7 if quick else 25) for title, path in clips]
+        batch_rows = [_batch_row(*clips[0], folder)]
+    return [
+        _table("Drag latency in Blender (median)", drag_rows),
+        _table("Batch apply per clip", batch_rows),
+    ]
+
+
+def _table(title: str, rows: list[dict]):
+    from bench.report import Table
+
+    table = Table(title, list(rows[0]))
+    for row in rows:
+        table.add(*row.values())
+    return table
