@@ -59,6 +59,18 @@ def path_frames(tangents: np.ndarray, orientation: str = HEADING) -> tuple[np.nd
 
 def _heading_frames(tangents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotations about +Z that turn +X onto the horizontal tangent."""
+    cosine, sine = heading_components(tangents)
+    matrices = np.zeros((len(tangents), 3, 3))
+    matrices[:, 0, 0] = cosine
+    matrices[:, 1, 0] = sine
+    matrices[:, 0, 1] = -sine
+    matrices[:, 1, 1] = cosine
+    matrices[:, 2, 2] = 1.0
+    return matrices, heading_quaternions(cosine, sine)
+
+
+def heading_components(tangents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cosine and sine (N,) of the heading of tangents (N, 3); last valid where zero."""
     norm = np.hypot(tangents[:, 0], tangents[:, 1])
     valid = norm > _RELATIVE_ZERO * max(float(norm.max(initial=0.0)), 1e-300)
     safe = np.where(valid, norm, 1.0)
@@ -67,26 +79,30 @@ def _heading_frames(tangents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if not valid.all():
         cosine = _fill_invalid(cosine, valid, np.array(1.0))
         sine = _fill_invalid(sine, valid, np.array(0.0))
-    matrices = np.zeros((len(tangents), 3, 3))
-    matrices[:, 0, 0] = cosine
-    matrices[:, 1, 0] = sine
-    matrices[:, 0, 1] = -sine
-    matrices[:, 1, 1] = cosine
-    matrices[:, 2, 2] = 1.0
-    return matrices, _heading_quaternions(cosine, sine)
+    return cosine, sine
 
 
-def _heading_quaternions(cosine: np.ndarray, sine: np.ndarray) -> np.ndarray:
-    """Quaternions of rotations about +Z by the angle with this cosine and sine.
+def heading_halves(cosine: np.ndarray, sine: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``w`` and ``z`` (N,) of the quaternions of rotations about +Z, continuous in sign.
 
-    ``q`` is proportional to ``(1 + cos, 0, 0, sin)``; at 180 degrees it is ``(0, 0, 0, 1)``.
+    ``q`` is proportional to ``(1 + cos, 0, 0, sin)`` (``(0, 0, 0, 1)`` at 180 degrees);
+    the sign flips where it would jump hemispheres from one frame to the next.
     """
     w = 1.0 + cosine
     norm = np.sqrt(w * w + sine * sine)
     half_turn = norm < 1e-12
     safe = np.where(half_turn, 1.0, norm)
+    w = np.where(half_turn, 0.0, w / safe)
+    z = np.where(half_turn, 1.0, sine / safe)
+    if len(w) > 1:
+        flips = np.concatenate(([0], np.cumsum(w[1:] * w[:-1] + z[1:] * z[:-1] < 0)))
+        sign = 1.0 - 2.0 * (flips % 2)
+        w, z = w * sign, z * sign
+    return w, z
+
+
+def heading_quaternions(cosine: np.ndarray, sine: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4) of rotations about +Z, continuous in sign."""
+    w, z = heading_halves(cosine, sine)
     zero = np.zeros_like(w)
-    return np.stack(
-        (np.where(half_turn, 0.0, w / safe), zero, zero, np.where(half_turn, 1.0, sine / safe)),
-        axis=1,
-    )
+    return np.stack((w, zero, zero, z), axis=1)

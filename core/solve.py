@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .arc_length import ArcLengthTable
-from .frames import HEADING, path_frames
+from .frames import HEADING, heading_components, heading_halves, path_frames
 from .progress import TIME, check_progress_mode, progress_distances
 from .rotations import quat_conjugate, quat_make_continuous, quat_multiply
 from .track import RootTrack
@@ -108,7 +108,29 @@ def solve(binding: PathBinding, curve) -> SolvedMotion:
         point, tangent = curve.evaluate(u, derivatives=1)
     else:
         point, tangent, u = _path_points(curve, table, binding.distance)
+    if binding.orientation == HEADING:
+        positions, rotations = _compose_heading(tangent, point, binding)
+        return SolvedMotion(positions, rotations, u, table.length)
     rotation, frame_rotation = path_frames(tangent, binding.orientation)
     positions = point + np.einsum("nij,nj->ni", rotation, binding.residual_translation)
     rotations = quat_multiply(frame_rotation, binding.residual_rotation)
     return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length)
+
+
+def _compose_heading(tangent, point, binding: PathBinding):
+    """``p' = C' + Rz r`` and ``q' = qz * q_res`` written out for rotations about +Z.
+
+    Both factors are continuous in sign, so the product is too.
+    """
+    cosine, sine = heading_components(tangent)
+    residual = binding.residual_translation
+    positions = point.copy()
+    positions[:, 0] += cosine * residual[:, 0] - sine * residual[:, 1]
+    positions[:, 1] += sine * residual[:, 0] + cosine * residual[:, 1]
+    positions[:, 2] += residual[:, 2]
+    w0, z0 = heading_halves(cosine, sine)
+    w, x, y, z = binding.residual_rotation.T
+    rotations = np.stack(
+        (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1
+    )
+    return positions, rotations
