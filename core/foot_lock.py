@@ -48,12 +48,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import contacts as contacts_module
-from .arc_length import ArcLengthTable
-from .frames import path_frames
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
-from .progress import TIME
 from .rotations import quat_from_matrix, quat_to_matrix
 from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
+from .solve import solve
 
 BLEND_SECONDS = 0.1
 SPLIT_STEP = 0.1  # leg lengths: an unlocked foot jumping this far in one frame splits a contact
@@ -136,20 +134,13 @@ def default_blend_frames(fps: float) -> int:
 
 
 def path_rotations(binding, curve, parameters: np.ndarray | None = None) -> np.ndarray:
-    """Path frame rotations (N, 4) of a binding on ``curve``, as ``core.solve`` uses them.
-
-    ``parameters`` (N,): the curve parameters of the frames (``SolvedMotion.parameters``);
-    computed from the binding when omitted. The source frames are
-    ``path_rotations(binding, original_curve)``.
+    """Path frame rotations (N, 4) of a binding on ``curve``, exactly as ``core.solve``
+    uses them (``SolvedMotion.frame_rotations``). The source frames are
+    ``path_rotations(binding, original_curve)``. ``parameters`` is accepted for
+    compatibility and ignored: the frames follow from the binding and the curve.
     """
-    if parameters is None:
-        if binding.progress == TIME:
-            parameters = binding.u_time
-        else:
-            table = ArcLengthTable.for_curve(curve)
-            parameters = table.u_of_s(np.clip(binding.distance, 0.0, table.length))
-    tangent = curve.evaluate(np.asarray(parameters, dtype=float), derivatives=1)[1]
-    return path_frames(tangent, binding.orientation)[1]
+    del parameters
+    return solve(binding, curve).frame_rotations
 
 
 def with_root_motion(

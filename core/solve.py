@@ -39,6 +39,7 @@ class PathBinding:
     residual_translation: np.ndarray
     residual_rotation: np.ndarray
     original_length: float
+    heading_window: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -49,20 +50,68 @@ class SolvedMotion:
     rotations: np.ndarray
     parameters: np.ndarray
     path_length: float
+    frame_rotations: np.ndarray | None = None  # (N, 4) path frames used
 
 
-def _path_points(curve, table: ArcLengthTable, distance: np.ndarray):
-    """Points, tangents and parameters at arc lengths, extended straight past the ends."""
+def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float):
+    """Points, frame directions and parameters at arc lengths ``distance`` (N,).
+
+    The direction is the chord from ``s - window/2`` to ``s + window/2`` (the tangent
+    averaged over ``window`` scene units of path; the plain tangent when ``window`` is
+    0): where the path turns sharply or doubles back, the frame turns over that length
+    instead of flipping at a point. Past either end the path continues straight along
+    the direction at the end.
+    """
+    length = table.length
     u = table.u_of_s(distance)
-    point, tangent = curve.evaluate(u, derivatives=1)
-    beyond = distance - np.clip(distance, 0.0, table.length)
+    if window > 0.0:
+        point = curve.evaluate(u, derivatives=0)[0]
+        direction = _chord_directions(curve, table, window)(distance)
+    else:
+        point, direction = curve.evaluate(u, derivatives=1)
+    beyond = distance - np.clip(distance, 0.0, length)
     outside = beyond != 0.0
     if outside.any():
-        direction = tangent[outside]
-        norm = np.linalg.norm(direction, axis=1, keepdims=True)
-        direction = direction / np.where(norm > 0.0, norm, 1.0)
-        point[outside] += beyond[outside, None] * direction
-    return point, tangent, u
+        step = direction[outside]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
+    return point, direction, u
+
+
+def _chord_directions(curve, table: ArcLengthTable, window: float):
+    """Chord directions ``C(s + w/2) - C(s - w/2)`` as a function of arc length.
+
+    Sampled once per curve every quarter window of arc length from the start (so an edit
+    near the end leaves the samples before it bit for bit unchanged) and interpolated
+    linearly per frame: the cost per frame is a few multiply-adds, whatever the frame
+    count. Chords shorten one-sidedly at the ends.
+    """
+    length = table.length
+    spacing = max(0.25 * window, length / 65536)
+    count = max(1, int(np.ceil(length / spacing)))
+    grid = curve.evaluate(table.u_of_s(np.arange(count + 1) * spacing), derivatives=0)[0]
+    offset = max(1, int(round(0.5 * window / spacing)))
+    index = np.arange(count + 1)
+    chords = grid[np.minimum(index + offset, count)] - grid[np.maximum(index - offset, 0)]
+
+    def at(distance: np.ndarray) -> np.ndarray:
+        position = np.clip(distance, 0.0, length) / spacing
+        cell = np.minimum(position.astype(np.intp), count - 1)
+        fraction = (position - cell)[:, None]
+        return chords[cell] * (1.0 - fraction) + chords[cell + 1] * fraction
+
+    return at
+
+
+def default_heading_window(track: RootTrack, curve) -> float:
+    """Half the root's median height above the path (about half a leg), scene units.
+
+    A path that follows the height (the root is on it) falls back to 1% of its length.
+    """
+    height = np.median(track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2])
+    if height > 0.0:
+        return 0.5 * float(height)
+    return 0.01 * ArcLengthTable.for_curve(curve).length
 
 
 def bind(
@@ -71,8 +120,13 @@ def bind(
     progress: str = "PROJECTED",
     orientation: str = HEADING,
     backtrack_tolerance: float | None = None,
+    heading_window: float | None = None,
 ) -> PathBinding:
-    """Store ``track`` relative to ``curve`` (the unedited fitted path)."""
+    """Store ``track`` relative to ``curve`` (the unedited fitted path).
+
+    ``heading_window`` (scene units): the length of path the frame direction averages
+    over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
+    """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
     if not table.length > 0.0:
@@ -81,10 +135,12 @@ def bind(
     distance = progress_distances(
         progress, curve, table, track.positions, u_time, backtrack_tolerance
     )
+    if heading_window is None:
+        heading_window = default_heading_window(track, curve)
     if progress == TIME:
-        point, tangent = curve.evaluate(u_time, derivatives=1)
+        point, tangent = _time_points(curve, table, u_time, heading_window)
     else:
-        point, tangent, _ = _path_points(curve, table, distance)
+        point, tangent, _ = _path_points(curve, table, distance, heading_window)
     rotation, frame_rotation = path_frames(tangent, orientation)
     residual = np.einsum("nji,nj->ni", rotation, track.positions - point)
     residual_rotation = quat_multiply(quat_conjugate(frame_rotation), track.rotations)
@@ -97,24 +153,35 @@ def bind(
         residual_translation=residual,
         residual_rotation=residual_rotation,
         original_length=table.length,
+        heading_window=float(heading_window),
     )
+
+
+def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float):
+    """Points and frame directions at curve parameters ``u`` (TIME progress)."""
+    if window <= 0.0:
+        return curve.evaluate(u, derivatives=1)
+    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window)
+    return point, direction
 
 
 def solve(binding: PathBinding, curve) -> SolvedMotion:
     """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited)."""
     table = ArcLengthTable.for_curve(curve)
+    window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time
-        point, tangent = curve.evaluate(u, derivatives=1)
+        point, tangent = _time_points(curve, table, u, window)
     else:
-        point, tangent, u = _path_points(curve, table, binding.distance)
+        point, tangent, u = _path_points(curve, table, binding.distance, window)
     if binding.orientation == HEADING:
-        positions, rotations = _compose_heading(tangent, point, binding)
-        return SolvedMotion(positions, rotations, u, table.length)
+        positions, rotations, frames = _compose_heading(tangent, point, binding)
+        return SolvedMotion(positions, rotations, u, table.length, frames)
     rotation, frame_rotation = path_frames(tangent, binding.orientation)
     positions = point + np.einsum("nij,nj->ni", rotation, binding.residual_translation)
     rotations = quat_multiply(frame_rotation, binding.residual_rotation)
-    return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length)
+    return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length,
+                        frame_rotation)
 
 
 def _compose_heading(tangent, point, binding: PathBinding):
@@ -133,4 +200,5 @@ def _compose_heading(tangent, point, binding: PathBinding):
     rotations = np.stack(
         (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1
     )
-    return positions, rotations
+    zero = np.zeros_like(w0)
+    return positions, rotations, np.stack((w0, zero, zero, z0), axis=1)

@@ -156,3 +156,38 @@ def test_bad_modes():
         bind(track, fit.curve, "SPEED")
     with pytest.raises(ValueError, match="unknown orientation"):
         bind(track, fit.curve, "TIME", "ROLL")
+
+
+def out_and_back(fps=60):
+    """Walk 3 m along +X, stand 1 s, turn round and walk 2 m back: a polynomial path
+    doubles back here, its tangent flipping through the pause."""
+    t = np.arange(int(7 * fps)) / fps
+    x = np.interp(t, [0, 3, 4, 7], [0.0, 3.0, 3.0, 1.0])
+    y = 0.02 * np.sin(2 * np.pi * t)
+    positions = np.stack((x, y, np.full_like(t, 0.95)), axis=1)
+    heading = np.where(t < 3.5, 0.0, np.pi)
+    return RootTrack(np.arange(len(t)), positions, yaw_quat(heading))
+
+
+@pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
+def test_smoothed_heading_keeps_the_root_from_jumping_where_the_path_doubles_back(mode):
+    track = out_and_back()
+    fit = fit_path(track, degree=3, control_points=9)
+    bent = bend_left_90(fit.curve)
+    source_step = speed_along(track.positions).max()
+    smooth = solve(bind(track, fit.curve, mode), bent)
+    assert speed_along(smooth.positions).max() < 3.0 * source_step
+    if mode == "ARC_LENGTH":  # the point tangent flips through the pause: the root jumps
+        plain = solve(bind(track, fit.curve, mode, heading_window=0.0), bent)
+        assert speed_along(plain.positions).max() > 10.0 * source_step
+    identity = solve(bind(track, fit.curve, mode), fit.curve)
+    assert np.abs(identity.positions - track.positions).max() < 1e-9
+
+
+def test_chord_frames_are_the_tangent_on_a_straight_path():
+    track = walk(sway=0.0)
+    fit = fit_path(track, degree=1, control_points=4)
+    smooth = bind(track, fit.curve, "ARC_LENGTH")
+    plain = bind(track, fit.curve, "ARC_LENGTH", heading_window=0.0)
+    assert smooth.heading_window > 0.0
+    assert np.allclose(smooth.residual_translation, plain.residual_translation, atol=1e-9)
