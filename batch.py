@@ -283,9 +283,10 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     ob.mocap_path.orientation = args.orientation.upper()
     ob.mocap_path.foot_bones = args.foot_bones
     if args.foot_bones:
-        missing = [n for n in args.foot_bones.split(",") if n.strip() not in ob.data.bones]
+        names = [name.strip() for name in args.foot_bones.split(",") if name.strip()]
+        missing = [name for name in names if name not in ob.data.bones]
         if missing:
-            raise CliError(f"{input_path}: --foot-bones: no bone {missing[0].strip()!r}")
+            raise CliError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
     mark = time.perf_counter()
     try:
         binding.fit(ob, scene)

@@ -434,8 +434,8 @@ def resolve(ob, force: bool = True) -> bool:
                 _store_slide(settings, entry.feet.source_slide, after)
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
                              entry.euler_reference)
-        if entry.feet is None and force:
-            _restore_unlocked(ob, settings, output_bag, entry.bone)
+        if force:  # Lock Feet off, or fewer feet: bones no longer locked lose their lock
+            _restore_unlocked(ob, settings, output_bag, {entry.bone, *leg_bases})
         for name, (indices, bone_basis) in leg_bases.items():
             io.write_rotation_frames(ob, output_bag, name, entry.feet.leg_keys[name], indices,
                                      bone_basis)
@@ -461,11 +461,12 @@ def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
             setattr(settings, name, value)
 
 
-def _restore_unlocked(ob, settings, output_bag, motion_bone: str) -> None:
-    """Lock Feet off: bones other than the motion bone get the source's keys back."""
+def _restore_unlocked(ob, settings, output_bag, keep: set[str]) -> None:
+    """Bones other than ``keep`` (the motion bone, the locked legs) get the source's keys
+    back."""
     source = settings.source_action
     source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
-    for name in io.changed_bones(source_bag, output_bag) - {motion_bone}:
+    for name in io.changed_bones(source_bag, output_bag) - keep:
         io.copy_bone_keys(source_bag, output_bag, name)
 
 

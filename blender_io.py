@@ -457,10 +457,11 @@ def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:
         for attribute in ("handle_left", "handle_right"):
             fcurve.keyframe_points.foreach_get(attribute, co)
             target.keyframe_points.foreach_set(attribute, co)
-        interpolation = np.empty(count, dtype=np.int32)
-        fcurve.keyframe_points.foreach_get("interpolation", interpolation)
-        target.keyframe_points.foreach_set("interpolation", interpolation)
-        target.update()
+        for attribute in ("interpolation", "handle_left_type", "handle_right_type"):
+            values = np.empty(count, dtype=np.int32)
+            fcurve.keyframe_points.foreach_get(attribute, values)
+            target.keyframe_points.foreach_set(attribute, values)
+        # No fcurve.update(): it would recompute the copied handles (exact copy wanted).
     for fcurve in list(output_bag.fcurves):
         if fcurve.data_path.startswith(prefix) and source_bag.fcurves.find(
             fcurve.data_path, index=fcurve.array_index

@@ -8,6 +8,11 @@ from .. import binding
 from .common import active_armature, poll_armature
 
 
+def _active_index(settings) -> int:
+    """The active row, clamped: a refit that finds fewer contacts leaves the index stale."""
+    return max(0, min(settings.contact_index, len(settings.contacts) - 1))
+
+
 class MOCAP_PATH_OT_contact_add(bpy.types.Operator):
     """Add a foot contact at the current frame (copies the active one's foot)"""
 
@@ -21,7 +26,7 @@ class MOCAP_PATH_OT_contact_add(bpy.types.Operator):
 
     def execute(self, context):
         settings = active_armature(context).mocap_path
-        active = settings.contacts[settings.contact_index] if settings.contacts else None
+        active = settings.contacts[_active_index(settings)] if settings.contacts else None
         row = settings.contacts.add()
         row.foot = active.foot if active else ""
         row.frame_start = context.scene.frame_current
@@ -49,8 +54,8 @@ class MOCAP_PATH_OT_contact_remove(bpy.types.Operator):
 
     def execute(self, context):
         settings = active_armature(context).mocap_path
-        settings.contacts.remove(settings.contact_index)
-        settings.contact_index = max(0, min(settings.contact_index, len(settings.contacts) - 1))
+        settings.contacts.remove(_active_index(settings))
+        settings.contact_index = _active_index(settings)
         binding.request_resolve(active_armature(context))
         return {"FINISHED"}
 
