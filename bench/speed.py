@@ -78,7 +78,8 @@ class Case:
     def make(cls, count: int) -> Case:
         track = synthetic_track(count)
         curve = fit_path(track, DEGREE, CONTROL_POINTS, ORDER).curve
-        bindings = {mode: bind(track, curve, mode) for mode in PROGRESS_MODES}
+        # tangent frames (heading_window=0): the same math as the baseline
+        bindings = {mode: bind(track, curve, mode, heading_window=0.0) for mode in PROGRESS_MODES}
         base = baseline.bind(
             track.positions, track.rotations, track.time_parameter, curve.points, ORDER
         )
@@ -171,6 +172,9 @@ def resolve_table(cases: list[Case], quick: bool) -> tuple[Table, dict[int, dict
         "scan by `bisect`: the rest of the gap is the per-frame Python loop itself.",
         f"Baseline runs are skipped and estimated per frame from the smaller size only if they "
         f"would take over {BASELINE_LIMIT_S:g} s.",
+        "The core bindings here use tangent path frames (`heading_window=0`), the baseline's "
+        "own math; the add-on's default chord frames (tangent averaged over half a leg of "
+        "path, sampled once per curve) cost the same per frame within noise.",
     ]
     return table, results
 
@@ -364,7 +368,7 @@ def reference_positions(binding: PathBinding, points: np.ndarray) -> np.ndarray:
     curve = NurbsCurve(points, order=ORDER)
     spans = len(curve.breakpoints()) - 1
     table = ArcLengthTable.for_curve(curve, subdivisions=max(8, 65536 // spans))
-    point, tangent, _ = _path_points(curve, table, binding.distance)
+    point, tangent, _ = _path_points(curve, table, binding.distance, binding.heading_window)
     rotation, _ = path_frames(tangent, binding.orientation)
     return point + np.einsum("nij,nj->ni", rotation, binding.residual_translation)
 

@@ -154,18 +154,24 @@ def fit_bspline(
     return NurbsCurve(control, order=order)
 
 
-def fit_error(track: RootTrack, curve, follow_height: bool = False) -> tuple[float, float]:
+def fit_error(
+    track: RootTrack, curve, follow_height: bool = False, sample_limit: int = 4096
+) -> tuple[float, float]:
     """RMS and max distance from the root to the path, scene units.
 
     The distance is to the closest point of the path near the frame's time (the same
     local projection as ``PROJECTED`` progress), so a path that is geometrically right
-    but lags in time through a pause is not counted as wrong.
+    but lags in time through a pause is not counted as wrong. Clips longer than
+    ``sample_limit`` frames are measured on that many evenly spaced frames (at 120 fps
+    and walking speed, neighbouring frames lie millimetres apart).
     """
-    u_time = track.time_parameter
+    step = max(1, -(-len(track) // sample_limit))
+    u_time = track.time_parameter[::step]
+    positions = track.positions[::step]
     window = 2.0 / max(len(curve.breakpoints()) - 1, 1)
-    u = project_onto_curve(curve, track.positions, u_time, window)
+    u = project_onto_curve(curve, positions, u_time, window)
     points = curve.evaluate(u, derivatives=0)[0]
-    offset = track.positions - points
+    offset = positions - points
     if not follow_height:
         offset = offset[:, :2]
     distance = np.linalg.norm(offset, axis=1)
