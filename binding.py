@@ -156,7 +156,7 @@ def fit(ob, scene=None) -> list[str]:
     fps = scene_fps(scene)
     units_per_metre = 1.0 / (scene.unit_settings.scale_length if scene else 1.0)
     control_points = settings.control_points or core_fit.default_control_points(
-        track, settings.order, units_per_metre, fps
+        track, settings.order, units_per_metre, fps, settings.method
     )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

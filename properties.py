@@ -103,8 +103,8 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     degree: IntProperty(name="Degree", default=3, min=1, max=12,
                         description="Polynomial degree in time: low is smooth and abstract")
     control_points: IntProperty(name="Control Points", default=0, min=0, max=64,
-                                description="Control points of the curve (0: about one per "
-                                "metre of travel or per second)")
+                                description="Control points of the curve (0: polynomial, about "
+                                "one per metre of travel or per second; B-spline, 16)")
     order: IntProperty(name="Order", default=4, min=2, max=6,
                        description="B-spline order (degree + 1); Bezier paths use 4")
     curve_type: EnumProperty(name="Curve", items=CURVE_ITEMS, default="NURBS",

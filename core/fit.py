@@ -178,13 +178,29 @@ def fit_error(
     return float(np.sqrt(np.mean(distance**2))), float(distance.max())
 
 
+BSPLINE_CONTROL_POINTS = 16  # the benchmark's pick for direct fits (bench/RESULTS.md)
+
+
 def default_control_points(
-    track: RootTrack, order: int = 4, units_per_metre: float = 1.0, fps: float = 30.0
+    track: RootTrack,
+    order: int = 4,
+    units_per_metre: float = 1.0,
+    fps: float = 30.0,
+    method: str = POLYNOMIAL,
 ) -> int:
-    """About one control point per metre of travel or per second, whichever is more."""
+    """Control points when the user leaves it to us.
+
+    Polynomial paths: about one per metre of travel or per second, whichever is more (the
+    curve is the polynomial whatever the count; this is how many handles the animator
+    gets). Direct B-spline fits: 16, the count that kept the fit within 5% of a leg on
+    the most real clips in the benchmark, for the fewest points.
+    """
+    ceiling = max(order, min(48, len(track)))
+    if method == BSPLINE:
+        return int(np.clip(BSPLINE_CONTROL_POINTS, order, ceiling))
     metres = track.travel() / units_per_metre
     seconds = (track.frames[-1] - track.frames[0]) / fps
-    return int(np.clip(round(max(metres, seconds)), order, max(order, min(48, len(track)))))
+    return int(np.clip(round(max(metres, seconds)), order, ceiling))
 
 
 def fit_path(
@@ -205,7 +221,7 @@ def fit_path(
     if curve_type == BEZIER and order != 4:
         raise ValueError("a Bezier path is cubic: set the order to 4")
     if control_points is None:
-        control_points = default_control_points(track, order)
+        control_points = default_control_points(track, order, method=method)
     notes: list[str] = []
     conversion_error = 0.0
     if method == POLYNOMIAL:
