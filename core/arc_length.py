@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cache, cached_property
 
 import numpy as np
 
@@ -58,7 +59,7 @@ class ArcLengthTable:
         starts = (spans[:-1, None] + np.diff(spans)[:, None] * fractions).ravel()
         u = np.append(starts, spans[-1])
         widths = np.diff(u)
-        gauss_nodes, gauss_weights = np.polynomial.legendre.leggauss(nodes)
+        gauss_nodes, gauss_weights = _gauss_legendre(nodes)
         samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
         piece_speed = speed(samples.ravel()).reshape(samples.shape)
         pieces = piece_speed @ gauss_weights * widths / 2.0
@@ -89,25 +90,50 @@ class ArcLengthTable:
         return _hermite(s0, s1, m0, m1, t)
 
     def u_of_s(self, s: np.ndarray, iterations: int = 2) -> np.ndarray:
-        """Parameter at arc length ``s`` (clamped to [0, length]); inverse of ``s_of_u``."""
+        """Parameter at arc length ``s`` (clamped to [0, length]); inverse of ``s_of_u``.
+
+        Per interval, ``s(t) - s_0 = a1 t + a2 t^2 + a3 t^3`` (the Hermite piece) and the
+        start ``t(f) = b1 f + b2 f^2 + b3 f^3``, the Hermite interpolant of the inverse
+        (end slopes ``chord / speed``, clamped to keep it monotone), already O(h^4);
+        Newton steps on the forward cubic then polish to rounding. One gather per query.
+        """
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
         index = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
-        s0, s1, m0, m1, width = self._pieces(index)
-        chord = s1 - s0
-        safe_chord = np.where(chord > 0.0, chord, 1.0)
-        fraction = np.where(chord > 0.0, (s - s0) / safe_chord, 0.0)
-        # Start from the Hermite interpolant of the inverse function (slopes 1 / speed),
-        # already O(h^4) accurate; Newton then polishes to rounding.
-        inverse_m0 = np.where(m0 > 0.0, chord * chord / np.where(m0 > 0.0, m0, 1.0), 0.0)
-        inverse_m1 = np.where(m1 > 0.0, chord * chord / np.where(m1 > 0.0, m1, 1.0), 0.0)
-        guess = _hermite(0.0, chord, inverse_m0, inverse_m1, fraction) / safe_chord
-        t = np.clip(np.where(chord > 0.0, guess, 0.0), 0.0, 1.0)
-        floor = 1e-3 * np.maximum(chord, 1e-300)
+        s0, inverse_chord, a1, a2, a3, b1, b2, b3, u0, width = np.take(
+            self._inverse_coefficients, index, axis=1
+        )
+        offset = s - s0
+        fraction = offset * inverse_chord
+        t = np.clip(((b3 * fraction + b2) * fraction + b1) * fraction, 0.0, 1.0)
+        floor = 1e-3 / np.maximum(inverse_chord, 1e-300)
         for _ in range(iterations):
-            value = _hermite(s0, s1, m0, m1, t) - s
-            slope = np.maximum(_hermite_slope(s0, s1, m0, m1, t), floor)
+            value = ((a3 * t + a2) * t + a1) * t - offset
+            slope = np.maximum((3.0 * a3 * t + 2.0 * a2) * t + a1, floor)
             t = np.clip(t - value / slope, 0.0, 1.0)
-        return self.u[index] + t * width
+        return u0 + t * width
+
+    @cached_property
+    def _inverse_coefficients(self) -> np.ndarray:
+        """(10, M-1) rows: s0, 1/chord, a1..a3, b1..b3, u0, width of every interval."""
+        width = np.diff(self.u)
+        chord = np.diff(self.s)
+        m0 = self.speed[:-1] * width
+        m1 = self.speed[1:] * width
+        positive = chord > 0.0
+        inverse_chord = np.where(positive, 1.0 / np.where(positive, chord, 1.0), 0.0)
+        n0 = np.clip(np.where(m0 > 0.0, chord / np.where(m0 > 0.0, m0, 1.0), 0.0), 0.0, 3.0)
+        n1 = np.clip(np.where(m1 > 0.0, chord / np.where(m1 > 0.0, m1, 1.0), 0.0), 0.0, 3.0)
+        return np.stack((
+            self.s[:-1], inverse_chord,
+            m0, 3.0 * chord - 2.0 * m0 - m1, m0 + m1 - 2.0 * chord,
+            n0, 3.0 - 2.0 * n0 - n1, n0 + n1 - 2.0,
+            self.u[:-1], width,
+        ))
+
+
+@cache
+def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(nodes)
 
 
 def _hermite(s0, s1, m0, m1, t):
@@ -120,8 +146,3 @@ def _hermite(s0, s1, m0, m1, t):
         + (-2 * t3 + 3 * t2) * s1
         + (t3 - t2) * m1
     )
-
-
-def _hermite_slope(s0, s1, m0, m1, t):
-    t2 = t * t
-    return (6 * t2 - 6 * t) * (s0 - s1) + (3 * t2 - 4 * t + 1) * m0 + (3 * t2 - 2 * t) * m1
