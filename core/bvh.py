@@ -145,15 +145,9 @@ class BvhSkeleton:
 
     def index(self, joint: int | str) -> int:
         """Joint index from an index or a name (raises KeyError/IndexError)."""
-        if isinstance(joint, str):
-            try:
-                return self.names.index(joint)
-            except ValueError:
-                raise KeyError(f"no joint named {joint!r}") from None
-        j = int(joint)
-        if not 0 <= j < self.num_joints:
-            raise IndexError(f"joint index {j} out of range 0..{self.num_joints - 1}")
-        return j
+        from .skeleton import joint_index  # local: skeleton imports this module lazily too
+
+        return joint_index(self.names, joint)
 
     def children(self, joint: int | str) -> list[int]:
         """Indices of the direct children of a joint."""
@@ -995,7 +989,7 @@ def set_joint_rotations(
     existing values (so unmodified rotations give back the file's own numbers, wraps at
     +-180 degrees included).  The joint must have all three rotation channels.
     """
-    from core.rotations import matrix_to_euler
+    from .rotations import matrix_to_euler
 
     skel = clip.skeleton
     j = skel.index(joint)

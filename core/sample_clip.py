@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.bvh import (
+from .bvh import (
     BvhClip,
     BvhSkeleton,
     axis_rotation_matrices,

@@ -73,15 +73,20 @@ class Skeleton:
 
     def index(self, joint: int | str) -> int:
         """Joint index from an index or a name."""
-        if isinstance(joint, str):
-            try:
-                return self.names.index(joint)
-            except ValueError:
-                raise KeyError(f"no joint named {joint!r}") from None
-        index = int(joint)
-        if not 0 <= index < self.joint_count:
-            raise IndexError(f"joint index {index} is out of range 0..{self.joint_count - 1}")
-        return index
+        return joint_index(self.names, joint)
+
+
+def joint_index(names, joint: int | str) -> int:
+    """Index of ``joint`` (an index or a name) among ``names``; KeyError / IndexError."""
+    if isinstance(joint, str):
+        try:
+            return list(names).index(joint)
+        except ValueError:
+            raise KeyError(f"no joint named {joint!r}") from None
+    index = int(joint)
+    if not 0 <= index < len(names):
+        raise IndexError(f"joint index {index} is out of range 0..{len(names) - 1}")
+    return index
 
 
 def children(skeleton: Skeleton, joint: int | str) -> list[int]:
