@@ -40,6 +40,8 @@ class CachedBinding:
     feet: object = None  # feet.FeetCache when Lock Feet is on
     last_solved: str = ""
     unrotated: np.ndarray | None = None  # (M, 3, 3) R_bound^T @ linear part, fitted frames
+    basis_quaternions: np.ndarray | None = None  # (N, 4) rotations of basis_from_armature
+    rigid: bool = False  # no scale or shear anywhere: the re-solve may stay in quaternions
     end_inverses: np.ndarray | None = None  # (2, 4, 4) inverses of the first, last fitted
 
     def __post_init__(self) -> None:
@@ -48,6 +50,12 @@ class CachedBinding:
                                             .quaternions)
         self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
         self.end_inverses = np.linalg.inv(source[[0, -1]])
+        linear = self.basis_from_armature[:, :3, :3]
+        self.rigid = bool(
+            np.allclose(self.unrotated, np.eye(3), atol=1e-5)
+            and np.allclose(linear @ np.swapaxes(linear, 1, 2), np.eye(3), atol=1e-5)
+        )
+        self.basis_quaternions = io.rotations.quat_from_matrix(linear)
 
 
 _cache: dict[int, CachedBinding] = {}
@@ -375,7 +383,9 @@ def solved_world(entry: CachedBinding, curve) -> np.ndarray:
     # solved one: scale, and the shear a non-uniformly scaled object adds, stay the
     # source's (rebuilding rotation * column scale dropped the shear: no identity).
     new = np.zeros_like(source)
-    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations) @ entry.unrotated
+    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations)
+    if not entry.rigid:
+        new[:, :3, :3] = new[:, :3, :3] @ entry.unrotated
     new[:, :3, 3] = solved.positions
     new[:, 3, 3] = 1.0
     world[entry.fitted] = new
@@ -423,7 +433,16 @@ def resolve(ob, force: bool = True) -> bool:
         world, solved = solved_world(entry, curve)
         path_length = solved.path_length
         object_matrix = np.array(ob.matrix_world)
-        basis = entry.basis_from_armature @ (np.array(ob.matrix_world.inverted()) @ world)
+        object_inverse = np.array(ob.matrix_world.inverted())
+        quaternions = None if entry.feet is not None else _basis_quaternions(
+            entry, ob, world, solved)
+        if quaternions is None:
+            basis = entry.basis_from_armature @ (object_inverse @ world)
+        else:  # only the translations are read: skip the matrix products
+            local = world[:, :3, 3] @ object_inverse[:3, :3].T + object_inverse[:3, 3]
+            basis = np.zeros_like(world)
+            frame = entry.basis_from_armature
+            basis[:, :3, 3] = np.einsum("nij,nj->ni", frame[:, :3, :3], local) + frame[:, :3, 3]
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         leg_bases = {}
@@ -433,7 +452,7 @@ def resolve(ob, force: bool = True) -> bool:
             if after is not None:
                 _store_slide(settings, entry.feet.source_slide, after)
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
-                             entry.euler_reference)
+                             entry.euler_reference, quaternions=quaternions)
         if force:  # Lock Feet off, or fewer feet: bones no longer locked lose their lock
             _restore_unlocked(ob, settings, output_bag, {entry.bone, *leg_bases})
         for name, (indices, bone_basis) in leg_bases.items():
@@ -447,6 +466,30 @@ def resolve(ob, force: bool = True) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+def _basis_quaternions(entry: CachedBinding, ob, world: np.ndarray, solved):
+    """The motion bone's basis rotations as quaternions, composed without matrices.
+
+    ``q_basis = q(armature frame)^-1 * q(object)^-1 * q_world``, with the solved world
+    rotations on the fitted frames. Only for rigid rigs (no scale or shear in the object,
+    the rest pose or the parents); otherwise None, and the caller splits the matrices.
+    """
+    rotation, scale = ob.matrix_world.to_quaternion(), ob.matrix_world.to_scale()
+    if not entry.rigid or max(scale) - min(scale) > 1e-6 * max(scale):
+        return None
+    world_quats = np.empty((len(world), 4))
+    world_quats[entry.fitted] = solved.rotations
+    outside = np.ones(len(world), dtype=bool)
+    outside[entry.fitted] = False
+    if outside.any():
+        linear = world[outside, :3, :3]
+        world_quats[outside] = io.rotations.quat_from_matrix(
+            linear / np.linalg.norm(linear, axis=1, keepdims=True)
+        )
+    object_inverse = io.rotations.quat_conjugate(np.array(rotation))
+    rotations = io.rotations.quat_multiply(object_inverse, world_quats)
+    return io.rotations.quat_multiply(entry.basis_quaternions, rotations)
 
 
 def _store_slide(settings, before: list[dict], after: list[dict]) -> None:

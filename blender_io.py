@@ -217,12 +217,14 @@ def _write_curve(bag, data_path, index, group, frames, values, template_interpol
 
 def write_bone_motion(
     ob, bag, bone_name: str, frames: np.ndarray, basis: np.ndarray, euler_reference=None,
-    write_location: bool = True,
+    write_location: bool = True, quaternions: np.ndarray | None = None,
 ) -> None:
-    """Write location and rotation keys (frames (N,), basis (N, 4, 4)) in bulk."""
+    """Write location and rotation keys (frames (N,), basis (N, 4, 4)) in bulk.
+
+    ``quaternions`` (N, 4): the basis rotations when the caller has them already (then
+    only the translation column of ``basis`` is read).
+    """
     pose_bone = ob.pose.bones[bone_name]
-    rotation = basis[:, :3, :3]
-    rotation = rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
     linear = 1  # 'LINEAR' in the interpolation enum
     group = bone_name
     for index in range(3 if write_location else 0):
@@ -230,8 +232,13 @@ def write_bone_motion(
             bag, bone_path(bone_name, "location"), index, group, frames, basis[:, index, 3], linear
         )
     mode = pose_bone.rotation_mode
+    if quaternions is None:
+        rotation = basis[:, :3, :3]
+        quaternions = rotations.quat_from_matrix(
+            rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
+        )
     if mode == "QUATERNION":
-        quats = rotations.quat_make_continuous(rotations.quat_from_matrix(rotation))
+        quats = rotations.quat_make_continuous(quaternions)
         for index in range(4):
             _write_curve(
                 bag, bone_path(bone_name, "rotation_quaternion"), index, group, frames,
@@ -240,8 +247,7 @@ def write_bone_motion(
     else:
         # Through a quaternion: an orthonormal matrix. Near gimbal lock the Euler split
         # of a merely column-normalized one amplifies float32 noise (up to radians).
-        quats = rotations.quat_from_matrix(rotation)
-        euler = rotations.quat_to_euler(quats, mode, euler_reference)
+        euler = rotations.quat_to_euler(quaternions, mode, euler_reference)
         for index in range(3):
             _write_curve(
                 bag, bone_path(bone_name, "rotation_euler"), index, group, frames,
