@@ -397,6 +397,33 @@ def solved_world(entry: CachedBinding, curve) -> np.ndarray:
     return world, solved
 
 
+def solved_pose(entry: CachedBinding, curve):
+    """Positions (N, 3) and rotations (N, 4) of the motion bone, for rigid rigs.
+
+    The quaternion twin of ``solved_world``: no (N, 4, 4) matrices, except on the few
+    frames outside the fitted range, which follow the nearest end rigidly.
+    """
+    solved = solve(entry.path_binding, curve)
+    positions = entry.source_world[:, :3, 3].copy()
+    rotations = np.empty((len(positions), 4))
+    positions[entry.fitted] = solved.positions
+    rotations[entry.fitted] = solved.rotations
+    start, stop = entry.fitted.start, entry.fitted.stop
+    for end, outside, inverse in ((0, slice(0, start), 0), (-1, slice(stop, None), 1)):
+        source = entry.source_world[outside]
+        if not len(source):
+            continue
+        new = np.eye(4)
+        new[:3, :3] = io.rotations.quat_to_matrix(solved.rotations[end])
+        new[:3, 3] = solved.positions[end]
+        moved = new @ entry.end_inverses[inverse] @ source
+        positions[outside] = moved[:, :3, 3]
+        linear = moved[:, :3, :3]
+        rotations[outside] = io.rotations.quat_from_matrix(
+            linear / np.linalg.norm(linear, axis=1, keepdims=True))
+    return positions, rotations, solved
+
+
 def curve_fingerprint(ob) -> tuple[str, object]:
     """The current curve (world) and a hash of what the solve depends on live."""
     settings = ob.mocap_path
@@ -430,19 +457,25 @@ def resolve(ob, force: bool = True) -> bool:
         fingerprint, curve = curve_fingerprint(ob)
         if not force and fingerprint == entry.last_solved:
             return False
-        world, solved = solved_world(entry, curve)
-        path_length = solved.path_length
         object_matrix = np.array(ob.matrix_world)
         object_inverse = np.array(ob.matrix_world.inverted())
-        quaternions = None if entry.feet is not None else _basis_quaternions(
-            entry, ob, world, solved)
-        if quaternions is None:
-            basis = entry.basis_from_armature @ (object_inverse @ world)
-        else:  # only the translations are read: skip the matrix products
-            local = world[:, :3, 3] @ object_inverse[:3, :3].T + object_inverse[:3, 3]
-            basis = np.zeros_like(world)
+        object_rotation = _rigid_rotation(ob)
+        if entry.feet is None and entry.rigid and object_rotation is not None:
+            # rigid rig: stay in quaternions; only the translations need the frames
+            positions, rotations, solved = solved_pose(entry, curve)
+            quaternions = io.rotations.quat_multiply(
+                entry.basis_quaternions,
+                io.rotations.quat_multiply(io.rotations.quat_conjugate(object_rotation),
+                                           rotations))
+            local = positions @ object_inverse[:3, :3].T + object_inverse[:3, 3]
             frame = entry.basis_from_armature
+            basis = np.zeros((len(positions), 4, 4))
             basis[:, :3, 3] = np.einsum("nij,nj->ni", frame[:, :3, :3], local) + frame[:, :3, 3]
+        else:
+            world, solved = solved_world(entry, curve)
+            quaternions = None
+            basis = entry.basis_from_armature @ (object_inverse @ world)
+        path_length = solved.path_length
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         leg_bases = {}
@@ -468,28 +501,12 @@ def resolve(ob, force: bool = True) -> bool:
     return True
 
 
-def _basis_quaternions(entry: CachedBinding, ob, world: np.ndarray, solved):
-    """The motion bone's basis rotations as quaternions, composed without matrices.
-
-    ``q_basis = q(armature frame)^-1 * q(object)^-1 * q_world``, with the solved world
-    rotations on the fitted frames. Only for rigid rigs (no scale or shear in the object,
-    the rest pose or the parents); otherwise None, and the caller splits the matrices.
-    """
-    rotation, scale = ob.matrix_world.to_quaternion(), ob.matrix_world.to_scale()
-    if not entry.rigid or max(scale) - min(scale) > 1e-6 * max(scale):
+def _rigid_rotation(ob) -> np.ndarray | None:
+    """The object's rotation quaternion when its scale is uniform (no shear), else None."""
+    scale = ob.matrix_world.to_scale()
+    if max(scale) - min(scale) > 1e-6 * max(scale):
         return None
-    world_quats = np.empty((len(world), 4))
-    world_quats[entry.fitted] = solved.rotations
-    outside = np.ones(len(world), dtype=bool)
-    outside[entry.fitted] = False
-    if outside.any():
-        linear = world[outside, :3, :3]
-        world_quats[outside] = io.rotations.quat_from_matrix(
-            linear / np.linalg.norm(linear, axis=1, keepdims=True)
-        )
-    object_inverse = io.rotations.quat_conjugate(np.array(rotation))
-    rotations = io.rotations.quat_multiply(object_inverse, world_quats)
-    return io.rotations.quat_multiply(entry.basis_quaternions, rotations)
+    return np.array(ob.matrix_world.to_quaternion())
 
 
 def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
