@@ -104,7 +104,12 @@ def fit_polynomial(
 def _least_squares_control(
     u: np.ndarray, target: np.ndarray, control_points: int, order: int, smoothing: float
 ) -> np.ndarray:
-    """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2."""
+    """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2.
+
+    Normal equations ``(B^T B + s D^T D) P = B^T target``: K x K, well conditioned for a
+    B-spline basis sampled densely (each row is a partition of unity over k points);
+    least squares by SVD is the fallback where a span holds no sample.
+    """
     knots = bspline.clamped_uniform_knots(control_points, order)
     basis = bspline.basis_matrix(knots, order, u)
     if smoothing > 0.0 and control_points >= 3:
@@ -112,6 +117,9 @@ def _least_squares_control(
         scale = smoothing * len(u) / control_points
         basis = np.vstack((basis, np.sqrt(scale) * second_difference))
         target = np.vstack((target, np.zeros((control_points - 2, 3))))
+    normal = basis.T @ basis
+    if np.linalg.cond(normal) < 1e10:
+        return np.linalg.solve(normal, basis.T @ target)
     control, *_ = np.linalg.lstsq(basis, target, rcond=None)
     return control
 
