@@ -25,7 +25,8 @@ class FeetCache:
     skeleton: object
     legs: list[Leg]
     motion: int  # the motion bone's joint index
-    fitted_basis: np.ndarray  # (M, J, 4, 4) source basis of every bone, fitted frames
+    fitted_basis: np.ndarray  # (M, J, 4, 4) source basis, fitted frames; lock() rewrites
+    #                           the motion bone's column in place on every call
     leg_names: dict[int, str]  # leg joint index -> bone name
     leg_keys: dict[str, list[np.ndarray]]  # leg bone -> source rotation keys (float32 co)
     plan: object
@@ -119,21 +120,23 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
     FK pass, skipped while dragging).
     """
     fitted = entry.fitted
-    basis = feet.fitted_basis.copy()
+    basis = feet.fitted_basis  # the source's, but for the motion column set here each time
     basis[:, feet.motion] = motion_basis[fitted]
-    edited_path = foot_lock.path_rotations(entry.path_binding, curve, solved.parameters)
-    changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, edited_path, object_matrix)
+    changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, solved.frame_rotations,
+                                                   object_matrix)
     skeleton = feet.skeleton
     bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
              for name in feet.leg_names.values()}
     for joint, (indices, new) in changes.items():
-        basis[indices, joint] = new
         if joint == feet.motion:
             motion_basis[fitted.start + indices] = new
         elif joint in feet.leg_names:
             bases[feet.leg_names[joint]] = (fitted.start + indices, new)
     if not measure:
         return bases, None
+    basis = basis.copy()
+    for joint, (indices, new) in changes.items():
+        basis[indices, joint] = new
     ankles = [leg.ankle for leg in feet.legs] + [leg.toe for leg in feet.legs if leg.toe]
     world = world_transforms(skeleton, basis, object_matrix, ankles)
     after = []
