@@ -197,7 +197,7 @@ def _fit_section(ob, scale: float, explicit_frames) -> dict:
         "curve": settings.curve_type,
         "frames": list(explicit_frames) if explicit_frames else
         [int(settings.fitted_frame_start), int(settings.fitted_frame_end)],
-        "bone": settings.bone,
+        "bone": settings.fitted_bone,
         "follow_height": settings.follow_height,
         "scale": scale,
         "progress": settings.progress,

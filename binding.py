@@ -246,6 +246,9 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     settings.curve = curve_object
     settings.ghost = ghost
     settings.bone = bone
+    settings.fitted_bone = bone
+    settings.fitted_curve_type = settings.curve_type
+    settings.fitted_order = 4 if settings.curve_type == "BEZIER" else settings.order
     settings.fit_matrix = object_matrix.ravel().tolist()
     settings.fitted_frame_start = float(world.frames[fitted][0])
     settings.fitted_frame_end = float(world.frames[fitted][-1])
@@ -296,12 +299,12 @@ def original_curve(settings):
     """The fitted path as stored in the binding (world coordinates)."""
     points = settings.original_points
     co = np.array([p.co for p in points], dtype=float)
-    if settings.curve_type == "BEZIER":
+    if settings.fitted_curve_type == "BEZIER":
         left = np.array([p.handle_left for p in points], dtype=float)
         right = np.array([p.handle_right for p in points], dtype=float)
         return io.BezierCurve(co, left, right)
     weights = np.array([p.weight for p in points], dtype=float)
-    return io.NurbsCurve(co, order=min(settings.order, len(co)), weights=weights)
+    return io.NurbsCurve(co, order=min(settings.fitted_order, len(co)), weights=weights)
 
 
 def _remove_id(datablock) -> None:
@@ -325,9 +328,9 @@ def _fingerprint(ob) -> str:
     bag = io.channelbag(action, action.slots.get(settings.source_slot))
     key_count = sum(len(fc.keyframe_points) for fc in bag.fcurves) if bag else 0
     parts = (
-        action.name, settings.bone, settings.progress, settings.orientation,
+        action.name, settings.fitted_bone, settings.progress, settings.orientation,
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
-        tuple(settings.fit_matrix), settings.curve_type, settings.order,
+        tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
         settings.lock_feet, settings.foot_bones,
         tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
@@ -338,7 +341,7 @@ def _fingerprint(ob) -> str:
 def _build_cache(ob, fingerprint: str) -> CachedBinding:
     settings = ob.mocap_path
     action, _slot, bag = _source(ob)
-    bone = settings.bone
+    bone = settings.fitted_bone
     object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
     world = io.read_world_track(ob, bag, bone, object_matrix)
     start = int(np.searchsorted(world.frames, settings.fitted_frame_start - 1e-4))
@@ -486,8 +489,7 @@ def resolve(ob, force: bool = True) -> bool:
                 _store_slide(settings, entry.feet.source_slide, after)
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
                              entry.euler_reference, quaternions=quaternions)
-        if force:  # Lock Feet off, or fewer feet: bones no longer locked lose their lock
-            _restore_unlocked(ob, settings, output_bag, {entry.bone, *leg_bases})
+        _restore_unlocked(settings, output_bag, set(leg_bases))
         for name, (indices, bone_basis) in leg_bases.items():
             io.write_rotation_frames(ob, output_bag, name, entry.feet.leg_keys[name], indices,
                                      bone_basis)
@@ -521,13 +523,19 @@ def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
             setattr(settings, name, value)
 
 
-def _restore_unlocked(ob, settings, output_bag, keep: set[str]) -> None:
-    """Bones other than ``keep`` (the motion bone, the locked legs) get the source's keys
-    back."""
-    source = settings.source_action
-    source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
-    for name in io.changed_bones(source_bag, output_bag) - keep:
-        io.copy_bone_keys(source_bag, output_bag, name)
+def _restore_unlocked(settings, output_bag, locked: set[str]) -> None:
+    """Bones Lock Feet wrote before but not now get the source's keys back.
+
+    Only those: keys the animator edited in the output action on other bones stay.
+    """
+    previous = {name for name in settings.locked_bones.split(",") if name}
+    if previous - locked:
+        source = settings.source_action
+        source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
+        for name in previous - locked:
+            io.copy_bone_keys(source_bag, output_bag, name)
+    if previous != locked:
+        settings.locked_bones = ",".join(sorted(locked))
 
 
 def request_resolve(ob) -> None:

@@ -468,8 +468,3 @@ def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:
             fcurve.keyframe_points.foreach_get(attribute, values)
             target.keyframe_points.foreach_set(attribute, values)
         # No fcurve.update(): it would recompute the copied handles (exact copy wanted).
-    for fcurve in list(output_bag.fcurves):
-        if fcurve.data_path.startswith(prefix) and source_bag.fcurves.find(
-            fcurve.data_path, index=fcurve.array_index
-        ) is None:
-            output_bag.fcurves.remove(fcurve)

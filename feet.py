@@ -63,7 +63,7 @@ def source_world_of(ob, bag, frames: np.ndarray, settings):
 def detect(ob, bag, frames: np.ndarray, settings, fps: float) -> list[tuple[str, int, int]]:
     """Contact intervals ``(ankle bone, first frame, last frame)`` of the source motion."""
     skeleton, _basis, world = source_world_of(ob, bag, frames, settings)
-    legs = find_legs(ob, skeleton, settings.bone, world, settings)
+    legs = find_legs(ob, skeleton, settings.fitted_bone, world, settings)
     results = foot_lock.detect_leg_contacts(legs, world, fps)
     rows = []
     for leg, result in zip(legs, results, strict=True):
@@ -77,7 +77,7 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
     frames = entry.frames
     fitted_frames = frames[entry.fitted]
     skeleton, basis, world = source_world_of(ob, bag, fitted_frames, settings)
-    legs = find_legs(ob, skeleton, settings.bone, world, settings)
+    legs = find_legs(ob, skeleton, settings.fitted_bone, world, settings)
     contacts = []
     for leg in legs:
         ankle = skeleton.names[leg.ankle]
@@ -92,12 +92,12 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
         contacts.append(sorted(intervals))
     source_path = foot_lock.path_rotations(entry.path_binding, original_curve)
     plan = foot_lock.plan_foot_lock(skeleton, legs, world, source_path, contacts, fps=fps,
-                                    motion_joint=settings.bone)
+                                    motion_joint=settings.fitted_bone)
     leg_names = {j: skeleton.names[j] for leg in legs for j in (leg.hip, leg.knee, leg.ankle)}
     leg_keys = {name: io.rotation_keys(ob, bag, name) for name in leg_names.values()}
     source_slide = [slide(world, leg, contact, fps) for leg, contact in
                     zip(legs, contacts, strict=True)]
-    return FeetCache(skeleton, legs, skeleton.index(settings.bone), basis, leg_names,
+    return FeetCache(skeleton, legs, skeleton.index(settings.fitted_bone), basis, leg_names,
                      leg_keys, plan, contacts, fps, source_slide)
 
 

@@ -68,7 +68,7 @@ def render_preview(target: Path, scene, ob, source_bag, output_bag, figures: int
     if not target.parent.is_dir():
         raise FileNotFoundError(f"{target.parent}: output folder does not exist")
     settings = ob.mocap_path
-    frames = io.bone_key_frames(source_bag, settings.bone)
+    frames = io.bone_key_frames(source_bag, settings.fitted_bone)
     before = io.all_pose_matrices(ob, source_bag, frames)
     after = io.all_pose_matrices(ob, output_bag, frames)
     matrix = np.array(ob.matrix_world)
@@ -86,7 +86,7 @@ def render_preview(target: Path, scene, ob, source_bag, output_bag, figures: int
         groups = []
         for poses, curve in ((before, io.read_curve(settings.ghost)),
                              (after, io.read_curve(settings.curve))):
-            track = (matrix @ poses[settings.bone])[:, :3, 3]
+            track = (matrix @ poses[settings.fitted_bone])[:, :3, 3]
             path = curve.evaluate(np.linspace(0, 1, 400), 0)[0]
             figures_lines = [line for index in picks for line in
                              _skeleton_lines(ob, poses, index)]

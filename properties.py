@@ -94,8 +94,19 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     original_points: CollectionProperty(type=MOCAP_PATH_PG_point)
     fit_matrix: FloatVectorProperty(name="Fit Matrix", size=16,
                                     description="The armature's world matrix at fit time")
-    fitted_frame_start: FloatProperty(name="First Fitted Frame")
-    fitted_frame_end: FloatProperty(name="Last Fitted Frame")
+    fitted_frame_start: FloatProperty(name="First Fitted Frame",
+                                      description="First key frame of the fitted range")
+    fitted_frame_end: FloatProperty(name="Last Fitted Frame",
+                                    description="Last key frame of the fitted range")
+    fitted_bone: StringProperty(name="Bound Motion Bone",
+                                description="The motion bone the binding was fitted to")
+    fitted_curve_type: StringProperty(name="Bound Curve Type", default="NURBS",
+                                      description="Curve type the path was fitted as")
+    fitted_order: IntProperty(name="Bound Order", default=4,
+                              description="B-spline order the path was fitted with")
+    locked_bones: StringProperty(name="Locked Bones",
+                                 description="Leg bones whose keys Lock Feet wrote, comma "
+                                 "separated (restored when they are no longer locked)")
 
     # fit settings
     method: EnumProperty(name="Fit", items=METHOD_ITEMS, default="POLYNOMIAL",

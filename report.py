@@ -9,16 +9,16 @@ from . import blender_io as io
 
 def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, float]) -> dict:
     settings = ob.mocap_path
-    frames = io.bone_key_frames(source_bag, settings.bone)
+    frames = io.bone_key_frames(source_bag, settings.fitted_bone)
     matrix = np.array(ob.matrix_world)
-    before = (matrix @ io.pose_matrices(ob, source_bag, settings.bone, frames))[:, :3, 3]
-    after = (matrix @ io.pose_matrices(ob, output_bag, settings.bone, frames))[:, :3, 3]
+    before = (matrix @ io.pose_matrices(ob, source_bag, settings.fitted_bone, frames))[:, :3, 3]
+    after = (matrix @ io.pose_matrices(ob, output_bag, settings.fitted_bone, frames))[:, :3, 3]
     speed_before = np.linalg.norm(np.diff(before[:, :2], axis=0), axis=1)
     speed_after = np.linalg.norm(np.diff(after[:, :2], axis=0), axis=1)
     return {
         "frames": int(clip.num_frames),
         "fps": round(1.0 / clip.frame_time, 6),
-        "motion_bone": settings.bone,
+        "motion_bone": settings.fitted_bone,
         "fitted_frames": [settings.fitted_frame_start, settings.fitted_frame_end],
         "progress": settings.progress,
         "orientation": settings.orientation,
@@ -35,11 +35,11 @@ def feet_metrics(ob, bag, fps: float) -> dict:
     from .core.skeleton import forward_kinematics
 
     settings = ob.mocap_path
-    frames = io.bone_key_frames(bag, settings.bone)
+    frames = io.bone_key_frames(bag, settings.fitted_bone)
     skeleton = io.armature_skeleton(ob)
     world = forward_kinematics(skeleton, io.read_all_basis(ob, bag, frames),
                                np.array(ob.matrix_world))
-    legs = feet_io.find_legs(ob, skeleton, settings.bone, world, settings)
+    legs = feet_io.find_legs(ob, skeleton, settings.fitted_bone, world, settings)
     result = {}
     for leg in legs:
         name = skeleton.names[leg.ankle]

@@ -31,7 +31,7 @@ class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
         settings = ob.mocap_path
         self.report(
             {"INFO"},
-            f"Path fitted to {settings.bone!r}: RMS {settings.fit_rms:.3f}, "
+            f"Path fitted to {settings.fitted_bone!r}: RMS {settings.fit_rms:.3f}, "
             f"max {settings.fit_max:.3f}",
         )
         return {"FINISHED"}

@@ -44,7 +44,7 @@ class MOCAP_PATH_PT_main(bpy.types.Panel):
             box.label(text="Broken", icon="ERROR")
             box.label(text=settings.status_message)
         else:
-            box.label(text=f"Live on {settings.bone}", icon="CHECKMARK")
+            box.label(text=f"Live on {settings.fitted_bone}", icon="CHECKMARK")
         unit = context.scene.unit_settings
         fmt = bpy.utils.units.to_string
         system = unit.system if unit.system != "NONE" else "METRIC"
