@@ -295,7 +295,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     timings["fit"] = time.perf_counter() - mark
     mark = time.perf_counter()
     _set_curve(ob, curve)
-    binding.resolve(ob)
+    _resolve(binding, ob, input_path)
     timings["solve"] = time.perf_counter() - mark
     settings = ob.mocap_path
     source_bag = io.channelbag(settings.source_action,
@@ -313,7 +313,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             raise CliError(f"{input_path}: no foot contacts found: --feet lock needs planted "
                            "feet (try --foot-bones)")
         settings.lock_feet = True
-        binding.resolve(ob)
+        _resolve(binding, ob, input_path)
         timings["feet"] = time.perf_counter() - mark
         if args.report:
             feet_report["locked"] = report.feet_metrics(ob, output_bag, binding.scene_fps(scene))
@@ -336,19 +336,32 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         if temporary.exists():
             temporary.unlink()
     timings["write"] = time.perf_counter() - mark
-    if args.preview:
-        from mocap_path import preview
+    try:  # all or nothing: a failed preview or report takes the output with it
+        if args.preview:
+            from mocap_path import preview
 
-        mark = time.perf_counter()
-        preview.render_preview(Path(args.preview), scene, ob, source_bag, output_bag)
-        timings["preview"] = time.perf_counter() - mark
-    timings["total"] = time.perf_counter() - started
-    if args.report:
-        document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
-        document["feet"] = feet_report
-        path_json.write_json_atomic(args.report, document)
+            mark = time.perf_counter()
+            preview.render_preview(Path(args.preview), scene, ob, source_bag, output_bag)
+            timings["preview"] = time.perf_counter() - mark
+        timings["total"] = time.perf_counter() - started
+        if args.report:
+            document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
+            document["feet"] = feet_report
+            path_json.write_json_atomic(args.report, document)
+    except Exception:
+        for written in (out, Path(args.preview) if args.preview else None):
+            if written is not None and written.exists():
+                written.unlink()
+        raise
     return (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
             f"{clip.num_frames} frames")
+
+
+def _resolve(binding, ob, input_path: Path) -> None:
+    try:
+        binding.resolve(ob)
+    except ValueError as error:
+        raise CliError(f"{input_path}: {error}") from error
 
 
 def _export_baked(ob, temporary: Path, suffix: str) -> None:
@@ -568,6 +581,10 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if not Path(args.out).is_dir():
             raise CliError(f"{args.out}: output folder does not exist")
+        for option in ("report", "preview"):
+            if getattr(args, option, None):
+                raise CliError(f"--{option} names one file: use it with one clip, not "
+                               f"{len(jobs)}")
         return min(run_many(args.command, jobs, args, argv), 125)
     except CliError as error:
         print(f"error: {error}", file=sys.stderr)

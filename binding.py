@@ -187,15 +187,19 @@ def fit(ob, scene=None) -> list[str]:
             "the path would have zero length"
         )
     created = []
+    first_fit = settings.source_action is None
     try:
         _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
+        _cache.pop(ob.session_uid, None)
+        _store_contacts(ob, bag, world.frames[fitted], fps, notes)
+        resolve(ob)
     except Exception:
-        for datablock in reversed(created):
-            _remove_id(datablock)
+        if first_fit:  # leave the armature exactly as it was: no half-made binding
+            if settings.source_action is not None:
+                remove(ob)
+            for datablock in reversed(created):
+                _remove_id(datablock)
         raise
-    _cache.pop(ob.session_uid, None)
-    _store_contacts(ob, bag, world.frames[fitted], fps, notes)
-    resolve(ob)
     if skip and not settings.frame_start:
         notes.append("the first frame is a T-pose: left out of the fitted range")
     return notes
@@ -433,7 +437,9 @@ def curve_fingerprint(ob) -> tuple[str, object]:
     curve = io.read_curve(settings.curve)
     data = io.curve_points_array(curve)
     matrix = np.array(ob.matrix_world).ravel()
-    return hashlib.sha1(data.tobytes() + matrix.tobytes()).hexdigest(), curve
+    kind = repr((type(curve).__name__, getattr(curve, "order", 4),
+                 getattr(curve, "endpoint", True))).encode()
+    return hashlib.sha1(kind + data.tobytes() + matrix.tobytes()).hexdigest(), curve
 
 
 def _set_status(settings, status: str, message: str = "") -> None:
@@ -559,16 +565,11 @@ def reset(ob) -> None:
     original = original_curve(settings)
     curve_object = settings.curve
     curve_object.matrix_world = np.eye(4).tolist()
-    spline = curve_object.data.splines[0]
-    count = len(spline.bezier_points) if spline.type == "BEZIER" else len(spline.points)
-    if count != len(settings.original_points):
-        new = io.new_curve_data(curve_object.data.name, original)
-        old = curve_object.data
-        curve_object.data = new
-        if old.users == 0:
-            bpy.data.curves.remove(old)
-    else:
-        io.set_curve_points(curve_object.data, original)
+    # New data every time: points, order, Endpoint and handle types all come back.
+    old = curve_object.data
+    curve_object.data = io.new_curve_data(old.name, original)
+    if old.users == 0:
+        bpy.data.curves.remove(old)
     resolve(ob)
 
 
@@ -610,9 +611,11 @@ def remove(ob) -> None:
             ob.animation_data.action_slot = source.slots[slot_identifier]
         source.use_fake_user = settings.source_had_fake_user
     settings.output_action = None
-    if output is not None:
+    if output is not None and output.users == 0:  # kept if an NLA strip still uses it
         bpy.data.actions.remove(output)
     settings.source_action = None
+    settings.contacts.clear()
+    settings.locked_bones = ""
     settings.original_points.clear()
     settings.source_slot = ""
     settings.status = "NONE"

@@ -23,7 +23,9 @@ def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str]]:
     for update in depsgraph.updates:
         datablock = update.id.original
         if isinstance(datablock, bpy.types.Object):
-            if update.is_updated_transform or update.is_updated_geometry:
+            if datablock.type in {"ARMATURE", "CURVE"} and (
+                update.is_updated_transform or update.is_updated_geometry
+            ):
                 objects.add(datablock.name)
         elif isinstance(datablock, bpy.types.Curve):
             curves.add(datablock.name)
@@ -52,6 +54,8 @@ def resolve_changed(depsgraph) -> int:
         )
         if not touched:
             continue
+        if curve_object is None and settings.status == "BROKEN":
+            continue  # already says why; nothing changed that could mend it
         source_changed = settings.source_action.name in actions
         if source_changed:
             binding.forget(ob)

@@ -28,9 +28,10 @@ class MOCAP_PATH_OT_contact_add(bpy.types.Operator):
         settings = active_armature(context).mocap_path
         active = settings.contacts[_active_index(settings)] if settings.contacts else None
         row = settings.contacts.add()
-        row.foot = active.foot if active else ""
-        row.frame_start = context.scene.frame_current
-        row.frame_end = context.scene.frame_current + 10
+        # item assignment skips the update callbacks: one re-solve below, not three
+        row["foot"] = active.foot if active else ""
+        row["frame_start"] = context.scene.frame_current
+        row["frame_end"] = context.scene.frame_current + 10
         settings.contact_index = len(settings.contacts) - 1
         binding.request_resolve(active_armature(context))
         return {"FINISHED"}

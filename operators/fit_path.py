@@ -23,7 +23,7 @@ class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
         ob = active_armature(context)
         try:
             notes = binding.fit(ob, context.scene)
-        except ValueError as error:
+        except Exception as error:  # noqa: BLE001 - a report, never a traceback
             self.report({"ERROR"}, f"Fit Path: {error}")
             return {"CANCELLED"}
         for note in notes:

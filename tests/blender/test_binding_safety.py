@@ -1,0 +1,113 @@
+"""Safety of a live binding: panel edits after the fit, the animator's own keys, failures.
+
+Regression tests for problems found in review: each scenario once changed the motion
+or left data behind.
+"""
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from core.bvh import write_bvh
+from core.sample_clip import make_walk_clip
+
+
+@pytest.fixture(scope="session")
+def walk_bvh(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("safety") / "walk.bvh"
+    write_bvh(path, make_walk_clip())
+    return path
+
+
+def import_walk(path: Path):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(path)) == {"FINISHED"}
+    ob = bpy.context.active_object
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    return ob
+
+
+def keys(action, path: str, index: int) -> np.ndarray:
+    from bpy_extras import anim_utils
+
+    bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
+    fcurve = bag.fcurves.find(path, index=index)
+    co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
+    fcurve.keyframe_points.foreach_get("co", co)
+    return co
+
+
+def motion(ob) -> np.ndarray:
+    settings = ob.mocap_path
+    return np.concatenate([keys(settings.output_action, 'pose.bones["Hips"].location', i)
+                           for i in range(3)])
+
+
+def bend(ob) -> None:
+    points = ob.mocap_path.curve.data.splines[0].points
+    x, y, z, w = points[-1].co
+    points[-1].co = (x + 1.0, y, z, w)
+    bpy.context.view_layer.update()
+
+
+def test_fit_settings_changed_after_the_fit_do_not_move_the_bound_motion(clean_scene, walk_bvh):
+    ob = import_walk(walk_bvh)
+    bend(ob)
+    before = motion(ob)
+    settings = ob.mocap_path
+    settings.curve_type = "BEZIER"
+    settings.order = 3
+    settings.bone = "LeftUpLeg"
+    settings.progress = "PROJECTED"  # a live setting: forces a re-solve with the above
+    assert settings.status == "LIVE"
+    np.testing.assert_array_equal(motion(ob), before)
+
+
+def test_a_forced_re_solve_keeps_the_animators_own_keys(clean_scene, walk_bvh):
+    ob = import_walk(walk_bvh)
+    settings = ob.mocap_path
+    from bpy_extras import anim_utils
+
+    bag = anim_utils.action_get_channelbag_for_slot(settings.output_action,
+                                                   settings.output_action.slots[0])
+    arm = bag.fcurves.find('pose.bones["LeftArm"].rotation_euler', index=0)
+    arm.keyframe_points[10].co[1] += 0.5
+    arm.update()
+    edited = keys(settings.output_action, 'pose.bones["LeftArm"].rotation_euler', 0)
+    settings.progress = "ARC_LENGTH"
+    settings.lock_feet = True
+    settings.lock_feet = False
+    np.testing.assert_array_equal(
+        keys(settings.output_action, 'pose.bones["LeftArm"].rotation_euler', 0), edited)
+
+
+def test_a_failed_first_fit_leaves_nothing_behind(clean_scene, walk_bvh):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(walk_bvh), fit=False) == {"FINISHED"}
+    ob = bpy.context.active_object
+    source = ob.animation_data.action
+    before = ({o.name for o in bpy.data.objects}, {a.name for a in bpy.data.actions},
+              {c.name for c in bpy.data.curves})
+    ob.mocap_path.lock_feet = True
+    ob.mocap_path.foot_bones = "LeftFoot,Nope"
+    with pytest.raises(RuntimeError, match="Nope"):
+        bpy.ops.mocap_path.fit_path()
+    after = ({o.name for o in bpy.data.objects}, {a.name for a in bpy.data.actions},
+             {c.name for c in bpy.data.curves})
+    assert after == before
+    assert ob.animation_data.action == source and not ob.mocap_path.is_bound
+
+
+def test_reset_restores_order_and_endpoint_and_edits_to_them_re_solve(clean_scene, walk_bvh):
+    ob = import_walk(walk_bvh)
+    settings = ob.mocap_path
+    original = motion(ob)
+    spline = settings.curve.data.splines[0]
+    spline.order_u = 3
+    spline.use_endpoint_u = False
+    bpy.context.view_layer.update()
+    assert not np.array_equal(motion(ob), original)  # the motion follows the visible curve
+    assert bpy.ops.mocap_path.reset_path() == {"FINISHED"}
+    spline = settings.curve.data.splines[0]
+    assert spline.order_u == 4 and spline.use_endpoint_u
+    np.testing.assert_allclose(motion(ob), original, atol=1e-5)
