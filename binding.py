@@ -188,6 +188,9 @@ def fit(ob, scene=None) -> list[str]:
         )
     created = []
     first_fit = settings.source_action is None
+    if settings.curve is not None and _sharers(ob, settings.curve) and \
+            settings.curve.get(OWNER_KEY) != ob.name:
+        settings.curve = settings.ghost = None  # a duplicate: give it curves of its own
     try:
         _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
         _cache.pop(ob.session_uid, None)
@@ -249,6 +252,7 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
             ob.animation_data.action_slot = output.slots[slot.identifier]
     settings.curve = curve_object
     settings.ghost = ghost
+    curve_object[OWNER_KEY] = ob.name
     settings.bone = bone
     settings.fitted_bone = bone
     settings.fitted_curve_type = settings.curve_type
@@ -462,6 +466,7 @@ def resolve(ob, force: bool = True) -> bool:
             raise io.MotionError("the path curve was deleted: Remove Path restores the source")
         if settings.output_action is None:
             raise io.MotionError("the output action was deleted: Fit Path again")
+        _check_owner(ob)
         entry = cached_binding(ob)
         fingerprint, curve = curve_fingerprint(ob)
         if not force and fingerprint == entry.last_solved:
@@ -507,6 +512,28 @@ def resolve(ob, force: bool = True) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+OWNER_KEY = "mocap_path_owner"
+
+
+def _sharers(ob, curve_object) -> list:
+    return [other for other in bound_armatures() if other != ob
+            and other.mocap_path.curve == curve_object]
+
+
+def _check_owner(ob) -> None:
+    """A duplicated armature shares its original's curve: only the owner may drive it."""
+    curve_object = ob.mocap_path.curve
+    if not _sharers(ob, curve_object):
+        if curve_object.get(OWNER_KEY) != ob.name:
+            curve_object[OWNER_KEY] = ob.name  # follows renames
+        return
+    if curve_object.get(OWNER_KEY) != ob.name:
+        raise io.MotionError(
+            f"{ob.name!r} shares the path of {curve_object.get(OWNER_KEY)!r} (a duplicate?): "
+            "Fit Path to give it its own path"
+        )
 
 
 def _rigid_rotation(ob) -> np.ndarray | None:
@@ -596,6 +623,13 @@ def remove(ob) -> None:
     slot_identifier = settings.source_slot
     for pointer in ("curve", "ghost"):
         curve_object = getattr(settings, pointer)
+        shared = curve_object is not None and any(
+            getattr(other.mocap_path, pointer) == curve_object
+            for other in bound_armatures() if other != ob
+        )
+        if shared:  # a duplicate's binding: the original keeps its curves
+            setattr(settings, pointer, None)
+            continue
         if curve_object is not None:
             data = curve_object.data
             setattr(settings, pointer, None)

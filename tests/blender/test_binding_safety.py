@@ -4,6 +4,7 @@ Regression tests for problems found in review: each scenario once changed the mo
 or left data behind.
 """
 
+import importlib
 from pathlib import Path
 
 import bpy
@@ -111,3 +112,24 @@ def test_reset_restores_order_and_endpoint_and_edits_to_them_re_solve(clean_scen
     spline = settings.curve.data.splines[0]
     assert spline.order_u == 4 and spline.use_endpoint_u
     np.testing.assert_allclose(motion(ob), original, atol=1e-5)
+
+
+def test_a_duplicated_armature_does_not_steal_or_destroy_the_original_path(
+    clean_scene, walk_bvh, addon_module_name
+):
+    ob = import_walk(walk_bvh)
+    curve = ob.mocap_path.curve
+    copy = ob.copy()
+    copy.data = ob.data.copy()
+    copy.animation_data.action = ob.mocap_path.output_action.copy()
+    bpy.context.scene.collection.objects.link(copy)
+    bend(ob)
+    assert ob.mocap_path.status == "LIVE"
+    binding = importlib.import_module(f"{addon_module_name}.binding")
+    with pytest.raises(ValueError, match="shares the path"):
+        binding.resolve(copy)
+    bpy.context.view_layer.objects.active = copy
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert ob.mocap_path.curve == curve and curve.name in bpy.data.objects
+    bend(ob)
+    assert ob.mocap_path.status == "LIVE"
