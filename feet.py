@@ -95,6 +95,13 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
                                     motion_joint=settings.fitted_bone)
     leg_names = {j: skeleton.names[j] for leg in legs for j in (leg.hip, leg.knee, leg.ankle)}
     leg_keys = {name: io.rotation_keys(ob, bag, name) for name in leg_names.values()}
+    for name, channel_keys in leg_keys.items():
+        if any(len(co) != 2 * len(frames) or not np.allclose(co[0::2], frames, atol=1e-3)
+               for co in channel_keys):
+            raise io.MotionError(
+                f"Lock Feet needs {name!r} keyed on the same frames as the motion bone "
+                f"{settings.fitted_bone!r} (bake the action to every frame first)"
+            )
     source_slide = [slide(world, leg, contact, fps) for leg, contact in
                     zip(legs, contacts, strict=True)]
     return FeetCache(skeleton, legs, skeleton.index(settings.fitted_bone), basis, leg_names,

@@ -85,7 +85,8 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                            description="A locked copy of the fitted path, for reference")
     source_action: PointerProperty(name="Source Action", type=bpy.types.Action,
                                    description="The mocap action; never modified")
-    source_slot: StringProperty(name="Source Slot", description="Slot identifier of the source")
+    source_slot: StringProperty(name="Source Slot",
+                                description="Identifier of the source action's slot")
     source_had_fake_user: BoolProperty(name="Source Had Fake User")
     output_action: PointerProperty(name="Output Action", type=bpy.types.Action,
                                    description="The re-solved copy of the source action")
@@ -143,15 +144,18 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                description="Ankle bones of the feet, comma separated (empty: "
                                "the lowest leg chains below the motion bone)")
     contacts: CollectionProperty(type=MOCAP_PATH_PG_contact)
-    contact_index: IntProperty(name="Active Contact")
+    contact_index: IntProperty(name="Active Contact",
+                               description="The contact selected in the list")
 
     # results (written by the solver, shown in the panel)
     fit_rms: FloatProperty(name="Fit RMS", unit="LENGTH",
                            description="Root-mean-square distance of the root from the path")
     fit_max: FloatProperty(name="Fit Max", unit="LENGTH",
                            description="Largest distance of the root from the path")
-    original_length: FloatProperty(name="Original Length", unit="LENGTH")
-    edited_length: FloatProperty(name="Edited Length", unit="LENGTH")
+    original_length: FloatProperty(name="Original Length", unit="LENGTH",
+                                   description="Arc length of the fitted path")
+    edited_length: FloatProperty(name="Edited Length", unit="LENGTH",
+                                 description="Arc length of the path as edited")
     slide_before: FloatProperty(name="Foot Slide Before", subtype="PERCENTAGE",
                                 description="Mean foot slide per frame during contacts, "
                                 "% of leg length, in the source clip")
@@ -161,8 +165,10 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     skating_after: FloatProperty(name="Skating", subtype="PERCENTAGE",
                                  description="Share of contact frames whose foot moves more "
                                  "than 2.5 cm (scaled by leg length), feet locked")
-    status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
-    status_message: StringProperty(name="Message")
+    status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE",
+                         description="Whether the motion follows the curve")
+    status_message: StringProperty(name="Message",
+                                   description="Why the binding is broken, if it is")
 
     @property
     def is_bound(self) -> bool:

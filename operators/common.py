@@ -14,6 +14,8 @@ def poll_armature(cls, context, need_binding: bool) -> bool:
     """True when the active object can take the operator; otherwise say why."""
     ob = active_armature(context)
     problem = binding.check_armature(ob)
+    if problem is None and context.mode == "EDIT_ARMATURE":
+        problem = "leave Edit Mode first: the bones' rest pose is being edited"
     if problem is None and need_binding and not ob.mocap_path.is_bound:
         problem = f"{ob.name!r} has no path: press Fit Path first"
     if problem is not None:
