@@ -62,3 +62,40 @@ class MOCAP_PATH_OT_contact_remove(bpy.types.Operator):
 
 
 classes = (MOCAP_PATH_OT_contact_add, MOCAP_PATH_OT_contact_remove)
+
+
+MARKER_PREFIX = "MP "
+
+
+class MOCAP_PATH_OT_contacts_to_markers(bpy.types.Operator):
+    """Show the foot contacts on the timeline: a marker where each plant starts and ends
+    (markers from an earlier run are replaced; other markers are left alone)"""
+
+    bl_idname = "mocap_path.contacts_to_markers"
+    bl_label = "Contacts to Timeline Markers"
+    bl_options = {"REGISTER", "UNDO"}
+
+    clear: bpy.props.BoolProperty(
+        name="Clear Only", default=False,
+        description="Only remove the contact markers this operator made",
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return poll_armature(cls, context, need_binding=True)
+
+    def execute(self, context):
+        markers = context.scene.timeline_markers
+        for marker in [m for m in markers if m.name.startswith(MARKER_PREFIX)]:
+            markers.remove(marker)
+        if self.clear:
+            return {"FINISHED"}
+        settings = active_armature(context).mocap_path
+        for row in settings.contacts:
+            markers.new(f"{MARKER_PREFIX}{row.foot} down", frame=row.frame_start)
+            markers.new(f"{MARKER_PREFIX}{row.foot} up", frame=row.frame_end)
+        self.report({"INFO"}, f"{2 * len(settings.contacts)} contact markers on the timeline")
+        return {"FINISHED"}
+
+
+classes = classes + (MOCAP_PATH_OT_contacts_to_markers,)

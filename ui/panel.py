@@ -100,6 +100,8 @@ class MOCAP_PATH_PT_feet(bpy.types.Panel):
         column = row.column(align=True)
         column.operator("mocap_path.contact_add", icon="ADD", text="")
         column.operator("mocap_path.contact_remove", icon="REMOVE", text="")
+        column.separator()
+        column.operator("mocap_path.contacts_to_markers", icon="MARKER_HLT", text="")
 
 
 class MOCAP_PATH_PT_advanced(bpy.types.Panel):

@@ -133,3 +133,19 @@ def test_a_duplicated_armature_does_not_steal_or_destroy_the_original_path(
     assert ob.mocap_path.curve == curve and curve.name in bpy.data.objects
     bend(ob)
     assert ob.mocap_path.status == "LIVE"
+
+
+def test_contacts_show_on_the_timeline_as_markers(clean_scene, walk_bvh):
+    ob = import_walk(walk_bvh)
+    scene = bpy.context.scene
+    scene.timeline_markers.new("the animator's", frame=5)
+    rows = [(c.foot, c.frame_start, c.frame_end) for c in ob.mocap_path.contacts]
+    assert rows
+    assert bpy.ops.mocap_path.contacts_to_markers() == {"FINISHED"}
+    assert bpy.ops.mocap_path.contacts_to_markers() == {"FINISHED"}  # replaced, not doubled
+    ours = sorted((m.name, m.frame) for m in scene.timeline_markers if m.name.startswith("MP "))
+    expected = sorted([(f"MP {foot} down", a) for foot, a, _ in rows]
+                      + [(f"MP {foot} up", b) for foot, _, b in rows])
+    assert ours == expected
+    assert bpy.ops.mocap_path.contacts_to_markers(clear=True) == {"FINISHED"}
+    assert [m.name for m in scene.timeline_markers] == ["the animator's"]
