@@ -5,6 +5,14 @@ from __future__ import annotations
 import bpy
 
 
+def _split_layout(panel):
+    """The panel's layout with labels beside their fields, Blender's property style."""
+    layout = panel.layout
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
 def _armature(context):
     ob = context.active_object
     return ob if ob is not None and ob.type == "ARMATURE" else None
@@ -17,9 +25,7 @@ class MOCAP_PATH_PT_main(bpy.types.Panel):
     bl_label = "Mocap Path"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = _split_layout(self)
         layout.operator("mocap_path.import_bvh", icon="IMPORT")
         ob = _armature(context)
         if ob is None:
@@ -83,9 +89,7 @@ class MOCAP_PATH_PT_feet(bpy.types.Panel):
         return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = _split_layout(self)
         settings = context.active_object.mocap_path
         layout.prop(settings, "lock_feet")
         layout.prop(settings, "foot_bones")
@@ -117,9 +121,7 @@ class MOCAP_PATH_PT_advanced(bpy.types.Panel):
         return _armature(context) is not None
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = _split_layout(self)
         settings = context.active_object.mocap_path
         layout.prop(settings, "order")
         layout.prop(settings, "follow_height")
