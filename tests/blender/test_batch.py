@@ -300,7 +300,8 @@ def test_blend_output_keeps_the_binding(work, bent, tmp_path):
     check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "bent_path.json",
                      "--out", "walk.blend"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bent_path.json", "walk.blend"]
-    result = subprocess.run([PYTHON, "-c", CHECK_BLEND, str(REPO_ROOT), "walk.blend"],
+    blend = str(tmp_path / "walk.blend")  # absolute: bpy 4.5 resolves relative paths elsewhere
+    result = subprocess.run([PYTHON, "-c", CHECK_BLEND, str(REPO_ROOT), blend],
                             cwd=tmp_path, capture_output=True, text=True, timeout=120)
     lines = [line for line in result.stdout.splitlines() if line.startswith("RESULT ")]
     assert result.returncode == 0 and lines, f"{result.stdout}\n{result.stderr}"
