@@ -308,15 +308,6 @@ def curve_points_array(curve) -> np.ndarray:
     return np.hstack((curve.points, curve.weights[:, None])).ravel()
 
 
-def curve_from_array(kind: str, order: int, flat: np.ndarray):
-    """Inverse of ``curve_points_array``."""
-    if kind == "BEZIER":
-        rows = np.asarray(flat, dtype=float).reshape(-1, 9)
-        return BezierCurve(rows[:, 0:3], rows[:, 3:6], rows[:, 6:9])
-    rows = np.asarray(flat, dtype=float).reshape(-1, 4)
-    return NurbsCurve(rows[:, :3], order=order, weights=rows[:, 3])
-
-
 def new_curve_data(name: str, curve) -> bpy.types.Curve:
     """A 3D curve datablock holding ``curve`` (world coordinates, object at identity)."""
     data = bpy.data.curves.new(name, type="CURVE")

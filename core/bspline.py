@@ -95,22 +95,6 @@ def evaluate(control: np.ndarray, knots: np.ndarray, order: int, u: np.ndarray) 
     return np.einsum("qr,qrd->qd", values, control[indices])
 
 
-def derivative_control(
-    control: np.ndarray, knots: np.ndarray, order: int
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """Control points, knots and order of the derivative B-spline.
-
-    ``Q_i = (k - 1) (P_{i+1} - P_i) / (t_{i+k} - t_{i+1})`` on knots ``t[1:-1]``.
-    """
-    if order < 2:
-        raise ValueError("a B-spline of order 1 has no derivative curve")
-    point_count = len(control)
-    spacing = knots[order : order + point_count - 1] - knots[1:point_count]
-    safe = np.where(spacing == 0.0, 1.0, spacing)
-    scale = np.where(spacing == 0.0, 0.0, (order - 1) / safe)
-    return (control[1:] - control[:-1]) * scale[:, None], knots[1:-1], order - 1
-
-
 def insert_knot(
     control: np.ndarray, knots: np.ndarray, order: int, value: float
 ) -> tuple[np.ndarray, np.ndarray]:
