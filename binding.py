@@ -382,54 +382,61 @@ def cached_binding(ob) -> CachedBinding:
     return entry
 
 
-def solved_world(entry: CachedBinding, curve) -> np.ndarray:
-    """World matrices (N, 4, 4) of the motion bone with the fitted range on ``curve``.
+def _fitted_world(entry: CachedBinding, solved, frames: slice) -> np.ndarray:
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice), solved.
 
-    Frames outside the fitted range follow the nearest end rigidly.
+    Each frame's matrix turns as a whole, from the rotation it was bound with to the
+    solved one: scale, and the shear a non-uniformly scaled object adds, stay the
+    source's (rebuilding rotation * column scale dropped the shear: no identity).
     """
-    solved = solve(entry.path_binding, curve)
-    world = entry.source_world.copy()
-    source = entry.source_world[entry.fitted]
-    # Turn each frame's matrix as a whole, from the rotation it was bound with to the
-    # solved one: scale, and the shear a non-uniformly scaled object adds, stay the
-    # source's (rebuilding rotation * column scale dropped the shear: no identity).
-    new = np.zeros_like(source)
-    new[:, :3, :3] = io.rotations.quat_to_matrix(solved.rotations)
+    rotations = solved.rotations[frames]
+    world = np.zeros((len(rotations), 4, 4))
+    world[:, :3, :3] = io.rotations.quat_to_matrix(rotations)
     if not entry.rigid:
-        new[:, :3, :3] = new[:, :3, :3] @ entry.unrotated
-    new[:, :3, 3] = solved.positions
-    new[:, 3, 3] = 1.0
-    world[entry.fitted] = new
+        world[:, :3, :3] = world[:, :3, :3] @ entry.unrotated[frames]
+    world[:, :3, 3] = solved.positions[frames]
+    world[:, 3, 3] = 1.0
+    return world
+
+
+def _outside_world(entry: CachedBinding, solved) -> list[tuple[slice, np.ndarray]]:
+    """World matrices of the frames outside the fitted range: the nearest end, rigidly."""
     start, stop = entry.fitted.start, entry.fitted.stop
-    if start > 0:
-        world[:start] = new[0] @ entry.end_inverses[0] @ entry.source_world[:start]
-    if stop < len(world):
-        world[stop:] = new[-1] @ entry.end_inverses[1] @ entry.source_world[stop:]
+    moved = []
+    for end, outside, inverse in ((slice(0, 1), slice(0, start), 0),
+                                  (slice(-1, None), slice(stop, len(entry.frames)), 1)):
+        if outside.stop > outside.start:
+            new = _fitted_world(entry, solved, end)[0]
+            moved.append((outside, new @ entry.end_inverses[inverse]
+                          @ entry.source_world[outside]))
+    return moved
+
+
+def solved_world(entry: CachedBinding, curve):
+    """World matrices (N, 4, 4) of the motion bone with the fitted range on ``curve``,
+    and the ``SolvedMotion``."""
+    solved = solve(entry.path_binding, curve)
+    world = np.empty_like(entry.source_world)
+    world[entry.fitted] = _fitted_world(entry, solved, slice(None))
+    for outside, matrices in _outside_world(entry, solved):
+        world[outside] = matrices
     return world, solved
 
 
 def solved_pose(entry: CachedBinding, curve):
     """Positions (N, 3) and rotations (N, 4) of the motion bone, for rigid rigs.
 
-    The quaternion twin of ``solved_world``: no (N, 4, 4) matrices, except on the few
-    frames outside the fitted range, which follow the nearest end rigidly.
+    The quaternion twin of ``solved_world``: no (N, 4, 4) matrices but on the frames
+    outside the fitted range.
     """
     solved = solve(entry.path_binding, curve)
-    positions = entry.source_world[:, :3, 3].copy()
-    rotations = np.empty((len(positions), 4))
+    positions = np.empty((len(entry.frames), 3))
+    rotations = np.empty((len(entry.frames), 4))
     positions[entry.fitted] = solved.positions
     rotations[entry.fitted] = solved.rotations
-    start, stop = entry.fitted.start, entry.fitted.stop
-    for end, outside, inverse in ((0, slice(0, start), 0), (-1, slice(stop, None), 1)):
-        source = entry.source_world[outside]
-        if not len(source):
-            continue
-        new = np.eye(4)
-        new[:3, :3] = io.rotations.quat_to_matrix(solved.rotations[end])
-        new[:3, 3] = solved.positions[end]
-        moved = new @ entry.end_inverses[inverse] @ source
-        positions[outside] = moved[:, :3, 3]
-        linear = moved[:, :3, :3]
+    for outside, matrices in _outside_world(entry, solved):
+        positions[outside] = matrices[:, :3, 3]
+        linear = matrices[:, :3, :3]
         rotations[outside] = io.rotations.quat_from_matrix(
             linear / np.linalg.norm(linear, axis=1, keepdims=True))
     return positions, rotations, solved
