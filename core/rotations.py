@@ -75,12 +75,17 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
-    rows = (
-        (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
-        (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
-        (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)),
-    )
-    return np.stack([np.stack(row, axis=-1) for row in rows], axis=-2)
+    matrices = np.empty(w.shape + (3, 3))
+    matrices[..., 0, 0] = 1 - 2 * (yy + zz)
+    matrices[..., 0, 1] = 2 * (xy - wz)
+    matrices[..., 0, 2] = 2 * (xz + wy)
+    matrices[..., 1, 0] = 2 * (xy + wz)
+    matrices[..., 1, 1] = 1 - 2 * (xx + zz)
+    matrices[..., 1, 2] = 2 * (yz - wx)
+    matrices[..., 2, 0] = 2 * (xz - wy)
+    matrices[..., 2, 1] = 2 * (yz + wx)
+    matrices[..., 2, 2] = 1 - 2 * (xx + yy)
+    return matrices
 
 
 def quat_from_matrix(m: np.ndarray) -> np.ndarray:
@@ -190,6 +195,9 @@ def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.nda
     return first, second
 
 
+_FAR_FROM_GIMBAL_LOCK = 1.3  # radians of the middle angle (74 degrees; lock is at 90)
+
+
 def _angular_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(_wrap(a - b)), axis=-1)
 
@@ -215,9 +223,16 @@ def matrix_to_euler(
     start_second = ref is not None and _angular_distance(second[0], ref) < _angular_distance(
         first[0], ref
     )
-    switch = _angular_distance(second[1:], first[:-1]) < _angular_distance(first[1:], first[:-1])
-    branch = (np.concatenate(([int(start_second)], switch.astype(int))).cumsum()) % 2
-    chosen = np.where(branch[:, None] == 1, second, first)
+    middle = _order_axes(order)[1]
+    if np.abs(first[:, middle]).max() < _FAR_FROM_GIMBAL_LOCK:
+        # away from gimbal lock the first solution is continuous: no branch switches
+        chosen = second if start_second else first
+    else:
+        switch = _angular_distance(second[1:], first[:-1]) < _angular_distance(
+            first[1:], first[:-1]
+        )
+        branch = (np.concatenate(([int(start_second)], switch.astype(int))).cumsum()) % 2
+        chosen = np.where(branch[:, None] == 1, second, first)
     chosen = np.unwrap(chosen, axis=0)
     if ref is not None:
         turns = np.round((ref - chosen[0]) / (2.0 * np.pi))
