@@ -719,8 +719,8 @@ def lock_feet(
 ) -> tuple[np.ndarray, dict]:
     """Lock the planted feet of the re-solved motion ``basis`` (N, J, 4, 4).
 
-    ``edited_path`` (N, 4): path frames on the edited curve (``path_rotations(binding,
-    edited_curve, solved.parameters)``). Returns a new basis (a copy: only the legs'
+    ``edited_path`` (N, 4): path frames on the edited curve (the re-solve's
+    ``SolvedMotion.frame_rotations``). Returns a new basis (a copy: only the legs'
     hip, knee and ankle and the motion joint's translation differ) and a report.
 
     ``edited_only``: lock only the contacts the edit moved; a contact where the

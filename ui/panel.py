@@ -18,10 +18,15 @@ def _armature(context):
     return ob if ob is not None and ob.type == "ARMATURE" else None
 
 
-class MOCAP_PATH_PT_main(bpy.types.Panel):
+class SidebarPanel:
+    """Where every Mocap Path panel lives: View3D > Sidebar > Mocap Path."""
+
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Mocap Path"
+
+
+class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
     bl_label = "Mocap Path"
 
     def draw(self, context):
@@ -76,10 +81,7 @@ class MOCAP_PATH_UL_contacts(bpy.types.UIList):
         row.prop(item, "frame_end", text="")
 
 
-class MOCAP_PATH_PT_feet(bpy.types.Panel):
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap Path"
+class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
     bl_label = "Feet"
     bl_parent_id = "MOCAP_PATH_PT_main"
 
@@ -108,10 +110,7 @@ class MOCAP_PATH_PT_feet(bpy.types.Panel):
         column.operator("mocap_path.contacts_to_markers", icon="MARKER_HLT", text="")
 
 
-class MOCAP_PATH_PT_advanced(bpy.types.Panel):
-    bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap Path"
+class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
     bl_label = "Advanced"
     bl_parent_id = "MOCAP_PATH_PT_main"
     bl_options = {"DEFAULT_CLOSED"}
