@@ -179,13 +179,6 @@ def fit(ob, scene=None) -> list[str]:
             floor_height=float(object_matrix[2, 3]),
         )
     notes = [str(w.message) for w in caught]
-    # A root that only moves up and down fits a floor path whose points coincide: its
-    # length is rounding noise, which core's exact zero test lets through.
-    if not ArcLengthTable.for_curve(path_fit.curve).length > 1e-6 * (max(ob.dimensions) or 1.0):
-        raise io.MotionError(
-            f"the root of {ob.name!r} does not travel across the floor in {action.name!r}: "
-            "the path would have zero length"
-        )
     created = []
     first_fit = settings.source_action is None
     if settings.curve is not None and _sharers(ob, settings.curve) and \

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bspline
+from .arc_length import ArcLengthTable
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
 from .progress import project_onto_curve
 from .track import RootTrack
@@ -244,6 +245,14 @@ def fit_path(
     else:
         curve = fit_bspline(track, control_points, order, follow_height, floor_height)
     path = nurbs_to_bezier(curve) if curve_type == BEZIER else curve
+    # A root that only moves up and down fits a floor path whose points coincide: its
+    # length is rounding noise, not zero, so measure it against the motion's own size.
+    extent = float(np.ptp(track.positions, axis=0).max())
+    if not ArcLengthTable.for_curve(path).length > 1e-6 * extent:
+        raise ValueError(
+            "the root does not travel across the floor: the path would have zero length "
+            "(fit with Follow Height, or use a clip that travels)"
+        )
     rms, worst = fit_error(track, path, follow_height)
     for note in notes:
         warnings.warn(note, stacklevel=2)

@@ -149,3 +149,10 @@ def test_fit_returns_no_nan_on_near_static_motion():
         warnings.simplefilter("error")
         fit = fit_path(make_track(positions), degree=3, control_points=4)
     assert np.all(np.isfinite(fit.curve.points))
+
+
+def test_a_root_that_only_bobs_up_and_down_gets_no_path():
+    t = np.linspace(0, 1, 100)
+    positions = np.stack((np.zeros_like(t), np.zeros_like(t), 1 + 0.3 * np.sin(9 * t)), 1)
+    with pytest.raises(ValueError, match="does not travel"):
+        fit_path(make_track(positions), degree=3, control_points=4)
