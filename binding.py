@@ -43,6 +43,8 @@ class CachedBinding:
     basis_quaternions: np.ndarray | None = None  # (N, 4) rotations of basis_from_armature
     rigid: bool = False  # no scale or shear anywhere: the re-solve may stay in quaternions
     end_inverses: np.ndarray | None = None  # (2, 4, 4) inverses of the first, last fitted
+    basis_constant: bool = False  # basis_from_armature is one matrix on every frame
+    writer: io.KeyWriter | None = None  # remembers the keys last written to the output
 
     def __post_init__(self) -> None:
         source = self.source_world[self.fitted]
@@ -56,6 +58,8 @@ class CachedBinding:
             and np.allclose(linear @ np.swapaxes(linear, 1, 2), np.eye(3), atol=1e-5)
         )
         self.basis_quaternions = io.rotations.quat_from_matrix(linear)
+        self.basis_constant = bool(np.all(self.basis_from_armature == self.basis_from_armature[:1]))
+        self.writer = io.KeyWriter()
 
 
 _cache: dict[int, CachedBinding] = {}
@@ -435,6 +439,16 @@ def solved_pose(entry: CachedBinding, curve):
     return positions, rotations, solved
 
 
+def _basis_locations(entry: CachedBinding, armature_positions: np.ndarray) -> np.ndarray:
+    """Bone locations (N, 3) of armature-space positions: ``basis_from_armature`` applied
+    (one matrix for all frames when the bone has no animated parent)."""
+    if entry.basis_constant:
+        frame = entry.basis_from_armature[0]
+        return armature_positions @ frame[:3, :3].T + frame[:3, 3]
+    frame = entry.basis_from_armature
+    return np.einsum("nij,nj->ni", frame[:, :3, :3], armature_positions) + frame[:, :3, 3]
+
+
 def curve_fingerprint(ob) -> tuple[str, object]:
     """The current curve (world) and a hash of what the solve depends on live."""
     settings = ob.mocap_path
@@ -481,14 +495,12 @@ def resolve(ob, force: bool = True) -> bool:
                 entry.basis_quaternions,
                 io.rotations.quat_multiply(io.rotations.quat_conjugate(object_rotation),
                                            rotations))
-            local = positions @ object_inverse[:3, :3].T + object_inverse[:3, 3]
-            frame = entry.basis_from_armature
-            basis = np.zeros((len(positions), 4, 4))
-            basis[:, :3, 3] = np.einsum("nij,nj->ni", frame[:, :3, :3], local) + frame[:, :3, 3]
+            locations = _basis_locations(
+                entry, positions @ object_inverse[:3, :3].T + object_inverse[:3, 3])
         else:
             world, solved = solved_world(entry, curve)
-            quaternions = None
             basis = entry.basis_from_armature @ (object_inverse @ world)
+            locations = quaternions = None
         path_length = solved.path_length
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
@@ -498,12 +510,16 @@ def resolve(ob, force: bool = True) -> bool:
                                             object_matrix, measure=force)
             if after is not None:
                 _store_slide(settings, entry.feet.source_slide, after)
-        io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, basis,
-                             entry.euler_reference, quaternions=quaternions)
-        _restore_unlocked(settings, output_bag, set(leg_bases))
+        if quaternions is None:
+            locations, quaternions = io.pose_of_basis(basis)  # after the lock moved the root
+        if force:
+            entry.writer.forget()  # the output's keys may have changed since the last write
+        io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations, quaternions,
+                             entry.euler_reference, writer=entry.writer)
+        _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
         for name, (indices, bone_basis) in leg_bases.items():
             io.write_rotation_frames(ob, output_bag, name, entry.feet.leg_keys[name], indices,
-                                     bone_basis)
+                                     bone_basis, writer=entry.writer)
         entry.last_solved = fingerprint
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))
@@ -556,7 +572,7 @@ def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
             setattr(settings, name, value)
 
 
-def _restore_unlocked(settings, output_bag, locked: set[str]) -> None:
+def _restore_unlocked(settings, output_bag, locked: set[str], writer: io.KeyWriter) -> None:
     """Bones Lock Feet wrote before but not now get the source's keys back.
 
     Only those: keys the animator edited in the output action on other bones stay.
@@ -567,6 +583,7 @@ def _restore_unlocked(settings, output_bag, locked: set[str]) -> None:
         source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
         for name in previous - locked:
             io.copy_bone_keys(source_bag, output_bag, name)
+            writer.forget(io.bone_path(name, ""))
     if previous != locked:
         settings.locked_bones = ",".join(sorted(locked))
 

@@ -199,60 +199,99 @@ def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> Worl
     return WorldTrack(frames, object_matrix @ pose_matrices(ob, bag, bone_name, frames))
 
 
-def _write_curve(bag, data_path, index, group, frames, values, template_interpolation):
-    fcurve = bag.fcurves.find(data_path, index=index)
-    if fcurve is None:
-        fcurve = bag.fcurves.new(data_path, index=index, group_name=group)
-    points = fcurve.keyframe_points
-    if len(points) != len(frames):
-        points.clear()
-        points.add(len(frames))
-        points.foreach_set("interpolation", np.full(len(frames), template_interpolation, np.int32))
-    co = np.empty(2 * len(frames), dtype=np.float32)
-    co[0::2] = frames
-    co[1::2] = values
-    points.foreach_set("co", co)
-    fcurve.update()
+LINEAR = 1  # 'LINEAR' in the keyframe interpolation enum (raw value for foreach_set)
+BEZIER = 2  # 'BEZIER'
+VECTOR_HANDLE = 2  # 'VECTOR' in the handle type enum
+
+
+class KeyWriter:
+    """Writes whole F-curves of keys in bulk, remembering what it wrote.
+
+    A channel whose values are the ones this writer last put there is left alone: a
+    drag that moves the path sideways does not touch the vertical channels. Keys on
+    linear (or constant) curves get vector handles, which describe the straight
+    segments exactly and are the cheapest for ``fcurve.update()`` to recompute.
+    ``forget()`` makes the next write unconditional (after anything else wrote keys).
+    """
+
+    def __init__(self) -> None:
+        self.written: dict[tuple[str, int], np.ndarray] = {}
+
+    def forget(self, prefix: str = "") -> None:
+        """Drop what was written on data paths starting with ``prefix`` (all by default)."""
+        for key in [key for key in self.written if key[0].startswith(prefix)]:
+            del self.written[key]
+
+    def write(self, bag, data_path: str, index: int, group: str, frames: np.ndarray,
+              values: np.ndarray) -> None:
+        """Keys ``(frames[i], values[i])`` on channel ``data_path[index]``, created if missing."""
+        co = np.empty(2 * len(frames), dtype=np.float32)
+        co[0::2] = frames
+        co[1::2] = values
+        key = (data_path, index)
+        previous = self.written.get(key)
+        if previous is not None and np.array_equal(previous, co):
+            return
+        fcurve = bag.fcurves.find(data_path, index=index)
+        if fcurve is None:
+            fcurve = bag.fcurves.new(data_path, index=index, group_name=group)
+        points = fcurve.keyframe_points
+        if len(points) != len(frames):
+            points.clear()
+            points.add(len(frames))
+            points.foreach_set("interpolation", np.full(len(frames), LINEAR, np.int32))
+        if previous is None:
+            _vector_handles_if_linear(points)
+        points.foreach_set("co", co)
+        fcurve.update()
+        self.written[key] = co
+
+
+def _vector_handles_if_linear(points) -> None:
+    count = len(points)
+    interpolation = np.empty(count, dtype=np.int32)
+    points.foreach_get("interpolation", interpolation)
+    if count and not np.any(interpolation == BEZIER):
+        handles = np.full(count, VECTOR_HANDLE, dtype=np.int32)
+        points.foreach_set("handle_left_type", handles)
+        points.foreach_set("handle_right_type", handles)
+
+
+def pose_of_basis(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Locations (N, 3) and rotation quaternions (N, 4) of basis matrices (N, 4, 4).
+
+    The rotation goes through a quaternion, an orthonormal matrix: near gimbal lock the
+    Euler split of a merely column-normalized one amplifies float32 noise (up to radians).
+    """
+    rotation = basis[:, :3, :3]
+    quaternions = rotations.quat_from_matrix(
+        rotation / np.linalg.norm(rotation, axis=1, keepdims=True))
+    return basis[:, :3, 3], quaternions
 
 
 def write_bone_motion(
-    ob, bag, bone_name: str, frames: np.ndarray, basis: np.ndarray, euler_reference=None,
-    write_location: bool = True, quaternions: np.ndarray | None = None,
+    ob, bag, bone_name: str, frames: np.ndarray, locations: np.ndarray,
+    quaternions: np.ndarray, euler_reference=None, write_location: bool = True,
+    writer: KeyWriter | None = None,
 ) -> None:
-    """Write location and rotation keys (frames (N,), basis (N, 4, 4)) in bulk.
+    """Write location (N, 3) and rotation (N, 4 quaternions) keys on ``frames`` (N,).
 
-    ``quaternions`` (N, 4): the basis rotations when the caller has them already (then
-    only the translation column of ``basis`` is read).
+    Rotations go out in the bone's rotation mode: quaternions made sign-continuous, or
+    Euler angles continuous from ``euler_reference`` (the first key's triple).
     """
-    pose_bone = ob.pose.bones[bone_name]
-    linear = 1  # 'LINEAR' in the interpolation enum
+    writer = writer or KeyWriter()
     group = bone_name
     for index in range(3 if write_location else 0):
-        _write_curve(
-            bag, bone_path(bone_name, "location"), index, group, frames, basis[:, index, 3], linear
-        )
-    mode = pose_bone.rotation_mode
-    if quaternions is None:
-        rotation = basis[:, :3, :3]
-        quaternions = rotations.quat_from_matrix(
-            rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
-        )
+        writer.write(bag, bone_path(bone_name, "location"), index, group, frames,
+                     locations[:, index])
+    mode = ob.pose.bones[bone_name].rotation_mode
     if mode == "QUATERNION":
-        quats = rotations.quat_make_continuous(quaternions)
-        for index in range(4):
-            _write_curve(
-                bag, bone_path(bone_name, "rotation_quaternion"), index, group, frames,
-                quats[:, index], linear,
-            )
+        prop, values = "rotation_quaternion", rotations.quat_make_continuous(quaternions)
     else:
-        # Through a quaternion: an orthonormal matrix. Near gimbal lock the Euler split
-        # of a merely column-normalized one amplifies float32 noise (up to radians).
-        euler = rotations.quat_to_euler(quaternions, mode, euler_reference)
-        for index in range(3):
-            _write_curve(
-                bag, bone_path(bone_name, "rotation_euler"), index, group, frames,
-                euler[:, index], linear,
-            )
+        prop, values = "rotation_euler", rotations.quat_to_euler(quaternions, mode,
+                                                                 euler_reference)
+    for index in range(values.shape[1]):
+        writer.write(bag, bone_path(bone_name, prop), index, group, frames, values[:, index])
 
 
 def first_euler(bag, bone_name: str):
@@ -407,7 +446,8 @@ def rotation_keys(ob, bag, bone_name: str) -> list[np.ndarray]:
 
 
 def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray],
-                          indices: np.ndarray, basis: np.ndarray) -> None:
+                          indices: np.ndarray, basis: np.ndarray,
+                          writer: KeyWriter | None = None) -> None:
     """Write a bone's rotation keys: the source's, with keys ``indices`` replaced.
 
     ``basis`` (M, 4, 4) gives the new rotations; each takes the Euler triple (or
@@ -426,13 +466,9 @@ def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray]
                                                     current)
         for index, co in enumerate(keys):
             co[1::2][indices] = values[:, index]
+    writer = writer or KeyWriter()
     for index, co in enumerate(keys):
-        fcurve = bag.fcurves.find(bone_path(bone_name, prop), index=index)
-        if len(fcurve.keyframe_points) != len(co) // 2:
-            fcurve.keyframe_points.clear()
-            fcurve.keyframe_points.add(len(co) // 2)
-        fcurve.keyframe_points.foreach_set("co", co)
-        fcurve.update()
+        writer.write(bag, bone_path(bone_name, prop), index, bone_name, co[0::2], co[1::2])
 
 
 def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:

@@ -46,7 +46,9 @@ def quat_inverse(q: np.ndarray) -> np.ndarray:
 def quat_normalize(q: np.ndarray) -> np.ndarray:
     """Unit quaternions; a zero quaternion becomes the identity (never NaN)."""
     q = np.asarray(q, dtype=float)
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    norm = np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+    if norm.size and norm.min() > 1e-300:
+        return q / norm
     identity = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0]), q.shape)
     safe = np.where(norm > 1e-300, norm, 1.0)
     return np.where(norm > 1e-300, q / safe, identity)
@@ -167,32 +169,64 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.ndarray]:
-    """Both Euler solutions (..., 3) of rotation matrices for ``order``.
+_CYCLIC_PAIRS = ((0, 1), (1, 2), (2, 0))
+
+
+def _quat_entries(q: np.ndarray):
+    """``entry(r, c)``: element (r, c) of the rotation matrices of quaternions (..., 4),
+    computed on demand (an Euler split needs five to seven of the nine)."""
+    w, x, y, z = np.moveaxis(quat_normalize(q), -1, 0)
+    components = (x, y, z)
+
+    def entry(row: int, column: int) -> np.ndarray:
+        if row == column:
+            others = [components[axis] for axis in range(3) if axis != row]
+            return 1.0 - 2.0 * (others[0] * others[0] + others[1] * others[1])
+        third = 3 - row - column
+        sign = -1.0 if (row, column) in _CYCLIC_PAIRS else 1.0  # (0, 1): 2 (xy - wz)
+        return 2.0 * (components[row] * components[column] + sign * w * components[third])
+
+    return entry
+
+
+def _first_euler_solution(entry, order: str) -> np.ndarray:
+    """The Euler solution (..., 3) with the middle angle in [-pi/2, pi/2].
 
     With ``M = R_k(c) R_j(b) R_i(a)`` and parity ``s`` (+1 for cyclic axis orders):
     ``b = asin(-s M[k,i])``, ``a = atan2(s M[k,j], M[k,k])``, ``c = atan2(s M[j,i], M[i,i])``.
-    The second solution is ``(a + pi, pi - b, c + pi)``.
+    ``entry(r, c)`` gives the matrix elements (..., ).
     """
     i, j, k = _order_axes(order)
     parity = 1.0 if (j - i) % 3 == 1 else -1.0
-    m = np.asarray(m, dtype=float)
-    cos_b = np.hypot(m[..., i, i], m[..., j, i])
+    m_ii, m_ji = entry(i, i), entry(j, i)
+    cos_b = np.hypot(m_ii, m_ji)
     singular = cos_b < 2e-6  # like Blender (16 FLT_EPSILON): float32 input is noisy
-    a = np.where(singular, 0.0, np.arctan2(parity * m[..., k, j], m[..., k, k]))
-    b = np.arctan2(-parity * m[..., k, i], cos_b)
-    c = np.where(
-        singular,
-        np.arctan2(-parity * m[..., i, j], m[..., j, j]),
-        np.arctan2(parity * m[..., j, i], m[..., i, i]),
-    )
-    first = np.empty(m.shape[:-2] + (3,))
-    first[..., i], first[..., j], first[..., k] = a, b, c
+    first = np.empty(cos_b.shape + (3,))
+    first[..., j] = np.arctan2(-parity * entry(k, i), cos_b)
+    first[..., i] = np.arctan2(parity * entry(k, j), entry(k, k))
+    first[..., k] = np.arctan2(parity * m_ji, m_ii)
+    if np.any(singular):
+        first[..., i] = np.where(singular, 0.0, first[..., i])
+        first[..., k] = np.where(
+            singular, np.arctan2(-parity * entry(i, j), entry(j, j)), first[..., k])
+    return first
+
+
+def _second_euler_solution(first: np.ndarray, order: str) -> np.ndarray:
+    """The other solution of the same rotations: ``(a + pi, pi - b, c + pi)``, wrapped."""
+    i, j, k = _order_axes(order)
     second = np.empty_like(first)
-    second[..., i] = _wrap(a + np.pi)
-    second[..., j] = _wrap(np.pi - b)
-    second[..., k] = _wrap(c + np.pi)
-    return first, second
+    second[..., i] = _wrap(first[..., i] + np.pi)
+    second[..., j] = _wrap(np.pi - first[..., j])
+    second[..., k] = _wrap(first[..., k] + np.pi)
+    return second
+
+
+def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.ndarray]:
+    """Both Euler solutions (..., 3) of rotation matrices for ``order``."""
+    m = np.asarray(m, dtype=float)
+    first = _first_euler_solution(lambda row, column: m[..., row, column], order)
+    return first, _second_euler_solution(first, order)
 
 
 _FAR_FROM_GIMBAL_LOCK = 1.3  # radians of the middle angle (74 degrees; lock is at 90)
@@ -200,6 +234,45 @@ _FAR_FROM_GIMBAL_LOCK = 1.3  # radians of the middle angle (74 degrees; lock is 
 
 def _angular_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(_wrap(a - b)), axis=-1)
+
+
+def _unwrap(angles: np.ndarray) -> np.ndarray:
+    """Angles (N, 3) with whole turns removed from each frame-to-frame step (``np.unwrap``
+    without its general-period bookkeeping)."""
+    turn = 2.0 * np.pi
+    steps = np.diff(angles, axis=0)
+    unwrapped = angles.copy()
+    unwrapped[1:] -= turn * np.cumsum(np.round(steps / turn), axis=0)
+    return unwrapped
+
+
+def _continuous_euler(first: np.ndarray, order: str, reference: np.ndarray | None):
+    """Of each frame's two solutions the one nearer the previous frame, unwrapped."""
+    if first.ndim == 1 or len(first) == 0:
+        return first
+    ref = None if reference is None else np.asarray(reference, dtype=float)
+    start_second = ref is not None and _angular_distance(
+        _second_euler_solution(first[0], order), ref) < _angular_distance(first[0], ref)
+    near_lock = np.abs(first[:, _order_axes(order)[1]]) >= _FAR_FROM_GIMBAL_LOCK
+    # Away from gimbal lock the first solution is continuous: a switch of branch can
+    # only happen on a step that touches a frame near the lock.
+    steps = np.flatnonzero(near_lock[1:] | near_lock[:-1])
+    switch = np.zeros(len(first), dtype=np.int64)
+    switch[0] = int(start_second)
+    if len(steps):
+        after, before = first[steps + 1], first[steps]
+        switch[steps + 1] = _angular_distance(_second_euler_solution(after, order), before) \
+            < _angular_distance(after, before)
+    on_second = np.flatnonzero(switch.cumsum() % 2)
+    chosen = first
+    if len(on_second):
+        chosen = first.copy()
+        chosen[on_second] = _second_euler_solution(first[on_second], order)
+    chosen = _unwrap(chosen)
+    if ref is not None:
+        turns = np.round((ref - chosen[0]) / (2.0 * np.pi))
+        chosen = chosen + 2.0 * np.pi * turns
+    return chosen
 
 
 def matrix_to_euler(
@@ -211,40 +284,21 @@ def matrix_to_euler(
     two solutions each frame takes the one nearer the previous frame, angles are
     unwrapped (no +-180 degree jumps), and the first frame is brought nearest to
     ``reference`` (3,) by whole turns. Vectorized: branch switches are a cumulative
-    parity, unwrapping is ``np.unwrap``.
+    parity, unwrapping a cumulative sum of whole turns.
     """
-    first, second = _matrix_to_euler_pair(matrices, order)
-    if first.ndim == 1:
-        return first
-    count = len(first)
-    if count == 0:
-        return first
-    ref = None if reference is None else np.asarray(reference, dtype=float)
-    start_second = ref is not None and _angular_distance(second[0], ref) < _angular_distance(
-        first[0], ref
-    )
-    middle = _order_axes(order)[1]
-    if np.abs(first[:, middle]).max() < _FAR_FROM_GIMBAL_LOCK:
-        # away from gimbal lock the first solution is continuous: no branch switches
-        chosen = second if start_second else first
-    else:
-        switch = _angular_distance(second[1:], first[:-1]) < _angular_distance(
-            first[1:], first[:-1]
-        )
-        branch = (np.concatenate(([int(start_second)], switch.astype(int))).cumsum()) % 2
-        chosen = np.where(branch[:, None] == 1, second, first)
-    chosen = np.unwrap(chosen, axis=0)
-    if ref is not None:
-        turns = np.round((ref - chosen[0]) / (2.0 * np.pi))
-        chosen = chosen + 2.0 * np.pi * turns
-    return chosen
+    matrices = np.asarray(matrices, dtype=float)
+    first = _first_euler_solution(lambda row, column: matrices[..., row, column], order)
+    return _continuous_euler(first, order, reference)
 
 
 def quat_to_euler(
     q: np.ndarray, order: str = "XYZ", reference: np.ndarray | None = None
 ) -> np.ndarray:
-    """Continuous Euler angles (N, 3) of quaternions (N, 4); see ``matrix_to_euler``."""
-    return matrix_to_euler(quat_to_matrix(q), order, reference)
+    """Continuous Euler angles (N, 3) of quaternions (N, 4); see ``matrix_to_euler``.
+
+    Only the matrix elements the split reads are formed from the quaternions.
+    """
+    return _continuous_euler(_first_euler_solution(_quat_entries(q), order), order, reference)
 
 
 def yaw_quat(heading: np.ndarray) -> np.ndarray:

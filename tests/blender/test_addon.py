@@ -718,7 +718,7 @@ def test_euler_keys_at_gimbal_lock(mp, walk_bvh, order):
     bag = anim_utils.action_get_channelbag_for_slot(
         ob.animation_data.action, ob.animation_data.action_slot
     )
-    mp.blender_io.write_bone_motion(ob, bag, bone, frames, basis)
+    mp.blender_io.write_bone_motion(ob, bag, bone, frames, *mp.blender_io.pose_of_basis(basis))
     for frame, rotation in zip(frames, wanted):
         bpy.context.scene.frame_set(int(frame))
         got = np.array(pose_bone.matrix_basis)[:3, :3]

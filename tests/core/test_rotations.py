@@ -68,3 +68,22 @@ def test_quaternion_hemisphere_continuity():
 def test_unknown_order():
     with pytest.raises(ValueError, match="unknown Euler order"):
         rot.euler_to_matrix(np.zeros(3), "XXY")
+
+
+@pytest.mark.parametrize("order", rot.EULER_ORDERS)
+def test_quaternion_euler_split_through_gimbal_lock(order):
+    """Straight from quaternions (only the matrix elements the split reads) equals the
+    matrix route, and stays continuous while the middle angle sweeps through +-90."""
+    t = np.linspace(0.0, 1.0, 3000)
+    middle = "XYZ".index(order[1])
+    angles = np.stack((0.4 * np.sin(5 * t), 0.3 * np.cos(3 * t), 6 * np.pi * t), axis=1)
+    angles[:, middle] = 1.8 * np.sin(4 * np.pi * t)  # past the lock at pi/2 and back
+    quats = rot.quat_make_continuous(rot.euler_to_quat(angles, order))
+    quats *= RNG.uniform(0.5, 2.0, size=(len(quats), 1))  # any length: normalized first
+    reference = angles[0] + 0.01
+    direct = rot.quat_to_euler(quats, order, reference)
+    through_matrices = rot.matrix_to_euler(rot.quat_to_matrix(quats), order, reference)
+    assert np.allclose(direct, through_matrices, atol=1e-12)
+    assert np.allclose(rot.euler_to_matrix(direct, order), rot.quat_to_matrix(quats),
+                       atol=1e-12)
+    assert np.abs(np.diff(direct, axis=0)).max() < 0.2  # no branch or turn jumps
