@@ -462,8 +462,7 @@ def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray]
         if mode == "QUATERNION":
             values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
         else:
-            values = rotations.matrix_to_euler_near(rotations.quat_to_matrix(quats), mode,
-                                                    current)
+            values = rotations.quat_to_euler_near(quats, mode, current)
         for index, co in enumerate(keys):
             co[1::2][indices] = values[:, index]
     writer = writer or KeyWriter()

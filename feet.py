@@ -104,8 +104,11 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
             )
     source_slide = [slide(world, leg, contact, fps) for leg, contact in
                     zip(legs, contacts, strict=True)]
-    return FeetCache(skeleton, legs, skeleton.index(settings.fitted_bone), basis, leg_names,
-                     leg_keys, plan, contacts, fps, source_slide)
+    # joint-major storage: each joint's (M, 4, 4) column is one contiguous block, so the
+    # FK of every drag reads it without a copy
+    joint_major = np.ascontiguousarray(basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
+    return FeetCache(skeleton, legs, skeleton.index(settings.fitted_bone), joint_major,
+                     leg_names, leg_keys, plan, contacts, fps, source_slide)
 
 
 def slide(world: np.ndarray, leg: Leg, intervals, fps: float) -> dict:

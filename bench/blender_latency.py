@@ -1,8 +1,12 @@
 """Latency inside Blender (the bpy module), measured side by side in one process.
 
 * Drag: one control-point move -> ``view_layer.update()`` -> the handler re-solves and
-  rewrites the motion bone's F-curves, against the floor: Blender's bulk write of the
-  same keys alone (``foreach_set('co')`` + ``update()`` on the same F-curves).
+  rewrites the motion bone's F-curves; then Blender re-evaluates the changed action on
+  the next update. Two comparisons, each like for like:
+  - the handler alone (re-solve + write) against the floor: Blender's bulk write of the
+    same keys alone (``foreach_set('co')`` + ``update()`` on the same F-curves);
+  - the whole drag, Blender's re-evaluation included, against the floor write followed
+    by ``view_layer.update()`` (what any bulk key write costs before it is seen).
 * Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
 * Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
 """
@@ -66,7 +70,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     import bpy
     import numpy as np
 
-    from mocap_path import binding, bvh_import
+    from mocap_path import binding, bvh_import, handlers
     from mocap_path import blender_io as io
 
     ob, clip, _ = bvh_import.import_clip(str(path), 0.0, bpy.context.scene)
@@ -81,8 +85,24 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         points[index].co = co
         bpy.context.view_layer.update()
 
-    drag(0)
-    edit_ms = _median_ms(drag, repeats)
+    handler_seconds = []
+    resolve_changed = handlers.resolve_changed
+
+    def timed_resolve(depsgraph):
+        started = time.perf_counter()
+        try:
+            return resolve_changed(depsgraph)
+        finally:
+            handler_seconds.append(time.perf_counter() - started)
+
+    handlers.resolve_changed = timed_resolve  # the handler looks it up on each call
+    try:
+        drag(0)
+        handler_seconds.clear()
+        edit_ms = _median_ms(drag, repeats)
+        handler_ms = 1e3 * statistics.median(handler_seconds)
+    finally:
+        handlers.resolve_changed = resolve_changed
     bag = io.channelbag(
         settings.output_action, settings.output_action.slots.get(settings.source_slot)
     )
@@ -102,6 +122,12 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
             fcurve.update()
 
     floor_ms = _median_ms(floor, repeats)
+
+    def floor_seen(step: int) -> None:
+        floor(step)
+        bpy.context.view_layer.update()
+
+    floor_seen_ms = _median_ms(floor_seen, repeats)
     locked_ms = None
     if settings.contacts:
         settings.lock_feet = True
@@ -122,11 +148,14 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     return {
         "clip": name,
         "frames": clip.num_frames,
-        "drag -> keys (ms)": round(edit_ms, 2),
+        "drag, end to end (ms)": round(edit_ms, 2),
+        "handler: re-solve + write (ms)": round(handler_ms, 2),
         "floor: bulk key write (ms)": round(floor_ms, 2),
-        "ratio": round(edit_ms / floor_ms, 2),
+        "handler / floor": round(handler_ms / floor_ms, 2),
+        "floor write + update (ms)": round(floor_seen_ms, 2),
+        "drag / (floor + update)": round(edit_ms / floor_seen_ms, 2),
         "drag, feet locked (ms)": "-" if locked_ms is None else round(locked_ms, 2),
-        "target": "<= 2x floor, <= 10 ms at 3.6k, <= 25 ms at 10k",
+        "target": "<= 2x, <= 10 ms at 3.6k, <= 25 ms at 10k",
         "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
     }
 

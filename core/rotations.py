@@ -94,26 +94,40 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of rotation matrices (..., 3, 3), w >= 0 where possible.
 
     Shepperd's method: the largest of the four squared components picks the formula,
-    so the result stays accurate near 180 degree rotations.
+    so the result stays accurate near 180 degree rotations. The w formula (rotations
+    under 120 degrees or so, most of a motion) is computed for all, the others only
+    where they are picked.
     """
     m = np.asarray(m, dtype=float)
-    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    flat = m.reshape(-1, 3, 3)
+    m00, m11, m22 = flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2]
     trace = m00 + m11 + m22
-    candidates = np.stack(
-        (
-            np.stack((1 + trace, m21 - m12, m02 - m20, m10 - m01), axis=-1),
-            np.stack((m21 - m12, 1 + m00 - m11 - m22, m01 + m10, m02 + m20), axis=-1),
-            np.stack((m02 - m20, m01 + m10, 1 - m00 + m11 - m22, m12 + m21), axis=-1),
-            np.stack((m10 - m01, m02 + m20, m12 + m21, 1 - m00 - m11 + m22), axis=-1),
-        ),
-        axis=-2,
-    )
-    pick = np.argmax(np.stack((trace, m00, m11, m22), axis=-1), axis=-1)
-    q = np.take_along_axis(candidates, pick[..., None, None], axis=-2)[..., 0, :]
-    q = quat_normalize(q)
-    return np.where(q[..., :1] < 0, -q, q)
+    q = np.empty((len(flat), 4))
+    q[:, 0] = 1.0 + trace
+    q[:, 1] = flat[:, 2, 1] - flat[:, 1, 2]
+    q[:, 2] = flat[:, 0, 2] - flat[:, 2, 0]
+    q[:, 3] = flat[:, 1, 0] - flat[:, 0, 1]
+    others = np.flatnonzero(trace < np.maximum(np.maximum(m00, m11), m22))
+    if len(others):
+        q[others] = _quat_off_trace(flat[others])
+    q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
+    q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
+    return q.reshape(m.shape[:-2] + (4,))
+
+
+def _quat_off_trace(m: np.ndarray) -> np.ndarray:
+    """Unnormalized quaternions (M, 4) of matrices (M, 3, 3) whose largest diagonal
+    element exceeds the trace: the formula of the x, y or z component."""
+    m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
+    m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
+    m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
+    candidates = np.stack((
+        np.stack((m21 - m12, 1 + m00 - m11 - m22, m01 + m10, m02 + m20), axis=-1),
+        np.stack((m02 - m20, m01 + m10, 1 - m00 + m11 - m22, m12 + m21), axis=-1),
+        np.stack((m10 - m01, m02 + m20, m12 + m21, 1 - m00 - m11 + m22), axis=-1),
+    ), axis=1)
+    pick = np.argmax(np.stack((m00, m11, m22), axis=-1), axis=-1)
+    return candidates[np.arange(len(m)), pick]
 
 
 def quat_make_continuous(q: np.ndarray) -> np.ndarray:
@@ -222,13 +236,6 @@ def _second_euler_solution(first: np.ndarray, order: str) -> np.ndarray:
     return second
 
 
-def _matrix_to_euler_pair(m: np.ndarray, order: str) -> tuple[np.ndarray, np.ndarray]:
-    """Both Euler solutions (..., 3) of rotation matrices for ``order``."""
-    m = np.asarray(m, dtype=float)
-    first = _first_euler_solution(lambda row, column: m[..., row, column], order)
-    return first, _second_euler_solution(first, order)
-
-
 _FAR_FROM_GIMBAL_LOCK = 1.3  # radians of the middle angle (74 degrees; lock is at 90)
 
 
@@ -308,15 +315,16 @@ def yaw_quat(heading: np.ndarray) -> np.ndarray:
     return np.stack((np.cos(half), zero, zero, np.sin(half)), axis=-1)
 
 
-def matrix_to_euler_near(matrices: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
-    """Euler angles (N, 3) of matrices (N, 3, 3), each frame nearest its own reference.
+def quat_to_euler_near(q: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
+    """Euler angles (N, 3) of quaternions (N, 4), each frame nearest its own reference.
 
     Of the two solutions, each shifted by whole turns toward ``references`` (N, 3), the
-    nearer one: unchanged rotations give back their reference values exactly.
+    nearer one: unchanged rotations give back their reference values (to rounding).
     """
+    first = _first_euler_solution(_quat_entries(q), order)
     references = np.asarray(references, dtype=float)
-    first, second = _matrix_to_euler_pair(matrices, order)
     turn = 2.0 * np.pi
-    candidates = [c + turn * np.round((references - c) / turn) for c in (first, second)]
+    candidates = [c + turn * np.round((references - c) / turn)
+                  for c in (first, _second_euler_solution(first, order))]
     distances = [np.abs(c - references).sum(axis=-1) for c in candidates]
     return np.where((distances[1] < distances[0])[..., None], candidates[1], candidates[0])

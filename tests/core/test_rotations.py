@@ -87,3 +87,21 @@ def test_quaternion_euler_split_through_gimbal_lock(order):
     assert np.allclose(rot.euler_to_matrix(direct, order), rot.quat_to_matrix(quats),
                        atol=1e-12)
     assert np.abs(np.diff(direct, axis=0)).max() < 0.2  # no branch or turn jumps
+
+
+@pytest.mark.parametrize("order", rot.EULER_ORDERS)
+def test_euler_near_references_keeps_each_frames_turns_and_branch(order):
+    """Replacing keys inside a curve: each new triple is the one nearest the key it
+    replaces, whole turns and the second solution included."""
+    angles = RNG.uniform(-np.pi, np.pi, size=(400, 3))
+    angles[:, "XYZ".index(order[1])] *= 0.9
+    second = angles.copy()  # the other triple of the same rotations
+    i, j, k = ("XYZ".index(letter) for letter in order)
+    second[:, i] += np.pi
+    second[:, j] = np.pi - second[:, j]
+    second[:, k] += np.pi
+    references = np.where((np.arange(400) % 2 == 0)[:, None], angles, second)
+    references += 2 * np.pi * RNG.integers(-2, 3, size=(400, 3))
+    quats = rot.euler_to_quat(angles, order)
+    near = rot.quat_to_euler_near(quats, order, references + 1e-3)
+    assert np.allclose(near, references, atol=1e-9)
