@@ -337,7 +337,7 @@ def _fingerprint(ob) -> str:
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
-        settings.lock_feet, settings.foot_bones,
+        settings.lock_feet, settings.foot_bones, scene_fps(),
         tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
     )
     return hashlib.sha1(repr(parts).encode()).hexdigest()
@@ -358,7 +358,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
         parent_rest = io.pose_matrices(ob, bag, bone_data.parent.name, world.frames) @ parent_rest
     path_binding = bind(
         _root_track(world, fitted), original_curve(settings), settings.progress,
-        settings.orientation,
+        settings.orientation, fps=scene_fps(),
     )
     entry = CachedBinding(
         fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),

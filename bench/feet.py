@@ -82,7 +82,7 @@ def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict]) -> None:
     bent = NurbsCurve(bend_points(curve.points), order=ORDER)
     old_rotation = quat_to_matrix(track.rotations)
     for mode in PROGRESS_MODES:
-        binding = bind(track, curve, mode)
+        binding = bind(track, curve, mode, fps=clip.fps)
         solved = solve(binding, bent)
         turn = quat_to_matrix(solved.rotations) @ np.swapaxes(old_rotation, 1, 2)
         world = source_world.copy()

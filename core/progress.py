@@ -114,3 +114,92 @@ def progress_distances(
     steps = np.linalg.norm(np.diff(np.asarray(positions)[:, :2], axis=0), axis=1)
     slack = 0.1 * float(np.median(steps)) if len(steps) else 0.0
     return speed_limited(distance, SPEED_LIMIT * steps + slack)
+
+
+STANDING_WINDOW = 0.25  # s: a window this long whose net travel is slow is standing
+STANDING_SPEED = 0.1  # root heights per second of net travel (about 0.1 m/s for an adult)
+HOLD_BLEND = 0.2  # s: the hold eases in and out over at least this long beside a run
+HOLD_RATE = 0.5  # the eased path point gains at most this x the root's median step a frame
+
+
+def standing_runs(positions: np.ndarray, fps: float, height: float) -> list[tuple[int, int]]:
+    """(start, stop) frame index ranges where the root stands.
+
+    A frame stands when a ``STANDING_WINDOW`` window covering it has a net horizontal
+    displacement below ``STANDING_SPEED * height`` per second: sway and shuffles stay
+    inside, a slow walk does not. ``height`` is the root's height above the ground
+    (scene units), so the rule is the same in metres, centimetres or inches.
+    """
+    positions = np.asarray(positions, dtype=float)
+    count = len(positions)
+    width = max(int(round(STANDING_WINDOW * fps)), 1)
+    limit = STANDING_SPEED * height * width / fps
+    if count <= width or limit <= 0.0:
+        return []
+    starts = np.arange(count - width)
+    step = positions[starts + width, :2] - positions[starts, :2]
+    still = starts[np.einsum("ni,ni->n", step, step) < limit * limit]
+    covered = np.zeros(count + 1)
+    np.add.at(covered, still, 1.0)
+    np.add.at(covered, still + width + 1, -1.0)
+    mask = np.cumsum(covered)[:count] > 0.5
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
+
+
+def _smoothstep(t: np.ndarray) -> np.ndarray:
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def hold_standing(
+    distance: np.ndarray, positions: np.ndarray, fps: float, height: float
+) -> np.ndarray:
+    """Distances held still over each standing run, eased in and out beside it.
+
+    Inside a run every frame takes the distance of the run's middle frame, so the
+    path point and path frame are one for the whole run and the re-solved root there is
+    the source's, moved rigidly: a standing actor drifts exactly as much as in the
+    capture, on any edited path. Beside a run the correction ``held - distance`` eases
+    (smoothstep) back to zero, within the run's share of the gap to the next run (half
+    of it) and over ``HOLD_BLEND`` seconds or longer, so that the path point never gains
+    more than ``HOLD_RATE`` x the root's median moving step a frame on the root (faster, the
+    edited path would drag the root sideways). Where the gap is too short for that, the
+    run is held only partly (its correction scaled down). One pass per run.
+    """
+    distance = np.asarray(distance, dtype=float)
+    count = len(distance)
+    runs = standing_runs(positions, fps, height)
+    if not runs:
+        return distance
+    steps = np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1)
+    moving = np.ones(len(steps), dtype=bool)
+    for start, stop in runs:
+        moving[start:stop - 1] = False
+    rate = max(HOLD_RATE * float(np.median(steps[moving] if moving.any() else steps)), 1e-12)
+    blend = max(int(round(HOLD_BLEND * fps)), 1)
+    starts = [start for start, _ in runs] + [count + 2 * count]
+    stops = [-2 * count] + [stop for _, stop in runs]
+    correction = np.zeros(count)
+    for number, (start, stop) in enumerate(runs):
+        held = distance[(start + stop - 1) // 2]
+        room = (  # frames this run may ease over on each side
+            min((start - stops[number]) // 2, start),
+            min((starts[number + 1] - stop) // 2, count - stop),
+        )
+        edge = (held - distance[start], held - distance[stop - 1])
+        scale = min([1.0] + [side_room * rate / (1.5 * abs(change))
+                             for side_room, change, beyond in zip(room, edge, (start, count - stop),
+                                                                  strict=True)
+                             if abs(change) > 0.0 and beyond > 0])  # frames to ease into
+        correction[start:stop] = scale * (held - distance[start:stop])
+        for side, (side_room, change) in enumerate(zip(room, edge, strict=True)):
+            frames = min(side_room, max(blend, int(np.ceil(1.5 * abs(scale * change) / rate))))
+            if frames <= 0:
+                continue
+            ease = 1.0 - _smoothstep(np.arange(1, frames + 1) / (frames + 1.0))
+            if side == 0:
+                correction[start - frames:start] = scale * change * ease[::-1]
+            else:
+                correction[stop:stop + frames] = scale * change * ease
+    return distance + correction

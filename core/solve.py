@@ -22,7 +22,13 @@ import numpy as np
 
 from .arc_length import ArcLengthTable
 from .frames import HEADING, heading_components, heading_halves, path_frames
-from .progress import TIME, check_progress_mode, progress_distances
+from .progress import (
+    PROJECTED,
+    TIME,
+    check_progress_mode,
+    hold_standing,
+    progress_distances,
+)
 from .rotations import quat_conjugate, quat_make_continuous, quat_multiply
 from .track import RootTrack
 
@@ -103,14 +109,21 @@ def _chord_directions(curve, table: ArcLengthTable, window: float):
     return at
 
 
+def root_height(track: RootTrack, curve) -> float:
+    """The root's median height above the path at the same time, scene units (about a
+    leg; 0 or less when the path follows the height)."""
+    return float(np.median(
+        track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2]))
+
+
 def default_heading_window(track: RootTrack, curve) -> float:
     """Half the root's median height above the path (about half a leg), scene units.
 
     A path that follows the height (the root is on it) falls back to 1% of its length.
     """
-    height = np.median(track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2])
+    height = root_height(track, curve)
     if height > 0.0:
-        return 0.5 * float(height)
+        return 0.5 * height
     return 0.01 * ArcLengthTable.for_curve(curve).length
 
 
@@ -121,11 +134,14 @@ def bind(
     orientation: str = HEADING,
     backtrack_tolerance: float | None = None,
     heading_window: float | None = None,
+    fps: float | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
     ``heading_window`` (scene units): the length of path the frame direction averages
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
+    ``fps``: frames per second of ``track.frames``; given, PROJECTED progress holds
+    still over the clip's standing runs (``progress.hold_standing``).
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
@@ -135,8 +151,11 @@ def bind(
     distance = progress_distances(
         progress, curve, table, track.positions, u_time, backtrack_tolerance
     )
+    height = root_height(track, curve)
+    if fps is not None and progress == PROJECTED:
+        distance = hold_standing(distance, track.positions, fps, height)
     if heading_window is None:
-        heading_window = default_heading_window(track, curve)
+        heading_window = 0.5 * height if height > 0.0 else 0.01 * table.length
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window)
     else:

@@ -191,3 +191,48 @@ def test_chord_frames_are_the_tangent_on_a_straight_path():
     plain = bind(track, fit.curve, "ARC_LENGTH", heading_window=0.0)
     assert smooth.heading_window > 0.0
     assert np.allclose(smooth.residual_translation, plain.residual_translation, atol=1e-9)
+
+
+def test_projected_holds_a_standing_run_rigidly_and_stays_continuous():
+    """With the clip's fps, PROJECTED holds the standing second still: the bent result
+    there is the source moved rigidly (its own sway, nothing more), the walk around it
+    keeps its speed and no frame jumps."""
+    fps = 30.0
+    track, standing = stop_and_go(fps=fps)
+    sway = np.where(standing, 0.02 * np.sin(np.arange(len(standing)) * 0.08), 0.0)
+    positions = track.positions + np.stack(  # slow sway along the path too
+        (sway, 0.5 * sway, np.zeros(len(standing))), axis=1)  # 2 cm
+    track = RootTrack(track.frames, positions, track.rotations)
+    fit = fit_path(track, degree=3, control_points=9)
+    bent = bend_left_90(fit.curve)
+    held = bind(track, fit.curve, "PROJECTED", fps=fps)
+    loose = bind(track, fit.curve, "PROJECTED")
+    inside = np.flatnonzero(standing)[6:-6]  # clear of the detection window's edges
+    assert np.ptp(held.distance[inside]) == 0.0  # one path point for the whole run
+    assert np.ptp(loose.distance[inside]) > 0.01  # the projection follows the sway
+    solved = solve(held, bent).positions
+    pairwise = np.linalg.norm(solved[inside, None, :2] - solved[None, inside, :2], axis=2)
+    source = np.linalg.norm(positions[inside, None, :2] - positions[None, inside, :2], axis=2)
+    assert np.abs(pairwise - source).max() < 1e-9  # rigid: every distance kept
+    identity = solve(held, fit.curve).positions
+    assert np.abs(identity - positions).max() < 1e-9
+    step = np.linalg.norm(np.diff(solved, axis=0), axis=1)
+    source_step = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    assert step.max() < 1.3 * source_step.max()  # eased in and out: no pop
+    walking = ~standing[1:] & ~standing[:-1]
+    assert np.median(np.abs(step[walking] - source_step[walking])) < 0.02 * np.median(
+        source_step[walking])
+
+
+def test_standing_runs_scale_with_the_root_height():
+    fps = 30.0
+    track, standing = stop_and_go(fps=fps)
+    from core.progress import standing_runs
+
+    runs = standing_runs(track.positions, fps, 0.95)
+    assert len(runs) == 1
+    start, stop = runs[0]
+    first, last = np.flatnonzero(standing)[[0, -1]]
+    assert abs(start - first) <= 8 and abs(stop - 1 - last) <= 8
+    inches = standing_runs(track.positions / 0.0254, fps, 0.95 / 0.0254)
+    assert inches == runs  # the same rule in any unit
