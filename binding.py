@@ -433,9 +433,8 @@ def solved_pose(entry: CachedBinding, curve):
     rotations[entry.fitted] = solved.rotations
     for outside, matrices in _outside_world(entry, solved):
         positions[outside] = matrices[:, :3, 3]
-        linear = matrices[:, :3, :3]
         rotations[outside] = io.rotations.quat_from_matrix(
-            linear / np.linalg.norm(linear, axis=1, keepdims=True))
+            io.rotations.column_normalized(matrices[:, :3, :3]))
     return positions, rotations, solved
 
 

@@ -184,9 +184,7 @@ class WorldTrack:
 
     @property
     def quaternions(self) -> np.ndarray:
-        rotation = self.matrices[:, :3, :3]
-        rotation = rotation / np.linalg.norm(rotation, axis=1, keepdims=True)
-        return rotations.quat_from_matrix(rotation)
+        return rotations.quat_from_matrix(rotations.column_normalized(self.matrices[:, :3, :3]))
 
 
 def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> WorldTrack:
@@ -263,9 +261,7 @@ def pose_of_basis(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     The rotation goes through a quaternion, an orthonormal matrix: near gimbal lock the
     Euler split of a merely column-normalized one amplifies float32 noise (up to radians).
     """
-    rotation = basis[:, :3, :3]
-    quaternions = rotations.quat_from_matrix(
-        rotation / np.linalg.norm(rotation, axis=1, keepdims=True))
+    quaternions = rotations.quat_from_matrix(rotations.column_normalized(basis[:, :3, :3]))
     return basis[:, :3, 3], quaternions
 
 
@@ -458,11 +454,12 @@ def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray]
     keys = [co.copy() for co in source_keys]
     if len(indices):
         current = np.stack([co[1::2][indices] for co in keys], axis=1).astype(float)
-        quats = rotations.quat_from_matrix(basis[:, :3, :3])
+        linear = rotations.column_normalized(basis[:, :3, :3])  # keyed scale out
         if mode == "QUATERNION":
+            quats = rotations.quat_from_matrix(linear)
             values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
-        else:
-            values = rotations.quat_to_euler_near(quats, mode, current)
+        else:  # float64 products of rotations: orthonormal, safe to split directly
+            values = rotations.matrix_to_euler_near(linear, mode, current)
         for index, co in enumerate(keys):
             co[1::2][indices] = values[:, index]
     writer = writer or KeyWriter()

@@ -15,7 +15,15 @@ import numpy as np
 from . import blender_io as io
 from .core import contacts as core_contacts
 from .core import foot_lock
-from .core.skeleton import Leg, find_feet, forward_kinematics, rest_pose, world_transforms
+from .core.skeleton import (
+    Leg,
+    ancestors,
+    find_feet,
+    forward_kinematics,
+    local_transforms,
+    rest_pose,
+    world_transforms,
+)
 
 
 @dataclass
@@ -33,6 +41,7 @@ class FeetCache:
     contacts: list[list[tuple[int, int]]]  # per leg, fitted frame indices
     fps: float
     source_slide: list[dict]
+    leg_local: dict[int, np.ndarray] | None = None  # local_transforms below the motion bone
 
 
 def _foot_names(settings) -> list[str] | None:
@@ -107,8 +116,10 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
     # joint-major storage: each joint's (M, 4, 4) column is one contiguous block, so the
     # FK of every drag reads it without a copy
     joint_major = np.ascontiguousarray(basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
-    return FeetCache(skeleton, legs, skeleton.index(settings.fitted_bone), joint_major,
-                     leg_names, leg_keys, plan, contacts, fps, source_slide)
+    motion = skeleton.index(settings.fitted_bone)
+    below = [j for j in plan.joints if j != motion and motion in ancestors(skeleton, j)]
+    return FeetCache(skeleton, legs, motion, joint_major, leg_names, leg_keys, plan, contacts,
+                     fps, source_slide, local_transforms(skeleton, joint_major, below))
 
 
 def slide(world: np.ndarray, leg: Leg, intervals, fps: float) -> dict:
@@ -133,7 +144,7 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
     basis = feet.fitted_basis  # the source's, but for the motion column set here each time
     basis[:, feet.motion] = motion_basis[fitted]
     changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, solved.frame_rotations,
-                                                   object_matrix)
+                                                   object_matrix, leg_local=feet.leg_local)
     skeleton = feet.skeleton
     bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
              for name in feet.leg_names.values()}

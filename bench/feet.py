@@ -57,7 +57,98 @@ def _slide(contacts, foot_slide, legs, world, results, fps) -> tuple[float, floa
     return drift, 100.0 * skating_steps / max(steps, 1)
 
 
-def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict]) -> None:
+# The issue's target clips (straight walk, turning walk, run, backwards walk,
+# start-walk-stop), measured with the default progress mode.
+TARGET_CLIPS = {
+    "cmu_02_01_walk_straight": "straight walk",
+    "bandai2_walk_normal_001_straight": "straight walk",
+    "bandai2_walk_turn_left_normal_007": "turning walk",
+    "bandai2_run_normal_040": "run",
+    "bandai1_walk_back_happy_001": "backwards walk",
+    "cmu_131_02_start_walk_stop": "start-walk-stop",
+}
+TARGET_MODE = "PROJECTED"
+SLIDE_RATIO_TARGET = 2.0  # locked mean slide at most this x the source's
+MAX_SLIDE_TARGET = 1.0  # % of leg length per frame
+KNEE_MARGIN = 5.0  # degrees per frame beyond the source's largest knee change
+
+
+def _leg_slides(legs, contacts, world, fps, toe: bool) -> dict:
+    """Mean and max slide per frame (% leg) over both feet's contact steps."""
+    from core.contacts import foot_slide
+
+    means, maxima, steps = [], [], []
+    for leg, contact in zip(legs, contacts, strict=True):
+        toes = world[:, leg.toe, :3, 3] if toe and leg.toe is not None else None
+        slide = foot_slide(world[:, leg.ankle, :3, 3], contact.mask, leg.leg_length, fps,
+                           toe_positions=toes)
+        means.append(slide["mean_pct"] * slide["steps"])
+        maxima.append(slide["max_pct"])
+        steps.append(slide["steps"])
+    return {"mean": sum(means) / max(sum(steps), 1), "max": max(maxima, default=0.0)}
+
+
+def _knee_steps(world, leg) -> np.ndarray:
+    from core.leg_ik import knee_angle
+
+    bend = knee_angle(world[:, leg.hip, :3, 3], world[:, leg.knee, :3, 3],
+                      world[:, leg.ankle, :3, 3])
+    return np.degrees(np.abs(np.diff(bend)))
+
+
+def _stretch(world, source_world, leg) -> float:
+    """Largest relative change of the thigh or shin length against the source."""
+    worst = 0.0
+    for top, bottom in ((leg.hip, leg.knee), (leg.knee, leg.ankle)):
+        length = np.linalg.norm(world[:, bottom, :3, 3] - world[:, top, :3, 3], axis=1)
+        source = np.linalg.norm(source_world[:, bottom, :3, 3] - source_world[:, top, :3, 3],
+                                axis=1)
+        worst = max(worst, float(np.abs(length / source - 1.0).max()))
+    return worst
+
+
+def _target_row(clip, legs, contacts, source_world, bent_world, locked_world) -> list:
+    stance = [_leg_slides(legs, contacts, world, clip.fps, toe=True)
+              for world in (source_world, bent_world, locked_world)]
+    ankle = [_leg_slides(legs, contacts, world, clip.fps, toe=False)
+             for world in (source_world, locked_world)]
+    knee = max(float(_knee_steps(locked_world, leg).max() - _knee_steps(source_world, leg).max())
+               for leg in legs)
+    stretch = max(_stretch(locked_world, source_world, leg) for leg in legs)
+    ratio = stance[2]["mean"] / stance[0]["mean"] if stance[0]["mean"] > 0 else float("inf")
+    met = (ratio <= SLIDE_RATIO_TARGET and stance[2]["max"] <= MAX_SLIDE_TARGET
+           and knee <= KNEE_MARGIN and stretch < 1e-6)
+    return [
+        f"{clip.short} ({TARGET_CLIPS[clip.short]})", round(clip.fps, 1),
+        stance[0]["mean"], stance[1]["mean"], stance[2]["mean"], ratio,
+        stance[0]["max"], stance[2]["max"], ankle[0]["max"], ankle[1]["max"], knee, stretch,
+        "met" if met else "missed",
+    ]
+
+
+def _targets_table(rows: list[list]) -> Table:
+    table = Table(
+        f"Issue targets on the walk, run and stop clips ({TARGET_MODE}, 90° bend, locked)",
+        ["clip", "fps", "mean slide source % leg/frame", "mean bent", "mean locked",
+         "locked / source (≤ 2)", "max source % leg/frame", "max locked (≤ 1)",
+         "ankle alone: max source", "max locked", "knee step beyond source ° (≤ 5)", "bone stretch",
+         "targets"],
+    )
+    for row in rows:
+        table.add(*row)
+    table.notes = [
+        "Slide per frame of the planted point: the smaller of the ankle's and the toe's "
+        "horizontal step (`core.contacts.foot_slide` with toes), over the source's contact "
+        "steps of both feet; mean weighted by steps. The ankle-alone column counts the "
+        "ankle only, which also moves while the foot rolls over its toe (as in the "
+        "source). Knee: the largest per-frame change of the knee angle, locked, minus the "
+        "source's largest. Stretch: largest relative change of a thigh or shin length.",
+    ]
+    return table
+
+
+def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict],
+              targets: list[list]) -> None:
     from core import foot_lock, skeleton
     from core.contacts import foot_slide
 
@@ -131,6 +222,9 @@ def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict]) -> None:
                 "locked": locked[0],
             }
         )
+        if mode == TARGET_MODE and clip.short in TARGET_CLIPS:
+            targets.append(_target_row(clip, legs, contacts, source_world, bent_world,
+                                       locked_world))
 
 
 def run(quick: bool, quality_state: dict) -> Section:
@@ -166,8 +260,9 @@ def run(quick: bool, quality_state: dict) -> Section:
         ],
     )
     summary: list[dict] = []
+    targets: list[list] = []
     for clip in loaded:
-        clip_rows(clip, table, summary)
+        clip_rows(clip, table, summary, targets)
     table.notes = [
         "Drift: the largest horizontal distance an ankle moves from where its contact "
         "started, over all contacts of both feet (contacts detected on the source). Skate: "
@@ -178,6 +273,8 @@ def run(quick: bool, quality_state: dict) -> Section:
         "length, not the hip height used elsewhere.",
     ]
     section.tables.append(table)
+    if targets:
+        section.tables.append(_targets_table(targets))
     if summary:
         bent = np.array([row["bent"] for row in summary])
         locked = np.array([row["locked"] for row in summary])

@@ -743,9 +743,14 @@ def lock_feet_changes(
     edited_path: np.ndarray,
     object_matrix: np.ndarray | None = None,
     edited_only: bool = False,
+    leg_local: dict[int, np.ndarray] | None = None,
 ) -> tuple[dict, dict]:
     """``lock_feet`` without the copy: ``{joint: (frames (M,), bases (M, 4, 4))}`` of the
     changed joints and the report (for callers that write only what changed).
+
+    ``leg_local``: ``skeleton.local_transforms`` of the plan's joints below the motion
+    joint, made from this ``basis`` (a caller re-locking after each root edit passes
+    them once made: only the motion joint's basis changes between calls).
 
     Report: per leg (``legs``) the contacts (after splits at jumps; ``source_contacts``
     before), ``locked_contacts``, ``contact_frames``, ``locked_frames`` (with blends),
@@ -764,7 +769,7 @@ def lock_feet_changes(
     edited_path = np.asarray(edited_path, dtype=float)
     if edited_path.shape != (count, 4):
         raise ValueError(f"edited_path must be ({count}, 4) quaternions, got {edited_path.shape}")
-    world = world_transforms(skeleton, basis, object_matrix, plan.joints)
+    world = world_transforms(skeleton, basis, object_matrix, plan.joints, leg_local)
     leg_plans = [
         _split_at_jumps(
             leg_plan,

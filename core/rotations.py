@@ -90,6 +90,13 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return matrices
 
 
+def column_normalized(matrices: np.ndarray) -> np.ndarray:
+    """Matrices (..., 3, 3) with unit columns: a scaled rotation's scale divided out."""
+    matrices = np.asarray(matrices, dtype=float)
+    norms = np.sqrt(np.einsum("...ij,...ij->...j", matrices, matrices))
+    return matrices / norms[..., None, :]
+
+
 def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of rotation matrices (..., 3, 3), w >= 0 where possible.
 
@@ -321,7 +328,18 @@ def quat_to_euler_near(q: np.ndarray, order: str, references: np.ndarray) -> np.
     Of the two solutions, each shifted by whole turns toward ``references`` (N, 3), the
     nearer one: unchanged rotations give back their reference values (to rounding).
     """
-    first = _first_euler_solution(_quat_entries(q), order)
+    return _euler_near(_first_euler_solution(_quat_entries(q), order), order, references)
+
+
+def matrix_to_euler_near(matrices: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
+    """``quat_to_euler_near`` of rotation matrices (N, 3, 3), orthonormal to rounding
+    (from float64 products of rotations; float32-noisy input goes through quaternions)."""
+    matrices = np.asarray(matrices, dtype=float)
+    first = _first_euler_solution(lambda row, column: matrices[..., row, column], order)
+    return _euler_near(first, order, references)
+
+
+def _euler_near(first: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
     references = np.asarray(references, dtype=float)
     turn = 2.0 * np.pi
     candidates = [c + turn * np.round((references - c) / turn)

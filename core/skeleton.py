@@ -144,17 +144,26 @@ def closure(skeleton: Skeleton, joints) -> list[int]:
     return sorted(needed)
 
 
+def local_transforms(skeleton: Skeleton, basis: np.ndarray, joints) -> dict[int, np.ndarray]:
+    """``rest_local[j] @ basis[:, j]`` (N, 4, 4) of ``joints``: a joint's transform in its
+    parent's frame, for ``world_transforms`` to reuse while those bases stay fixed."""
+    return {int(j): skeleton.rest_local[j] @ basis[:, j] for j in joints}
+
+
 def world_transforms(
     skeleton: Skeleton,
     basis: np.ndarray,
     object_matrix: np.ndarray | None = None,
     joints=None,
+    local: dict[int, np.ndarray] | None = None,
 ) -> dict[int, np.ndarray]:
     """World transforms ``{joint: (N, 4, 4)}`` of ``joints`` and their ancestors.
 
     The FK loop of ``forward_kinematics`` without stacking the result; each joint
     costs one batched 4x4 product (the constant rest transform goes through one
-    matrix-matrix product of all frames at once).
+    matrix-matrix product of all frames at once). ``local``: precomputed
+    ``local_transforms`` of joints whose basis is the same as when they were made (one
+    product a joint instead of two).
     """
     top = _object_matrix(object_matrix)
     order = (
@@ -164,14 +173,18 @@ def world_transforms(
     )
     count = len(basis)
     world: dict[int, np.ndarray] = {}
+    known = local or {}
     for joint in order:
         parent = int(skeleton.parents[joint])
-        local = np.ascontiguousarray(basis[:, joint])
+        if parent >= 0 and joint in known:
+            world[joint] = np.matmul(world[parent], known[joint])
+            continue
+        joint_basis = np.ascontiguousarray(basis[:, joint])
         if parent < 0:
             frame = top @ skeleton.rest_local[joint]
         else:
             frame = (world[parent].reshape(-1, 4) @ skeleton.rest_local[joint]).reshape(count, 4, 4)
-        world[joint] = np.matmul(frame, local)
+        world[joint] = np.matmul(frame, joint_basis)
     return world
 
 

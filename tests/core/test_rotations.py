@@ -105,3 +105,13 @@ def test_euler_near_references_keeps_each_frames_turns_and_branch(order):
     quats = rot.euler_to_quat(angles, order)
     near = rot.quat_to_euler_near(quats, order, references + 1e-3)
     assert np.allclose(near, references, atol=1e-9)
+
+
+@pytest.mark.parametrize("order", rot.EULER_ORDERS)
+def test_euler_near_from_matrices_equals_from_quaternions(order):
+    angles = RNG.uniform(-np.pi, np.pi, size=(300, 3))
+    quats = rot.euler_to_quat(angles, order)
+    references = angles + RNG.normal(scale=0.05, size=angles.shape)
+    from_matrices = rot.matrix_to_euler_near(rot.quat_to_matrix(quats), order, references)
+    assert np.allclose(from_matrices, rot.quat_to_euler_near(quats, order, references),
+                       atol=1e-9)

@@ -20,7 +20,9 @@ from core.skeleton import (
     from_bvh,
     inverse_similarity,
     local_basis_from_world,
+    local_transforms,
     rest_pose,
+    world_transforms,
 )
 
 # file: (motion joint, left leg names, right leg names) -- names only to check results
@@ -105,6 +107,22 @@ def test_forward_kinematics_matches_a_per_joint_loop():
     np.testing.assert_allclose(subset, world[:, [6, 2]], atol=1e-13)
     single = forward_kinematics(skeleton, basis[3], top)
     np.testing.assert_allclose(single, world[3], atol=1e-13)
+
+
+def test_world_transforms_reuse_precomputed_local_transforms():
+    """Only the root's basis changes between calls: the others' local products, made
+    once, give the same world transforms."""
+    rng = np.random.default_rng(4)
+    skeleton = random_skeleton(rng)
+    basis = random_basis(rng, 6, skeleton.joint_count)
+    top = object_matrix(rng, 1.5)
+    fixed = [j for j in range(skeleton.joint_count) if skeleton.parents[j] >= 0]
+    local = local_transforms(skeleton, basis, fixed)
+    basis[:, 0] = random_basis(rng, 6, skeleton.joint_count)[:, 0]  # a new root motion
+    plain = world_transforms(skeleton, basis, top)
+    reused = world_transforms(skeleton, basis, top, local=local)
+    for joint in range(skeleton.joint_count):
+        np.testing.assert_allclose(reused[joint], plain[joint], atol=1e-12)
 
 
 def test_local_basis_from_world_inverts_fk_with_object_scale():
