@@ -7,7 +7,8 @@
 * ``PROJECTED``: the arc length of the root's closest point on the path, found by
   descent from the frame's time (local, never jumping across a wandering path), kept
   monotone within a tolerance and never faster than 1.5x the root's own speed: a
-  standing actor stays put instead of sliding.
+  standing actor stays put instead of sliding. Given the clip's fps, ``hold_standing``
+  then holds it still over each standing run (one path point per run).
 """
 
 from __future__ import annotations
