@@ -263,3 +263,15 @@ def clean_scene(addon):
     yield bpy.context.scene
     if is_enabled():
         disable_addon()
+
+
+@pytest.fixture(scope="session")
+def sample_walk_bvh(tmp_path_factory) -> Path:
+    """The generated walk (``core.sample_clip``: 30 fps, cm, known plants and a pause),
+    written once per session."""
+    from core.bvh import write_bvh
+    from core.sample_clip import make_walk_clip
+
+    path = tmp_path_factory.mktemp("sample") / "walk.bvh"
+    write_bvh(path, make_walk_clip())
+    return path

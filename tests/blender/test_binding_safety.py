@@ -11,16 +11,6 @@ import bpy
 import numpy as np
 import pytest
 
-from core.bvh import write_bvh
-from core.sample_clip import make_walk_clip
-
-
-@pytest.fixture(scope="session")
-def walk_bvh(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("safety") / "walk.bvh"
-    write_bvh(path, make_walk_clip())
-    return path
-
 
 def import_walk(path: Path):
     assert bpy.ops.mocap_path.import_bvh(filepath=str(path)) == {"FINISHED"}
@@ -52,8 +42,10 @@ def bend(ob) -> None:
     bpy.context.view_layer.update()
 
 
-def test_fit_settings_changed_after_the_fit_do_not_move_the_bound_motion(clean_scene, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_fit_settings_changed_after_the_fit_do_not_move_the_bound_motion(
+    clean_scene, sample_walk_bvh
+):
+    ob = import_walk(sample_walk_bvh)
     bend(ob)
     before = motion(ob)
     settings = ob.mocap_path
@@ -65,8 +57,8 @@ def test_fit_settings_changed_after_the_fit_do_not_move_the_bound_motion(clean_s
     np.testing.assert_array_equal(motion(ob), before)
 
 
-def test_a_forced_re_solve_keeps_the_animators_own_keys(clean_scene, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_a_forced_re_solve_keeps_the_animators_own_keys(clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
     from bpy_extras import anim_utils
 
@@ -83,8 +75,8 @@ def test_a_forced_re_solve_keeps_the_animators_own_keys(clean_scene, walk_bvh):
         keys(settings.output_action, 'pose.bones["LeftArm"].rotation_euler', 0), edited)
 
 
-def test_a_failed_first_fit_leaves_nothing_behind(clean_scene, walk_bvh):
-    assert bpy.ops.mocap_path.import_bvh(filepath=str(walk_bvh), fit=False) == {"FINISHED"}
+def test_a_failed_first_fit_leaves_nothing_behind(clean_scene, sample_walk_bvh):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == {"FINISHED"}
     ob = bpy.context.active_object
     source = ob.animation_data.action
     before = ({o.name for o in bpy.data.objects}, {a.name for a in bpy.data.actions},
@@ -99,8 +91,8 @@ def test_a_failed_first_fit_leaves_nothing_behind(clean_scene, walk_bvh):
     assert ob.animation_data.action == source and not ob.mocap_path.is_bound
 
 
-def test_reset_restores_order_and_endpoint_and_edits_to_them_re_solve(clean_scene, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_reset_restores_order_and_endpoint_and_edits_to_them_re_solve(clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
     original = motion(ob)
     spline = settings.curve.data.splines[0]
@@ -115,9 +107,9 @@ def test_reset_restores_order_and_endpoint_and_edits_to_them_re_solve(clean_scen
 
 
 def test_a_duplicated_armature_does_not_steal_or_destroy_the_original_path(
-    clean_scene, walk_bvh, addon_module_name
+    clean_scene, sample_walk_bvh, addon_module_name
 ):
-    ob = import_walk(walk_bvh)
+    ob = import_walk(sample_walk_bvh)
     curve = ob.mocap_path.curve
     copy = ob.copy()
     copy.data = ob.data.copy()
@@ -135,8 +127,8 @@ def test_a_duplicated_armature_does_not_steal_or_destroy_the_original_path(
     assert ob.mocap_path.status == "LIVE"
 
 
-def test_contacts_show_on_the_timeline_as_markers(clean_scene, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_contacts_show_on_the_timeline_as_markers(clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
     scene = bpy.context.scene
     scene.timeline_markers.new("the animator's", frame=5)
     rows = [(c.foot, c.frame_start, c.frame_end) for c in ob.mocap_path.contacts]

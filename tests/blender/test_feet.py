@@ -29,8 +29,7 @@ import numpy as np
 import pytest
 from bpy_extras import anim_utils
 
-from core.bvh import write_bvh
-from core.sample_clip import make_walk_clip, walk_contacts
+from core.sample_clip import walk_contacts
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 BANDAI_TURN = "bandai2_walk_turn_left_normal_007.bvh"
@@ -43,22 +42,14 @@ SAMPLE = "sample"
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="session")
-def sample_bvh(tmp_path_factory) -> Path:
-    """The generated walk (30 fps, 189 frames, cm), written once per session."""
-    path = tmp_path_factory.mktemp("feet") / "walk.bvh"
-    write_bvh(path, make_walk_clip())
-    return path
-
-
 @pytest.fixture
 def mp(clean_scene, addon):
     """The add-on package."""
     return addon.module()
 
 
-def clip_path(name: str, sample_bvh: Path, shared_clip) -> Path:
-    return sample_bvh if name == SAMPLE else shared_clip(name)
+def clip_path(name: str, sample_walk_bvh: Path, shared_clip) -> Path:
+    return sample_walk_bvh if name == SAMPLE else shared_clip(name)
 
 
 def import_bvh(path: Path, fit: bool = True):
@@ -204,8 +195,8 @@ def knee_angles(positions, hip: str, knee: str, ankle: str) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 
 
-def test_fit_path_detects_the_sample_walks_plants(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_fit_path_detects_the_sample_walks_plants(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     found = contacts_of(settings)
     truth = {foot: [(a + 1, b + 1) for a, b in rows]  # clip frame 0 is scene frame 1
@@ -228,11 +219,11 @@ def test_fit_path_detects_the_sample_walks_plants(clean_scene, sample_bvh):
                 (foot, (a, b), rows)
 
 
-def test_refit_with_feet_locked_resolves_once(mp, sample_bvh, monkeypatch):
+def test_refit_with_feet_locked_resolves_once(mp, sample_walk_bvh, monkeypatch):
     """Storing the contact rows does not re-solve per row (three times per row, each
     planning the lock on a half-filled list: 34 re-solves on the sample, 217 on the
     3,602-frame dance, 36 s there with Lock Feet on)."""
-    ob = import_bvh(sample_bvh)
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     settings.lock_feet = True
     rows = contacts_of(settings)
@@ -281,8 +272,8 @@ def assert_plants_hold(ob, contacts, frames) -> None:
             assert np.linalg.norm(inside - inside[0], axis=1).max() < 0.01 * leg, (foot, first)
 
 
-def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     contacts, frames = contacts_of(settings), frames_of(settings)
     source = mean_slide(ob, contacts, frames)
@@ -322,8 +313,8 @@ def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_bvh):
 # ---------------------------------------------------------------------------------------
 
 
-def test_lock_feet_off_restores_the_unlocked_result_exactly(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_lock_feet_off_restores_the_unlocked_result_exactly(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     rotate_points(settings.curve, 90.0)
     unlocked = output_keys(settings, handles=False)
@@ -345,8 +336,8 @@ def test_lock_feet_off_restores_the_unlocked_result_exactly(clean_scene, sample_
         assert np.array_equal(restored_pose[bone], pose[bone]), bone
 
 
-def test_lock_feet_off_restores_the_source_handles_too(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_lock_feet_off_restores_the_source_handles_too(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     rotate_points(settings.curve, 90.0)
     settings.lock_feet = True
@@ -354,8 +345,8 @@ def test_lock_feet_off_restores_the_source_handles_too(clean_scene, sample_bvh):
     assert changed_bones(source_keys(settings), output_keys(settings)) == {"Hips"}
 
 
-def test_remove_path_with_feet_locked_restores_the_source(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh, fit=False)
+def test_remove_path_with_feet_locked_restores_the_source(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh, fit=False)
     action, slot = ob.animation_data.action, ob.animation_data.action_slot.identifier
     keys = action_keys(action, slot)
     bones = ["Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "RightFoot", "RightToeBase"]
@@ -386,11 +377,11 @@ def test_remove_path_with_feet_locked_restores_the_source(clean_scene, sample_bv
     (SAMPLE, "bend"), (BANDAI_TURN, "bend"), (CMU_WALK, "bend"), (SAMPLE, "hairpin"),
     (SAMPLE, "out_of_reach"),
 ])
-def test_locked_legs_keep_their_lengths_and_knees(clean_scene, sample_bvh, shared_clip, name,
+def test_locked_legs_keep_their_lengths_and_knees(clean_scene, sample_walk_bvh, shared_clip, name,
                                                    edit):
     """bend: 90 degrees; hairpin: 160; out_of_reach: 90, and one left contact stretched
     over the next step, so that its target lies a stride away from where the hip goes."""
-    ob = import_bvh(clip_path(name, sample_bvh, shared_clip))
+    ob = import_bvh(clip_path(name, sample_walk_bvh, shared_clip))
     settings = ob.mocap_path
     if edit == "out_of_reach":
         left = [row for row in settings.contacts if row.foot == "LeftFoot"]
@@ -446,8 +437,8 @@ def test_locked_legs_keep_their_lengths_and_knees(clean_scene, sample_bvh, share
 # ---------------------------------------------------------------------------------------
 
 
-def test_foot_bones_override_and_an_unknown_name(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_foot_bones_override_and_an_unknown_name(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     rotate_points(settings.curve, 90.0)
     unlocked = output_keys(settings, handles=False)
@@ -479,8 +470,8 @@ def test_foot_bones_override_and_an_unknown_name(clean_scene, sample_bvh):
 # ---------------------------------------------------------------------------------------
 
 
-def test_editing_a_contact_row_resolves(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh)
+def test_editing_a_contact_row_resolves(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     rotate_points(settings.curve, 90.0)
     settings.lock_feet = True
@@ -507,8 +498,8 @@ def test_editing_a_contact_row_resolves(clean_scene, sample_bvh):
     assert not changed_bones(before, output_keys(settings))  # the same solve again
 
 
-def test_contact_add_and_remove_operators(clean_scene, sample_bvh):
-    ob = import_bvh(sample_bvh, fit=False)
+def test_contact_add_and_remove_operators(clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh, fit=False)
     for name in ("contact_add", "contact_remove"):
         operator = getattr(bpy.ops.mocap_path, name)
         assert not operator.poll()
@@ -591,13 +582,13 @@ NAMED = "sample, --foot-bones"
 
 
 @pytest.fixture(scope="module")
-def batch_reports(sample_bvh, tmp_path_factory) -> dict:
+def batch_reports(sample_walk_bvh, tmp_path_factory) -> dict:
     """The feet sections for the sample (feet found, and named with a stray comma) and
     the real turning walk, run side by side."""
     folder = tmp_path_factory.mktemp("feet_batch")
     real = Path(__file__).resolve().parents[2].parent / "shared" / "mocap" / BANDAI_TURN
-    runs = {SAMPLE: (sample_bvh,),
-            NAMED: (sample_bvh, "--foot-bones", "LeftFoot, RightFoot,")}
+    runs = {SAMPLE: (sample_walk_bvh,),
+            NAMED: (sample_walk_bvh, "--foot-bones", "LeftFoot, RightFoot,")}
     if real.is_file():
         runs[BANDAI_TURN] = (real,)
     with ThreadPoolExecutor(max_workers=2) as pool:

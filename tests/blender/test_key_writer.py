@@ -7,16 +7,6 @@ import numpy as np
 import pytest
 from bpy_extras import anim_utils
 
-from core.bvh import write_bvh
-from core.sample_clip import make_walk_clip
-
-
-@pytest.fixture(scope="session")
-def walk_bvh(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("writer") / "walk.bvh"
-    write_bvh(path, make_walk_clip())
-    return path
-
 
 @pytest.fixture
 def io(clean_scene, addon):
@@ -46,8 +36,8 @@ def import_walk(path: Path):
     return ob
 
 
-def test_same_values_are_not_rewritten_until_forgotten(io, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_same_values_are_not_rewritten_until_forgotten(io, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
     bag = output_bag(ob)
     path = 'pose.bones["Hips"].location'
     fcurve = bag.fcurves.find(path, index=2)
@@ -67,8 +57,8 @@ def test_same_values_are_not_rewritten_until_forgotten(io, walk_bvh):
     assert np.allclose(values(fcurve), wanted + 1.0, atol=1e-6)
 
 
-def test_linear_keys_get_vector_handles_bezier_keys_keep_theirs(io, walk_bvh):
-    ob = import_walk(walk_bvh)
+def test_linear_keys_get_vector_handles_bezier_keys_keep_theirs(io, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
     bag = output_bag(ob)
     frames = np.arange(1.0, 11.0)
     linear = bag.fcurves.new('pose.bones["Hips"].scale', index=0)
@@ -90,9 +80,9 @@ def test_linear_keys_get_vector_handles_bezier_keys_keep_theirs(io, walk_bvh):
                        atol=1e-6)
 
 
-def test_a_forced_resolve_rewrites_what_a_drag_would_skip(io, walk_bvh):
+def test_a_forced_resolve_rewrites_what_a_drag_would_skip(io, sample_walk_bvh):
     """Panel changes force every channel out again, whatever the last drag wrote."""
-    ob = import_walk(walk_bvh)
+    ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
     points = settings.curve.data.splines[0].points
     x, y, z, w = points[-1].co
