@@ -63,11 +63,30 @@ class CachedBinding:
 
 
 _cache: dict[int, CachedBinding] = {}
+# session_uids of armatures re-solved with locked feet but not measured (drags skip the
+# foot-slide measurement; the handler's settle timer takes it once the drag stops)
+_unmeasured: set[int] = set()
+# Measure the feet on drags too: None means only headless (no timers run there).
+MEASURE_DRAGS: bool | None = None
 
 
 def clear_cache() -> None:
     """Forget every cached binding (file load, undo): they are rebuilt on demand."""
     _cache.clear()
+    _unmeasured.clear()
+
+
+def has_unmeasured() -> bool:
+    return bool(_unmeasured)
+
+
+def measure_unmeasured() -> None:
+    """Re-solve, measuring the feet, every armature a drag left unmeasured."""
+    pending = set(_unmeasured)
+    _unmeasured.clear()
+    for ob in bound_armatures():
+        if ob.session_uid in pending and ob.mocap_path.lock_feet:
+            request_resolve(ob)
 
 
 def forget(ob) -> None:
@@ -505,10 +524,16 @@ def resolve(ob, force: bool = True) -> bool:
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         leg_bases = {}
         if entry.feet is not None:
+            # The slide measurement (an FK pass of the feet) waits while dragging in the
+            # UI; headless, every re-solve measures (no timers run there).
+            measure = force or (bpy.app.background if MEASURE_DRAGS is None else MEASURE_DRAGS)
             leg_bases, after = feet_io.lock(entry.feet, entry, basis, solved, curve,
-                                            object_matrix, measure=force)
+                                            object_matrix, measure=measure)
             if after is not None:
                 _store_slide(settings, entry.feet.source_slide, after)
+                _unmeasured.discard(ob.session_uid)
+            else:
+                _unmeasured.add(ob.session_uid)
         if quaternions is None:
             locations, quaternions = io.pose_of_basis(basis)  # after the lock moved the root
         if force:

@@ -137,15 +137,13 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
     ``motion_basis`` (N, 4, 4): the motion bone's new basis on every key frame (changed
     in place where the lock moves the root). Returns ``{leg bone: (key frame indices,
     (M, 4, 4) bases)}`` for every leg bone (indices empty where nothing changed), and the
-    per-leg foot slide after locking (None unless ``measure``: the measurement costs an
-    FK pass, skipped while dragging).
+    per-leg foot slide after locking (None unless ``measure``).
     """
     fitted = entry.fitted
     basis = feet.fitted_basis  # the source's, but for the motion column set here each time
     basis[:, feet.motion] = motion_basis[fitted]
     changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, solved.frame_rotations,
                                                    object_matrix, leg_local=feet.leg_local)
-    skeleton = feet.skeleton
     bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
              for name in feet.leg_names.values()}
     for joint, (indices, new) in changes.items():
@@ -155,15 +153,26 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
             bases[feet.leg_names[joint]] = (fitted.start + indices, new)
     if not measure:
         return bases, None
-    basis = basis.copy()
+    return bases, _locked_slide(feet, basis, changes, object_matrix)
+
+
+def _locked_slide(feet: FeetCache, basis: np.ndarray, changes: dict,
+                  object_matrix: np.ndarray) -> list[dict]:
+    """Per-leg foot slide of the locked motion: FK of the feet only, through the
+    unchanged joints' cached local transforms and the locked joints' patched ones (no
+    copy of the whole skeleton's basis)."""
+    skeleton = feet.skeleton
+    local = dict(feet.leg_local or {})
     for joint, (indices, new) in changes.items():
-        basis[indices, joint] = new
+        column = basis[:, joint].copy()
+        column[indices] = new
+        local[joint] = skeleton.rest_local[joint] @ column
     ankles = [leg.ankle for leg in feet.legs] + [leg.toe for leg in feet.legs if leg.toe]
-    world = world_transforms(skeleton, basis, object_matrix, ankles)
+    world = world_transforms(skeleton, basis, object_matrix, ankles, local=local)
     after = []
     for leg, intervals in zip(feet.legs, feet.contacts, strict=True):
         mask = core_contacts.mask_of(intervals, len(basis))
         toe = None if leg.toe is None else world[leg.toe][:, :3, 3]
         after.append(core_contacts.foot_slide(world[leg.ankle][:, :3, 3], mask,
                                               leg.leg_length, feet.fps, toe_positions=toe))
-    return bases, after
+    return after

@@ -3,7 +3,8 @@
 When a bound curve's geometry or transform, the armature's transform or the source
 action changes, the motion bone is re-solved in core and its F-curves rewritten in bulk.
 Playback then reads ordinary keys: nothing runs per frame. The handler is re-entry
-guarded, looks everything up on each call and never raises into Blender.
+guarded, looks everything up on each call and never raises into Blender. With Lock Feet
+on, a one-shot timer measures the foot slide once a drag has stopped for a moment.
 """
 
 from __future__ import annotations
@@ -66,6 +67,30 @@ def resolve_changed(depsgraph) -> int:
     return rewritten
 
 
+SETTLE_SECONDS = 0.3  # the feet are measured this long after the last drag step
+
+
+def measure_when_settled() -> None:
+    """Run the settle timer (again) from now: one measurement after a drag, not per step."""
+    if bpy.app.timers.is_registered(_on_settled):
+        bpy.app.timers.unregister(_on_settled)
+    bpy.app.timers.register(_on_settled, first_interval=SETTLE_SECONDS)
+
+
+def _on_settled() -> None:
+    global _running
+    if _running:
+        return SETTLE_SECONDS  # inside a re-solve: try again shortly
+    _running = True
+    try:
+        binding.measure_unmeasured()
+    except Exception as error:  # noqa: BLE001 - never raise into Blender
+        print(f"Mocap Path: measuring the feet: {error}")
+    finally:
+        _running = False
+    return None  # one shot
+
+
 @persistent
 def on_depsgraph_update(scene, depsgraph) -> None:
     global _running
@@ -76,6 +101,8 @@ def on_depsgraph_update(scene, depsgraph) -> None:
         resolve_changed(depsgraph)
     finally:
         _running = False
+    if binding.has_unmeasured():
+        measure_when_settled()
 
 
 @persistent
@@ -102,4 +129,6 @@ def unregister() -> None:
     for handlers, function in _HANDLERS:
         while function in handlers:
             handlers.remove(function)
+    if bpy.app.timers.is_registered(_on_settled):
+        bpy.app.timers.unregister(_on_settled)
     binding.clear_cache()

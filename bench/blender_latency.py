@@ -7,6 +7,8 @@
     same keys alone (``foreach_set('co')`` + ``update()`` on the same F-curves);
   - the whole drag, Blender's re-evaluation included, against the floor write followed
     by ``view_layer.update()`` (what any bulk key write costs before it is seen).
+  With Lock Feet on, as in the UI: the foot-slide measurement waits for the drag to stop
+  (``binding.MEASURE_DRAGS = False``; headless runs would otherwise measure each step).
 * Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
 * Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
 """
@@ -131,8 +133,12 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     locked_ms = None
     if settings.contacts:
         settings.lock_feet = True
-        drag(0)
-        locked_ms = _median_ms(drag, repeats)
+        binding.MEASURE_DRAGS = False  # as in the UI: the slide is measured after the drag
+        try:
+            drag(0)
+            locked_ms = _median_ms(drag, repeats)
+        finally:
+            binding.MEASURE_DRAGS = None
         settings.lock_feet = False
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))

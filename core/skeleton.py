@@ -176,8 +176,8 @@ def world_transforms(
     known = local or {}
     for joint in order:
         parent = int(skeleton.parents[joint])
-        if parent >= 0 and joint in known:
-            world[joint] = np.matmul(world[parent], known[joint])
+        if joint in known:
+            world[joint] = np.matmul(top if parent < 0 else world[parent], known[joint])
             continue
         joint_basis = np.ascontiguousarray(basis[:, joint])
         if parent < 0:

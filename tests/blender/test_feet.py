@@ -618,3 +618,25 @@ def test_batch_apply_feet_lock_report(batch_reports, shared_clip, name):
         assert mean["locked"] <= mean["unlocked"]
         assert mean["locked"] <= 2.0 * mean["source"]
         assert locked["slide"]["skating_ratio"] == 0.0
+
+
+def test_drag_measurement_waits_for_the_settle_timer(clean_scene, sample_walk_bvh, addon):
+    """In the UI a drag skips the foot-slide measurement; a one-shot timer takes it once
+    the drag stops. (Headless every re-solve measures: no timers run there.)"""
+    package = addon.module()
+    binding, handlers = package.binding, package.handlers
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    measured = settings.slide_after
+    assert measured > 0.0
+    binding._unmeasured.add(ob.session_uid)  # what a UI drag leaves behind
+    settings.slide_after = 99.0
+    handlers.measure_when_settled()
+    assert bpy.app.timers.is_registered(handlers._on_settled)
+    assert handlers._on_settled() is None  # the timer's one shot, run by hand
+    assert settings.slide_after == pytest.approx(measured, rel=1e-6)
+    assert not binding.has_unmeasured()
+    handlers.unregister()  # no timer left behind
+    assert not bpy.app.timers.is_registered(handlers._on_settled)
+    handlers.register()
