@@ -9,6 +9,7 @@ first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -19,6 +20,35 @@ def _power_basis_inverse(order: int) -> np.ndarray:
     """Inverse Vandermonde (k, k) mapping values at Chebyshev nodes of [0, 1] to t^m terms."""
     nodes = 0.5 - 0.5 * np.cos(np.pi * (np.arange(order) + 0.5) / order)
     return np.linalg.inv(np.vander(nodes, order, increasing=True)), nodes
+
+
+def _knots(count: int, order: int, endpoint: bool) -> np.ndarray:
+    make = bspline.clamped_uniform_knots if endpoint else bspline.unclamped_uniform_knots
+    return make(count, order)
+
+
+@lru_cache(maxsize=64)
+def _breakpoints(count: int, order: int, endpoint: bool) -> np.ndarray:
+    knots = _knots(count, order, endpoint)
+    start, end = bspline.knot_domain(knots, order)
+    inside = knots[(knots >= start) & (knots <= end)]
+    return (np.unique(inside) - start) / (end - start)
+
+
+@lru_cache(maxsize=64)
+def _piece_matrix(count: int, order: int, endpoint: bool) -> np.ndarray:
+    """(k, K, S): power-basis coefficient m of knot span s per control point (uniform
+    spans of [0, 1], t in [0, 1] within a span), from the basis at Chebyshev nodes."""
+    knots = _knots(count, order, endpoint)
+    spans = len(_breakpoints(count, order, endpoint)) - 1
+    inverse, nodes = _power_basis_inverse(order)
+    start, end = bspline.knot_domain(knots, order)
+    u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
+    basis = bspline.evaluate(np.eye(count), knots, order, start + u * (end - start))
+    matrix = inverse @ basis.reshape(spans, order, count)  # (S, k, K)
+    matrix = np.ascontiguousarray(matrix.transpose(1, 2, 0))
+    matrix.flags.writeable = False
+    return matrix
 
 
 def _evaluate_pieces(
@@ -84,29 +114,24 @@ class NurbsCurve:
             raise ValueError("NURBS weights must be one finite number per control point")
         if np.any(weights <= 0.0):
             raise ValueError("NURBS weights must be positive")
-        make_knots = (
-            bspline.clamped_uniform_knots if self.endpoint else bspline.unclamped_uniform_knots
-        )
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "weights", weights)
-        object.__setattr__(self, "knots", make_knots(len(points), self.order))
+        object.__setattr__(self, "knots", _knots(len(points), self.order, self.endpoint))
         object.__setattr__(self, "_pieces", self._power_coefficients())
 
     def _power_coefficients(self) -> np.ndarray:
         """Polynomial coefficients per knot span (k, D, S) of (x w, y w, z w, w).
 
+        Linear in the control points through a matrix that depends only on the point
+        count, order and Endpoint (cached): a drag costs one small product.
         Non-rational curves keep only (x, y, z): no division when evaluating.
         """
-        spans = len(self.breakpoints()) - 1
-        inverse, nodes = _power_basis_inverse(self.order)
-        u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
-        t, _ = self._knot_parameter(u)
-        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
-        values = bspline.evaluate(homogeneous, self.knots, self.order, t)
-        pieces = inverse @ values.reshape(spans, self.order, 4)
+        matrix = _piece_matrix(len(self.points), self.order, self.endpoint)
         if not self.is_rational:
-            pieces = pieces[:, :, :3] / self.weights[0]
-        return np.ascontiguousarray(pieces.transpose(1, 2, 0))
+            pieces = np.einsum("mks,kd->mds", matrix, self.points)
+            return np.ascontiguousarray(pieces)
+        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        return np.ascontiguousarray(np.einsum("mks,kd->mds", matrix, homogeneous))
 
     @property
     def is_rational(self) -> bool:
@@ -118,9 +143,7 @@ class NurbsCurve:
 
     def breakpoints(self) -> np.ndarray:
         """Parameters u of the knots inside the domain (span ends), sorted."""
-        start, end = bspline.knot_domain(self.knots, self.order)
-        inside = self.knots[(self.knots >= start) & (self.knots <= end)]
-        return (np.unique(inside) - start) / (end - start)
+        return _breakpoints(len(self.points), self.order, self.endpoint).copy()
 
     def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
         """Point and derivatives d^i C / du^i (up to 2) at ``u`` (Q,), each (Q, 3)."""
