@@ -197,27 +197,29 @@ def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> Worl
     return WorldTrack(frames, object_matrix @ pose_matrices(ob, bag, bone_name, frames))
 
 
-LINEAR = 1  # 'LINEAR' in the keyframe interpolation enum (raw value for foreach_set)
-BEZIER = 2  # 'BEZIER'
+CONSTANT = 0  # 'CONSTANT' in the keyframe interpolation enum (raw value for foreach_set)
+LINEAR = 1  # 'LINEAR'
 VECTOR_HANDLE = 2  # 'VECTOR' in the handle type enum
 
 
 class KeyWriter:
     """Writes whole F-curves of keys in bulk, remembering what it wrote.
 
-    A channel whose values are the ones this writer last put there is left alone: a
-    drag that moves the path sideways does not touch the vertical channels. Keys on
-    linear (or constant) curves get vector handles, which describe the straight
-    segments exactly and are the cheapest for ``fcurve.update()`` to recompute.
-    ``forget()`` makes the next write unconditional (after anything else wrote keys).
+    A channel whose values are the ones this writer last put there (in the same action,
+    on an F-curve still holding that many keys) is left alone: a drag that moves the
+    path sideways does not touch the vertical channels. Curves whose keys are all
+    linear or constant get vector handles, which describe the straight segments exactly
+    (handles matter there for nothing, not even extrapolation) and are the cheapest for
+    ``fcurve.update()`` to recompute. ``forget()`` makes the next write unconditional
+    (after anything else wrote keys).
     """
 
     def __init__(self) -> None:
-        self.written: dict[tuple[str, int], np.ndarray] = {}
+        self.written: dict[tuple[int, str, int], np.ndarray] = {}
 
     def forget(self, prefix: str = "") -> None:
         """Drop what was written on data paths starting with ``prefix`` (all by default)."""
-        for key in [key for key in self.written if key[0].startswith(prefix)]:
+        for key in [key for key in self.written if key[1].startswith(prefix)]:
             del self.written[key]
 
     def write(self, bag, data_path: str, index: int, group: str, frames: np.ndarray,
@@ -226,18 +228,20 @@ class KeyWriter:
         co = np.empty(2 * len(frames), dtype=np.float32)
         co[0::2] = frames
         co[1::2] = values
-        key = (data_path, index)
+        key = (bag.id_data.session_uid, data_path, index)
         previous = self.written.get(key)
-        if previous is not None and np.array_equal(previous, co):
-            return
         fcurve = bag.fcurves.find(data_path, index=index)
         if fcurve is None:
             fcurve = bag.fcurves.new(data_path, index=index, group_name=group)
+            previous = None
         points = fcurve.keyframe_points
         if len(points) != len(frames):
             points.clear()
             points.add(len(frames))
             points.foreach_set("interpolation", np.full(len(frames), LINEAR, np.int32))
+            previous = None
+        elif previous is not None and np.array_equal(previous, co):
+            return
         if previous is None:
             _vector_handles_if_linear(points)
         points.foreach_set("co", co)
@@ -246,10 +250,12 @@ class KeyWriter:
 
 
 def _vector_handles_if_linear(points) -> None:
+    """Vector handles when every key is linear or constant (an eased end key takes the
+    linear extrapolation's slope from its handle: those curves keep theirs)."""
     count = len(points)
     interpolation = np.empty(count, dtype=np.int32)
     points.foreach_get("interpolation", interpolation)
-    if count and not np.any(interpolation == BEZIER):
+    if count and np.all((interpolation == LINEAR) | (interpolation == CONSTANT)):
         handles = np.full(count, VECTOR_HANDLE, dtype=np.int32)
         points.foreach_set("handle_left_type", handles)
         points.foreach_set("handle_right_type", handles)
@@ -454,12 +460,13 @@ def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray]
     keys = [co.copy() for co in source_keys]
     if len(indices):
         current = np.stack([co[1::2][indices] for co in keys], axis=1).astype(float)
-        linear = rotations.column_normalized(basis[:, :3, :3])  # keyed scale out
+        # Through a quaternion, an orthonormal rotation: the foot's basis carries float32
+        # rest matrices (1e-7 off), which a direct Euler split near gimbal lock amplifies.
+        quats = rotations.quat_from_matrix(rotations.column_normalized(basis[:, :3, :3]))
         if mode == "QUATERNION":
-            quats = rotations.quat_from_matrix(linear)
             values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
-        else:  # float64 products of rotations: orthonormal, safe to split directly
-            values = rotations.matrix_to_euler_near(linear, mode, current)
+        else:
+            values = rotations.quat_to_euler_near(quats, mode, current)
         for index, co in enumerate(keys):
             co[1::2][indices] = values[:, index]
     writer = writer or KeyWriter()

@@ -94,7 +94,7 @@ def column_normalized(matrices: np.ndarray) -> np.ndarray:
     """Matrices (..., 3, 3) with unit columns: a scaled rotation's scale divided out."""
     matrices = np.asarray(matrices, dtype=float)
     norms = np.sqrt(np.einsum("...ij,...ij->...j", matrices, matrices))
-    return matrices / norms[..., None, :]
+    return matrices / np.where(norms > 0.0, norms, 1.0)[..., None, :]  # zero columns stay
 
 
 def quat_from_matrix(m: np.ndarray) -> np.ndarray:
@@ -117,7 +117,11 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     others = np.flatnonzero(trace < np.maximum(np.maximum(m00, m11), m22))
     if len(others):
         q[others] = _quat_off_trace(flat[others])
-    q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
+    norm = np.sqrt(np.einsum("ni,ni->n", q, q))
+    if not (norm.size == 0 or norm.min() > 0.0):  # degenerate (e.g. zero-scale) input
+        q = quat_normalize(q)
+    else:
+        q /= norm[:, None]
     q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
     return q.reshape(m.shape[:-2] + (4,))
 
@@ -243,9 +247,6 @@ def _second_euler_solution(first: np.ndarray, order: str) -> np.ndarray:
     return second
 
 
-_FAR_FROM_GIMBAL_LOCK = 1.3  # radians of the middle angle (74 degrees; lock is at 90)
-
-
 def _angular_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(_wrap(a - b)), axis=-1)
 
@@ -267,10 +268,10 @@ def _continuous_euler(first: np.ndarray, order: str, reference: np.ndarray | Non
     ref = None if reference is None else np.asarray(reference, dtype=float)
     start_second = ref is not None and _angular_distance(
         _second_euler_solution(first[0], order), ref) < _angular_distance(first[0], ref)
-    near_lock = np.abs(first[:, _order_axes(order)[1]]) >= _FAR_FROM_GIMBAL_LOCK
-    # Away from gimbal lock the first solution is continuous: a switch of branch can
-    # only happen on a step that touches a frame near the lock.
-    steps = np.flatnonzero(near_lock[1:] | near_lock[:-1])
+    # A frame's two solutions lie at least 2 pi apart (L1, wrapped), so switching can
+    # only bring a frame nearer its predecessor on a step where the first solution
+    # itself jumps by more than pi: only those steps are tested.
+    steps = np.flatnonzero(_angular_distance(first[1:], first[:-1]) > np.pi)
     switch = np.zeros(len(first), dtype=np.int64)
     switch[0] = int(start_second)
     if len(steps):
@@ -329,14 +330,6 @@ def quat_to_euler_near(q: np.ndarray, order: str, references: np.ndarray) -> np.
     nearer one: unchanged rotations give back their reference values (to rounding).
     """
     return _euler_near(_first_euler_solution(_quat_entries(q), order), order, references)
-
-
-def matrix_to_euler_near(matrices: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:
-    """``quat_to_euler_near`` of rotation matrices (N, 3, 3), orthonormal to rounding
-    (from float64 products of rotations; float32-noisy input goes through quaternions)."""
-    matrices = np.asarray(matrices, dtype=float)
-    first = _first_euler_solution(lambda row, column: matrices[..., row, column], order)
-    return _euler_near(first, order, references)
 
 
 def _euler_near(first: np.ndarray, order: str, references: np.ndarray) -> np.ndarray:

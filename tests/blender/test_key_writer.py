@@ -57,6 +57,40 @@ def test_same_values_are_not_rewritten_until_forgotten(io, sample_walk_bvh):
     assert np.allclose(values(fcurve), wanted + 1.0, atol=1e-6)
 
 
+def test_eased_keys_keep_their_handles_and_extrapolation(io, sample_walk_bvh):
+    """An eased (Sine) end key takes linear extrapolation's slope from its handle: a
+    curve with any non-linear key keeps its handles, and so its values outside the keys."""
+    ob = import_walk(sample_walk_bvh)
+    bag = output_bag(ob)
+    frames = np.arange(1.0, 11.0)
+    fcurve = bag.fcurves.new('pose.bones["Hips"].scale', index=2)
+    fcurve.keyframe_points.add(len(frames))
+    values = 1.0 + 0.1 * np.sin(frames)
+    for key, frame, value in zip(fcurve.keyframe_points, frames, values, strict=True):
+        key.co = (frame, value)
+        key.interpolation = "SINE"
+    fcurve.extrapolation = "LINEAR"
+    fcurve.update()
+    outside = [-5.0, 0.0, 12.0, 20.0]
+    before = [fcurve.evaluate(f) for f in outside]
+    io.KeyWriter().write(bag, 'pose.bones["Hips"].scale', 2, "Hips", frames, values)
+    assert handle_types(fcurve) == {"AUTO_CLAMPED"}
+    assert np.allclose([fcurve.evaluate(f) for f in outside], before, atol=1e-6)
+
+
+def test_a_deleted_channel_is_written_again(io, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
+    bag = output_bag(ob)
+    path = 'pose.bones["Hips"].location'
+    frames = np.arange(1.0, 21.0)
+    writer = io.KeyWriter()
+    writer.write(bag, path, 2, "Hips", frames, np.zeros(len(frames)))
+    bag.fcurves.remove(bag.fcurves.find(path, index=2))
+    writer.write(bag, path, 2, "Hips", frames, np.zeros(len(frames)))
+    fcurve = bag.fcurves.find(path, index=2)
+    assert fcurve is not None and len(fcurve.keyframe_points) == len(frames)
+
+
 def test_linear_keys_get_vector_handles_bezier_keys_keep_theirs(io, sample_walk_bvh):
     ob = import_walk(sample_walk_bvh)
     bag = output_bag(ob)
@@ -96,3 +130,36 @@ def test_a_forced_resolve_rewrites_what_a_drag_would_skip(io, sample_walk_bvh):
     settings.progress = settings.progress  # a panel edit (same value): forced re-solve
     for fcurve, wanted in zip(fcurves, solved, strict=True):
         assert np.allclose(values(fcurve), wanted, atol=1e-5), fcurve.data_path
+
+
+@pytest.mark.parametrize("order", ["XYZ", "ZYX"])
+def test_leg_keys_near_gimbal_lock_from_slightly_skewed_bases(io, sample_walk_bvh, order):
+    """Lock Feet's foot bases carry float32 rest matrices (about 1e-7 off orthonormal):
+    near gimbal lock the keys written from them must still give the rotation."""
+    from core import rotations
+
+    ob = import_walk(sample_walk_bvh)
+    bone = "LeftFoot"
+    ob.pose.bones[bone].rotation_mode = order
+    bag = output_bag(ob)
+    keys = io.rotation_keys(ob, bag, bone) if bag.fcurves.find(
+        io.bone_path(bone, "rotation_euler"), index=0) else None
+    if keys is None:
+        pytest.skip("the sample's foot has no Euler keys")
+    count = len(keys[0]) // 2
+    rng = np.random.default_rng(5)
+    indices = np.arange(0, count, 7)
+    middle = "XYZ".index(order[1])
+    angles = rng.uniform(-np.pi, np.pi, (len(indices), 3))
+    angles[:, middle] = np.pi / 2 - rng.choice([1e-3, 1e-4, 1e-5, 3e-6], len(indices))
+    wanted = rotations.euler_to_matrix(angles, order)
+    basis = np.zeros((len(indices), 4, 4))
+    basis[:, :3, :3] = wanted + rng.normal(scale=1e-7, size=wanted.shape)
+    basis[:, 3, 3] = 1.0
+    io.write_rotation_frames(ob, bag, bone, keys, indices, basis)
+    written = np.stack([values(bag.fcurves.find(io.bone_path(bone, "rotation_euler"),
+                                                  index=axis))[indices] for axis in range(3)],
+                       axis=1).astype(float)
+    got = rotations.euler_to_matrix(written, order)
+    angle = np.arccos(np.clip((np.einsum("nij,nij->n", got, wanted) - 1.0) / 2.0, -1.0, 1.0))
+    assert np.degrees(angle).max() < 0.01  # float32 keys; a direct split errs by degrees

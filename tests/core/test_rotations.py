@@ -108,10 +108,26 @@ def test_euler_near_references_keeps_each_frames_turns_and_branch(order):
 
 
 @pytest.mark.parametrize("order", rot.EULER_ORDERS)
-def test_euler_near_from_matrices_equals_from_quaternions(order):
-    angles = RNG.uniform(-np.pi, np.pi, size=(300, 3))
-    quats = rot.euler_to_quat(angles, order)
-    references = angles + RNG.normal(scale=0.05, size=angles.shape)
-    from_matrices = rot.matrix_to_euler_near(rot.quat_to_matrix(quats), order, references)
-    assert np.allclose(from_matrices, rot.quat_to_euler_near(quats, order, references),
-                       atol=1e-9)
+def test_fast_crossing_of_gimbal_lock_stays_continuous(order):
+    """A middle angle sweeping through 90 degrees at 34 degrees a frame (a flip at
+    24-30 fps): the Euler keys stay continuous (no 2 pi spin between two keys), with
+    or without frames lingering near the lock elsewhere in the clip."""
+    middle = "XYZ".index(order[1])
+    for sweep in ([0.0, 0.6, 1.25, 1.9, 2.5], [0.0, 0.6, 1.25, 1.9, 2.5, 2.0, 1.6, 1.45, 1.5]):
+        angles = np.zeros((len(sweep), 3))
+        angles[:, middle] = sweep
+        angles[:, "XYZ".index(order[0])] = 0.3
+        angles[:, "XYZ".index(order[2])] = -0.2
+        quats = rot.quat_make_continuous(rot.euler_to_quat(angles, order))
+        result = rot.quat_to_euler(quats, order, angles[0])
+        assert np.allclose(rot.euler_to_matrix(result, order), rot.quat_to_matrix(quats),
+                           atol=1e-12)
+        assert np.abs(np.diff(result, axis=0)).sum(axis=1).max() < 1.5, result
+
+
+def test_degenerate_matrices_give_the_identity_not_nan():
+    """A bone keyed to zero scale: its rotation is undefined, never NaN."""
+    zero_scale = rot.column_normalized(np.diag([0.0, 1.0, 1.0]))
+    assert np.all(np.isfinite(zero_scale))
+    assert np.all(np.isfinite(rot.quat_from_matrix(zero_scale)))
+    assert np.allclose(rot.quat_from_matrix(np.zeros((2, 3, 3))), [1.0, 0.0, 0.0, 0.0])
