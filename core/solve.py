@@ -140,7 +140,7 @@ def bind(
 
     ``heading_window`` (scene units): the length of path the frame direction averages
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
-    ``fps``: frames per second of ``track.frames``; given, PROJECTED progress holds
+    ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress holds
     still over the clip's standing runs (``progress.hold_standing``).
     """
     check_progress_mode(progress)
@@ -153,7 +153,9 @@ def bind(
     )
     height = root_height(track, curve)
     if fps is not None and progress == PROJECTED:
-        distance = hold_standing(distance, track.positions, fps, height)
+        # samples a second: a clip keyed every other frame has half the frame rate's
+        sample_rate = fps / float(np.median(np.diff(track.frames)))
+        distance = hold_standing(distance, track.positions, sample_rate, height)
     if heading_window is None:
         heading_window = 0.5 * height if height > 0.0 else 0.01 * table.length
     if progress == TIME:

@@ -236,3 +236,23 @@ def test_standing_runs_scale_with_the_root_height():
     assert abs(start - first) <= 8 and abs(stop - 1 - last) <= 8
     inches = standing_runs(track.positions / 0.0254, fps, 0.95 / 0.0254)
     assert inches == runs  # the same rule in any unit
+
+
+def test_standing_hold_counts_seconds_not_keys():
+    """A clip keyed every other frame holds and eases over the same seconds as the full
+    clip (the window and blend are times, not key counts)."""
+    fps = 30.0
+    track, standing = stop_and_go(fps=fps)
+    sway = np.where(standing, 0.02 * np.sin(np.arange(len(standing)) * 0.08), 0.0)
+    positions = track.positions + np.stack((sway, 0.5 * sway, 0.0 * sway), axis=1)
+    track = RootTrack(track.frames, positions, track.rotations)
+    fit = fit_path(track, degree=3, control_points=9)
+
+    def eased_seconds(clip):
+        held = bind(clip, fit.curve, "PROJECTED", fps=fps).distance
+        loose = bind(clip, fit.curve, "PROJECTED").distance
+        changed = clip.frames[np.flatnonzero(held != loose)]
+        return (changed.max() - changed.min()) / fps
+
+    half = RootTrack(track.frames[::2], track.positions[::2], track.rotations[::2])
+    assert abs(eased_seconds(half) - eased_seconds(track)) < 0.1
