@@ -585,14 +585,24 @@ def _rigid_rotation(ob) -> np.ndarray | None:
 
 
 def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
+    """The panel's foot-slide figures: means over the feet (weighted by contact steps),
+    the largest single-frame slide, and the skating share, source and locked."""
     def mean(reports, key):
-        values = [r[key] for r in reports if r.get("steps")]
-        return float(np.mean(values)) if values else 0.0
+        steps = sum(r.get("steps", 0) for r in reports)
+        return sum(r[key] * r.get("steps", 0) for r in reports) / steps if steps else 0.0
+
+    def largest(reports, key):
+        return max((r[key] for r in reports if r.get("steps")), default=0.0)
 
     for name, value in (("slide_before", mean(before, "mean_pct")),
                         ("slide_after", mean(after, "mean_pct")),
+                        ("slide_length_before", mean(before, "mean")),
+                        ("slide_length_after", mean(after, "mean")),
+                        ("slide_max_before", largest(before, "max_pct")),
+                        ("slide_max_after", largest(after, "max_pct")),
+                        ("skating_before", 100.0 * mean(before, "skating_ratio")),
                         ("skating_after", 100.0 * mean(after, "skating_ratio"))):
-        if abs(getattr(settings, name) - value) > 1e-6:
+        if abs(getattr(settings, name) - value) > 1e-9:
             setattr(settings, name, value)
 
 

@@ -165,6 +165,21 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     skating_after: FloatProperty(name="Skating", subtype="PERCENTAGE",
                                  description="Share of contact frames whose foot moves more "
                                  "than 2.5 cm (scaled by leg length), feet locked")
+    skating_before: FloatProperty(name="Skating Before", subtype="PERCENTAGE",
+                                  description="Share of contact frames whose foot moves more "
+                                  "than 2.5 cm (scaled by leg length), in the source clip")
+    slide_max_before: FloatProperty(name="Largest Foot Slide Before", subtype="PERCENTAGE",
+                                    description="Largest foot slide in one frame during "
+                                    "contacts, % of leg length, in the source clip")
+    slide_max_after: FloatProperty(name="Largest Foot Slide After", subtype="PERCENTAGE",
+                                   description="Largest foot slide in one frame during "
+                                   "contacts, % of leg length, with the feet locked")
+    slide_length_before: FloatProperty(name="Foot Slide Before (Length)", unit="LENGTH",
+                                       description="Mean foot slide per frame during "
+                                       "contacts, scene units, in the source clip")
+    slide_length_after: FloatProperty(name="Foot Slide After (Length)", unit="LENGTH",
+                                      description="Mean foot slide per frame during "
+                                      "contacts, scene units, with the feet locked")
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE",
                          description="Whether the motion follows the curve")
     status_message: StringProperty(name="Message",

@@ -81,6 +81,28 @@ class MOCAP_PATH_UL_contacts(bpy.types.UIList):
         row.prop(item, "frame_end", text="")
 
 
+def _length(scene, value: float) -> str:
+    units = scene.unit_settings
+    return bpy.utils.units.to_string(units.system, "LENGTH", value * units.scale_length, 2)
+
+
+def _slide_table(box, scene, settings) -> None:
+    """Foot slide during contacts, per frame: the source against the locked result."""
+    grid = box.grid_flow(row_major=True, columns=3, even_columns=True, align=True)
+    rows = (
+        ("Foot slide", "Source", "Locked"),
+        ("Mean", f"{settings.slide_before:.3f}%", f"{settings.slide_after:.3f}%"),
+        ("", _length(scene, settings.slide_length_before),
+         _length(scene, settings.slide_length_after)),
+        ("Largest", f"{settings.slide_max_before:.3f}%", f"{settings.slide_max_after:.3f}%"),
+        ("Skating", f"{settings.skating_before:.1f}%", f"{settings.skating_after:.1f}%"),
+    )
+    for row in rows:
+        for text in row:
+            grid.label(text=text)
+    box.label(text="% of leg length a frame; skating: frames over 2.5 cm", icon="INFO")
+
+
 class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
     bl_label = "Feet"
     bl_parent_id = "MOCAP_PATH_PT_main"
@@ -96,10 +118,7 @@ class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
         layout.prop(settings, "lock_feet")
         layout.prop(settings, "foot_bones")
         if settings.lock_feet:
-            column = layout.column(align=True)
-            column.label(text=f"Slide: source {settings.slide_before:.2f}%, locked "
-                         f"{settings.slide_after:.2f}% of leg/frame")
-            column.label(text=f"Skating frames: {settings.skating_after:.1f}%")
+            _slide_table(layout.box(), context.scene, settings)
         row = layout.row()
         row.template_list("MOCAP_PATH_UL_contacts", "", settings, "contacts", settings,
                           "contact_index", rows=4)

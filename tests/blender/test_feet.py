@@ -291,6 +291,15 @@ def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_walk_
     # the panel's figures (ankle or toe, % of leg): measured on this solve, and lower
     assert 0.0 < settings.slide_after <= 2.0 * settings.slide_before
     assert settings.skating_after == 0.0
+    # the rest of the panel's table: largest slides, scene units, skating before
+    assert settings.slide_max_before >= settings.slide_before > 0.0
+    assert settings.slide_max_after >= settings.slide_after
+    assert settings.slide_max_after <= 1.0  # % of a leg in one frame
+    assert settings.skating_before >= settings.skating_after
+    leg = leg_length(ob, "LeftFoot")
+    for length, share in ((settings.slide_length_before, settings.slide_before),
+                          (settings.slide_length_after, settings.slide_after)):
+        assert length == pytest.approx(share / 100.0 * leg, rel=0.05)  # hip-to-ankle legs
 
     assert_plants_hold(ob, contacts, frames)
 
