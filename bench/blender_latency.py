@@ -2,11 +2,14 @@
 
 * Drag: one control-point move -> ``view_layer.update()`` -> the handler re-solves and
   rewrites the motion bone's F-curves; then Blender re-evaluates the changed action on
-  the next update. Two comparisons, each like for like:
-  - the handler alone (re-solve + write) against the floor: Blender's bulk write of the
-    same keys alone (``foreach_set('co')`` + ``update()`` on the same F-curves);
-  - the whole drag, Blender's re-evaluation included, against the floor write followed
-    by ``view_layer.update()`` (what any bulk key write costs before it is seen).
+  the next update. Three comparisons, each like for like:
+  - the handler alone (re-solve + write) against Blender's bulk write of the same keys
+    as the issue spells it: ``keyframe_points.add`` + ``foreach_set('co')`` +
+    ``update()`` into emptied F-curves (of a scratch action, same counts and values);
+  - the handler against the strictest floor: a rewrite in place of the existing keys
+    (``foreach_set('co')`` + ``update()`` on the same F-curves, no ``add``);
+  - the whole drag, Blender's re-evaluation included, against that rewrite followed
+    by ``view_layer.update()`` (what any key write costs before it is seen).
   With Lock Feet on, as in the UI: the foot-slide measurement waits for the drag to stop
   (``binding.MEASURE_DRAGS = False``; headless runs would otherwise measure each step).
 * Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
@@ -130,6 +133,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         bpy.context.view_layer.update()
 
     floor_seen_ms = _median_ms(floor_seen, repeats)
+    recipe_ms = _recipe_write_ms(curves, keys, repeats)
     locked_ms = None
     if settings.contacts:
         settings.lock_feet = True
@@ -156,14 +160,59 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         "frames": clip.num_frames,
         "drag, end to end (ms)": round(edit_ms, 2),
         "handler: re-solve + write (ms)": round(handler_ms, 2),
-        "floor: bulk key write (ms)": round(floor_ms, 2),
-        "handler / floor": round(handler_ms / floor_ms, 2),
-        "floor write + update (ms)": round(floor_seen_ms, 2),
-        "drag / (floor + update)": round(edit_ms / floor_seen_ms, 2),
+        "bulk write: add + set + update (ms)": round(recipe_ms, 2),
+        "handler / bulk write": round(handler_ms / recipe_ms, 2),
+        "rewrite in place: set + update (ms)": round(floor_ms, 2),
+        "handler / rewrite": round(handler_ms / floor_ms, 2),
+        "rewrite + view-layer update (ms)": round(floor_seen_ms, 2),
+        "drag / (rewrite + update)": round(edit_ms / floor_seen_ms, 2),
         "drag, feet locked (ms)": "-" if locked_ms is None else round(locked_ms, 2),
-        "target": "<= 2x, <= 10 ms at 3.6k, <= 25 ms at 10k",
+        "targets": _verdicts(clip.num_frames, edit_ms, handler_ms / recipe_ms, locked_ms),
         "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
     }
+
+
+def _verdicts(frames: int, drag_ms: float, ratio: float, locked_ms: float | None) -> str:
+    """The issues' targets: <= 10 ms at 3.6k frames, <= 25 ms at 10k, <= 2x the bulk
+    write; the same time limits with Lock Feet on."""
+    from bench.report import verdict
+
+    limit = 10.0 if frames <= 4000 else 25.0
+    text = (f"≤ {limit:g} ms: {verdict(drag_ms <= limit)}; "
+            f"≤ 2× bulk write: {verdict(ratio <= 2.0)}")
+    if locked_ms is not None:
+        text += f"; feet locked ≤ {limit:g} ms: {verdict(locked_ms <= limit)}"
+    return text
+
+
+def _recipe_write_ms(curves, keys, repeats: int) -> float:
+    """The issue's bulk write of the same keys (``keyframe_points.add`` /
+    ``foreach_set('co')`` / ``update()``) into emptied F-curves of a scratch action."""
+    import bpy
+    import numpy as np
+
+    from mocap_path import blender_io as io
+
+    action = bpy.data.actions.new("mocap_bench_scratch")
+    try:
+        slot = action.slots.new("OBJECT", "scratch")
+        bag = io.channelbag(action, slot, ensure=True)
+        scratch = [bag.fcurves.new(fc.data_path, index=fc.array_index) for fc in curves]
+        linear = [np.ones(len(co) // 2, np.int32) for co in keys]
+
+        def write(step: int) -> None:
+            for fcurve, co, interpolation in zip(scratch, keys, linear, strict=True):
+                co[1::2] += 1e-6 if step % 2 else -1e-6
+                points = fcurve.keyframe_points
+                points.clear()
+                points.add(len(co) // 2)
+                points.foreach_set("co", co)
+                points.foreach_set("interpolation", interpolation)
+                fcurve.update()
+
+        return _median_ms(write, repeats)
+    finally:
+        bpy.data.actions.remove(action)
 
 
 def _batch_row(name: str, path: Path, folder: Path) -> dict:
