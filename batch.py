@@ -97,8 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="lock planted feet with leg IK (default: off)")
     apply.add_argument("--foot-bones", default="",
                        help="ankle bones, comma separated (default: found from the skeleton)")
-    apply.add_argument("--report", help="write a report JSON here")
-    apply.add_argument("--preview", help="render a top-view PNG here")
+    apply.add_argument("--report", help="write a report JSON here (with many clips: a "
+                       "folder, one <clip>.report.json each)")
+    apply.add_argument("--preview", help="render a top-view PNG here (with many clips: a "
+                       "folder, one <clip>.png each)")
     apply.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
 
     demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo")
@@ -401,6 +403,15 @@ def _jobs_for(command: str, args, inputs: list[Path]) -> list[tuple[Path, Path, 
     return jobs, many
 
 
+PER_CLIP_SUFFIX = {"report": ".report.json", "preview": ".png"}
+
+
+def _per_clip_files(args, input_path: Path) -> dict[str, Path]:
+    """With many clips ``--report`` / ``--preview`` name folders: the clip's files there."""
+    return {option: Path(getattr(args, option)) / f"{input_path.stem}{suffix}"
+            for option, suffix in PER_CLIP_SUFFIX.items() if getattr(args, option, None)}
+
+
 def run_one(command: str, input_path: Path, target: Path, path_file, args) -> str:
     load_addon()
     if command == "fit":
@@ -409,7 +420,7 @@ def run_one(command: str, input_path: Path, target: Path, path_file, args) -> st
 
 
 def _worker_command(command: str, input_path: Path, target: Path, path_file, argv,
-                    input_text: str) -> list[str]:
+                    input_text: str, args) -> list[str]:
     import bpy
 
     options = _without_input(argv[1:], input_text) if argv else []
@@ -417,6 +428,8 @@ def _worker_command(command: str, input_path: Path, target: Path, path_file, arg
     if path_file is not None:
         clip_args += ["--path", str(path_file)]
     clip_args += _passthrough(options)
+    for option, path in _per_clip_files(args, input_path).items():
+        clip_args += [f"--{option}", str(path)]
     if bpy.app.binary_path and not bpy.app.binary_path.endswith(("python", "python3")) \
             and Path(bpy.app.binary_path).name.startswith("blender"):
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python", __file__, "--",
@@ -459,8 +472,11 @@ def run_many(command: str, jobs, args, argv) -> int:
     if args.jobs <= 1:
         for input_path, target, path_file in jobs:
             started = time.perf_counter()
+            clip_args = argparse.Namespace(**vars(args))
+            for option, path in _per_clip_files(args, input_path).items():
+                setattr(clip_args, option, str(path))
             try:
-                message = run_one(command, input_path, target, path_file, args)
+                message = run_one(command, input_path, target, path_file, clip_args)
                 elapsed = time.perf_counter() - started
                 print(f"ok   {input_path.name} -> {target.name} ({elapsed:.2f} s) {message}",
                       flush=True)
@@ -472,7 +488,7 @@ def run_many(command: str, jobs, args, argv) -> int:
 
     # built here, in the main thread: importing bpy first in a pool thread makes the
     # process crash at exit (SIGSEGV)
-    commands = [_worker_command(command, *job, argv, args.input) for job in jobs]
+    commands = [_worker_command(command, *job, argv, args.input, args) for job in jobs]
 
     def work(job_and_command):
         (input_path, target, path_file), worker = job_and_command
@@ -582,9 +598,10 @@ def main(argv: list[str] | None = None) -> int:
         if not Path(args.out).is_dir():
             raise CliError(f"{args.out}: output folder does not exist")
         for option in ("report", "preview"):
-            if getattr(args, option, None):
-                raise CliError(f"--{option} names one file: use it with one clip, not "
-                               f"{len(jobs)}")
+            folder = getattr(args, option, None)
+            if folder and not Path(folder).is_dir():
+                raise CliError(f"--{option} {folder}: with {len(jobs)} clips it names a folder "
+                               "(one file per clip), and that folder does not exist")
         return min(run_many(args.command, jobs, args, argv), 125)
     except CliError as error:
         print(f"error: {error}", file=sys.stderr)

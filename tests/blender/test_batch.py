@@ -508,10 +508,26 @@ def test_folder_batch_with_one_broken_clip(jobs, work, tmp_path):
     result = run_cli(tmp_path, "fit", "clips", "--out", "fits", "--jobs", jobs)
     check(result, fits, ".json")
     shutil.copy(fits / "walk_a.json", fits / "broken.json")  # the clip, not its path, is bad
-    # a glob in (options first), a path JSON per clip from a folder
+    # a glob in (options first), a path JSON per clip from a folder, a report per clip
+    # (and a preview each with parallel workers) into folders
+    reports, previews = tmp_path / "reports", tmp_path / "previews"
+    reports.mkdir()
+    previews.mkdir()
+    extra = ["--preview", "previews"] if jobs > 1 else []
     result = run_cli(tmp_path, "apply", "--jobs", jobs, "--path", "fits", "--out", "outs",
-                     "clips/*.bvh")
+                     "--report", "reports", *extra, "clips/*.bvh")
     check(result, outs, ".bvh")
+    assert sorted(p.name for p in reports.iterdir()) == ["walk_a.report.json",
+                                                          "walk_b.report.json"]
+    for report_file in reports.iterdir():
+        document = json.loads(report_file.read_text())
+        assert document["frames"] > 0 and "feet" in document, sorted(document)
+    assert sorted(p.name for p in previews.iterdir()) == (
+        ["walk_a.png", "walk_b.png"] if jobs > 1 else [])
+    # a report folder that does not exist: refused before any clip runs
+    refused = run_cli(tmp_path, "apply", "clips", "--path", "fits", "--out", "outs",
+                      "--report", "nowhere")
+    assert refused.returncode == 2 and "nowhere" in refused.stderr, refused.stderr
     same = bvh.parse_bvh(outs / "walk_b.bvh")
     np.testing.assert_allclose(same.motion, bvh.parse_bvh(clips / "walk_b.bvh").motion,
                                atol=1e-2)
