@@ -232,7 +232,7 @@ class KeyWriter:
         previous = self.written.get(key)
         fcurve = bag.fcurves.find(data_path, index=index)
         if fcurve is None:
-            fcurve = bag.fcurves.new(data_path, index=index, group_name=group)
+            fcurve = new_fcurve(bag, data_path, index, group)
             previous = None
         points = fcurve.keyframe_points
         if len(points) != len(frames):
@@ -247,6 +247,16 @@ class KeyWriter:
         points.foreach_set("co", co)
         fcurve.update()
         self.written[key] = co
+
+
+def new_fcurve(bag, data_path: str, index: int, group: str):
+    """A new F-curve in the bone's group (``group_name`` is 5.0's; 4.5 sets the group)."""
+    try:
+        return bag.fcurves.new(data_path, index=index, group_name=group)
+    except TypeError:  # Blender 4.5: fcurves.new(data_path, index) only
+        fcurve = bag.fcurves.new(data_path, index=index)
+        fcurve.group = bag.groups.get(group) or bag.groups.new(group)
+        return fcurve
 
 
 def _vector_handles_if_linear(points) -> None:

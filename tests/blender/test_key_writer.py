@@ -89,6 +89,7 @@ def test_a_deleted_channel_is_written_again(io, sample_walk_bvh):
     writer.write(bag, path, 2, "Hips", frames, np.zeros(len(frames)))
     fcurve = bag.fcurves.find(path, index=2)
     assert fcurve is not None and len(fcurve.keyframe_points) == len(frames)
+    assert fcurve.group is not None and fcurve.group.name == "Hips"  # in the bone's group
 
 
 def test_linear_keys_get_vector_handles_bezier_keys_keep_theirs(io, sample_walk_bvh):
