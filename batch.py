@@ -62,10 +62,14 @@ def parse_frames(text: str | None):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="batch.py", description=__doc__.split("\n")[0])
+    # no abbreviations: an abbreviated --out or --path would slip past the per-clip
+    # options the parallel workers are given
+    parser = argparse.ArgumentParser(prog="batch.py", description=__doc__.split("\n")[0],
+                                     allow_abbrev=False)
     commands = parser.add_subparsers(dest="command", required=True)
 
-    fit = commands.add_parser("fit", help="fit a path to clips and write path JSON")
+    fit = commands.add_parser("fit", help="fit a path to clips and write path JSON",
+                              allow_abbrev=False)
     fit.add_argument("input", help="a .bvh file, a folder of them or a glob")
     fit.add_argument("--out", required=True, help="path JSON file, or a folder for many")
     fit.add_argument("--degree", type=int, default=3, help="polynomial degree (1-12)")
@@ -82,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="metres per BVH unit (default: guessed from the skeleton)")
     fit.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
 
-    apply = commands.add_parser("apply", help="bend clips onto a path and write the result")
+    apply = commands.add_parser("apply", help="bend clips onto a path and write the result",
+                                allow_abbrev=False)
     apply.add_argument("input", help="a .bvh file, a folder of them or a glob")
     apply.add_argument("--path", required=True,
                        help="path JSON, or a folder holding <clip>.json for each clip")
@@ -103,7 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "folder, one <clip>.png each)")
     apply.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
 
-    demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo")
+    demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo",
+                               allow_abbrev=False)
     demo.add_argument("--out", default=str(HERE / "out" / "demo"))
     return parser
 

@@ -157,7 +157,7 @@ def _render(scene, camera, target: Path, resolution) -> None:
     render.image_settings.file_format = "PNG"
     scene.view_settings.view_transform = "Standard"
     temporary = target.with_name(f".{target.stem}.rendering.png")
-    render.filepath = str(temporary)
+    render.filepath = str(temporary.absolute())  # Blender needs a folder part to save
     try:
         bpy.ops.render.render(write_still=True)
         os.replace(temporary, target)

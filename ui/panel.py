@@ -81,23 +81,29 @@ class MOCAP_PATH_UL_contacts(bpy.types.UIList):
         row.prop(item, "frame_end", text="")
 
 
-def _length(scene, value: float) -> str:
+def length_text(scene, value: float) -> str:
+    """A length in the scene's units, as Blender shows it (Unit Scale for Metric and
+    Imperial only)."""
     units = scene.unit_settings
-    return bpy.utils.units.to_string(units.system, "LENGTH", value * units.scale_length, 2)
+    scale = units.scale_length if units.system != "NONE" else 1.0
+    return bpy.utils.units.to_string(units.system, "LENGTH", value * scale, precision=2)
 
 
-def _slide_table(box, scene, settings) -> None:
-    """Foot slide during contacts, per frame: the source against the locked result."""
-    grid = box.grid_flow(row_major=True, columns=3, even_columns=True, align=True)
-    rows = (
+def slide_rows(scene, settings) -> tuple[tuple[str, str, str], ...]:
+    """The Feet panel's table: foot slide during contacts, per frame, source vs locked."""
+    return (
         ("Foot slide", "Source", "Locked"),
         ("Mean", f"{settings.slide_before:.3f}%", f"{settings.slide_after:.3f}%"),
-        ("", _length(scene, settings.slide_length_before),
-         _length(scene, settings.slide_length_after)),
+        ("", length_text(scene, settings.slide_length_before),
+         length_text(scene, settings.slide_length_after)),
         ("Largest", f"{settings.slide_max_before:.3f}%", f"{settings.slide_max_after:.3f}%"),
         ("Skating", f"{settings.skating_before:.1f}%", f"{settings.skating_after:.1f}%"),
     )
-    for row in rows:
+
+
+def _slide_table(box, scene, settings) -> None:
+    grid = box.grid_flow(row_major=True, columns=3, even_columns=True, align=True)
+    for row in slide_rows(scene, settings):
         for text in row:
             grid.label(text=text)
     box.label(text="% of leg length a frame; skating: frames over 2.5 cm", icon="INFO")

@@ -174,9 +174,11 @@ def bent(work, walk_fit) -> dict:
     document = json.loads(walk_fit.read_text())
     (work / "bent_path.json").write_text(json.dumps(bend_nurbs(document)))
     (work / "bent").mkdir()
-    check_ok(run_cli(work, "apply", "walk.bvh", "--path", "bent_path.json",
-                     "--out", "bent/walk_bent.bvh", "--report", "bent/report.json",
-                     "--preview", "bent/preview.png"))
+    # bare file names, relative to the working folder (Blender's render save needs a
+    # folder part: the CLI must supply it)
+    check_ok(run_cli(work / "bent", "apply", "../walk.bvh", "--path", "../bent_path.json",
+                     "--out", "walk_bent.bvh", "--report", "report.json",
+                     "--preview", "preview.png"))
     return {"document": document, "bent": bend_nurbs(document),
             "bvh": work / "bent" / "walk_bent.bvh", "report": work / "bent" / "report.json",
             "preview": work / "bent" / "preview.png"}

@@ -272,7 +272,7 @@ def assert_plants_hold(ob, contacts, frames) -> None:
             assert np.linalg.norm(inside - inside[0], axis=1).max() < 0.01 * leg, (foot, first)
 
 
-def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_walk_bvh):
+def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_walk_bvh, addon):
     ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     contacts, frames = contacts_of(settings), frames_of(settings)
@@ -300,6 +300,15 @@ def test_lock_feet_plants_the_feet_on_a_bent_path_live(clean_scene, sample_walk_
     for length, share in ((settings.slide_length_before, settings.slide_before),
                           (settings.slide_length_after, settings.slide_after)):
         assert length == pytest.approx(share / 100.0 * leg, rel=0.05)  # hip-to-ankle legs
+    # and the text the panel shows, in the scene's units (Blender's own formatting)
+    panel = addon.module().ui.panel
+    scene = bpy.context.scene
+    rows = panel.slide_rows(scene, settings)
+    assert rows[0] == ("Foot slide", "Source", "Locked")
+    assert rows[1][1] == f"{settings.slide_before:.3f}%"
+    assert rows[2][1].endswith("m") and rows[2][1] != rows[2][2]  # metric lengths
+    scene.unit_settings.system = "NONE"
+    assert float(panel.length_text(scene, 0.25)) == pytest.approx(0.25)
 
     assert_plants_hold(ob, contacts, frames)
 
