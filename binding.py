@@ -541,9 +541,9 @@ def resolve(ob, force: bool = True) -> bool:
         io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations, quaternions,
                              entry.euler_reference, writer=entry.writer)
         _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
-        for name, (indices, bone_basis) in leg_bases.items():
-            io.write_rotation_frames(ob, output_bag, name, entry.feet.leg_keys[name], indices,
-                                     bone_basis, writer=entry.writer)
+        if leg_bases:
+            io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                     writer=entry.writer)
         entry.last_solved = fingerprint
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))

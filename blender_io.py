@@ -457,31 +457,44 @@ def rotation_keys(ob, bag, bone_name: str) -> list[np.ndarray]:
     return keys
 
 
-def write_rotation_frames(ob, bag, bone_name: str, source_keys: list[np.ndarray],
-                          indices: np.ndarray, basis: np.ndarray,
+def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.ndarray]],
                           writer: KeyWriter | None = None) -> None:
-    """Write a bone's rotation keys: the source's, with keys ``indices`` replaced.
+    """Write bones' rotation keys: the source's, with some keys replaced.
 
-    ``basis`` (M, 4, 4) gives the new rotations; each takes the Euler triple (or
-    quaternion sign) nearest the source key it replaces, so the curve stays continuous.
+    ``bones``: ``{bone name: (key indices (M,), bases (M, 4, 4))}`` giving the new
+    rotations; each takes the Euler triple (or quaternion sign) nearest the source key it
+    replaces, so the curves stay continuous. Bones sharing a rotation mode convert in
+    one pass.
     """
-    mode = ob.pose.bones[bone_name].rotation_mode
-    prop = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
-    keys = [co.copy() for co in source_keys]
-    if len(indices):
-        current = np.stack([co[1::2][indices] for co in keys], axis=1).astype(float)
+    writer = writer or KeyWriter()
+    keys = {name: [co.copy() for co in source_keys[name]] for name in bones}
+    by_mode: dict[str, list[str]] = {}
+    for name, (indices, _basis) in bones.items():
+        if len(indices):
+            by_mode.setdefault(ob.pose.bones[name].rotation_mode, []).append(name)
+    for mode, names in by_mode.items():
+        current = np.concatenate([
+            np.stack([co[1::2][bones[name][0]] for co in keys[name]], axis=1) for name in names
+        ]).astype(float)
         # Through a quaternion, an orthonormal rotation: the foot's basis carries float32
         # rest matrices (1e-7 off), which a direct Euler split near gimbal lock amplifies.
-        quats = rotations.quat_from_matrix(rotations.column_normalized(basis[:, :3, :3]))
+        linear = np.concatenate([bones[name][1][:, :3, :3] for name in names])
+        quats = rotations.quat_from_matrix(rotations.column_normalized(linear))
         if mode == "QUATERNION":
             values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
         else:
             values = rotations.quat_to_euler_near(quats, mode, current)
-        for index, co in enumerate(keys):
-            co[1::2][indices] = values[:, index]
-    writer = writer or KeyWriter()
-    for index, co in enumerate(keys):
-        writer.write(bag, bone_path(bone_name, prop), index, bone_name, co[0::2], co[1::2])
+        start = 0
+        for name in names:
+            indices = bones[name][0]
+            for axis, co in enumerate(keys[name]):
+                co[1::2][indices] = values[start:start + len(indices), axis]
+            start += len(indices)
+    for name, channel_keys in keys.items():
+        prop = ("rotation_quaternion" if ob.pose.bones[name].rotation_mode == "QUATERNION"
+                else "rotation_euler")
+        for axis, co in enumerate(channel_keys):
+            writer.write(bag, bone_path(name, prop), axis, name, co[0::2], co[1::2])
 
 
 def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:

@@ -157,7 +157,7 @@ def test_leg_keys_near_gimbal_lock_from_slightly_skewed_bases(io, sample_walk_bv
     basis = np.zeros((len(indices), 4, 4))
     basis[:, :3, :3] = wanted + rng.normal(scale=1e-7, size=wanted.shape)
     basis[:, 3, 3] = 1.0
-    io.write_rotation_frames(ob, bag, bone, keys, indices, basis)
+    io.write_rotation_frames(ob, bag, {bone: (indices, basis)}, {bone: keys})
     written = np.stack([values(bag.fcurves.find(io.bone_path(bone, "rotation_euler"),
                                                   index=axis))[indices] for axis in range(3)],
                        axis=1).astype(float)
