@@ -128,17 +128,22 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
 
 def _quat_off_trace(m: np.ndarray) -> np.ndarray:
     """Unnormalized quaternions (M, 4) of matrices (M, 3, 3) whose largest diagonal
-    element exceeds the trace: the formula of the x, y or z component."""
-    m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
-    m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
-    m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
-    candidates = np.stack((
-        np.stack((m21 - m12, 1 + m00 - m11 - m22, m01 + m10, m02 + m20), axis=-1),
-        np.stack((m02 - m20, m01 + m10, 1 - m00 + m11 - m22, m12 + m21), axis=-1),
-        np.stack((m10 - m01, m02 + m20, m12 + m21, 1 - m00 - m11 + m22), axis=-1),
-    ), axis=1)
-    pick = np.argmax(np.stack((m00, m11, m22), axis=-1), axis=-1)
-    return candidates[np.arange(len(m)), pick]
+    element exceeds the trace: the formula of the x, y or z component, whichever is
+    largest, each computed on its own rows only."""
+    diagonal = np.stack((m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]), axis=1)
+    pick = np.argmax(diagonal, axis=1)
+    q = np.empty((len(m), 4))
+    for axis in range(3):
+        rows = np.flatnonzero(pick == axis)
+        if not len(rows):
+            continue
+        r = m[rows]
+        j, k = (axis + 1) % 3, (axis + 2) % 3  # cyclic: (x, y, z), (y, z, x), (z, x, y)
+        q[rows, 0] = r[:, k, j] - r[:, j, k]
+        q[rows, 1 + axis] = 1.0 + r[:, axis, axis] - r[:, j, j] - r[:, k, k]
+        q[rows, 1 + j] = r[:, axis, j] + r[:, j, axis]
+        q[rows, 1 + k] = r[:, axis, k] + r[:, k, axis]
+    return q
 
 
 def quat_make_continuous(q: np.ndarray) -> np.ndarray:
