@@ -75,6 +75,25 @@ class MOCAP_PATH_PG_contact(bpy.types.PropertyGroup):
     frame_end: IntProperty(name="End", description="Last planted frame", update=_resolve_now)
 
 
+_MEAN_SLIDE = "Mean foot slide per frame during contacts, % of leg length"
+_MEAN_LENGTH = "Mean foot slide per frame during contacts, scene units"
+_LARGEST_SLIDE = "Largest foot slide in one frame during contacts, % of leg length"
+_SKATING = ("Share of contact frames whose foot moves more than 2.5 cm (scaled by leg "
+            "length)")
+
+
+def _foot_figure(name: str, what: str, before: bool, unit: str = "") -> dict:
+    """Keywords of one read-out foot-slide figure, source ("Before") or locked ("After")."""
+    when = "in the source clip" if before else "with the feet locked"
+    figure = {"name": f"{name} {'Before' if before else 'After'}",
+              "description": f"{what}, {when}"}
+    if unit:
+        figure["unit"] = unit
+    else:
+        figure["subtype"] = "PERCENTAGE"
+    return figure
+
+
 class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     """Path settings and the live binding of one armature."""
 
@@ -156,30 +175,19 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                    description="Arc length of the fitted path")
     edited_length: FloatProperty(name="Edited Length", unit="LENGTH",
                                  description="Arc length of the path as edited")
-    slide_before: FloatProperty(name="Foot Slide Before", subtype="PERCENTAGE",
-                                description="Mean foot slide per frame during contacts, "
-                                "% of leg length, in the source clip")
-    slide_after: FloatProperty(name="Foot Slide After", subtype="PERCENTAGE",
-                               description="Mean foot slide per frame during contacts, "
-                               "% of leg length, with the feet locked")
-    skating_after: FloatProperty(name="Skating", subtype="PERCENTAGE",
-                                 description="Share of contact frames whose foot moves more "
-                                 "than 2.5 cm (scaled by leg length), feet locked")
-    skating_before: FloatProperty(name="Skating Before", subtype="PERCENTAGE",
-                                  description="Share of contact frames whose foot moves more "
-                                  "than 2.5 cm (scaled by leg length), in the source clip")
-    slide_max_before: FloatProperty(name="Largest Foot Slide Before", subtype="PERCENTAGE",
-                                    description="Largest foot slide in one frame during "
-                                    "contacts, % of leg length, in the source clip")
-    slide_max_after: FloatProperty(name="Largest Foot Slide After", subtype="PERCENTAGE",
-                                   description="Largest foot slide in one frame during "
-                                   "contacts, % of leg length, with the feet locked")
-    slide_length_before: FloatProperty(name="Foot Slide Before (Length)", unit="LENGTH",
-                                       description="Mean foot slide per frame during "
-                                       "contacts, scene units, in the source clip")
-    slide_length_after: FloatProperty(name="Foot Slide After (Length)", unit="LENGTH",
-                                      description="Mean foot slide per frame during "
-                                      "contacts, scene units, with the feet locked")
+    # foot slide during contacts, measured on the source ("before") and the locked result
+    slide_before: FloatProperty(**_foot_figure("Foot Slide", _MEAN_SLIDE, before=True))
+    slide_after: FloatProperty(**_foot_figure("Foot Slide", _MEAN_SLIDE, before=False))
+    slide_length_before: FloatProperty(**_foot_figure("Foot Slide (Length)", _MEAN_LENGTH,
+                                                      before=True, unit="LENGTH"))
+    slide_length_after: FloatProperty(**_foot_figure("Foot Slide (Length)", _MEAN_LENGTH,
+                                                     before=False, unit="LENGTH"))
+    slide_max_before: FloatProperty(**_foot_figure("Largest Foot Slide", _LARGEST_SLIDE,
+                                                   before=True))
+    slide_max_after: FloatProperty(**_foot_figure("Largest Foot Slide", _LARGEST_SLIDE,
+                                                  before=False))
+    skating_before: FloatProperty(**_foot_figure("Skating", _SKATING, before=True))
+    skating_after: FloatProperty(**_foot_figure("Skating", _SKATING, before=False))
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE",
                          description="Whether the motion follows the curve")
     status_message: StringProperty(name="Message",
