@@ -199,7 +199,7 @@ def _fit_section(ob, scale: float, explicit_frames) -> dict:
     settings = ob.mocap_path
     return {
         "degree": settings.degree,
-        "control_points": len(settings.original_points),
+        "control_points": settings.fitted_control_points,
         "order": settings.order if settings.curve_type == "NURBS" else 4,
         "method": settings.method,
         "curve": settings.curve_type,
@@ -237,7 +237,7 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
         raise CliError(str(error)) from error
     settings = ob.mocap_path
     return f"fit RMS {settings.fit_rms:.4f} m, max {settings.fit_max:.4f} m, " \
-           f"{len(settings.original_points)} control points"
+           f"{settings.fitted_control_points} control points"
 
 
 def _progress_mode(text: str) -> str:
@@ -270,6 +270,8 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     if not out.parent.is_dir():
         raise CliError(f"{out.parent}: output folder does not exist")
     for option, value in (("--report", args.report), ("--preview", args.preview)):
+        if value and Path(value).is_dir():
+            raise CliError(f"{option} {value}: is a folder; with one clip name a file")
         if value and not Path(value).parent.is_dir():
             raise CliError(f"{Path(value).parent}: {option} folder does not exist")
     try:
@@ -379,12 +381,18 @@ def _export_baked(ob, temporary: Path, suffix: str) -> None:
         other.select_set(other == ob)
     bpy.context.view_layer.objects.active = ob
     if suffix == ".fbx":
+        # The scene take is written only with both "all actions" and "NLA strips" off:
+        # with the defaults the file held no animation at all.
         bpy.ops.export_scene.fbx(filepath=str(temporary), use_selection=True,
                                  object_types={"ARMATURE"}, add_leaf_bones=False,
-                                 bake_anim=True, bake_anim_use_all_actions=False)
+                                 bake_anim=True, bake_anim_use_all_actions=False,
+                                 bake_anim_use_nla_strips=False)
     else:
+        # The active action only: by default the (fake-user) source went in first too,
+        # and glTF importers play the first animation.
         bpy.ops.export_scene.gltf(filepath=str(temporary), export_format="GLB",
-                                  use_selection=True, export_animations=True)
+                                  use_selection=True, export_animations=True,
+                                  export_animation_mode="ACTIVE_ACTIONS")
         produced = temporary.with_suffix(".glb")
         if produced != temporary and produced.exists():
             os.replace(produced, temporary)

@@ -273,6 +273,7 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     settings.fitted_bone = bone
     settings.fitted_curve_type = settings.curve_type
     settings.fitted_order = 4 if settings.curve_type == "BEZIER" else settings.order
+    settings.fitted_control_points = path_fit.control_points
     settings.fit_matrix = object_matrix.ravel().tolist()
     settings.fitted_frame_start = float(world.frames[fitted][0])
     settings.fitted_frame_end = float(world.frames[fitted][-1])

@@ -122,6 +122,9 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                 description="The motion bone the binding was fitted to")
     fitted_curve_type: StringProperty(name="Bound Curve Type", default="NURBS",
                                       description="Curve type the path was fitted as")
+    fitted_control_points: IntProperty(name="Bound Control Points", default=0,
+                                       description="Control points of the B-spline fit "
+                                       "(a Bezier path shows fewer, converted exactly)")
     fitted_order: IntProperty(name="Bound Order", default=4,
                               description="B-spline order the path was fitted with")
     locked_bones: StringProperty(name="Locked Bones",

@@ -65,6 +65,7 @@ class PathFit:
     degree: int
     conversion_error: float = 0.0
     warnings: tuple[str, ...] = field(default=())
+    control_points: int = 0  # of the B-spline fitted (a Bezier path shows fewer points)
 
 
 def _check_degree(degree: int, frame_count: int) -> tuple[int, list[str]]:
@@ -256,4 +257,5 @@ def fit_path(
     rms, worst = fit_error(track, path, follow_height)
     for note in notes:
         warnings.warn(note, stacklevel=2)
-    return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes))
+    return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
+                   len(curve.points))

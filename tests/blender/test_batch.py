@@ -207,6 +207,23 @@ def test_identity_fit_then_apply_reproduces_the_clip(clip_name, work, tmp_path, 
     assert_only_motion_differs(source, tmp_path / "same.bvh", fit["bone"])
 
 
+def test_bezier_fit_records_the_fitted_control_points(work, tmp_path):
+    """The path JSON of a Bezier fit names the B-spline's count (the Bezier shows fewer
+    points): the unedited file applies back to the clip."""
+    check_ok(run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "nurbs.json",
+                     "--method", "bspline", "--control-points", "9"))
+    check_ok(run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "bezier.json",
+                     "--method", "bspline", "--control-points", "9", "--curve", "bezier"))
+    bezier = json.loads((tmp_path / "bezier.json").read_text())
+    assert bezier["fit"]["control_points"] == 9
+    assert len(bezier["curve"]["points"]) < 9  # Bezier segments of the same curve
+    check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "bezier.json",
+                     "--out", "same.bvh"))
+    original, output = bvh.parse_bvh(work / "walk.bvh"), bvh.parse_bvh(tmp_path / "same.bvh")
+    error = np.linalg.norm(world_points(output) - world_points(original), axis=-1)
+    assert error.max() <= 1e-4 * leg_length(original.skeleton)
+
+
 # --- a bent path --------------------------------------------------------------------------------
 
 
@@ -326,6 +343,45 @@ def test_baked_exports_are_written(suffix, work, walk_fit, tmp_path):
     assert data.startswith(b"Kaydara FBX Binary" if suffix == ".fbx" else b"glTF")
 
 
+def _turn_degrees(positions: np.ndarray) -> float:
+    """Heading change (degrees) between the root's travel over 10-40% and 70-100% of a clip."""
+    count = len(positions)
+    early = positions[int(0.4 * count), :2] - positions[int(0.1 * count), :2]
+    late = positions[-1, :2] - positions[int(0.7 * count), :2]
+    cross = early[0] * late[1] - early[1] * late[0]
+    return float(np.degrees(np.arctan2(cross, early @ late)))
+
+
+@pytest.mark.parametrize("suffix", [".fbx", ".glb"])
+def test_baked_exports_carry_the_bent_motion(suffix, work, bent, tmp_path, clean_scene):
+    """Read back, the FBX / GLB plays the bent walk (its root turns 90° left), not the
+    source and not a still pose."""
+    (tmp_path / "bent_path.json").write_text(json.dumps(bent["bent"]))
+    check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "bent_path.json",
+                     "--out", f"walk{suffix}"))
+    source = bvh.parse_bvh(work / "walk.bvh")
+    bone = bent["document"]["fit"]["bone"]
+    root = bvh.joint_positions(source)[:, source.skeleton.index(bone)]
+    straight = _turn_degrees(to_blender(root, bent["document"]["fit"]["scale"]))
+    assert abs(straight) < 20.0  # the source walks straight on
+    path = str(tmp_path / f"walk{suffix}")
+    if suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=path)
+    else:
+        bpy.ops.import_scene.gltf(filepath=path)
+    ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    assert ob.animation_data is not None and ob.animation_data.action is not None
+    if suffix == ".glb":
+        assert len(bpy.data.actions) == 1, [a.name for a in bpy.data.actions]
+    first, last = (int(round(f)) for f in ob.animation_data.action.frame_range)
+    scene = bpy.context.scene
+    positions = []
+    for frame in range(first, last + 1):
+        scene.frame_set(frame)
+        positions.append(np.array((ob.matrix_world @ ob.pose.bones[bone].matrix).translation))
+    assert _turn_degrees(np.array(positions)) == pytest.approx(90.0, abs=25.0)
+
+
 # --- bad input --------------------------------------------------------------------------------
 # Each case runs in its own folder holding walk.bvh, walk_path.json and an empty ``out``
 # folder; all are run at once by one module fixture (each costs a Python + bpy start).
@@ -392,7 +448,8 @@ def _bad_path_json(kind: str, walk_path: dict) -> tuple[bytes, str, int | None]:
 BAD_BVH = ("missing", "truncated", "value_count", "not_a_number", "empty", "no_motion")
 BAD_PATH_JSON = ("missing", "not_json", "not_text", "other_format", "not_an_object",
                  "too_few_points", "bezier_one_point", "unknown_bone")
-BAD_OUTPUT = ("fit_out", "apply_out", "report", "preview", "output_format", "fit_bone")
+BAD_OUTPUT = ("fit_out", "apply_out", "report", "preview", "output_format", "fit_bone",
+              "report_folder")
 BAD_CASES = ([f"bvh-{kind}-{command}" for kind in BAD_BVH for command in ("fit", "apply")]
              + [f"json-{kind}" for kind in BAD_PATH_JSON] + [f"out-{kind}" for kind in BAD_OUTPUT])
 
@@ -438,6 +495,9 @@ def _prepare_bad_case(case: str, folder: Path) -> dict:
     elif kind == "output_format":
         spec["target"] = out / "walk.txt"
         spec["args"], spec["mentions"] = [*walk_args[:-1], "out/walk.txt"], ["walk.txt", "format"]
+    elif kind == "report_folder":  # one clip, --report naming an existing folder
+        spec["args"] = [*walk_args, "--report", "out"]
+        spec["mentions"] = ["--report", "folder"]
     else:  # --report / --preview into a missing folder: nothing may be written at all
         option = {"report": "--report", "preview": "--preview"}[kind]
         spec["args"] = [*walk_args, option, f"missing/{kind}.file"]
