@@ -207,6 +207,7 @@ def fit(ob, scene=None) -> list[str]:
     if settings.curve is not None and _sharers(ob, settings.curve) and \
             settings.curve.get(OWNER_KEY) != ob.name:
         settings.curve = settings.ghost = None  # a duplicate: give it curves of its own
+    _own_output_action(ob)
     try:
         _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
         _cache.pop(ob.session_uid, None)
@@ -245,6 +246,28 @@ def scene_fps(scene=None) -> float:
     return scene.render.fps / scene.render.fps_base
 
 
+def _own_output_action(ob) -> None:
+    """A duplicate (Alt+D, or Shift+D without Duplicate Action) shares its original's
+    output action: before refitting, give it a copy of its own, so that it never writes
+    the original's motion."""
+    settings = ob.mocap_path
+    output = settings.output_action
+    if output is None or not any(other.mocap_path.output_action == output
+                                 for other in bound_armatures() if other != ob):
+        return
+    own = output.copy()
+    own.name = f"{settings.source_action.name}_path"
+    own.use_fake_user = False
+    settings.output_action = own
+    _assign(ob, own, settings.source_slot)
+
+
+def _assign(ob, action, slot_identifier: str) -> None:
+    ob.animation_data.action = action
+    if slot_identifier and action.slots.get(slot_identifier):
+        ob.animation_data.action_slot = action.slots[slot_identifier]
+
+
 def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created):
     settings = ob.mocap_path
     first_fit = settings.source_action is None
@@ -254,18 +277,17 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     ghost = _replace_curve(settings.ghost, f"{name}_original", path_fit.curve, collection, created)
     _style_ghost(ghost)
     if first_fit:
-        output = action.copy()
-        created.append(output)
-        output.name = f"{action.name}_path"
-        output.use_fake_user = False
         settings.source_had_fake_user = action.use_fake_user
         settings.source_slot = slot.identifier if slot is not None else ""
         action.use_fake_user = True
         settings.source_action = action
+    if first_fit or settings.output_action is None:  # (the output deleted: a new one)
+        output = action.copy()
+        created.append(output)
+        output.name = f"{action.name}_path"
+        output.use_fake_user = False
         settings.output_action = output
-        ob.animation_data.action = output
-        if slot is not None:
-            ob.animation_data.action_slot = output.slots[slot.identifier]
+        _assign(ob, output, settings.source_slot)
     settings.curve = curve_object
     settings.ghost = ghost
     curve_object[OWNER_KEY] = ob.name
@@ -291,8 +313,10 @@ def _replace_curve(existing, name, curve, collection, created):
         old = existing.data
         existing.data = data
         existing.matrix_world = np.eye(4).T.tolist()
-        if old.users == 0:
+        if old is not None and old.users == 0:
             bpy.data.curves.remove(old)
+        if not existing.users_collection:  # deleted from the scene: put it back
+            collection.objects.link(existing)
         return existing
     curve_object = bpy.data.objects.new(name, data)
     created.append(curve_object)
@@ -496,7 +520,8 @@ def resolve(ob, force: bool = True) -> bool:
         return False
     try:
         if settings.curve is None or not settings.curve.users_collection:
-            raise io.MotionError("the path curve was deleted: Remove Path restores the source")
+            raise io.MotionError("the path curve was deleted: Fit Path makes a new one, Remove "
+                                 "Path restores the source")
         if settings.output_action is None:
             raise io.MotionError("the output action was deleted: Fit Path again")
         _check_owner(ob)
@@ -692,10 +717,11 @@ def remove(ob) -> None:
     if ob.animation_data is None:
         ob.animation_data_create()
     if source is not None:
-        ob.animation_data.action = source
-        if slot_identifier and source.slots.get(slot_identifier):
-            ob.animation_data.action_slot = source.slots[slot_identifier]
-        source.use_fake_user = settings.source_had_fake_user
+        _assign(ob, source, slot_identifier)
+        still_bound = any(other.mocap_path.source_action == source
+                          for other in bound_armatures() if other != ob)
+        if not still_bound:  # another binding still needs the source kept
+            source.use_fake_user = settings.source_had_fake_user
     settings.output_action = None
     if output is not None and output.users == 0:  # kept if an NLA strip still uses it
         bpy.data.actions.remove(output)

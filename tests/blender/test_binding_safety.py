@@ -141,3 +141,49 @@ def test_contacts_show_on_the_timeline_as_markers(clean_scene, sample_walk_bvh):
     assert ours == expected
     assert bpy.ops.mocap_path.contacts_to_markers(clear=True) == {"FINISHED"}
     assert [m.name for m in scene.timeline_markers] == ["the animator's"]
+
+
+def test_fit_on_a_duplicate_sharing_the_output_leaves_the_original_alone(clean_scene,
+                                                                        sample_walk_bvh):
+    """Alt+D (or Shift+D without Duplicate Action) shares the output action: Fit Path on
+    the duplicate gives it its own, and dragging its path never moves the original."""
+    ob = import_walk(sample_walk_bvh)
+    bend(ob)
+    before = motion(ob)
+    duplicate = ob.copy()  # shares the action, like Alt+D
+    bpy.context.scene.collection.objects.link(duplicate)
+    assert duplicate.mocap_path.output_action == ob.mocap_path.output_action
+    bpy.context.view_layer.objects.active = duplicate
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert duplicate.mocap_path.output_action != ob.mocap_path.output_action
+    assert duplicate.animation_data.action == duplicate.mocap_path.output_action
+    bend(duplicate)
+    assert duplicate.mocap_path.status == "LIVE", duplicate.mocap_path.status_message
+    np.testing.assert_array_equal(motion(ob), before)
+    assert ob.mocap_path.status == "LIVE"
+    source = ob.mocap_path.source_action
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}  # on the duplicate
+    assert source.use_fake_user  # the original's binding still keeps its source
+    np.testing.assert_array_equal(motion(ob), before)
+
+
+@pytest.mark.parametrize("lost", ["curve", "output"])
+def test_fit_path_mends_a_deleted_curve_or_output(clean_scene, sample_walk_bvh, lost):
+    ob = import_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    if lost == "curve":  # deleted in the viewport: out of every collection
+        for collection in list(settings.curve.users_collection):
+            collection.objects.unlink(settings.curve)
+    else:
+        bpy.data.actions.remove(settings.output_action)
+    bend(ob)
+    assert settings.status == "BROKEN"
+    bpy.context.view_layer.objects.active = ob
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert settings.status == "LIVE", settings.status_message
+    assert settings.curve.users_collection and settings.output_action is not None
+    assert ob.animation_data.action == settings.output_action
+    before = motion(ob)
+    bend(ob)
+    assert settings.status == "LIVE", settings.status_message
+    assert not np.array_equal(motion(ob), before)  # live again
