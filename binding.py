@@ -168,6 +168,7 @@ def fit(ob, scene=None) -> list[str]:
     if problem:
         raise io.MotionError(problem)
     settings = ob.mocap_path
+    _rebind_to_playing_take(ob)
     action, slot, bag = _source(ob)
     bone = settings.bone or io.find_motion_bone(ob, bag)
     if not bone:
@@ -244,6 +245,19 @@ def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
 def scene_fps(scene=None) -> float:
     scene = scene or bpy.context.scene
     return scene.render.fps / scene.render.fps_base
+
+
+def _rebind_to_playing_take(ob) -> None:
+    """A bound armature playing another action than its output (the animator assigned
+    another take, or the source itself): Fit Path binds that action, afresh."""
+    settings = ob.mocap_path
+    adt = ob.animation_data
+    playing = adt.action if adt is not None else None
+    if settings.source_action is None or playing is None or playing == settings.output_action:
+        return
+    slot = adt.action_slot.identifier if adt.action_slot is not None else ""
+    remove(ob)
+    _assign(ob, playing, slot)
 
 
 def _own_output_action(ob) -> None:

@@ -154,8 +154,12 @@ class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
         column.prop(settings, "frame_start", text="Frames Start")
         column.prop(settings, "frame_end", text="End")
         if settings.is_bound:
-            layout.prop(settings, "source_action")
-            layout.prop(settings, "output_action")
+            # shown, not edited here: assign another take to the armature and press
+            # Fit Path to bind that one
+            column = layout.column()
+            column.enabled = False
+            column.prop(settings, "source_action")
+            column.prop(settings, "output_action")
 
 
 classes = (MOCAP_PATH_PT_main, MOCAP_PATH_UL_contacts, MOCAP_PATH_PT_feet,

@@ -187,3 +187,33 @@ def test_fit_path_mends_a_deleted_curve_or_output(clean_scene, sample_walk_bvh, 
     bend(ob)
     assert settings.status == "LIVE", settings.status_message
     assert not np.array_equal(motion(ob), before)  # live again
+
+
+@pytest.mark.parametrize("take", ["another", "source"])
+def test_fit_path_binds_the_take_the_armature_plays(clean_scene, sample_walk_bvh, take):
+    """Assign another take (or the source itself) to a bound armature, press Fit Path:
+    that take is bound, and the old binding's take comes back untouched."""
+    ob = import_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    old_source = settings.source_action
+    old_keys = keys(old_source, 'pose.bones["Hips"].location', 0).copy()
+    if take == "another":
+        playing = old_source.copy()
+        playing.name = "second_take"
+        curve = playing.layers[0].strips[0].channelbag(playing.slots[0]).fcurves.find(
+            'pose.bones["Hips"].location', index=0)
+        for key in curve.keyframe_points:  # a different take: shifted sideways
+            key.co.y += 1.0
+        curve.update()
+    else:
+        playing = old_source
+    ob.animation_data.action = playing
+    bpy.context.view_layer.objects.active = ob
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert settings.status == "LIVE", settings.status_message
+    assert settings.source_action == playing
+    assert ob.animation_data.action == settings.output_action
+    np.testing.assert_array_equal(keys(old_source, 'pose.bones["Hips"].location', 0), old_keys)
+    before = motion(ob)
+    bend(ob)
+    assert not np.array_equal(motion(ob), before)  # the drag drives what plays
