@@ -242,6 +242,27 @@ def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
         row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
 
 
+def redetect_contacts(ob) -> None:
+    """New foot bones: detect their contacts on the source (the old rows named other
+    feet, so Lock Feet would have locked nothing), then re-solve. Errors only show in the
+    panel, as with every settings change."""
+    settings = ob.mocap_path
+    if settings.source_action is None:
+        return
+    try:
+        _action, _slot, bag = _source(ob)
+        frames = io.bone_key_frames(bag, settings.fitted_bone)
+        inside = (frames >= settings.fitted_frame_start - 1e-4) & \
+            (frames <= settings.fitted_frame_end + 1e-4)
+        notes: list[str] = []
+        _store_contacts(ob, bag, frames[inside], scene_fps(), notes)
+        for note in notes:
+            print(f"Mocap Path: {ob.name}: {note}")
+    except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
+        print(f"Mocap Path: {ob.name}: {error}")
+    request_resolve(ob)
+
+
 def scene_fps(scene=None) -> float:
     scene = scene or bpy.context.scene
     return scene.render.fps / scene.render.fps_base

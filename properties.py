@@ -54,6 +54,13 @@ def _resolve_now(self, context):
     binding.request_resolve(self.id_data)
 
 
+def _feet_changed(self, context):
+    """Other foot bones: their contacts are detected afresh, then the binding re-solves."""
+    from . import binding
+
+    binding.redetect_contacts(self.id_data)
+
+
 class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):
     """One control point of the fitted (original) path, world coordinates."""
 
@@ -162,7 +169,7 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     lock_feet: BoolProperty(name="Lock Feet", default=False, update=_resolve_now,
                             description="Keep planted feet where the actor planted them "
                             "(two-bone IK on the legs during the contacts)")
-    foot_bones: StringProperty(name="Foot Bones", default="", update=_resolve_now,
+    foot_bones: StringProperty(name="Foot Bones", default="", update=_feet_changed,
                                description="Ankle bones of the feet, comma separated (empty: "
                                "the lowest leg chains below the motion bone)")
     contacts: CollectionProperty(type=MOCAP_PATH_PG_contact)

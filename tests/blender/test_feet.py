@@ -483,6 +483,25 @@ def test_foot_bones_override_and_an_unknown_name(clean_scene, sample_walk_bvh):
     assert not changed_bones(automatic, output_keys(settings))
 
 
+def test_other_foot_bones_get_their_own_contacts(clean_scene, sample_walk_bvh):
+    """Choosing other foot bones after the fit detects their contacts: the rows name the
+    new feet and Lock Feet locks them (before, the old rows matched nothing and the
+    panel showed a perfect 0%)."""
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    rotate_points(settings.curve, 90.0)
+    settings.lock_feet = True
+    settings.foot_bones = "LeftToeBase,RightToeBase"
+    assert settings.status == "LIVE", settings.status_message
+    feet = {row.foot for row in settings.contacts}
+    assert feet == {"LeftToeBase", "RightToeBase"}, feet
+    assert settings.locked_bones  # legs were written
+    assert settings.slide_before > 0.0
+    settings.foot_bones = ""  # back to the automatic feet and their contacts
+    assert {row.foot for row in settings.contacts} == {"LeftFoot", "RightFoot"}
+    assert settings.status == "LIVE", settings.status_message
+
+
 # ---------------------------------------------------------------------------------------
 # (7) editing the contacts
 # ---------------------------------------------------------------------------------------
