@@ -173,8 +173,16 @@ def _import(input_path: Path, scale: float):
     return scene, ob, clip, scale
 
 
+FIT_RANGES = {"degree": (1, 12), "control_points": (0, 64), "order": (2, 6)}
+
+
 def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
     settings = ob.mocap_path
+    for name, (low, high) in FIT_RANGES.items():  # the panel's ranges, never clamped
+        value = fit.get(name)
+        if value is not None and not low <= int(value) <= high:
+            raise CliError(f"{where}: {name.replace('_', ' ')} {value} is out of range: "
+                           f"use {low} to {high}")
     settings.degree = int(fit.get("degree", 3))
     settings.control_points = int(fit.get("control_points", 0))
     settings.order = int(fit.get("order", 4))

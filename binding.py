@@ -211,6 +211,7 @@ def fit(ob, scene=None) -> list[str]:
     _own_output_action(ob)
     try:
         _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, created)
+        settings.fitted_fps = fps
         _cache.pop(ob.session_uid, None)
         _store_contacts(ob, bag, world.frames[fitted], fps, notes)
         resolve(ob)
@@ -255,7 +256,7 @@ def redetect_contacts(ob) -> None:
         inside = (frames >= settings.fitted_frame_start - 1e-4) & \
             (frames <= settings.fitted_frame_end + 1e-4)
         notes: list[str] = []
-        _store_contacts(ob, bag, frames[inside], scene_fps(), notes)
+        _store_contacts(ob, bag, frames[inside], binding_fps(settings), notes)
         for note in notes:
             print(f"Mocap Path: {ob.name}: {note}")
     except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
@@ -266,6 +267,12 @@ def redetect_contacts(ob) -> None:
 def scene_fps(scene=None) -> float:
     scene = scene or bpy.context.scene
     return scene.render.fps / scene.render.fps_base
+
+
+def binding_fps(settings) -> float:
+    """The frame rate the binding was fitted at (the scene's, for files fitted before it
+    was stored): changing the scene's rate later does not change the solve."""
+    return settings.fitted_fps or scene_fps()
 
 
 def _rebind_to_playing_take(ob) -> None:
@@ -416,7 +423,7 @@ def _fingerprint(ob) -> str:
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
-        settings.lock_feet, settings.foot_bones, scene_fps(),
+        settings.lock_feet, settings.foot_bones, binding_fps(settings),
         tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
     )
     return hashlib.sha1(repr(parts).encode()).hexdigest()
@@ -437,7 +444,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
         parent_rest = io.pose_matrices(ob, bag, bone_data.parent.name, world.frames) @ parent_rest
     path_binding = bind(
         _root_track(world, fitted), original_curve(settings), settings.progress,
-        settings.orientation, fps=scene_fps(),
+        settings.orientation, fps=binding_fps(settings),
     )
     entry = CachedBinding(
         fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),
@@ -445,7 +452,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
     )
     if settings.lock_feet:
         entry.feet = feet_io.build(ob, bag, entry, settings, original_curve(settings),
-                                   scene_fps())
+                                   binding_fps(settings))
     return entry
 
 

@@ -374,7 +374,7 @@ def new_curve_data(name: str, curve) -> bpy.types.Curve:
         spline = data.splines.new("NURBS")
         spline.points.add(len(curve.points) - 1)
         spline.order_u = curve.order
-        spline.use_endpoint_u = True
+        spline.use_endpoint_u = bool(curve.endpoint)
     set_curve_points(data, curve)
     return data
 

@@ -129,6 +129,9 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                 description="The motion bone the binding was fitted to")
     fitted_curve_type: StringProperty(name="Bound Curve Type", default="NURBS",
                                       description="Curve type the path was fitted as")
+    fitted_fps: FloatProperty(name="Bound Frame Rate", default=0.0,
+                              description="Scene frames per second at fit time (the standing "
+                              "hold counts seconds at this rate)")
     fitted_control_points: IntProperty(name="Bound Control Points", default=0,
                                        description="Control points of the B-spline fit "
                                        "(a Bezier path shows fewer, converted exactly)")

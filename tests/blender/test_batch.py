@@ -207,6 +207,13 @@ def test_identity_fit_then_apply_reproduces_the_clip(clip_name, work, tmp_path, 
     assert_only_motion_differs(source, tmp_path / "same.bvh", fit["bone"])
 
 
+def test_fit_settings_out_of_range_are_refused_not_clamped(work, tmp_path):
+    result = run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "path.json", "--degree", 40)
+    assert result.returncode == 2, result.stderr
+    assert "degree 40 is out of range" in result.stderr and "1 to 12" in result.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bezier_fit_records_the_fitted_control_points(work, tmp_path):
     """The path JSON of a Bezier fit names the B-spline's count (the Bezier shows fewer
     points): the unedited file applies back to the clip."""

@@ -217,3 +217,39 @@ def test_fit_path_binds_the_take_the_armature_plays(clean_scene, sample_walk_bvh
     before = motion(ob)
     bend(ob)
     assert not np.array_equal(motion(ob), before)  # the drag drives what plays
+
+
+def test_changing_the_scene_frame_rate_later_does_not_move_the_motion(clean_scene,
+                                                                     sample_walk_bvh):
+    """The binding keeps the frame rate it was fitted at (the standing hold and the
+    contacts count seconds at it): a later change of the scene's rate changes nothing."""
+    ob = import_walk(sample_walk_bvh)
+    ob.mocap_path.lock_feet = True  # its blends count seconds too
+    bend(ob)
+    before = motion(ob)
+    legs = keys(ob.mocap_path.output_action, 'pose.bones["LeftLeg"].rotation_euler', 0).copy()
+    scene = bpy.context.scene
+    scene.render.fps = 24 if scene.render.fps != 24 else 30
+    points = ob.mocap_path.curve.data.splines[0].points
+    x, y, z, w = points[1].co
+    points[1].co = (x + 1e-3, y, z, w)  # a drag there and back: a re-solve
+    bpy.context.view_layer.update()
+    points[1].co = (x, y, z, w)
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(motion(ob), before, atol=1e-6)
+    np.testing.assert_allclose(
+        keys(ob.mocap_path.output_action, 'pose.bones["LeftLeg"].rotation_euler', 0), legs,
+        atol=1e-6)
+
+
+def test_curves_keep_endpoint_off(clean_scene, addon):
+    """A path JSON's "endpoint": false reaches the Blender curve (it was always on)."""
+    from core.curves import NurbsCurve
+
+    io = addon.module().blender_io
+    points = np.array([[0.0, 0, 0], [1, 0, 0], [2, 1, 0], [3, 1, 0], [4, 0, 0]])
+    for endpoint in (True, False):
+        data = io.new_curve_data("path", NurbsCurve(points, order=4, endpoint=endpoint))
+        assert data.splines[0].use_endpoint_u == endpoint
+        curve_object = bpy.data.objects.new("path", data)
+        assert io.read_curve(curve_object).endpoint == endpoint
