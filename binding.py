@@ -137,6 +137,10 @@ def _source(ob):
 
 
 def _fit_range(frames: np.ndarray, settings, skip: int) -> slice:
+    if settings.frame_start and settings.frame_end and settings.frame_start > settings.frame_end:
+        raise io.MotionError(
+            f"the frame range starts at {settings.frame_start}, after its end "
+            f"{settings.frame_end}: swap them")
     start = int(np.searchsorted(frames, settings.frame_start - 1e-4)) if settings.frame_start \
         else skip
     stop = (
@@ -224,6 +228,12 @@ def fit(ob, scene=None) -> list[str]:
         raise
     if skip and not settings.frame_start:
         notes.append("the first frame is a T-pose: left out of the fitted range")
+    for name, value, inside in (
+            ("start", settings.frame_start, world.frames[0] - 1e-4 <= settings.frame_start),
+            ("end", settings.frame_end, settings.frame_end <= world.frames[-1] + 1e-4)):
+        if value and not inside:
+            notes.append(f"the frame range {name} {value} lies outside the clip's keys "
+                         f"({world.frames[0]:g}-{world.frames[-1]:g}): fitted to the clip")
     return notes
 
 
@@ -319,7 +329,11 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     ghost = _replace_curve(settings.ghost, f"{name}_original", path_fit.curve, collection, created)
     _style_ghost(ghost)
     if first_fit:
-        settings.source_had_fake_user = action.use_fake_user
+        holders = [other for other in bound_armatures()
+                   if other != ob and other.mocap_path.source_action == action]
+        # a source another binding already keeps: its fake user is that binding's doing
+        settings.source_had_fake_user = (holders[0].mocap_path.source_had_fake_user
+                                         if holders else action.use_fake_user)
         settings.source_slot = slot.identifier if slot is not None else ""
         action.use_fake_user = True
         settings.source_action = action

@@ -326,6 +326,9 @@ def read_curve(curve_object) -> NurbsCurve | BezierCurve:
     if not data.splines:
         raise MotionError(f"curve {curve_object.name!r} has no spline")
     spline = data.splines[0]
+    if spline.type not in {"BEZIER", "NURBS"}:
+        raise MotionError(f"curve {curve_object.name!r} is a {spline.type.title()} spline: "
+                          "set its type back to NURBS or Bezier")
     matrix = np.array(curve_object.matrix_world)
     if spline.type == "BEZIER":
         count = len(spline.bezier_points)

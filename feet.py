@@ -83,6 +83,11 @@ def detect(ob, bag, frames: np.ndarray, settings, fps: float) -> list[tuple[str,
 
 def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
     """Everything the lock needs that depends only on the source and the contacts."""
+    scale = np.array(ob.matrix_world.to_scale())
+    if np.ptp(scale) > 1e-6 * np.abs(scale).max():
+        raise io.MotionError(
+            f"Lock Feet needs {ob.name!r} scaled alike on every axis (it is "
+            f"{scale[0]:.3g}, {scale[1]:.3g}, {scale[2]:.3g}): apply or even out the scale")
     frames = entry.frames
     fitted_frames = frames[entry.fitted]
     skeleton, basis, world = source_world_of(ob, bag, fitted_frames, settings)

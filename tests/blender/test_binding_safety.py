@@ -253,3 +253,40 @@ def test_curves_keep_endpoint_off(clean_scene, addon):
         assert data.splines[0].use_endpoint_u == endpoint
         curve_object = bpy.data.objects.new("path", data)
         assert io.read_curve(curve_object).endpoint == endpoint
+
+
+def test_two_bindings_on_one_take_leave_its_fake_user_as_it_was(clean_scene, sample_walk_bvh):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == {
+        "FINISHED"}
+    first = bpy.context.active_object
+    take = first.animation_data.action
+    had = take.use_fake_user
+    second = first.copy()  # plays the same take
+    bpy.context.scene.collection.objects.link(second)
+    for ob in (first, second):
+        bpy.context.view_layer.objects.active = ob
+        assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    for ob in (first, second):
+        bpy.context.view_layer.objects.active = ob
+        assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert take.use_fake_user == had
+
+
+def test_clear_messages_for_a_reversed_range_a_poly_path_and_a_stretched_rig(
+        clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.frame_start, settings.frame_end = 100, 50
+    with pytest.raises(RuntimeError, match="after its end"):
+        bpy.ops.mocap_path.fit_path()
+    settings.frame_start = settings.frame_end = 0
+    settings.curve.data.splines[0].type = "POLY"
+    bpy.context.view_layer.update()
+    assert settings.status == "BROKEN" and "Poly spline" in settings.status_message
+    settings.curve.data.splines[0].type = "NURBS"
+    bpy.context.view_layer.update()
+    assert settings.status == "LIVE", settings.status_message
+    ob.scale = (1.0, 1.0, 2.0)
+    bpy.context.view_layer.update()
+    settings.lock_feet = True
+    assert settings.status == "BROKEN" and "scaled alike" in settings.status_message
