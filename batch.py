@@ -624,7 +624,10 @@ def main(argv: list[str] | None = None) -> int:
             if folder and not Path(folder).is_dir():
                 raise CliError(f"--{option} {folder}: with {len(jobs)} clips it names a folder "
                                "(one file per clip), and that folder does not exist")
-        return min(run_many(args.command, jobs, args, argv), 125)
+        failures = run_many(args.command, jobs, args, argv)
+        if failures:  # 1, never 2: that code means bad input, whatever the clip count
+            print(f"{failures} of {len(jobs)} clips failed", file=sys.stderr)
+        return 1 if failures else 0
     except CliError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

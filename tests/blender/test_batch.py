@@ -563,6 +563,7 @@ def test_folder_batch_with_one_broken_clip(jobs, work, tmp_path):
 
     def check(result, produced: Path, suffix: str) -> None:
         assert result.returncode == 1, f"{result.stdout}\n{result.stderr}"
+        assert "1 of 3 clips failed" in result.stderr, result.stderr
         lines = progress_lines(result.stdout)
         matches = [PROGRESS_LINE.match(line) for line in lines]
         assert all(matches) and len(lines) == 3, lines
