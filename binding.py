@@ -591,10 +591,13 @@ def resolve(ob, force: bool = True) -> bool:
         if entry.feet is None and entry.rigid and object_rotation is not None:
             # rigid rig: stay in quaternions; only the translations need the frames
             positions, rotations, solved = solved_pose(entry, curve)
-            quaternions = io.rotations.quat_multiply(
-                entry.basis_quaternions,
-                io.rotations.quat_multiply(io.rotations.quat_conjugate(object_rotation),
-                                           rotations))
+            unrotate = io.rotations.quat_conjugate(object_rotation)
+            if entry.basis_constant:  # one constant factor: one product a frame
+                quaternions = io.rotations.quat_multiply(
+                    io.rotations.quat_multiply(entry.basis_quaternions[0], unrotate), rotations)
+            else:
+                quaternions = io.rotations.quat_multiply(
+                    entry.basis_quaternions, io.rotations.quat_multiply(unrotate, rotations))
             locations = _basis_locations(
                 entry, positions @ object_inverse[:3, :3].T + object_inverse[:3, 3])
         else:

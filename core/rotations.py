@@ -256,13 +256,23 @@ def _angular_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.abs(_wrap(a - b)), axis=-1)
 
 
-def _unwrap(angles: np.ndarray) -> np.ndarray:
+def _unwrap(angles: np.ndarray, steps: np.ndarray | None = None,
+            offset: np.ndarray | None = None) -> np.ndarray:
     """Angles (N, 3) with whole turns removed from each frame-to-frame step (``np.unwrap``
-    without its general-period bookkeeping)."""
+    without its general-period bookkeeping), plus ``offset`` (3,) whole turns.
+
+    ``steps``: ``np.diff(angles, axis=0)`` when the caller has it. Only steps over half a
+    turn can hold whole turns: the correction is summed from those alone.
+    """
     turn = 2.0 * np.pi
-    steps = np.diff(angles, axis=0)
-    unwrapped = angles.copy()
-    unwrapped[1:] -= turn * np.cumsum(np.round(steps / turn), axis=0)
+    if steps is None:
+        steps = np.diff(angles, axis=0)
+    unwrapped = angles + (0.0 if offset is None else offset)
+    rows, axes = np.nonzero(np.abs(steps) > 0.5 * turn)
+    if len(rows):
+        turns = np.zeros_like(steps)
+        turns[rows, axes] = np.round(steps[rows, axes] / turn)
+        unwrapped[1:] -= turn * np.cumsum(turns, axis=0)
     return unwrapped
 
 
@@ -276,7 +286,12 @@ def _continuous_euler(first: np.ndarray, order: str, reference: np.ndarray | Non
     # A frame's two solutions lie at least 2 pi apart (L1, wrapped), so switching can
     # only bring a frame nearer its predecessor on a step where the first solution
     # itself jumps by more than pi: only those steps are tested.
-    steps = np.flatnonzero(_angular_distance(first[1:], first[:-1]) > np.pi)
+    # (a wrapped distance never exceeds the plain one: only steps whose plain L1 step is
+    # over pi need the wrapped test)
+    first_steps = np.diff(first, axis=0)
+    plain = np.abs(first_steps).sum(axis=1)
+    candidates = np.flatnonzero(plain > np.pi)
+    steps = candidates[_angular_distance(first[candidates + 1], first[candidates]) > np.pi]
     switch = np.zeros(len(first), dtype=np.int64)
     switch[0] = int(start_second)
     if len(steps):
@@ -284,15 +299,15 @@ def _continuous_euler(first: np.ndarray, order: str, reference: np.ndarray | Non
         switch[steps + 1] = _angular_distance(_second_euler_solution(after, order), before) \
             < _angular_distance(after, before)
     on_second = np.flatnonzero(switch.cumsum() % 2)
-    chosen = first
+    chosen, chosen_steps = first, first_steps
     if len(on_second):
         chosen = first.copy()
         chosen[on_second] = _second_euler_solution(first[on_second], order)
-    chosen = _unwrap(chosen)
+        chosen_steps = None
+    offset = None  # whole turns bringing the first frame nearest the reference
     if ref is not None:
-        turns = np.round((ref - chosen[0]) / (2.0 * np.pi))
-        chosen = chosen + 2.0 * np.pi * turns
-    return chosen
+        offset = 2.0 * np.pi * np.round((ref - chosen[0]) / (2.0 * np.pi))
+    return _unwrap(chosen, chosen_steps, offset)
 
 
 def matrix_to_euler(
