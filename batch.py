@@ -6,7 +6,7 @@
 
 It loads the add-on from its own folder and runs the same fit and solve as the sidebar.
 Exit codes: 0 success; 2 bad input (one ``error:`` line on stderr, no output written);
-for many clips, the number of clips that failed.
+1 when some of many clips failed (each has a FAIL line).
 """
 
 from __future__ import annotations

@@ -172,7 +172,7 @@ def fit(ob, scene=None) -> list[str]:
     if problem:
         raise io.MotionError(problem)
     settings = ob.mocap_path
-    _rebind_to_playing_take(ob)
+    _check_playing_take(ob)
     action, slot, bag = _source(ob)
     bone = settings.bone or io.find_motion_bone(ob, bag)
     if not bone:
@@ -254,9 +254,9 @@ def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
 
 
 def redetect_contacts(ob) -> None:
-    """New foot bones: detect their contacts on the source (the old rows named other
-    feet, so Lock Feet would have locked nothing), then re-solve. Errors only show in the
-    panel, as with every settings change."""
+    """Other foot bones: contacts are detected for the feet that have no rows yet, rows of
+    feet no longer chosen are dropped, the rest (edited or not) stay; then a re-solve.
+    A name that finds no foot changes no row: the re-solve says what is wrong."""
     settings = ob.mocap_path
     if settings.source_action is None:
         return
@@ -265,12 +265,19 @@ def redetect_contacts(ob) -> None:
         frames = io.bone_key_frames(bag, settings.fitted_bone)
         inside = (frames >= settings.fitted_frame_start - 1e-4) & \
             (frames <= settings.fitted_frame_end + 1e-4)
-        notes: list[str] = []
-        _store_contacts(ob, bag, frames[inside], binding_fps(settings), notes)
-        for note in notes:
-            print(f"Mocap Path: {ob.name}: {note}")
-    except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
+        detected = feet_io.detect(ob, bag, frames[inside], settings, binding_fps(settings))
+    except ValueError as error:  # MotionError too: shown by the re-solve below
         print(f"Mocap Path: {ob.name}: {error}")
+    else:
+        feet = {foot for foot, _first, _last in detected}
+        kept = {row.foot for row in settings.contacts if row.foot in feet}
+        for index in reversed(range(len(settings.contacts))):
+            if settings.contacts[index].foot not in feet:
+                settings.contacts.remove(index)
+        for foot, first, last in detected:
+            if foot not in kept:
+                row = settings.contacts.add()
+                row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
     request_resolve(ob)
 
 
@@ -285,17 +292,28 @@ def binding_fps(settings) -> float:
     return settings.fitted_fps or scene_fps()
 
 
-def _rebind_to_playing_take(ob) -> None:
-    """A bound armature playing another action than its output (the animator assigned
-    another take, or the source itself): Fit Path binds that action, afresh."""
+def _check_playing_take(ob) -> None:
+    """A bound armature must play its output action for Fit Path to refit it.
+
+    Playing the source again (reassigned by hand): the output goes back on, the animator's
+    keys in it kept. Playing another take: refused, nothing changed; binding that take
+    would drop this binding, its edited path and output, so it is the user's call
+    (Remove Path, then Fit Path).
+    """
     settings = ob.mocap_path
     adt = ob.animation_data
     playing = adt.action if adt is not None else None
-    if settings.source_action is None or playing is None or playing == settings.output_action:
+    output = settings.output_action
+    if settings.source_action is None or playing is None or playing == output:
         return
-    slot = adt.action_slot.identifier if adt.action_slot is not None else ""
-    remove(ob)
-    _assign(ob, playing, slot)
+    if playing == settings.source_action and output is not None:
+        _assign(ob, output, settings.source_slot)
+        return
+    raise io.MotionError(
+        f"{ob.name!r} plays {playing.name!r}, not its path's output"
+        f"{f' {output.name!r}' if output is not None else ''}: to bind that take, Remove "
+        f"Path (it puts {settings.source_action.name!r} back), assign the take and press "
+        "Fit Path; or assign the output back")
 
 
 def _own_output_action(ob) -> None:

@@ -189,31 +189,61 @@ def test_fit_path_mends_a_deleted_curve_or_output(clean_scene, sample_walk_bvh, 
     assert not np.array_equal(motion(ob), before)  # live again
 
 
-@pytest.mark.parametrize("take", ["another", "source"])
-def test_fit_path_binds_the_take_the_armature_plays(clean_scene, sample_walk_bvh, take):
-    """Assign another take (or the source itself) to a bound armature, press Fit Path:
-    that take is bound, and the old binding's take comes back untouched."""
+def _second_take(source):
+    take = source.copy()
+    take.name = "second_take"
+    curve = take.layers[0].strips[0].channelbag(take.slots[0]).fcurves.find(
+        'pose.bones["Hips"].location', index=0)
+    for key in curve.keyframe_points:  # a different take: shifted sideways
+        key.co.y += 1.0
+    curve.update()
+    return take
+
+
+def test_fit_path_refuses_another_take_and_changes_nothing(clean_scene, sample_walk_bvh):
+    """A bound armature playing another take: Fit Path says how to bind it and leaves
+    the binding (edited path, output, source and its fake user) exactly as it was."""
     ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
-    old_source = settings.source_action
-    old_keys = keys(old_source, 'pose.bones["Hips"].location', 0).copy()
-    if take == "another":
-        playing = old_source.copy()
-        playing.name = "second_take"
-        curve = playing.layers[0].strips[0].channelbag(playing.slots[0]).fcurves.find(
-            'pose.bones["Hips"].location', index=0)
-        for key in curve.keyframe_points:  # a different take: shifted sideways
-            key.co.y += 1.0
-        curve.update()
-    else:
-        playing = old_source
-    ob.animation_data.action = playing
+    bend(ob)
+    source, output, curve = settings.source_action, settings.output_action, settings.curve
+    edited = np.array([tuple(p.co) for p in curve.data.splines[0].points])
+    before = motion(ob)
+    take = _second_take(source)
+    ob.animation_data.action = take
+    bpy.context.view_layer.objects.active = ob
+    with pytest.raises(RuntimeError, match="Remove Path"):
+        bpy.ops.mocap_path.fit_path()
+    assert (settings.source_action, settings.output_action, settings.curve) == (
+        source, output, curve)
+    assert source.use_fake_user and settings.status == "LIVE"
+    np.testing.assert_array_equal(
+        [tuple(p.co) for p in curve.data.splines[0].points], edited)
+    np.testing.assert_array_equal(motion(ob), before)
+    # the way the message gives: Remove Path, assign the take, Fit Path
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    ob.animation_data.action = take
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert settings.source_action == take and settings.status == "LIVE"
+
+
+def test_fit_path_with_the_source_reassigned_puts_the_output_back(clean_scene,
+                                                                 sample_walk_bvh):
+    """Playing the source again (assigned by hand): Fit Path refits with the output on,
+    the animator's own keys in it kept."""
+    ob = import_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    output = settings.output_action
+    bag = output.layers[0].strips[0].channelbag(output.slots[0])
+    hand = bag.fcurves.new('pose.bones["LeftHand"].location', index=0)
+    hand.keyframe_points.insert(10.0, 0.25)
+    ob.animation_data.action = settings.source_action
     bpy.context.view_layer.objects.active = ob
     assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
-    assert settings.status == "LIVE", settings.status_message
-    assert settings.source_action == playing
-    assert ob.animation_data.action == settings.output_action
-    np.testing.assert_array_equal(keys(old_source, 'pose.bones["Hips"].location', 0), old_keys)
+    assert settings.output_action == output and ob.animation_data.action == output
+    kept = output.layers[0].strips[0].channelbag(output.slots[0]).fcurves.find(
+        'pose.bones["LeftHand"].location', index=0)
+    assert kept is not None and kept.evaluate(10.0) == pytest.approx(0.25)
     before = motion(ob)
     bend(ob)
     assert not np.array_equal(motion(ob), before)  # the drag drives what plays

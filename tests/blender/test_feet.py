@@ -500,6 +500,15 @@ def test_other_foot_bones_get_their_own_contacts(clean_scene, sample_walk_bvh):
     settings.foot_bones = ""  # back to the automatic feet and their contacts
     assert {row.foot for row in settings.contacts} == {"LeftFoot", "RightFoot"}
     assert settings.status == "LIVE", settings.status_message
+    # an edited row of a foot still chosen stays; a typo changes no row
+    row = next(r for r in settings.contacts if r.foot == "LeftFoot")
+    row.frame_end = row.frame_end - 2
+    edited = [(r.foot, r.frame_start, r.frame_end) for r in settings.contacts]
+    settings.foot_bones = "LeftFoot,RightFoot"
+    assert [(r.foot, r.frame_start, r.frame_end) for r in settings.contacts] == edited
+    settings.foot_bones = "LeftFoot,Nope"
+    assert settings.status == "BROKEN" and "Nope" in settings.status_message
+    assert [(r.foot, r.frame_start, r.frame_end) for r in settings.contacts] == edited
 
 
 # ---------------------------------------------------------------------------------------
