@@ -326,7 +326,8 @@ def _own_output_action(ob) -> None:
                                  for other in bound_armatures() if other != ob):
         return
     own = output.copy()
-    own.name = f"{settings.source_action.name}_path"
+    source = settings.source_action
+    own.name = f"{source.name}_path" if source is not None else output.name
     own.use_fake_user = False
     settings.output_action = own
     _assign(ob, own, settings.source_slot)
