@@ -209,7 +209,7 @@ def fit(ob, scene=None) -> list[str]:
     notes = [str(w.message) for w in caught]
     created = []
     first_fit = settings.source_action is None
-    if settings.curve is not None and _sharers(ob, settings.curve) and \
+    if settings.curve is not None and _sharers(ob, "curve", settings.curve) and \
             settings.curve.get(OWNER_KEY) != ob.name:
         settings.curve = settings.ghost = None  # a duplicate: give it curves of its own
     _own_output_action(ob)
@@ -247,10 +247,14 @@ def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
         notes.append(f"no foot contacts found ({error}): Lock Feet is unavailable")
         return
     for foot, first, last in rows:
-        row = settings.contacts.add()
-        # Item assignment skips the rows' update callbacks: each would re-solve the
-        # binding (three per row, with a half-filled contact list); fit re-solves once.
-        row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
+        _add_contact(settings, foot, first, last)
+
+
+def _add_contact(settings, foot: str, first: int, last: int) -> None:
+    row = settings.contacts.add()
+    # Item assignment skips the rows' update callbacks: each would re-solve the binding
+    # (three per row, with a half-filled contact list); the caller re-solves once.
+    row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
 
 
 def redetect_contacts(ob) -> None:
@@ -276,8 +280,7 @@ def redetect_contacts(ob) -> None:
                 settings.contacts.remove(index)
         for foot, first, last in detected:
             if foot not in kept:
-                row = settings.contacts.add()
-                row["foot"], row["frame_start"], row["frame_end"] = foot, first, last
+                _add_contact(settings, foot, first, last)
     request_resolve(ob)
 
 
@@ -320,17 +323,22 @@ def _own_output_action(ob) -> None:
     """A duplicate (Alt+D, or Shift+D without Duplicate Action) shares its original's
     output action: before refitting, give it a copy of its own, so that it never writes
     the original's motion."""
+    output = ob.mocap_path.output_action
+    if output is not None and _sharers(ob, "output_action", output):
+        _new_output(ob, output)
+
+
+def _new_output(ob, template) -> bpy.types.Action:
+    """A copy of ``template`` as the binding's output action, named after the source,
+    playing on the armature."""
     settings = ob.mocap_path
-    output = settings.output_action
-    if output is None or not any(other.mocap_path.output_action == output
-                                 for other in bound_armatures() if other != ob):
-        return
-    own = output.copy()
+    output = template.copy()
     source = settings.source_action
-    own.name = f"{source.name}_path" if source is not None else output.name
-    own.use_fake_user = False
-    settings.output_action = own
-    _assign(ob, own, settings.source_slot)
+    output.name = f"{source.name}_path" if source is not None else template.name
+    output.use_fake_user = False
+    settings.output_action = output
+    _assign(ob, output, settings.source_slot)
+    return output
 
 
 def _assign(ob, action, slot_identifier: str) -> None:
@@ -348,8 +356,7 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     ghost = _replace_curve(settings.ghost, f"{name}_original", path_fit.curve, collection, created)
     _style_ghost(ghost)
     if first_fit:
-        holders = [other for other in bound_armatures()
-                   if other != ob and other.mocap_path.source_action == action]
+        holders = _sharers(ob, "source_action", action)
         # a source another binding already keeps: its fake user is that binding's doing
         settings.source_had_fake_user = (holders[0].mocap_path.source_had_fake_user
                                          if holders else action.use_fake_user)
@@ -357,12 +364,7 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
         action.use_fake_user = True
         settings.source_action = action
     if first_fit or settings.output_action is None:  # (the output deleted: a new one)
-        output = action.copy()
-        created.append(output)
-        output.name = f"{action.name}_path"
-        output.use_fake_user = False
-        settings.output_action = output
-        _assign(ob, output, settings.source_slot)
+        created.append(_new_output(ob, action))
     settings.curve = curve_object
     settings.ghost = ghost
     curve_object[OWNER_KEY] = ob.name
@@ -552,8 +554,7 @@ def solved_pose(entry: CachedBinding, curve):
     rotations[entry.fitted] = solved.rotations
     for outside, matrices in _outside_world(entry, solved):
         positions[outside] = matrices[:, :3, 3]
-        rotations[outside] = io.rotations.quat_from_matrix(
-            io.rotations.column_normalized(matrices[:, :3, :3]))
+        rotations[outside] = io.rotations.quat_from_linear(matrices[:, :3, :3])
     return positions, rotations, solved
 
 
@@ -661,15 +662,17 @@ def resolve(ob, force: bool = True) -> bool:
 OWNER_KEY = "mocap_path_owner"
 
 
-def _sharers(ob, curve_object) -> list:
+def _sharers(ob, pointer: str, datablock) -> list:
+    """The other bound armatures whose binding's ``pointer`` (curve, ghost, source_action,
+    output_action) is ``datablock``: duplicates, or two bindings of one take."""
     return [other for other in bound_armatures() if other != ob
-            and other.mocap_path.curve == curve_object]
+            and getattr(other.mocap_path, pointer) == datablock]
 
 
 def _check_owner(ob) -> None:
     """A duplicated armature shares its original's curve: only the owner may drive it."""
     curve_object = ob.mocap_path.curve
-    if not _sharers(ob, curve_object):
+    if not _sharers(ob, "curve", curve_object):
         if curve_object.get(OWNER_KEY) != ob.name:
             curve_object[OWNER_KEY] = ob.name  # follows renames
         return
@@ -765,9 +768,7 @@ def bake(ob, keep_binding: bool = True) -> bpy.types.Action:
     if not keep_binding:
         slot_identifier = settings.source_slot
         remove(ob)
-        ob.animation_data.action = baked
-        if slot_identifier and baked.slots.get(slot_identifier):
-            ob.animation_data.action_slot = baked.slots[slot_identifier]
+        _assign(ob, baked, slot_identifier)
     return baked
 
 
@@ -778,11 +779,8 @@ def remove(ob) -> None:
     slot_identifier = settings.source_slot
     for pointer in ("curve", "ghost"):
         curve_object = getattr(settings, pointer)
-        shared = curve_object is not None and any(
-            getattr(other.mocap_path, pointer) == curve_object
-            for other in bound_armatures() if other != ob
-        )
-        if shared:  # a duplicate's binding: the original keeps its curves
+        if curve_object is not None and _sharers(ob, pointer, curve_object):
+            # a duplicate's binding: the original keeps its curves
             setattr(settings, pointer, None)
             continue
         if curve_object is not None:
@@ -796,9 +794,7 @@ def remove(ob) -> None:
         ob.animation_data_create()
     if source is not None:
         _assign(ob, source, slot_identifier)
-        still_bound = any(other.mocap_path.source_action == source
-                          for other in bound_armatures() if other != ob)
-        if not still_bound:  # another binding still needs the source kept
+        if not _sharers(ob, "source_action", source):  # else another binding keeps it
             source.use_fake_user = settings.source_had_fake_user
     settings.output_action = None
     if output is not None and output.users == 0:  # kept if an NLA strip still uses it

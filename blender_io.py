@@ -184,7 +184,7 @@ class WorldTrack:
 
     @property
     def quaternions(self) -> np.ndarray:
-        return rotations.quat_from_matrix(rotations.column_normalized(self.matrices[:, :3, :3]))
+        return rotations.quat_from_linear(self.matrices[:, :3, :3])
 
 
 def read_world_track(ob, bag, bone_name: str, object_matrix: np.ndarray) -> WorldTrack:
@@ -277,7 +277,7 @@ def pose_of_basis(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     The rotation goes through a quaternion, an orthonormal matrix: near gimbal lock the
     Euler split of a merely column-normalized one amplifies float32 noise (up to radians).
     """
-    quaternions = rotations.quat_from_matrix(rotations.column_normalized(basis[:, :3, :3]))
+    quaternions = rotations.quat_from_linear(basis[:, :3, :3])
     return basis[:, :3, 3], quaternions
 
 
@@ -482,7 +482,7 @@ def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.n
         # Through a quaternion, an orthonormal rotation: the foot's basis carries float32
         # rest matrices (1e-7 off), which a direct Euler split near gimbal lock amplifies.
         linear = np.concatenate([bones[name][1][:, :3, :3] for name in names])
-        quats = rotations.quat_from_matrix(rotations.column_normalized(linear))
+        quats = rotations.quat_from_linear(linear)
         if mode == "QUATERNION":
             values = np.where((np.sum(quats * current, axis=1) < 0)[:, None], -quats, quats)
         else:

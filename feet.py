@@ -129,10 +129,13 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
 
 def slide(world: np.ndarray, leg: Leg, intervals, fps: float) -> dict:
     """Foot slide during contacts (``core.contacts.foot_slide``) of one leg."""
-    mask = core_contacts.mask_of(intervals, len(world))
     toe = None if leg.toe is None else world[:, leg.toe, :3, 3]
-    return core_contacts.foot_slide(world[:, leg.ankle, :3, 3], mask, leg.leg_length, fps,
-                                    toe_positions=toe)
+    return _slide(world[:, leg.ankle, :3, 3], toe, leg, intervals, fps)
+
+
+def _slide(ankle: np.ndarray, toe: np.ndarray | None, leg: Leg, intervals, fps: float) -> dict:
+    mask = core_contacts.mask_of(intervals, len(ankle))
+    return core_contacts.foot_slide(ankle, mask, leg.leg_length, fps, toe_positions=toe)
 
 
 def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
@@ -174,10 +177,7 @@ def _locked_slide(feet: FeetCache, basis: np.ndarray, changes: dict,
         local[joint] = skeleton.rest_local[joint] @ column
     ankles = [leg.ankle for leg in feet.legs] + [leg.toe for leg in feet.legs if leg.toe]
     world = world_transforms(skeleton, basis, object_matrix, ankles, local=local)
-    after = []
-    for leg, intervals in zip(feet.legs, feet.contacts, strict=True):
-        mask = core_contacts.mask_of(intervals, len(basis))
-        toe = None if leg.toe is None else world[leg.toe][:, :3, 3]
-        after.append(core_contacts.foot_slide(world[leg.ankle][:, :3, 3], mask,
-                                              leg.leg_length, feet.fps, toe_positions=toe))
-    return after
+    return [_slide(world[leg.ankle][:, :3, 3],
+                   None if leg.toe is None else world[leg.toe][:, :3, 3], leg, intervals,
+                   feet.fps)
+            for leg, intervals in zip(feet.legs, feet.contacts, strict=True)]

@@ -48,6 +48,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import contacts as contacts_module
+from .easing import smoothstep
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
 from .rotations import quat_from_matrix, quat_to_matrix
 from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
@@ -113,11 +114,6 @@ class FootLockPlan:
     split_step: float
     release: tuple[float, float]
     joints: tuple[int, ...]  # joints FK must give: motion joint's parent, hips, knees, ankles
-
-
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
 def _unit_rotations(matrices: np.ndarray) -> np.ndarray:
@@ -222,11 +218,11 @@ def _frame_weights(intervals: np.ndarray, count: int, blend: int) -> dict:
     following = np.minimum(last + 1, len(intervals) - 1)
     inside = (last >= 0) & (frames <= ends[previous])
     weight_before = np.where(
-        last >= 0, _smoothstep(1.0 - (frames - ends[previous]) / (blend + 1.0)), 0.0
+        last >= 0, smoothstep(1.0 - (frames - ends[previous]) / (blend + 1.0)), 0.0
     )
     weight_after = np.where(
         last + 1 < len(intervals),
-        _smoothstep(1.0 - (starts[following] - frames) / (blend + 1.0)),
+        smoothstep(1.0 - (starts[following] - frames) / (blend + 1.0)),
         0.0,
     )
     scale = np.maximum(weight_before + weight_after, 1.0)
@@ -561,7 +557,7 @@ def _leg_targets(
     if inside:
         first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
         largest[which[first]] = np.maximum.reduceat(size, first)
-    keep = _smoothstep((release[1] - largest) / (release[1] - release[0]))
+    keep = smoothstep((release[1] - largest) / (release[1] - release[0]))
     weight = plan.weight
     if np.any(keep < 1.0):
         weight = weight.copy()

@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .arc_length import ArcLengthTable
+from .contacts import intervals_of
+from .easing import smoothstep
 
 TIME = "TIME"
 ARC_LENGTH = "ARC_LENGTH"
@@ -143,14 +145,8 @@ def standing_runs(positions: np.ndarray, fps: float, height: float) -> list[tupl
     covered = np.zeros(count + 1)
     np.add.at(covered, still, 1.0)
     np.add.at(covered, still + width + 1, -1.0)
-    mask = np.cumsum(covered)[:count] > 0.5
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.astype(np.int8), [0]))))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True))
-
-
-def _smoothstep(t: np.ndarray) -> np.ndarray:
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    runs = intervals_of(np.cumsum(covered)[:count] > 0.5)
+    return [(int(first), int(last) + 1) for first, last in runs]
 
 
 def hold_standing(
@@ -179,7 +175,8 @@ def hold_standing(
         moving[start:stop - 1] = False
     rate = max(HOLD_RATE * float(np.median(steps[moving] if moving.any() else steps)), 1e-12)
     blend = max(int(round(HOLD_BLEND * fps)), 1)
-    starts = [start for start, _ in runs] + [count + 2 * count]
+    # each run's neighbours (far sentinels past the clip's ends)
+    starts = [start for start, _ in runs] + [3 * count]
     stops = [-2 * count] + [stop for _, stop in runs]
     correction = np.zeros(count)
     for number, (start, stop) in enumerate(runs):
@@ -198,7 +195,7 @@ def hold_standing(
             frames = min(side_room, max(blend, int(np.ceil(1.5 * abs(scale * change) / rate))))
             if frames <= 0:
                 continue
-            ease = 1.0 - _smoothstep(np.arange(1, frames + 1) / (frames + 1.0))
+            ease = 1.0 - smoothstep(np.arange(1, frames + 1) / (frames + 1.0))
             if side == 0:
                 correction[start - frames:start] = scale * change * ease[::-1]
             else:

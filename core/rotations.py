@@ -97,6 +97,12 @@ def column_normalized(matrices: np.ndarray) -> np.ndarray:
     return matrices / np.where(norms > 0.0, norms, 1.0)[..., None, :]  # zero columns stay
 
 
+def quat_from_linear(linear: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of the rotation in linear maps (..., 3, 3) that may carry
+    a scale (divided out first)."""
+    return quat_from_matrix(column_normalized(linear))
+
+
 def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     """Unit quaternions (..., 4) of rotation matrices (..., 3, 3), w >= 0 where possible.
 
@@ -117,11 +123,7 @@ def quat_from_matrix(m: np.ndarray) -> np.ndarray:
     others = np.flatnonzero(trace < np.maximum(np.maximum(m00, m11), m22))
     if len(others):
         q[others] = _quat_off_trace(flat[others])
-    norm = np.sqrt(np.einsum("ni,ni->n", q, q))
-    if not (norm.size == 0 or norm.min() > 0.0):  # degenerate (e.g. zero-scale) input
-        q = quat_normalize(q)
-    else:
-        q /= norm[:, None]
+    q = quat_normalize(q)  # degenerate (e.g. zero-scale) input: the identity
     q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
     return q.reshape(m.shape[:-2] + (4,))
 

@@ -29,6 +29,7 @@ from .bvh import (
     set_joint_rotations,
     write_bvh,
 )
+from .easing import smoothstep
 
 __all__ = [
     "ANKLE_HEIGHT",
@@ -126,11 +127,6 @@ class _Plan:
     z0: float  # z of the stop position (root rest z)
     # foot name -> list of (first planted frame, last planted frame, ankle xyz)
     plants: dict[str, list[tuple[int, int, np.ndarray]]]
-
-
-def _smoothstep(u: np.ndarray) -> np.ndarray:
-    u = np.clip(u, 0.0, 1.0)
-    return u * u * (3.0 - 2.0 * u)
 
 
 def _plan(seed: int, fps: float, walk_seconds: float, pause_seconds: float) -> _Plan:
@@ -234,7 +230,7 @@ def _feet(plan: _Plan, t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]
                 continue
             s = (t[mask] - b0) / (a1 - b0)
             scale = float(np.clip(np.linalg.norm(p1 - p0) / (2.0 * plan.step), 0.5, 1.0))
-            w = _smoothstep(s)[:, None]
+            w = smoothstep(s)[:, None]
             pos[mask] = p0 + (p1 - p0) * w
             pos[mask, 1] += 10.0 * scale * np.sin(np.pi * s)
             pitch[mask] = np.radians(20.0) * scale * np.sin(2.0 * np.pi * s)
@@ -245,8 +241,8 @@ def _feet(plan: _Plan, t: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]
 def _envelopes(plan: _Plan, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(walk 1 weight, walk 2 weight, standing weight), each (N,), summing to 1."""
     tau = plan.stance - 1
-    w1 = 1.0 - _smoothstep((t - plan.t_n) / tau)
-    w2 = _smoothstep((t - plan.t_go) / tau)
+    w1 = 1.0 - smoothstep((t - plan.t_n) / tau)
+    w2 = smoothstep((t - plan.t_go) / tau)
     return w1, w2, 1.0 - w1 - w2
 
 

@@ -116,15 +116,11 @@ def root_height(track: RootTrack, curve) -> float:
         track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2]))
 
 
-def default_heading_window(track: RootTrack, curve) -> float:
-    """Half the root's median height above the path (about half a leg), scene units.
-
-    A path that follows the height (the root is on it) falls back to 1% of its length.
-    """
-    height = root_height(track, curve)
-    if height > 0.0:
-        return 0.5 * height
-    return 0.01 * ArcLengthTable.for_curve(curve).length
+def default_heading_window(height: float, table: ArcLengthTable) -> float:
+    """Half the root's median height above the path (``root_height``, about half a leg),
+    scene units; a path that follows the height (the root is on it) falls back to 1% of
+    its length."""
+    return 0.5 * height if height > 0.0 else 0.01 * table.length
 
 
 def bind(
@@ -157,7 +153,7 @@ def bind(
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     if heading_window is None:
-        heading_window = 0.5 * height if height > 0.0 else 0.01 * table.length
+        heading_window = default_heading_window(height, table)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window)
     else:
