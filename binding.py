@@ -63,30 +63,54 @@ class CachedBinding:
 
 
 _cache: dict[int, CachedBinding] = {}
-# session_uids of armatures re-solved with locked feet but not measured (drags skip the
-# foot-slide measurement; the handler's settle timer takes it once the drag stops)
-_unmeasured: set[int] = set()
-# Measure the feet on drags too: None means only headless (no timers run there).
-MEASURE_DRAGS: bool | None = None
+# session_uids of armatures a drag re-solved with the feet locked on the current frame
+# only (and not measured): the handler's settle timer, a frame change or a save locks and
+# measures the whole clip once the drag stops
+_pending: set[int] = set()
+# Drags lock the current frame only: None means in the UI only (headless runs have no
+# timers to finish the lock, so every re-solve there locks the whole clip).
+LIVE_DRAGS: bool | None = None
+
+
+def live_drags() -> bool:
+    return not bpy.app.background if LIVE_DRAGS is None else LIVE_DRAGS
 
 
 def clear_cache() -> None:
     """Forget every cached binding (file load, undo): they are rebuilt on demand."""
     _cache.clear()
-    _unmeasured.clear()
+    _pending.clear()
 
 
-def has_unmeasured() -> bool:
-    return bool(_unmeasured)
+def find_stored_pending() -> None:
+    """Bindings stored half locked (a drag's state kept by undo, or saved) are pending."""
+    for ob in bound_armatures():
+        if ob.mocap_path.feet_pending:
+            _pending.add(ob.session_uid)
 
 
-def measure_unmeasured() -> None:
-    """Re-solve, measuring the feet, every armature a drag left unmeasured."""
-    pending = set(_unmeasured)
-    _unmeasured.clear()
+def has_pending() -> bool:
+    return bool(_pending)
+
+
+def complete_pending() -> None:
+    """Lock the whole clip, and measure the feet, of every armature a drag left pending."""
+    pending = set(_pending)
+    _pending.clear()
     for ob in bound_armatures():
         if ob.session_uid in pending and ob.mocap_path.lock_feet:
             request_resolve(ob)
+        elif ob.session_uid in pending and ob.mocap_path.feet_pending:
+            ob.mocap_path.feet_pending = False
+
+
+def _mark_pending(ob, pending: bool) -> None:
+    if pending:
+        _pending.add(ob.session_uid)
+    else:
+        _pending.discard(ob.session_uid)
+    if ob.mocap_path.feet_pending != pending:
+        ob.mocap_path.feet_pending = pending
 
 
 def forget(ob) -> None:
@@ -568,6 +592,52 @@ def _basis_locations(entry: CachedBinding, armature_positions: np.ndarray) -> np
     return np.einsum("nij,nj->ni", frame[:, :3, :3], armature_positions) + frame[:, :3, 3]
 
 
+def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
+    """The fitted frames (indices) the scene's current frame shows: its key, or the two
+    keys around it; None outside the fitted range (the lock does not reach there)."""
+    fitted = entry.frames[entry.fitted]
+    frame = bpy.context.scene.frame_current
+    if not fitted[0] - 1e-4 <= frame <= fitted[-1] + 1e-4:
+        return None
+    after = int(np.searchsorted(fitted, frame - 1e-4))
+    before = after if abs(fitted[after] - frame) <= 1e-4 else after - 1
+    return before, after
+
+
+def _write_shown(ob, entry: CachedBinding, output_bag, shown: np.ndarray, basis, locations,
+                 quaternions, leg_bases: dict) -> bool:
+    """A live drag's write: the motion bone's and the legs' keys at the key indices
+    ``shown`` only (the frame on screen). False, writing nothing, when the output's
+    channels do not match the binding (a whole write mends them)."""
+    settings = ob.mocap_path
+    if {name for name in settings.locked_bones.split(",") if name} != set(leg_bases):
+        return False
+    if quaternions is None:
+        locations, quaternions = io.pose_of_basis(basis[shown])
+    else:
+        locations, quaternions = locations[shown], quaternions[shown]
+    # legs first: they check their channels before the motion bone is written
+    return (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys, shown,
+                                      entry.writer)
+            and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames), shown,
+                                        locations, quaternions, entry.writer))
+
+
+def _lock_live(entry: CachedBinding, frames: tuple[int, int], solved, basis, object_matrix,
+               object_inverse):
+    """``feet.lock_live`` on fitted frames ``frames``: the motion bone's basis is made on
+    the window's span only (``basis``, the whole clip's, when the re-solve made it)."""
+    window = feet_io.window(entry.feet, *frames)
+    span = slice(window.start, window.start + window.plan.frame_count)
+    if basis is not None:
+        motion_span = basis[entry.fitted][span]
+    else:
+        keys = slice(entry.fitted.start + span.start, entry.fitted.start + span.stop)
+        motion_span = entry.basis_from_armature[keys] @ (
+            object_inverse @ _fitted_world(entry, solved, span))
+    return feet_io.lock_live(entry.feet, entry, window, motion_span, solved, object_matrix)
+
+
 def curve_fingerprint(ob) -> tuple[str, object]:
     """The current curve (world) and a hash of what the solve depends on live."""
     settings = ob.mocap_path
@@ -608,7 +678,9 @@ def resolve(ob, force: bool = True) -> bool:
         object_matrix = np.array(ob.matrix_world)
         object_inverse = np.array(ob.matrix_world.inverted())
         object_rotation = _rigid_rotation(ob)
-        if entry.feet is None and entry.rigid and object_rotation is not None:
+        live = entry.feet is not None and not force and live_drags()
+        basis = None
+        if (entry.feet is None or live) and entry.rigid and object_rotation is not None:
             # rigid rig: stay in quaternions; only the translations need the frames
             positions, rotations, solved = solved_pose(entry, curve)
             unrotate = io.rotations.quat_conjugate(object_rotation)
@@ -628,27 +700,41 @@ def resolve(ob, force: bool = True) -> bool:
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         leg_bases = {}
-        if entry.feet is not None:
-            # The slide measurement (an FK pass of the feet) waits while dragging in the
-            # UI; headless, every re-solve measures (no timers run there).
-            measure = force or (bpy.app.background if MEASURE_DRAGS is None else MEASURE_DRAGS)
+        window = None
+        if live:
+            window = _current_window(entry)
+        if window is not None:
+            leg_bases, moved = _lock_live(entry, window, solved, basis, object_matrix,
+                                          object_inverse)
+            if moved is not None:
+                if basis is not None:
+                    basis[moved[0]] = moved[1]
+                else:
+                    locations = np.array(locations)
+                    locations[moved[0]] = moved[1][:, :3, 3]
+        elif entry.feet is not None:
+            if basis is None:  # live, but the current frame is outside the fitted range
+                world, solved = solved_world(entry, curve)
+                basis = entry.basis_from_armature @ (object_inverse @ world)
             leg_bases, after = feet_io.lock(entry.feet, entry, basis, solved, curve,
-                                            object_matrix, measure=measure)
+                                            object_matrix, measure=not live)
             if after is not None:
                 _store_slide(settings, entry.feet.source_slide, after)
-                _unmeasured.discard(ob.session_uid)
-            else:
-                _unmeasured.add(ob.session_uid)
-        if quaternions is None:
-            locations, quaternions = io.pose_of_basis(basis)  # after the lock moved the root
         if force:
             entry.writer.forget()  # the output's keys may have changed since the last write
-        io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations, quaternions,
-                             entry.euler_reference, writer=entry.writer)
-        _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
-        if leg_bases:
-            io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
-                                     writer=entry.writer)
+        shown = None if window is None else entry.fitted.start + np.arange(window[0],
+                                                                           window[1] + 1)
+        if shown is None or not _write_shown(ob, entry, output_bag, shown, basis, locations,
+                                             quaternions, leg_bases):
+            if quaternions is None:
+                locations, quaternions = io.pose_of_basis(basis)  # the lock moved the root
+            io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations,
+                                 quaternions, entry.euler_reference, writer=entry.writer)
+            _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
+            if leg_bases:
+                io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                         writer=entry.writer)
+        _mark_pending(ob, live)
         entry.last_solved = fingerprint
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))

@@ -306,6 +306,68 @@ def write_bone_motion(
         writer.write(bag, bone_path(bone_name, prop), index, group, frames, values[:, index])
 
 
+def write_bone_motion_at(ob, bag, bone_name: str, key_count: int, indices: np.ndarray,
+                         locations: np.ndarray, quaternions: np.ndarray,
+                         writer: KeyWriter | None = None) -> bool:
+    """``write_bone_motion`` on the keys at ``indices`` (K,) only, one key at a time
+    (``locations`` (K, 3), ``quaternions`` (K, 4) there), for a channel set of
+    ``key_count`` keys.
+
+    A rotation takes the Euler triple (or quaternion sign) nearest the key it replaces:
+    the pose is a whole write's, its angles may differ by a turn or take the other
+    Euler solution until the next whole write. Returns False, writing nothing, when a
+    channel is missing or holds another number of keys.
+    """
+    mode = ob.pose.bones[bone_name].rotation_mode
+    prop = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
+    channels = [("location", axis) for axis in range(3)]
+    channels += [(prop, axis) for axis in range(4 if mode == "QUATERNION" else 3)]
+    found = _keyed_channels(bag, bone_name, channels, key_count)
+    if found is None:
+        return False
+    indices = np.asarray(indices, dtype=np.int64)
+    rotation_points = [points for (name, _axis), points in zip(channels, found)
+                       if name == prop]
+    current = np.array([[points[index].co[1] for points in rotation_points]
+                        for index in indices.tolist()])
+    if mode == "QUATERNION":
+        values = np.where((np.sum(quaternions * current, axis=1) < 0)[:, None],
+                          -quaternions, quaternions)
+    else:
+        values = rotations.quat_to_euler_near(quaternions, mode, current)
+    columns = np.concatenate((locations, values), axis=1)
+    for column, ((name, axis), points) in enumerate(zip(channels, found)):
+        _set_key_values(points, indices, columns[:, column])
+        _forget_channel(writer, bag, bone_path(bone_name, name), axis)
+    return True
+
+
+def _keyed_channels(bag, bone_name: str, channels, key_count: int):
+    """The keyframe collections of a bone's ``(property, axis)`` channels, or None when
+    one is missing or does not hold ``key_count`` keys."""
+    found = []
+    for name, axis in channels:
+        fcurve = bag.fcurves.find(bone_path(bone_name, name), index=axis)
+        if fcurve is None or len(fcurve.keyframe_points) != key_count:
+            return None
+        found.append(fcurve.keyframe_points)
+    return found
+
+
+def _set_key_values(points, indices: np.ndarray, values: np.ndarray) -> None:
+    """Key ``indices[i]`` gets the value ``values[i]``, on its own frame. The keys keep
+    their frames, so no ``update()`` is needed: order and linear segments stay; an eased
+    key's handles wait for the next whole write."""
+    for index, value in zip(indices.tolist(), values.tolist()):
+        point = points[index]
+        point.co = (point.co[0], value)
+
+
+def _forget_channel(writer: KeyWriter | None, bag, data_path: str, axis: int) -> None:
+    if writer is not None:  # the curve no longer holds what it last wrote
+        writer.written.pop((bag.id_data.session_uid, data_path, axis), None)
+
+
 def first_euler(bag, bone_name: str):
     """The bone's Euler values at its first key, the reference for continuity."""
     values = []
@@ -471,6 +533,50 @@ def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.n
     """
     writer = writer or KeyWriter()
     keys = {name: [co.copy() for co in source_keys[name]] for name in bones}
+    _replace_rotations(ob, bones, keys)
+    for name, channel_keys in keys.items():
+        for axis, co in enumerate(channel_keys):
+            writer.write(bag, bone_path(name, _rotation_property(ob, name)), axis, name,
+                         co[0::2], co[1::2])
+
+
+def write_rotation_keys_at(ob, bag, bones: dict, source_keys: dict[str, list[np.ndarray]],
+                           indices: np.ndarray, writer: KeyWriter | None = None) -> bool:
+    """``write_rotation_frames`` on the keys at ``indices`` (K,) only, one key at a time.
+
+    Each of those keys gets the source's value, or the new rotation where ``bones`` has
+    one (their indices must lie in ``indices``). Returns False, writing nothing, when an
+    F-curve is missing or holds another number of keys (a whole write is needed then).
+    """
+    indices = np.asarray(indices, dtype=np.int64)
+    found = {}
+    for name in bones:
+        prop = _rotation_property(ob, name)
+        channels = [(prop, axis) for axis in range(len(source_keys[name]))]
+        found[name] = _keyed_channels(bag, name, channels, len(source_keys[name][0]) // 2)
+        if found[name] is None:
+            return False
+    keys = {name: [co.reshape(-1, 2)[indices].ravel() for co in source_keys[name]]
+            for name in bones}
+    local = {name: (np.searchsorted(indices, at), new) for name, (at, new) in bones.items()}
+    _replace_rotations(ob, local, keys)
+    for name, channel_points in found.items():
+        path = bone_path(name, _rotation_property(ob, name))
+        for axis, points in enumerate(channel_points):
+            _set_key_values(points, indices, keys[name][axis][1::2])
+            _forget_channel(writer, bag, path, axis)
+    return True
+
+
+def _rotation_property(ob, name: str) -> str:
+    return ("rotation_quaternion" if ob.pose.bones[name].rotation_mode == "QUATERNION"
+            else "rotation_euler")
+
+
+def _replace_rotations(ob, bones: dict, keys: dict[str, list[np.ndarray]]) -> None:
+    """Put the bones' new rotations (``{name: (indices, bases)}``) into ``keys``
+    (``{name: [co (2K,) per channel]}``, float32 frame/value pairs) at their indices,
+    each nearest the value it replaces."""
     by_mode: dict[str, list[str]] = {}
     for name, (indices, _basis) in bones.items():
         if len(indices):
@@ -493,11 +599,6 @@ def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.n
             for axis, co in enumerate(keys[name]):
                 co[1::2][indices] = values[start:start + len(indices), axis]
             start += len(indices)
-    for name, channel_keys in keys.items():
-        prop = ("rotation_quaternion" if ob.pose.bones[name].rotation_mode == "QUATERNION"
-                else "rotation_euler")
-        for axis, co in enumerate(channel_keys):
-            writer.write(bag, bone_path(name, prop), axis, name, co[0::2], co[1::2])
 
 
 def copy_bone_keys(source_bag, output_bag, bone_name: str) -> None:

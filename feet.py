@@ -42,6 +42,7 @@ class FeetCache:
     fps: float
     source_slide: list[dict]
     leg_local: dict[int, np.ndarray] | None = None  # local_transforms below the motion bone
+    window: object = None  # the last core.foot_lock.LockWindow (a drag keeps its frame)
 
 
 def _foot_names(settings) -> list[str] | None:
@@ -162,6 +163,41 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
     if not measure:
         return bases, None
     return bases, _locked_slide(feet, basis, changes, object_matrix)
+
+
+def window(feet: FeetCache, first: int, last: int):
+    """The ``core.foot_lock.LockWindow`` of fitted frames ``first..last`` (cached: a
+    drag re-locks the same frames on every step)."""
+    cached = feet.window
+    if cached is None or (cached.first, cached.last) != (first, last):
+        cached = feet.window = foot_lock.lock_window(feet.plan, first, last)
+    return cached
+
+
+def lock_live(feet: FeetCache, entry, lock_window, motion_span: np.ndarray, solved,
+              object_matrix: np.ndarray):
+    """Lock the feet on the window's frames only (a drag in the viewport shows one).
+
+    ``motion_span`` (S, 4, 4): the motion bone's new basis on the window's span of
+    fitted frames. Returns ``{leg bone: (key frame indices, (M, 4, 4) bases)}`` and the
+    motion bone's ``(key frame indices, bases)`` where the lock moves it (or None): equal
+    to ``lock``'s on those frames, at the cost of the span instead of the clip.
+    """
+    start = lock_window.start
+    basis = feet.fitted_basis
+    basis[start:start + len(motion_span), feet.motion] = motion_span
+    changes = foot_lock.lock_window_changes(lock_window, basis, solved.frame_rotations,
+                                            object_matrix, feet.leg_local)
+    offset = entry.fitted.start
+    bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
+             for name in feet.leg_names.values()}
+    motion = None
+    for joint, (indices, new) in changes.items():
+        if joint == feet.motion:
+            motion = (offset + indices, new)
+        elif joint in feet.leg_names:
+            bases[feet.leg_names[joint]] = (offset + indices, new)
+    return bases, motion
 
 
 def _locked_slide(feet: FeetCache, basis: np.ndarray, changes: dict,

@@ -3,8 +3,11 @@
 When a bound curve's geometry or transform, the armature's transform or the source
 action changes, the motion bone is re-solved in core and its F-curves rewritten in bulk.
 Playback then reads ordinary keys: nothing runs per frame. The handler is re-entry
-guarded, looks everything up on each call and never raises into Blender. With Lock Feet
-on, a one-shot timer measures the foot slide once a drag has stopped for a moment.
+guarded, looks everything up on each call and never raises into Blender.
+
+With Lock Feet on, a drag in the viewport locks the feet on the current frame only (all
+it shows); a one-shot timer locks the whole clip and measures the foot slide once the drag
+has stopped for a moment, and so does a frame change or a save that comes first.
 """
 
 from __future__ import annotations
@@ -67,11 +70,11 @@ def resolve_changed(depsgraph) -> int:
     return rewritten
 
 
-SETTLE_SECONDS = 0.3  # the feet are measured this long after the last drag step
+SETTLE_SECONDS = 0.3  # the whole clip is locked this long after the last drag step
 
 
-def measure_when_settled() -> None:
-    """Run the settle timer (again) from now: one measurement after a drag, not per step."""
+def complete_when_settled() -> None:
+    """Run the settle timer (again) from now: one whole lock after a drag, not per step."""
     if bpy.app.timers.is_registered(_on_settled):
         bpy.app.timers.unregister(_on_settled)
     bpy.app.timers.register(_on_settled, first_interval=SETTLE_SECONDS)
@@ -83,11 +86,12 @@ def _on_settled() -> None:
         return SETTLE_SECONDS  # inside a re-solve: try again shortly
     _running = True
     try:
-        binding.measure_unmeasured()
+        binding.complete_pending()
     except Exception as error:  # noqa: BLE001 - never raise into Blender
-        print(f"Mocap Path: measuring the feet: {error}")
+        print(f"Mocap Path: locking the feet: {error}")
     finally:
         _running = False
+    _watch_frames(binding.has_pending())
     return None  # one shot
 
 
@@ -101,18 +105,61 @@ def on_depsgraph_update(scene, depsgraph) -> None:
         resolve_changed(depsgraph)
     finally:
         _running = False
-    if binding.has_unmeasured():
-        measure_when_settled()
+    if binding.has_pending():
+        complete_when_settled()
+    _watch_frames(binding.has_pending())
+
+
+def _watch_frames(watch: bool) -> None:
+    """A frame change handler only while a drag's lock is pending: playback otherwise
+    runs no add-on code. (Removed from other handlers, never from within its own list:
+    Blender would skip the handler after it.)"""
+    frame_handlers = bpy.app.handlers.frame_change_pre
+    if watch and on_frame_change_or_save not in frame_handlers:
+        frame_handlers.append(on_frame_change_or_save)
+    elif not watch:
+        while on_frame_change_or_save in frame_handlers:
+            frame_handlers.remove(on_frame_change_or_save)
+
+
+def _unwatch_frames() -> None:
+    _watch_frames(binding.has_pending())
+    return None  # one shot
+
+
+@persistent
+def on_frame_change_or_save(*_args) -> None:
+    """Another frame is about to show, or the file to be written or rendered: finish a
+    drag's lock now rather than show or store the legs locked on one frame only."""
+    global _running
+    if _running or not binding.has_pending():
+        return
+    _running = True
+    try:
+        binding.complete_pending()
+    except Exception as error:  # noqa: BLE001 - never raise into Blender
+        print(f"Mocap Path: locking the feet: {error}")
+    finally:
+        _running = False
+    if not bpy.app.timers.is_registered(_unwatch_frames):
+        bpy.app.timers.register(_unwatch_frames, first_interval=0.0)
 
 
 @persistent
 def on_load_or_undo(*_args) -> None:
-    """Cached bindings describe the old file state: drop them."""
+    """Cached bindings describe the old file state: drop them. A state a drag left
+    half locked (kept by undo, or saved) is locked whole shortly."""
     binding.clear_cache()
+    binding.find_stored_pending()
+    if binding.has_pending():
+        complete_when_settled()
+    _watch_frames(binding.has_pending())
 
 
 _HANDLERS = (
     (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
+    (bpy.app.handlers.save_pre, on_frame_change_or_save),
+    (bpy.app.handlers.render_init, on_frame_change_or_save),
     (bpy.app.handlers.load_post, on_load_or_undo),
     (bpy.app.handlers.undo_post, on_load_or_undo),
     (bpy.app.handlers.redo_post, on_load_or_undo),
@@ -129,6 +176,8 @@ def unregister() -> None:
     for handlers, function in _HANDLERS:
         while function in handlers:
             handlers.remove(function)
-    if bpy.app.timers.is_registered(_on_settled):
-        bpy.app.timers.unregister(_on_settled)
+    _watch_frames(False)
+    for timer in (_on_settled, _unwatch_frames):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
     binding.clear_cache()

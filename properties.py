@@ -140,6 +140,10 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     locked_bones: StringProperty(name="Locked Bones",
                                  description="Leg bones whose keys Lock Feet wrote, comma "
                                  "separated (restored when they are no longer locked)")
+    feet_pending: BoolProperty(name="Feet Pending",
+                               description="A drag locked the feet on the current frame only; "
+                               "the whole clip is locked once the drag stops",
+                               options={"HIDDEN"})
 
     # fit settings
     method: EnumProperty(name="Fit", items=METHOD_ITEMS, default="POLYNOMIAL",

@@ -10,8 +10,10 @@
     (``foreach_set('co')`` + ``update()`` on the same F-curves, no ``add``);
   - the whole drag, Blender's re-evaluation included, against that rewrite followed
     by ``view_layer.update()`` (what any key write costs before it is seen).
-  With Lock Feet on, as in the UI: the foot-slide measurement waits for the drag to stop
-  (``binding.MEASURE_DRAGS = False``; headless runs would otherwise measure each step).
+  With Lock Feet on, as in the UI (``binding.LIVE_DRAGS = True``), the scene on the
+  clip's middle frame: a drag locks and writes the frame on screen; the settle timer then
+  locks and measures the whole clip once (timed on its own). For reference, a drag that
+  locks and measures the whole clip on every step (what headless re-solves do).
 * Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
 * Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
 """
@@ -134,15 +136,28 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
 
     floor_seen_ms = _median_ms(floor_seen, repeats)
     recipe_ms = _recipe_write_ms(curves, keys, repeats)
-    locked_ms = None
+    locked_ms = settle_ms = whole_ms = None
     if settings.contacts:
+        scene = bpy.context.scene
         settings.lock_feet = True
-        binding.MEASURE_DRAGS = False  # as in the UI: the slide is measured after the drag
+        fitted = range(round(settings.fitted_frame_start), round(settings.fitted_frame_end) + 1)
+        scene.frame_set(fitted[len(fitted) // 2])  # the frame on screen while dragging
+        binding.LIVE_DRAGS = True  # as in the UI: that frame live, the clip once it stops
         try:
             drag(0)
             locked_ms = _median_ms(drag, repeats)
+            settle_seconds = []
+            for step in range(repeats):
+                drag(step)
+                started = time.perf_counter()
+                binding.complete_pending()  # what the settle timer runs
+                settle_seconds.append(time.perf_counter() - started)
+            settle_ms = 1e3 * statistics.median(settle_seconds)
+            binding.LIVE_DRAGS = False  # headless: the whole clip locked and measured
+            drag(0)
+            whole_ms = _median_ms(drag, repeats)
         finally:
-            binding.MEASURE_DRAGS = None
+            binding.LIVE_DRAGS = None
         settings.lock_feet = False
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
@@ -166,10 +181,16 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         "handler / rewrite": round(handler_ms / floor_ms, 2),
         "rewrite + view-layer update (ms)": round(floor_seen_ms, 2),
         "drag / (rewrite + update)": round(edit_ms / floor_seen_ms, 2),
-        "drag, feet locked (ms)": "-" if locked_ms is None else round(locked_ms, 2),
+        "drag, feet locked: live (ms)": _ms(locked_ms),
+        "settle: whole lock + measure (ms)": _ms(settle_ms),
+        "drag, feet locked: whole clip each step (ms)": _ms(whole_ms),
         "targets": _verdicts(clip.num_frames, edit_ms, handler_ms / recipe_ms, locked_ms),
         "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
     }
+
+
+def _ms(value: float | None):
+    return "-" if value is None else round(value, 2)
 
 
 def _verdicts(frames: int, drag_ms: float, ratio: float, locked_ms: float | None) -> str:

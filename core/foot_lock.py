@@ -506,9 +506,13 @@ class _LegState:
 
 
 def _leg_targets(
-    plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release
+    plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
+    only: tuple[int, int] | None = None,
 ) -> _LegState:
-    """Lock targets of one leg on its frames (ankle position and foot orientation)."""
+    """Lock targets of one leg on its frames (ankle position and foot orientation).
+
+    ``only``: the foot orientations are wanted on frames ``only[0]..only[1]`` alone (the
+    state's ``orientation`` is left unset elsewhere; positions are found everywhere)."""
     leg = plan.leg
     frames = plan.frames
     ankle_world = world[leg.ankle]
@@ -544,10 +548,16 @@ def _leg_targets(
 
     inside = plan.contact_count
     which = plan.which
+    if only is None:
+        contact_at, blend_at = slice(0, inside), slice(inside, len(frames))
+    else:
+        wanted = (frames >= only[0]) & (frames <= only[1])
+        contact_at = np.flatnonzero(wanted[:inside])
+        blend_at = inside + np.flatnonzero(wanted[inside:])
     target = np.empty((len(frames), 3))
     orientation = np.empty((len(frames), 3, 3))
     target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
-    np.matmul(turn[which], plan.contact_rotation, out=orientation[:inside])
+    orientation[contact_at] = turn[which[contact_at]] @ plan.contact_rotation[contact_at]
     # Release: a contact whose correction reaches release[0] leg lengths is locked only
     # partly, not at all from release[1] on (a broken re-solve: keep the unlocked motion
     # rather than stretch and pop). One factor per contact, so the release is smooth.
@@ -565,6 +575,9 @@ def _leg_targets(
         partly = np.flatnonzero(keep[which] < 1.0)
         factor = keep[which[partly], None]
         target[partly] = ankle[partly] + factor * shift[partly]
+        if only is not None:
+            partly = np.intersect1d(partly, contact_at, assume_unique=True)
+            factor = keep[which[partly], None]
         natural = ankle_rotation[partly]
         turn_back = _rotation_vectors(orientation[partly] @ np.swapaxes(natural, 1, 2))
         orientation[partly] = _rotation_matrices(factor * turn_back) @ natural
@@ -578,23 +591,26 @@ def _leg_targets(
             )
             for side in (0, 1)
         ]
-        natural = _unit_rotations(ankle_world[bounds.ravel()]).reshape(2, -1, 3, 3)
-        turns = [
-            keep[:, None]
-            * _rotation_vectors(
-                turn @ plan.boundary_rotation[side] @ np.swapaxes(natural[side], 1, 2)
-            )
-            for side in (0, 1)
-        ]
         w_before = plan.weight_before[:, None]
         w_after = plan.weight_after[:, None]
         target[inside:] = (
             ankle[inside:] + w_before * shift[1][plan.before] + w_after * shift[0][plan.after]
         )
-        correction = _rotation_matrices(
-            w_before * turns[1][plan.before] + w_after * turns[0][plan.after]
-        )
-        np.matmul(correction, ankle_rotation[inside:], out=orientation[inside:])
+        blend = np.arange(len(frames) - inside) if only is None else blend_at - inside
+        if len(blend):
+            natural = _unit_rotations(ankle_world[bounds.ravel()]).reshape(2, -1, 3, 3)
+            turns = [
+                keep[:, None]
+                * _rotation_vectors(
+                    turn @ plan.boundary_rotation[side] @ np.swapaxes(natural[side], 1, 2)
+                )
+                for side in (0, 1)
+            ]
+            correction = _rotation_matrices(
+                w_before[blend] * turns[1][plan.before[blend]]
+                + w_after[blend] * turns[0][plan.after[blend]]
+            )
+            orientation[inside + blend] = correction @ ankle_rotation[inside + blend]
         if weight is not plan.weight:
             weight[inside:] = (
                 plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
@@ -616,6 +632,14 @@ def _leg_targets(
         weight=weight,
         reach=np.maximum(reach * leg.leg_length, natural_distance),
     )
+
+
+def _state_within(state: _LegState, low: int, high: int) -> _LegState:
+    """``state`` on its frames in ``low..high`` only (the per-frame arrays sliced)."""
+    keep = np.flatnonzero((state.frames >= low) & (state.frames <= high))
+    fields = ("frames", "hip", "knee", "ankle", "offset", "orientation", "hip_rotation",
+              "knee_rotation", "ankle_rotation", "weight", "reach")
+    return replace(state, **{name: getattr(state, name)[keep] for name in fields})
 
 
 def _project(offset, weight, reach, shift) -> np.ndarray:
@@ -706,6 +730,84 @@ def _root_offsets(
     return shift
 
 
+@dataclass(frozen=True)
+class LockWindow:
+    """A part of a plan whose lock equals the whole plan's on frames ``first..last``
+    (see ``lock_window``). ``plan`` covers the frames ``start .. start + plan.frame_count
+    - 1`` of the whole plan, renumbered from 0."""
+
+    plan: FootLockPlan
+    start: int
+    first: int
+    last: int
+
+
+def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
+    """The part of ``plan`` that decides the lock on frames ``first..last`` (inclusive).
+
+    A frame's lock depends on its own contact, whole (anchored at its middle, released
+    and split at jumps as one), on the contacts it blends between (up to ``blend_frames``
+    B away) and, through the root offsets (spread twice over B frames), on every leg's
+    targets up to 2B away. So each leg keeps its contacts that come within B of
+    ``first - 2B .. last + 2B``, and the window spans them with their blend frames.
+    Outside ``first..last`` the window's lock may differ from the whole plan's.
+    """
+    count = plan.frame_count
+    first, last = max(0, int(first)), min(count - 1, int(last))
+    if last < first:
+        raise ValueError(f"empty window {first}..{last} of {count} frames")
+    blend = plan.blend_frames
+    low, high = first - 2 * blend, last + 2 * blend
+    kept = []
+    start, stop = max(0, low), min(count - 1, high)
+    for leg_plan in plan.legs:
+        intervals = leg_plan.intervals
+        near = (intervals[:, 0] - blend <= high) & (intervals[:, 1] + blend >= low)
+        intervals = intervals[near]
+        kept.append(intervals)
+        if len(intervals):
+            start = min(start, max(0, int(intervals[0, 0]) - blend))
+            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + blend))
+    span = slice(start, stop + 1)
+    legs = []
+    for leg_plan, intervals in zip(plan.legs, kept):
+        whole = leg_plan.source
+        source = LegSource(
+            ankle=whole.ankle[span],
+            rotation=whole.rotation[span],
+            toe=None if whole.toe is None else whole.toe[span],
+            path=whole.path[span],
+        )
+        legs.append(_leg_plan(leg_plan.leg, intervals - start, source, leg_plan.hinge, blend))
+    part = replace(plan, legs=tuple(legs), frame_count=stop - start + 1)
+    return LockWindow(part, start, first, last)
+
+
+def lock_window_changes(
+    window: LockWindow,
+    basis: np.ndarray,
+    edited_path: np.ndarray,
+    object_matrix: np.ndarray | None = None,
+    leg_local: dict[int, np.ndarray] | None = None,
+) -> dict:
+    """``lock_feet_changes`` of the whole plan, on the window's frames only:
+    ``{joint: (frames, bases)}`` with frames (of the whole plan) in ``first..last``.
+
+    ``basis`` (N, J, 4, 4), ``edited_path`` (N, 4) and ``leg_local`` are the whole
+    plan's (only the window's frames are read). Equal to the whole lock there up to
+    rounding, at the cost of the window's frames instead of the clip's.
+    """
+    span = slice(window.start, window.start + window.plan.frame_count)
+    local = None if leg_local is None else {j: m[span] for j, m in leg_local.items()}
+    low, high = window.first - window.start, window.last - window.start
+    changes, _report = lock_feet_changes(
+        window.plan, basis[span], edited_path[span], object_matrix, leg_local=local,
+        only=(low, high),
+    )
+    return {joint: (frames + window.start, values)
+            for joint, (frames, values) in changes.items() if len(frames)}
+
+
 def lock_feet(
     plan: FootLockPlan,
     basis: np.ndarray,
@@ -740,9 +842,14 @@ def lock_feet_changes(
     object_matrix: np.ndarray | None = None,
     edited_only: bool = False,
     leg_local: dict[int, np.ndarray] | None = None,
+    only: tuple[int, int] | None = None,
 ) -> tuple[dict, dict]:
     """``lock_feet`` without the copy: ``{joint: (frames (M,), bases (M, 4, 4))}`` of the
     changed joints and the report (for callers that write only what changed).
+
+    ``only``: return the changes on frames ``only[0]..only[1]`` alone (the targets and
+    root offsets are still found on every frame; the legs are solved on those frames
+    only, and the report's misses and clamps count them alone).
 
     ``leg_local``: ``skeleton.local_transforms`` of the plan's joints below the motion
     joint, made from this ``basis`` (a caller re-locking after each root edit passes
@@ -786,7 +893,7 @@ def lock_feet_changes(
             for leg_plan in leg_plans
         ]
     states = [
-        _leg_targets(leg_plan, world, edited_path, plan.reach, plan.release)
+        _leg_targets(leg_plan, world, edited_path, plan.reach, plan.release, only)
         for leg_plan in leg_plans
         if len(leg_plan.frames)
     ]
@@ -801,6 +908,9 @@ def lock_feet_changes(
     moved = np.zeros(0, dtype=np.int64)
     if shift is not None:
         moved = np.flatnonzero(np.any(shift != 0.0, axis=1))
+    if only is not None:
+        moved = moved[(moved >= only[0]) & (moved <= only[1])]
+        states = [_state_within(state, *only) for state in states]
     if len(moved):
         motion = plan.motion_joint
         parent = int(skeleton.parents[motion])

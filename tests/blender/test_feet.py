@@ -666,23 +666,142 @@ def test_batch_apply_feet_lock_report(batch_reports, shared_clip, name):
         assert locked["slide"]["skating_ratio"] == 0.0
 
 
-def test_drag_measurement_waits_for_the_settle_timer(clean_scene, sample_walk_bvh, addon):
-    """In the UI a drag skips the foot-slide measurement; a one-shot timer takes it once
-    the drag stops. (Headless every re-solve measures: no timers run there.)"""
-    package = addon.module()
-    binding, handlers = package.binding, package.handlers
+@pytest.fixture
+def live_drags(mp):
+    """Drags as in the UI: the current frame locked live, the rest when they stop."""
+    mp.binding.LIVE_DRAGS = True
+    yield mp
+    mp.binding.LIVE_DRAGS = None
+
+
+def pose_at(ob, frame: int) -> np.ndarray:
+    """World matrices (B, 4, 4) of every bone at ``frame``, by evaluating the pose."""
+    bpy.context.scene.frame_set(frame)
+    world = np.array(ob.matrix_world)
+    return np.array([world @ np.array(bone.matrix) for bone in ob.pose.bones])
+
+
+def drag_live(mp, ob, frame: int, delta) -> None:
+    """A drag step in the viewport on ``frame``: no frame change, no settle timer run."""
+    scene = bpy.context.scene
+    if scene.frame_current != frame:
+        scene.frame_set(frame)
+    move_point(ob.mocap_path.curve, -2, delta)
+
+
+def whole_lock(mp, ob) -> dict:
+    """The output keys of a whole re-solve (what the drag must settle to)."""
+    mp.binding.resolve(ob)  # forced: the whole clip, measured
+    return output_keys(ob.mocap_path, handles=False)
+
+
+def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
+        clean_scene, sample_walk_bvh, live_drags):
+    mp = live_drags
+    binding, handlers = mp.binding, mp.handlers
     ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
-    settings.lock_feet = True
+    contacts, frames = contacts_of(settings), frames_of(settings)
+    rotate_points(settings.curve, 60.0)
+    settings.lock_feet = True  # a settings change: the whole clip
+    assert not settings.feet_pending
     measured = settings.slide_after
-    assert measured > 0.0
-    binding._unmeasured.add(ob.session_uid)  # what a UI drag leaves behind
-    settings.slide_after = 99.0
-    handlers.measure_when_settled()
+    frame = int(frames[len(frames) // 2])
+    drag_live(mp, ob, frame, (0.0, 0.3 * settings.original_length, 0.0))
+    assert settings.status == "LIVE", settings.status_message
+    assert settings.feet_pending and binding.has_pending()
     assert bpy.app.timers.is_registered(handlers._on_settled)
+    assert settings.slide_after == measured  # measured once the drag stops
+    live = output_keys(settings, handles=False)
+    live_pose = pose_at(ob, frame)
+    binding.LIVE_DRAGS = False
+    whole = whole_lock(mp, ob)
+    binding.LIVE_DRAGS = True
+    # on the frame shown the live lock is the whole lock's, to float32 keys
+    np.testing.assert_allclose(live_pose, pose_at(ob, frame), atol=1e-4)
+    index = int(np.searchsorted(frames, frame))
+    differs = [key for key in whole if not np.allclose(live[key], whole[key], atol=1e-5)]
+    assert differs, "the drag moved nothing"
+    for key in differs:
+        at = np.flatnonzero(np.abs(live[key][1:2 * len(frames):2]
+                                   - whole[key][1:2 * len(frames):2]) > 1e-5)
+        assert index not in at
+    # elsewhere the legs wait: the settle timer locks the whole clip, as a forced re-solve
+    binding.LIVE_DRAGS = True
+    settings.feet_pending = False
+    binding._pending.clear()
+    mp.binding.clear_cache()
+    drag_live(mp, ob, frame, (0.0, -0.3 * settings.original_length, 0.0))
+    drag_live(mp, ob, frame, (0.0, 0.3 * settings.original_length, 0.0))
+    assert settings.feet_pending
     assert handlers._on_settled() is None  # the timer's one shot, run by hand
-    assert settings.slide_after == pytest.approx(measured, rel=1e-6)
-    assert not binding.has_unmeasured()
+    assert not settings.feet_pending and not binding.has_pending()
+    settled = output_keys(settings, handles=False)
+    for key in whole:
+        np.testing.assert_allclose(settled[key], whole[key], atol=2e-5)
+    assert settings.slide_after == pytest.approx(measured, rel=0.5)
+    assert_plants_hold(ob, contacts, frames)
     handlers.unregister()  # no timer left behind
     assert not bpy.app.timers.is_registered(handlers._on_settled)
     handlers.register()
+
+
+def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk_bvh, live_drags,
+                                                        tmp_path):
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    contacts, frames = contacts_of(settings), frames_of(settings)
+    settings.lock_feet = True
+    frame = int(frames[len(frames) // 3])
+    drag_live(mp, ob, frame, (0.0, 0.1 * settings.original_length, 0.0))
+    assert settings.feet_pending
+    watcher = mp.handlers.on_frame_change_or_save
+    assert watcher in bpy.app.handlers.frame_change_pre  # only while a lock is pending
+    bpy.context.scene.frame_set(frame + 5)  # scrubbing shows another frame: locked first
+    assert not settings.feet_pending and not mp.binding.has_pending()
+    assert bpy.app.timers.is_registered(mp.handlers._unwatch_frames)
+    mp.handlers._unwatch_frames()  # the timer's one shot, run by hand
+    bpy.app.timers.unregister(mp.handlers._unwatch_frames)
+    assert watcher not in bpy.app.handlers.frame_change_pre
+    assert_plants_hold(ob, contacts, frames)
+    drag_live(mp, ob, frame + 5, (0.0, -0.1 * settings.original_length, 0.0))
+    assert settings.feet_pending
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert not settings.feet_pending  # the file holds the whole lock
+    keys, name = output_keys(settings, handles=False), ob.name
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    ob = bpy.data.objects[name]
+    assert not ob.mocap_path.feet_pending and not mp.binding.has_pending()
+    reopened = output_keys(ob.mocap_path, handles=False)
+    for key in keys:
+        np.testing.assert_array_equal(reopened[key], keys[key])
+
+
+def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
+        clean_scene, sample_walk_bvh, live_drags):
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    frame = int(frames_of(settings)[10])
+    drag_live(mp, ob, frame, (0.0, 0.1 * settings.original_length, 0.0))
+    half = output_keys(settings, handles=False)
+    mp.binding.LIVE_DRAGS = False
+    whole = whole_lock(mp, ob)
+    mp.binding.LIVE_DRAGS = True
+    assert any(not np.allclose(half[key], whole[key], atol=1e-5) for key in whole)
+    # what undo brings back: the drag's keys and its flag, in a fresh Python state
+    drag_live(mp, ob, frame, (0.0, 0.0, 1e-3))
+    assert settings.feet_pending
+    mp.handlers.on_load_or_undo()
+    assert mp.binding.has_pending()
+    assert bpy.app.timers.is_registered(mp.handlers._on_settled)
+    mp.handlers._on_settled()
+    mp.binding.LIVE_DRAGS = False
+    again = whole_lock(mp, ob)
+    assert not settings.feet_pending
+    after = output_keys(settings, handles=False)
+    for key in again:
+        np.testing.assert_array_equal(after[key], again[key])

@@ -17,6 +17,8 @@ from core.foot_lock import (
     foot_lock,
     lock_feet,
     lock_feet_changes,
+    lock_window,
+    lock_window_changes,
     path_rotations,
     plan_foot_lock,
     with_root_motion,
@@ -427,3 +429,66 @@ def test_edited_only_keeps_untouched_contacts_and_locks_the_rest(shared_clip):
         kept = slide(case, after, leg, contact)
         assert kept["mean"] <= 2.0 * own["mean"]
         assert kept["max"] <= max(own["max"], slide(case, locked_all, leg, contact)["max"]) + 1e-9
+
+
+def _locked_at(changes, basis, frame):
+    """Bases (J, 4, 4) at ``frame`` with ``changes`` applied."""
+    pose = np.array(basis[frame])
+    for joint, (frames, values) in changes.items():
+        at = np.flatnonzero(frames == frame)
+        if len(at):
+            pose[joint] = values[at[0]]
+    return pose
+
+
+def _check_windows(plan, basis, edited_path, top, windows):
+    """Each window's lock equals the whole clip's on its frames (up to rounding)."""
+    whole, report = lock_feet_changes(plan, basis, edited_path, top)
+    scale = np.mean([leg.leg.leg_length for leg in plan.legs]) / 0.01
+    for first, last in windows:
+        window = lock_window(plan, first, last)
+        assert window.plan.frame_count < plan.frame_count or (first, last) == (0, len(basis) - 1)
+        part = lock_window_changes(window, basis, edited_path, top)
+        for frames, _values in part.values():
+            assert frames.min() >= first and frames.max() <= last
+        for frame in range(first, last + 1):
+            expected = _locked_at(whole, basis, frame)
+            got = _locked_at(part, basis, frame)
+            np.testing.assert_allclose(got[:, :3, :3], expected[:, :3, :3], atol=1e-9)
+            np.testing.assert_allclose(got[:, :3, 3], expected[:, :3, 3], atol=1e-9 * scale)
+    return report
+
+
+def test_a_window_locks_its_frames_exactly_as_the_whole_clip():
+    """The live lock of a drag (a few frames) equals the whole lock there: on a bend, on
+    a path so long the root must move (offsets coupling both legs) and across a jump
+    that splits a contact."""
+    _, case = sample_case()
+    count = len(case.source_basis)
+    windows = [(f, f) for f in range(0, count, 7)] + [(count - 1, count - 1), (20, 45)]
+    basis, edited_path = case.edit(bent(case.curve))
+    _check_windows(case.plan(), basis, edited_path, case.top, windows)
+
+    _, far = sample_case(progress="TIME")
+    longer = NurbsCurve(far.curve.points * [2.0, 2.0, 1.0], order=far.curve.order)
+    basis, edited_path = far.edit(bent(longer, 45.0))
+    report = _check_windows(far.plan(), basis, edited_path, far.top, windows)
+    assert report["root_offset_frames"] > 0.3 * count  # the coupling is exercised
+
+    leg, contact = case.legs[0], case.contacts[0]
+    start, end = max(contact.intervals, key=lambda run: run[1] - run[0])
+    jumped, edited_path = case.edit(bent(case.curve))
+    jumped[(start + end) // 2 + 3 :, case.motion, :3, 3] += 0.6 * leg.leg_length / 0.01
+    report = _check_windows(case.plan(), jumped, edited_path, case.top,
+                            [(f, f) for f in range(start - 12, end + 12)])
+    assert report["legs"][0]["contacts"] > report["legs"][0]["source_contacts"]
+
+
+def test_a_window_on_a_real_clip_is_exact_and_small(shared_clip):
+    case = clip_case(shared_clip("cmu_94_01_indian_dance_long.bvh"), 0.056444)
+    basis, edited_path = case.edit(bent(case.curve))
+    plan = case.plan()
+    count = len(basis)
+    _check_windows(plan, basis, edited_path, case.top, [(f, f) for f in range(0, count, 97)])
+    sizes = [lock_window(plan, f, f).plan.frame_count for f in range(0, count, 97)]
+    assert np.median(sizes) < 0.1 * count
