@@ -42,6 +42,9 @@ def _median_ms(function, repeats: int) -> float:
 
 
 def _setup():
+    from bench import allocator
+
+    allocator.steady_malloc()  # again when run alone; see bench/allocator.py
     os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="mocap_bench_"))
     sys.path.insert(0, str(REPO))
     import batch
@@ -77,6 +80,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     import bpy
     import numpy as np
 
+    from bench import allocator
     from mocap_path import binding, bvh_import, handlers
     from mocap_path import blender_io as io
 
@@ -106,7 +110,9 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     try:
         drag(0)
         handler_seconds.clear()
+        faults = allocator.minor_faults()
         edit_ms = _median_ms(drag, repeats)
+        faults = (allocator.minor_faults() - faults) / repeats
         handler_ms = 1e3 * statistics.median(handler_seconds)
     finally:
         handlers.resolve_changed = resolve_changed
@@ -136,7 +142,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
 
     floor_seen_ms = _median_ms(floor_seen, repeats)
     recipe_ms = _recipe_write_ms(curves, keys, repeats)
-    locked_ms = settle_ms = whole_ms = None
+    locked_ms = settle_ms = whole_ms = live_faults = None
     if settings.contacts:
         scene = bpy.context.scene
         settings.lock_feet = True
@@ -145,7 +151,9 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         binding.LIVE_DRAGS = True  # as in the UI: that frame live, the clip once it stops
         try:
             drag(0)
+            live_faults = allocator.minor_faults()
             locked_ms = _median_ms(drag, repeats)
+            live_faults = (allocator.minor_faults() - live_faults) / repeats
             settle_seconds = []
             for step in range(repeats):
                 drag(step)
@@ -184,6 +192,8 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         "drag, feet locked: live (ms)": _ms(locked_ms),
         "settle: whole lock + measure (ms)": _ms(settle_ms),
         "drag, feet locked: whole clip each step (ms)": _ms(whole_ms),
+        "page faults a drag (unlocked / live feet)":
+            f"{faults:.0f} / {'-' if live_faults is None else f'{live_faults:.0f}'}",
         "targets": _verdicts(clip.num_frames, edit_ms, handler_ms / recipe_ms, locked_ms),
         "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
     }

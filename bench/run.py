@@ -107,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     failed_checks: list[str] = []
     sections: list[Section] = []
 
-    from bench import quality, speed
+    from bench import allocator, quality, speed
+
+    steady = allocator.steady_malloc()
 
     info = Section("Machine")
     info.text = [f"- **{key}**: {value}" for key, value in machine(str(REPO))]
@@ -120,6 +122,9 @@ def main(argv: list[str] | None = None) -> int:
         "in the quality section are metres, Z up; tolerances are fractions of the clip's leg "
         "length (hip height). Definitions: `bench/quality.py`, `bench/metrics.py`; the "
         "baseline: `bench/baseline.py`.",
+        "",
+        "C heap: " + ("glibc's mmap and trim thresholds fixed for the run (`bench/allocator.py`"
+                      " says why)." if steady else "the allocator's defaults."),
     ]
     sections.append(info)
     print(info.markdown(), flush=True)
