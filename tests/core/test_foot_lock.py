@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -285,39 +284,26 @@ def test_bend_without_lock_skates_on_the_turning_walk(shared_clip):
     assert worst > 2.0
 
 
-def time_lock(plan, basis, edited_path, top, repeat=7):
-    best = np.inf
-    for _ in range(repeat):
-        started = time.perf_counter()
-        lock_feet_changes(plan, basis, edited_path, top)
-        best = min(best, time.perf_counter() - started)
-    return best
-
-
-def test_per_resolve_cost_for_3600_frames():
-    """3,600 frames x 2 legs: the per-re-solve locking (plan made once)."""
+def test_a_3600_frame_walk_locks_through():
+    """3,600 frames x 2 legs, plan made once (its cost is the benchmark's, bench/)."""
     _, case = sample_case(fps=120.0, walk_seconds=14.5)
     assert len(case.source_basis) >= 3600
-    count = 3600
-    case.source_basis = case.source_basis[:count]
-    case = make_case(case.skeleton, case.source_basis, 0, case.top, 120.0)
+    case = make_case(case.skeleton, case.source_basis[:3600], 0, case.top, 120.0)
     basis, edited_path = case.edit(bent(case.curve))
-    plan = case.plan()
-    seconds = time_lock(plan, basis, edited_path, case.top)
-    print(f"\nlock_feet_changes, {count} frames x 2 legs: {seconds * 1e3:.2f} ms")
-    assert seconds < 0.1  # generous: a loaded test machine; see the report for the figure
+    locked, _report = lock_feet(case.plan(), basis, edited_path, case.top)
+    check_rig_intact(case, basis, locked)
+    after = case.world(locked)
+    for leg, contact in zip(case.legs, case.contacts):
+        own = slide(case, case.source_world, leg, contact)
+        assert slide(case, after, leg, contact)["mean"] <= 2.0 * own["mean"]
 
 
-def test_real_long_clip_cost_and_sanity(shared_clip):
+def test_real_long_clip_sanity(shared_clip):
     """The longest shared clip (3,602 frames at 120 fps, a wandering dance)."""
     case = clip_case(shared_clip("cmu_94_01_indian_dance_long.bvh"), 0.056444)
     basis, edited_path = case.edit(bent(case.curve))
-    plan = case.plan()
-    locked, report = lock_feet(plan, basis, edited_path, case.top)
+    locked, _report = lock_feet(case.plan(), basis, edited_path, case.top)
     check_rig_intact(case, basis, locked)
-    seconds = time_lock(plan, basis, edited_path, case.top)
-    print(f"\nlock_feet_changes, cmu_94_01 ({len(basis)} frames): {seconds * 1e3:.2f} ms")
-    assert seconds < 0.1
 
 
 def test_contacts_from_intervals_or_results_and_bad_inputs():
