@@ -592,50 +592,116 @@ def _basis_locations(entry: CachedBinding, armature_positions: np.ndarray) -> np
     return np.einsum("nij,nj->ni", frame[:, :3, :3], armature_positions) + frame[:, :3, 3]
 
 
+@dataclass
+class _Solved:
+    """A re-solve of the motion bone on every key frame: its basis matrices (N, 4, 4), or
+    for rigid rigs its pose channels only (locations (N, 3), quaternions (N, 4))."""
+
+    solved: object  # core.solve.SolvedMotion of the fitted frames
+    basis: np.ndarray | None = None
+    locations: np.ndarray | None = None
+    quaternions: np.ndarray | None = None
+
+
+def _solve_motion(ob, entry: CachedBinding, curve, channels_only: bool) -> _Solved:
+    """The motion bone re-solved on ``curve``; in pose channels when ``channels_only``
+    and the rig is rigid (no (N, 4, 4) matrices), else as basis matrices."""
+    object_rotation = _rigid_rotation(ob)
+    if channels_only and entry.rigid and object_rotation is not None:
+        # rigid rig: stay in quaternions; only the translations need the frames
+        positions, rotations, solved = solved_pose(entry, curve)
+        unrotate = io.rotations.quat_conjugate(object_rotation)
+        if entry.basis_constant:  # one constant factor: one product a frame
+            quaternions = io.rotations.quat_multiply(
+                io.rotations.quat_multiply(entry.basis_quaternions[0], unrotate), rotations)
+        else:
+            quaternions = io.rotations.quat_multiply(
+                entry.basis_quaternions, io.rotations.quat_multiply(unrotate, rotations))
+        object_inverse = np.array(ob.matrix_world.inverted())
+        locations = _basis_locations(
+            entry, positions @ object_inverse[:3, :3].T + object_inverse[:3, 3])
+        return _Solved(solved, locations=locations, quaternions=quaternions)
+    world, solved = solved_world(entry, curve)
+    return _Solved(solved, basis=entry.basis_from_armature @ (np.array(
+        ob.matrix_world.inverted()) @ world))
+
+
+def _resolve_whole(ob, entry: CachedBinding, output_bag, motion: _Solved, curve,
+                   measure: bool) -> None:
+    """Lock the feet on every frame (Lock Feet on) and write whole F-curves."""
+    settings = ob.mocap_path
+    leg_bases = {}
+    if entry.feet is not None:
+        if motion.basis is None:
+            motion = _solve_motion(ob, entry, curve, channels_only=False)
+        leg_bases, after = feet_io.lock(entry.feet, entry, motion.basis, motion.solved, curve,
+                                        np.array(ob.matrix_world), measure=measure)
+        if after is not None:
+            _store_slide(settings, entry.feet.source_slide, after)
+    locations, quaternions = motion.locations, motion.quaternions
+    if quaternions is None:
+        locations, quaternions = io.pose_of_basis(motion.basis)  # the lock moved the root
+    io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations, quaternions,
+                         entry.euler_reference, writer=entry.writer)
+    _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
+    if leg_bases:
+        io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                 writer=entry.writer)
+
+
+def _resolve_live(ob, entry: CachedBinding, output_bag, motion: _Solved) -> bool:
+    """A drag's re-solve with Lock Feet on: lock and write the frame on screen only.
+
+    False, writing nothing that a whole write would not replace, when that cannot be
+    done exactly: the frame is outside the fitted range (the lock does not reach there),
+    the output's leg channels are not the binding's, or the frame lies between two keys
+    whose segment eases (stale handles would bend it).
+    """
+    frames = _current_window(entry)
+    if frames is None:
+        return False
+    shown = entry.fitted.start + np.arange(frames[0], frames[1] + 1)
+    settings = ob.mocap_path
+    if {name for name in settings.locked_bones.split(",") if name} != set(entry.feet.leg_names
+                                                                          .values()):
+        return False
+    window = feet_io.window(entry.feet, *frames)
+    span = slice(window.start, window.start + window.plan.frame_count)
+    if motion.basis is not None:
+        motion_span = motion.basis[entry.fitted][span]
+    else:
+        keys = slice(entry.fitted.start + span.start, entry.fitted.start + span.stop)
+        motion_span = entry.basis_from_armature[keys] @ (
+            np.array(ob.matrix_world.inverted()) @ _fitted_world(entry, motion.solved, span))
+    leg_bases, moved = feet_io.lock_live(entry.feet, entry, window, motion_span,
+                                         motion.solved, np.array(ob.matrix_world))
+    if motion.quaternions is None:
+        basis = motion.basis[shown]
+        if moved is not None:
+            basis[np.searchsorted(shown, moved[0])] = moved[1]
+        locations, quaternions = io.pose_of_basis(basis)
+    else:
+        locations, quaternions = motion.locations[shown], motion.quaternions[shown]
+        if moved is not None:
+            locations[np.searchsorted(shown, moved[0])] = moved[1][:, :3, 3]
+    eased_ok = len(shown) == 1  # on a key, its value alone is what shows
+    # legs first: they check their channels before the motion bone is written
+    return (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys, shown,
+                                      entry.writer, eased_ok)
+            and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames), shown,
+                                        locations, quaternions, entry.writer, eased_ok))
+
+
 def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
-    """The fitted frames (indices) the scene's current frame shows: its key, or the two
-    keys around it; None outside the fitted range (the lock does not reach there)."""
+    """The fitted frames (indices) the scene's current frame shows (subframe included):
+    its key, or the two keys around it; None outside the fitted range."""
     fitted = entry.frames[entry.fitted]
-    frame = bpy.context.scene.frame_current
+    frame = bpy.context.scene.frame_current_final
     if not fitted[0] - 1e-4 <= frame <= fitted[-1] + 1e-4:
         return None
     after = int(np.searchsorted(fitted, frame - 1e-4))
     before = after if abs(fitted[after] - frame) <= 1e-4 else after - 1
     return before, after
-
-
-def _write_shown(ob, entry: CachedBinding, output_bag, shown: np.ndarray, basis, locations,
-                 quaternions, leg_bases: dict) -> bool:
-    """A live drag's write: the motion bone's and the legs' keys at the key indices
-    ``shown`` only (the frame on screen). False, writing nothing, when the output's
-    channels do not match the binding (a whole write mends them)."""
-    settings = ob.mocap_path
-    if {name for name in settings.locked_bones.split(",") if name} != set(leg_bases):
-        return False
-    if quaternions is None:
-        locations, quaternions = io.pose_of_basis(basis[shown])
-    else:
-        locations, quaternions = locations[shown], quaternions[shown]
-    # legs first: they check their channels before the motion bone is written
-    return (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys, shown,
-                                      entry.writer)
-            and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames), shown,
-                                        locations, quaternions, entry.writer))
-
-
-def _lock_live(entry: CachedBinding, frames: tuple[int, int], solved, basis, object_matrix,
-               object_inverse):
-    """``feet.lock_live`` on fitted frames ``frames``: the motion bone's basis is made on
-    the window's span only (``basis``, the whole clip's, when the re-solve made it)."""
-    window = feet_io.window(entry.feet, *frames)
-    span = slice(window.start, window.start + window.plan.frame_count)
-    if basis is not None:
-        motion_span = basis[entry.fitted][span]
-    else:
-        keys = slice(entry.fitted.start + span.start, entry.fitted.start + span.stop)
-        motion_span = entry.basis_from_armature[keys] @ (
-            object_inverse @ _fitted_world(entry, solved, span))
-    return feet_io.lock_live(entry.feet, entry, window, motion_span, solved, object_matrix)
 
 
 def curve_fingerprint(ob) -> tuple[str, object]:
@@ -675,65 +741,15 @@ def resolve(ob, force: bool = True) -> bool:
         fingerprint, curve = curve_fingerprint(ob)
         if not force and fingerprint == entry.last_solved:
             return False
-        object_matrix = np.array(ob.matrix_world)
-        object_inverse = np.array(ob.matrix_world.inverted())
-        object_rotation = _rigid_rotation(ob)
         live = entry.feet is not None and not force and live_drags()
-        basis = None
-        if (entry.feet is None or live) and entry.rigid and object_rotation is not None:
-            # rigid rig: stay in quaternions; only the translations need the frames
-            positions, rotations, solved = solved_pose(entry, curve)
-            unrotate = io.rotations.quat_conjugate(object_rotation)
-            if entry.basis_constant:  # one constant factor: one product a frame
-                quaternions = io.rotations.quat_multiply(
-                    io.rotations.quat_multiply(entry.basis_quaternions[0], unrotate), rotations)
-            else:
-                quaternions = io.rotations.quat_multiply(
-                    entry.basis_quaternions, io.rotations.quat_multiply(unrotate, rotations))
-            locations = _basis_locations(
-                entry, positions @ object_inverse[:3, :3].T + object_inverse[:3, 3])
-        else:
-            world, solved = solved_world(entry, curve)
-            basis = entry.basis_from_armature @ (object_inverse @ world)
-            locations = quaternions = None
-        path_length = solved.path_length
+        motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None or live)
+        path_length = motion.solved.path_length
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
-        leg_bases = {}
-        window = None
-        if live:
-            window = _current_window(entry)
-        if window is not None:
-            leg_bases, moved = _lock_live(entry, window, solved, basis, object_matrix,
-                                          object_inverse)
-            if moved is not None:
-                if basis is not None:
-                    basis[moved[0]] = moved[1]
-                else:
-                    locations = np.array(locations)
-                    locations[moved[0]] = moved[1][:, :3, 3]
-        elif entry.feet is not None:
-            if basis is None:  # live, but the current frame is outside the fitted range
-                world, solved = solved_world(entry, curve)
-                basis = entry.basis_from_armature @ (object_inverse @ world)
-            leg_bases, after = feet_io.lock(entry.feet, entry, basis, solved, curve,
-                                            object_matrix, measure=not live)
-            if after is not None:
-                _store_slide(settings, entry.feet.source_slide, after)
         if force:
             entry.writer.forget()  # the output's keys may have changed since the last write
-        shown = None if window is None else entry.fitted.start + np.arange(window[0],
-                                                                           window[1] + 1)
-        if shown is None or not _write_shown(ob, entry, output_bag, shown, basis, locations,
-                                             quaternions, leg_bases):
-            if quaternions is None:
-                locations, quaternions = io.pose_of_basis(basis)  # the lock moved the root
-            io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations,
-                                 quaternions, entry.euler_reference, writer=entry.writer)
-            _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
-            if leg_bases:
-                io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
-                                         writer=entry.writer)
+        if not (live and _resolve_live(ob, entry, output_bag, motion)):
+            _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
         _mark_pending(ob, live)
         entry.last_solved = fingerprint
     except Exception as error:
@@ -888,6 +904,7 @@ def remove(ob) -> None:
     settings.source_action = None
     settings.contacts.clear()
     settings.locked_bones = ""
+    _mark_pending(ob, False)  # nothing is left to lock
     settings.original_points.clear()
     settings.source_slot = ""
     settings.status = "NONE"

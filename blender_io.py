@@ -308,7 +308,7 @@ def write_bone_motion(
 
 def write_bone_motion_at(ob, bag, bone_name: str, key_count: int, indices: np.ndarray,
                          locations: np.ndarray, quaternions: np.ndarray,
-                         writer: KeyWriter | None = None) -> bool:
+                         writer: KeyWriter | None = None, eased_ok: bool = True) -> bool:
     """``write_bone_motion`` on the keys at ``indices`` (K,) only, one key at a time
     (``locations`` (K, 3), ``quaternions`` (K, 4) there), for a channel set of
     ``key_count`` keys.
@@ -316,16 +316,17 @@ def write_bone_motion_at(ob, bag, bone_name: str, key_count: int, indices: np.nd
     A rotation takes the Euler triple (or quaternion sign) nearest the key it replaces:
     the pose is a whole write's, its angles may differ by a turn or take the other
     Euler solution until the next whole write. Returns False, writing nothing, when a
-    channel is missing or holds another number of keys.
+    channel is missing or holds another number of keys, or (unless ``eased_ok``) when
+    the segment after the first key eases: its handles would stay stale.
     """
     mode = ob.pose.bones[bone_name].rotation_mode
     prop = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
     channels = [("location", axis) for axis in range(3)]
     channels += [(prop, axis) for axis in range(4 if mode == "QUATERNION" else 3)]
-    found = _keyed_channels(bag, bone_name, channels, key_count)
-    if found is None:
-        return False
     indices = np.asarray(indices, dtype=np.int64)
+    found = _keyed_channels(bag, bone_name, channels, key_count)
+    if found is None or not (eased_ok or _linear_at(found, int(indices[0]))):
+        return False
     rotation_points = [points for (name, _axis), points in zip(channels, found)
                        if name == prop]
     current = np.array([[points[index].co[1] for points in rotation_points]
@@ -352,6 +353,11 @@ def _keyed_channels(bag, bone_name: str, channels, key_count: int):
             return None
         found.append(fcurve.keyframe_points)
     return found
+
+
+def _linear_at(channels, index: int) -> bool:
+    """Whether key ``index`` starts a straight (or constant) segment on every channel."""
+    return all(points[index].interpolation in {"LINEAR", "CONSTANT"} for points in channels)
 
 
 def _set_key_values(points, indices: np.ndarray, values: np.ndarray) -> None:
@@ -541,12 +547,14 @@ def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.n
 
 
 def write_rotation_keys_at(ob, bag, bones: dict, source_keys: dict[str, list[np.ndarray]],
-                           indices: np.ndarray, writer: KeyWriter | None = None) -> bool:
+                           indices: np.ndarray, writer: KeyWriter | None = None,
+                           eased_ok: bool = True) -> bool:
     """``write_rotation_frames`` on the keys at ``indices`` (K,) only, one key at a time.
 
     Each of those keys gets the source's value, or the new rotation where ``bones`` has
     one (their indices must lie in ``indices``). Returns False, writing nothing, when an
-    F-curve is missing or holds another number of keys (a whole write is needed then).
+    F-curve is missing or holds another number of keys (a whole write is needed then),
+    or (unless ``eased_ok``) when the segment after the first key eases.
     """
     indices = np.asarray(indices, dtype=np.int64)
     found = {}
@@ -554,7 +562,7 @@ def write_rotation_keys_at(ob, bag, bones: dict, source_keys: dict[str, list[np.
         prop = _rotation_property(ob, name)
         channels = [(prop, axis) for axis in range(len(source_keys[name]))]
         found[name] = _keyed_channels(bag, name, channels, len(source_keys[name][0]) // 2)
-        if found[name] is None:
+        if found[name] is None or not (eased_ok or _linear_at(found[name], int(indices[0]))):
             return False
     keys = {name: [co.reshape(-1, 2)[indices].ravel() for co in source_keys[name]]
             for name in bones}

@@ -107,13 +107,14 @@ def on_depsgraph_update(scene, depsgraph) -> None:
         _running = False
     if binding.has_pending():
         complete_when_settled()
-    _watch_frames(binding.has_pending())
+        _watch_frames(True)
 
 
 def _watch_frames(watch: bool) -> None:
     """A frame change handler only while a drag's lock is pending: playback otherwise
-    runs no add-on code. (Removed from other handlers, never from within its own list:
-    Blender would skip the handler after it.)"""
+    runs no add-on code. Removed by timers only, never from inside a handler: a
+    frame-change handler that updates the view layer runs the depsgraph handler inside
+    that list, and a removal there makes Blender skip the handler after ours."""
     frame_handlers = bpy.app.handlers.frame_change_pre
     if watch and on_frame_change_or_save not in frame_handlers:
         frame_handlers.append(on_frame_change_or_save)
@@ -153,7 +154,7 @@ def on_load_or_undo(*_args) -> None:
     binding.find_stored_pending()
     if binding.has_pending():
         complete_when_settled()
-    _watch_frames(binding.has_pending())
+        _watch_frames(True)
 
 
 _HANDLERS = (

@@ -765,8 +765,8 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
         near = (intervals[:, 0] - blend <= high) & (intervals[:, 1] + blend >= low)
         intervals = intervals[near]
         kept.append(intervals)
-        if len(intervals):
-            start = min(start, max(0, int(intervals[0, 0]) - blend))
+        if len(intervals):  # a frame before each contact: the jump test steps from it
+            start = min(start, max(0, int(intervals[0, 0]) - max(blend, 1)))
             stop = max(stop, min(count - 1, int(intervals[-1, 1]) + blend))
     span = slice(start, stop + 1)
     legs = []

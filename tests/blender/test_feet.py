@@ -674,25 +674,39 @@ def live_drags(mp):
     mp.binding.LIVE_DRAGS = None
 
 
-def pose_at(ob, frame: int) -> np.ndarray:
-    """World matrices (B, 4, 4) of every bone at ``frame``, by evaluating the pose."""
-    bpy.context.scene.frame_set(frame)
+def current_pose(ob) -> np.ndarray:
+    """World matrices (B, 4, 4) of every bone as evaluated now (no frame change: that
+    would finish a drag's lock first)."""
+    bpy.context.view_layer.update()
     world = np.array(ob.matrix_world)
     return np.array([world @ np.array(bone.matrix) for bone in ob.pose.bones])
 
 
-def drag_live(mp, ob, frame: int, delta) -> None:
-    """A drag step in the viewport on ``frame``: no frame change, no settle timer run."""
+def drag_live(mp, ob, frame: float, delta) -> None:
+    """A drag step in the viewport on ``frame`` (a subframe too): no frame change, no
+    settle timer run."""
     scene = bpy.context.scene
-    if scene.frame_current != frame:
-        scene.frame_set(frame)
+    if scene.frame_current_final != frame:
+        scene.frame_set(int(frame), subframe=frame - int(frame))
     move_point(ob.mocap_path.curve, -2, delta)
 
 
-def whole_lock(mp, ob) -> dict:
-    """The output keys of a whole re-solve (what the drag must settle to)."""
-    mp.binding.resolve(ob)  # forced: the whole clip, measured
-    return output_keys(ob.mocap_path, handles=False)
+def whole_lock(mp, ob) -> tuple[dict, np.ndarray]:
+    """The output keys and the pose on screen of a whole re-solve, what a drag must
+    settle to; the binding is left that way."""
+    live = mp.binding.LIVE_DRAGS
+    mp.binding.LIVE_DRAGS = False
+    try:
+        mp.binding.resolve(ob)  # forced: the whole clip, measured
+    finally:
+        mp.binding.LIVE_DRAGS = live
+    return output_keys(ob.mocap_path, handles=False), current_pose(ob)
+
+
+def assert_keys_equal(got: dict, expected: dict) -> None:
+    assert set(got) == set(expected)
+    for key in expected:
+        np.testing.assert_allclose(got[key], expected[key], atol=2e-5, err_msg=str(key))
 
 
 def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
@@ -712,13 +726,11 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     assert settings.feet_pending and binding.has_pending()
     assert bpy.app.timers.is_registered(handlers._on_settled)
     assert settings.slide_after == measured  # measured once the drag stops
-    live = output_keys(settings, handles=False)
-    live_pose = pose_at(ob, frame)
-    binding.LIVE_DRAGS = False
-    whole = whole_lock(mp, ob)
-    binding.LIVE_DRAGS = True
+    live, live_pose = output_keys(settings, handles=False), current_pose(ob)
+    assert settings.feet_pending  # reading the pose finished nothing
+    whole, whole_pose = whole_lock(mp, ob)
     # on the frame shown the live lock is the whole lock's, to float32 keys
-    np.testing.assert_allclose(live_pose, pose_at(ob, frame), atol=1e-4)
+    np.testing.assert_allclose(live_pose, whole_pose, atol=1e-4)
     index = int(np.searchsorted(frames, frame))
     differs = [key for key in whole if not np.allclose(live[key], whole[key], atol=1e-5)]
     assert differs, "the drag moved nothing"
@@ -727,22 +739,19 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
                                    - whole[key][1:2 * len(frames):2]) > 1e-5)
         assert index not in at
     # elsewhere the legs wait: the settle timer locks the whole clip, as a forced re-solve
-    binding.LIVE_DRAGS = True
-    settings.feet_pending = False
-    binding._pending.clear()
-    mp.binding.clear_cache()
     drag_live(mp, ob, frame, (0.0, -0.3 * settings.original_length, 0.0))
-    drag_live(mp, ob, frame, (0.0, 0.3 * settings.original_length, 0.0))
     assert settings.feet_pending
+    half = output_keys(settings, handles=False)
     assert handlers._on_settled() is None  # the timer's one shot, run by hand
     assert not settings.feet_pending and not binding.has_pending()
     settled = output_keys(settings, handles=False)
-    for key in whole:
-        np.testing.assert_allclose(settled[key], whole[key], atol=2e-5)
+    assert any(not np.allclose(half[key], settled[key], atol=1e-5) for key in settled)
+    assert_keys_equal(settled, whole_lock(mp, ob)[0])
     assert settings.slide_after == pytest.approx(measured, rel=0.5)
     assert_plants_hold(ob, contacts, frames)
-    handlers.unregister()  # no timer left behind
+    handlers.unregister()  # no timer or handler left behind
     assert not bpy.app.timers.is_registered(handlers._on_settled)
+    assert handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
     handlers.register()
 
 
@@ -751,32 +760,37 @@ def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk
     mp = live_drags
     ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
-    contacts, frames = contacts_of(settings), frames_of(settings)
     settings.lock_feet = True
+    frames = frames_of(settings)
     frame = int(frames[len(frames) // 3])
     drag_live(mp, ob, frame, (0.0, 0.1 * settings.original_length, 0.0))
     assert settings.feet_pending
+    half = output_keys(settings, handles=False)
     watcher = mp.handlers.on_frame_change_or_save
     assert watcher in bpy.app.handlers.frame_change_pre  # only while a lock is pending
     bpy.context.scene.frame_set(frame + 5)  # scrubbing shows another frame: locked first
     assert not settings.feet_pending and not mp.binding.has_pending()
+    scrubbed = output_keys(settings, handles=False)
+    assert any(not np.allclose(half[key], scrubbed[key], atol=1e-5) for key in scrubbed)
+    assert_keys_equal(scrubbed, whole_lock(mp, ob)[0])
     assert bpy.app.timers.is_registered(mp.handlers._unwatch_frames)
     mp.handlers._unwatch_frames()  # the timer's one shot, run by hand
     bpy.app.timers.unregister(mp.handlers._unwatch_frames)
     assert watcher not in bpy.app.handlers.frame_change_pre
-    assert_plants_hold(ob, contacts, frames)
+
     drag_live(mp, ob, frame + 5, (0.0, -0.1 * settings.original_length, 0.0))
     assert settings.feet_pending
+    half = output_keys(settings, handles=False)
     path = tmp_path / "saved.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     assert not settings.feet_pending  # the file holds the whole lock
-    keys, name = output_keys(settings, handles=False), ob.name
+    saved, name = output_keys(settings, handles=False), ob.name
+    assert any(not np.allclose(half[key], saved[key], atol=1e-5) for key in saved)
+    assert_keys_equal(saved, whole_lock(mp, ob)[0])
     bpy.ops.wm.open_mainfile(filepath=str(path))
     ob = bpy.data.objects[name]
     assert not ob.mocap_path.feet_pending and not mp.binding.has_pending()
-    reopened = output_keys(ob.mocap_path, handles=False)
-    for key in keys:
-        np.testing.assert_array_equal(reopened[key], keys[key])
+    assert_keys_equal(output_keys(ob.mocap_path, handles=False), saved)
 
 
 def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
@@ -786,22 +800,115 @@ def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
     settings = ob.mocap_path
     settings.lock_feet = True
     frame = int(frames_of(settings)[10])
-    drag_live(mp, ob, frame, (0.0, 0.1 * settings.original_length, 0.0))
-    half = output_keys(settings, handles=False)
-    mp.binding.LIVE_DRAGS = False
-    whole = whole_lock(mp, ob)
-    mp.binding.LIVE_DRAGS = True
-    assert any(not np.allclose(half[key], whole[key], atol=1e-5) for key in whole)
-    # what undo brings back: the drag's keys and its flag, in a fresh Python state
-    drag_live(mp, ob, frame, (0.0, 0.0, 1e-3))
+    drag_live(mp, ob, frame, (0.0, 0.4 * settings.original_length, 0.0))
     assert settings.feet_pending
+    half = output_keys(settings, handles=False)
+    # what undo or a load brings back: the drag's keys and its flag, in a fresh Python
+    # state (the cache and the pending set are gone)
     mp.handlers.on_load_or_undo()
     assert mp.binding.has_pending()
     assert bpy.app.timers.is_registered(mp.handlers._on_settled)
+    assert mp.handlers.on_frame_change_or_save in bpy.app.handlers.frame_change_pre
     mp.handlers._on_settled()
-    mp.binding.LIVE_DRAGS = False
-    again = whole_lock(mp, ob)
-    assert not settings.feet_pending
-    after = output_keys(settings, handles=False)
-    for key in again:
-        np.testing.assert_array_equal(after[key], again[key])
+    assert not settings.feet_pending and not mp.binding.has_pending()
+    settled = output_keys(settings, handles=False)
+    assert any(not np.allclose(half[key], settled[key], atol=1e-5) for key in settled)
+    assert_keys_equal(settled, whole_lock(mp, ob)[0])
+    assert mp.handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
+
+
+def _eased_clip_on_twos(sample_walk_bvh):
+    """The sample walk keyed on every other frame (30 fps into a 60 fps scene) with
+    eased (Bezier, auto-clamped) keys: a frame between two keys shows their handles."""
+    scene = bpy.context.scene
+    scene.render.fps = 60
+    before = set(bpy.data.objects)
+    bpy.ops.import_anim.bvh(filepath=str(sample_walk_bvh), global_scale=0.01,
+                            use_fps_scale=True, update_scene_fps=False,
+                            update_scene_duration=False)
+    (ob,) = set(bpy.data.objects) - before
+    bpy.context.view_layer.objects.active = ob
+    action = ob.animation_data.action
+    bag = anim_utils.action_get_channelbag_for_slot(action, ob.animation_data.action_slot)
+    for fcurve in bag.fcurves:
+        for point in fcurve.keyframe_points:
+            point.interpolation = "BEZIER"
+            point.handle_left_type = point.handle_right_type = "AUTO_CLAMPED"
+        fcurve.update()
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    return ob
+
+
+@pytest.mark.parametrize("eased", [False, True])
+def test_a_drag_between_keys_or_on_a_subframe_shows_the_whole_lock(
+        clean_scene, sample_walk_bvh, live_drags, eased):
+    """Between two keys (a clip on twos, a subframe) the pose blends both: both are
+    written, and eased keys (whose handles a key-by-key write would leave stale) get a
+    whole write instead."""
+    mp = live_drags
+    if eased:
+        ob = _eased_clip_on_twos(sample_walk_bvh)
+    else:
+        ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    rotate_points(settings.curve, 60.0)
+    settings.lock_feet = True
+    first, last = round(settings.fitted_frame_start), round(settings.fitted_frame_end)
+    for step, frame in enumerate(np.linspace(first + 1.5, last - 1.5, 5)):
+        frame = float(round(frame)) + (0.0 if eased else 0.5)
+        if eased and round(frame) % 2 == round(first) % 2:
+            frame += 1.0  # between two keys of the clip on twos
+        drag_live(mp, ob, frame, (0.0, (-1) ** step * 0.2 * settings.original_length, 0.0))
+        assert settings.feet_pending
+        live_pose = current_pose(ob)
+        np.testing.assert_allclose(live_pose, whole_lock(mp, ob)[1], atol=1e-4,
+                                   err_msg=f"frame {frame}")
+
+
+def test_a_frame_handler_that_updates_the_view_layer_skips_no_other(
+        clean_scene, sample_walk_bvh, live_drags):
+    """Another add-on's frame-change handler that updates the view layer runs the
+    depsgraph handler inside the frame-change list: ours stays in it (removed by a
+    timer later), so the handler after theirs still runs."""
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    probe = bpy.data.objects.new("probe", None)
+    bpy.context.scene.collection.objects.link(probe)
+    calls = []
+
+    def theirs(*_args):
+        calls.append("theirs")
+        probe.location.x += 1.0
+        bpy.context.view_layer.update()
+
+    def third(*_args):
+        calls.append("third")
+
+    drag_live(mp, ob, 80, (0.0, 0.2 * settings.original_length, 0.0))
+    frame_handlers = bpy.app.handlers.frame_change_pre
+    assert mp.handlers.on_frame_change_or_save in frame_handlers
+    frame_handlers.append(theirs)
+    frame_handlers.append(third)
+    try:
+        bpy.context.scene.frame_set(90)
+        assert calls == ["theirs", "third"]
+        assert not settings.feet_pending
+    finally:
+        for function in (theirs, third):
+            while function in frame_handlers:
+                frame_handlers.remove(function)
+
+
+def test_remove_path_while_a_drag_is_pending_leaves_nothing_pending(
+        clean_scene, sample_walk_bvh, live_drags):
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    drag_live(mp, ob, 80, (0.0, 0.2 * settings.original_length, 0.0))
+    assert settings.feet_pending
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert not settings.feet_pending and not mp.binding.has_pending()

@@ -468,6 +468,12 @@ def test_a_window_locks_its_frames_exactly_as_the_whole_clip():
     report = _check_windows(case.plan(), jumped, edited_path, case.top,
                             [(f, f) for f in range(start - 12, end + 12)])
     assert report["legs"][0]["contacts"] > report["legs"][0]["source_contacts"]
+    # no blending, a jump on a contact's first frame: the window still sees the step
+    start, end = contact.intervals[2]
+    jumped, edited_path = case.edit(bent(case.curve))
+    jumped[start:, case.motion, :3, 3] += 0.6 * leg.leg_length / 0.01
+    _check_windows(case.plan(blend_frames=0), jumped, edited_path, case.top,
+                   [(f, f) for f in range(start, end + 1)])
 
 
 def test_a_window_on_a_real_clip_is_exact_and_small(shared_clip):
