@@ -146,6 +146,19 @@ def on_frame_change_or_save(*_args) -> None:
         bpy.app.timers.register(_unwatch_frames, first_interval=0.0)
 
 
+def _stop_timers() -> None:
+    for timer in (_on_settled, _unwatch_frames):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
+
+
+@persistent
+def on_load_pre(*_args) -> None:
+    """Another file replaces this one: its drags' locks are moot. The timers go first
+    (Blender 4.5 headless hangs at exit after a load that drops a pending timer)."""
+    _stop_timers()
+
+
 @persistent
 def on_load_or_undo(*_args) -> None:
     """Cached bindings describe the old file state: drop them. A state a drag left
@@ -161,6 +174,7 @@ _HANDLERS = (
     (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
     (bpy.app.handlers.save_pre, on_frame_change_or_save),
     (bpy.app.handlers.render_init, on_frame_change_or_save),
+    (bpy.app.handlers.load_pre, on_load_pre),
     (bpy.app.handlers.load_post, on_load_or_undo),
     (bpy.app.handlers.undo_post, on_load_or_undo),
     (bpy.app.handlers.redo_post, on_load_or_undo),
@@ -178,7 +192,5 @@ def unregister() -> None:
         while function in handlers:
             handlers.remove(function)
     _watch_frames(False)
-    for timer in (_on_settled, _unwatch_frames):
-        if bpy.app.timers.is_registered(timer):
-            bpy.app.timers.unregister(timer)
+    _stop_timers()
     binding.clear_cache()
