@@ -525,18 +525,24 @@ def cached_binding(ob) -> CachedBinding:
 
 
 def _fitted_world(entry: CachedBinding, solved, frames: slice) -> np.ndarray:
-    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice), solved.
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice), solved."""
+    return _world_of(entry, solved.rotations[frames], solved.positions[frames], frames)
+
+
+def _world_of(entry: CachedBinding, rotations: np.ndarray, positions: np.ndarray,
+              frames: slice) -> np.ndarray:
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice) from their
+    solved ``rotations`` (M, 4) and ``positions`` (M, 3).
 
     Each frame's matrix turns as a whole, from the rotation it was bound with to the
     solved one: scale, and the shear a non-uniformly scaled object adds, stay the
     source's (rebuilding rotation * column scale dropped the shear: no identity).
     """
-    rotations = solved.rotations[frames]
     world = np.zeros((len(rotations), 4, 4))
     world[:, :3, :3] = io.rotations.quat_to_matrix(rotations)
     if not entry.rigid:
         world[:, :3, :3] = world[:, :3, :3] @ entry.unrotated[frames]
-    world[:, :3, 3] = solved.positions[frames]
+    world[:, :3, 3] = positions
     world[:, 3, 3] = 1.0
     return world
 
@@ -649,47 +655,43 @@ def _resolve_whole(ob, entry: CachedBinding, output_bag, motion: _Solved, curve,
                                  writer=entry.writer)
 
 
-def _resolve_live(ob, entry: CachedBinding, output_bag, motion: _Solved) -> bool:
-    """A drag's re-solve with Lock Feet on: lock and write the frame on screen only.
+def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
+    """A drag's re-solve with Lock Feet on: solve, lock and write the frame on screen only
+    (the motion bone is solved on the window's span of frames alone). Returns the edited
+    path's length.
 
-    False, writing nothing that a whole write would not replace, when that cannot be
+    None, writing nothing that a whole write would not replace, when that cannot be
     done exactly: the frame is outside the fitted range (the lock does not reach there),
     the output's leg channels are not the binding's, or the frame lies between two keys
     whose segment eases (stale handles would bend it).
     """
     frames = _current_window(entry)
-    if frames is None:
-        return False
-    shown = entry.fitted.start + np.arange(frames[0], frames[1] + 1)
     settings = ob.mocap_path
-    if {name for name in settings.locked_bones.split(",") if name} != set(entry.feet.leg_names
-                                                                          .values()):
-        return False
+    if frames is None or ({name for name in settings.locked_bones.split(",") if name}
+                          != set(entry.feet.leg_names.values())):
+        return None
     window = feet_io.window(entry.feet, *frames)
     span = slice(window.start, window.start + window.plan.frame_count)
-    if motion.basis is not None:
-        motion_span = motion.basis[entry.fitted][span]
-    else:
-        keys = slice(entry.fitted.start + span.start, entry.fitted.start + span.stop)
-        motion_span = entry.basis_from_armature[keys] @ (
-            np.array(ob.matrix_world.inverted()) @ _fitted_world(entry, motion.solved, span))
+    solved = solve(entry.path_binding, curve, np.arange(span.start, span.stop))
+    world = _world_of(entry, solved.rotations, solved.positions, span)
+    first_key = entry.fitted.start + span.start
+    motion_span = entry.basis_from_armature[first_key:first_key + len(world)] @ (
+        np.array(ob.matrix_world.inverted()) @ world)
     leg_bases, moved = feet_io.lock_live(entry.feet, entry, window, motion_span,
-                                         motion.solved, np.array(ob.matrix_world))
-    if motion.quaternions is None:
-        basis = motion.basis[shown]
-        if moved is not None:
-            basis[np.searchsorted(shown, moved[0])] = moved[1]
-        locations, quaternions = io.pose_of_basis(basis)
-    else:
-        locations, quaternions = motion.locations[shown], motion.quaternions[shown]
-        if moved is not None:
-            locations[np.searchsorted(shown, moved[0])] = moved[1][:, :3, 3]
+                                         solved.frame_rotations, np.array(ob.matrix_world))
+    shown = entry.fitted.start + np.arange(frames[0], frames[1] + 1)
+    basis = motion_span[shown - first_key]
+    if moved is not None:
+        basis[np.searchsorted(shown, moved[0])] = moved[1]
+    locations, quaternions = io.pose_of_basis(basis)
     eased_ok = len(shown) == 1  # on a key, its value alone is what shows
     # legs first: they check their channels before the motion bone is written
-    return (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys, shown,
-                                      entry.writer, eased_ok)
-            and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames), shown,
-                                        locations, quaternions, entry.writer, eased_ok))
+    written = (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                         shown, entry.writer, eased_ok)
+               and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames),
+                                           shown, locations, quaternions, entry.writer,
+                                           eased_ok))
+    return solved.path_length if written else None
 
 
 def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
@@ -742,13 +744,14 @@ def resolve(ob, force: bool = True) -> bool:
         if not force and fingerprint == entry.last_solved:
             return False
         live = entry.feet is not None and not force and live_drags()
-        motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None or live)
-        path_length = motion.solved.path_length
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         if force:
             entry.writer.forget()  # the output's keys may have changed since the last write
-        if not (live and _resolve_live(ob, entry, output_bag, motion)):
+        path_length = _resolve_live(ob, entry, output_bag, curve) if live else None
+        if path_length is None:
+            motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None)
+            path_length = motion.solved.path_length
             _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
         _mark_pending(ob, live)
         entry.last_solved = fingerprint

@@ -174,20 +174,21 @@ def window(feet: FeetCache, first: int, last: int):
     return cached
 
 
-def lock_live(feet: FeetCache, entry, lock_window, motion_span: np.ndarray, solved,
-              object_matrix: np.ndarray):
+def lock_live(feet: FeetCache, entry, lock_window, motion_span: np.ndarray,
+              path_span: np.ndarray, object_matrix: np.ndarray):
     """Lock the feet on the window's frames only (a drag in the viewport shows one).
 
-    ``motion_span`` (S, 4, 4): the motion bone's new basis on the window's span of
-    fitted frames. Returns ``{leg bone: (key frame indices, (M, 4, 4) bases)}`` and the
-    motion bone's ``(key frame indices, bases)`` where the lock moves it (or None): equal
-    to ``lock``'s on those frames, at the cost of the span instead of the clip.
+    ``motion_span`` (S, 4, 4) and ``path_span`` (S, 4): the motion bone's new basis and
+    the edited path frames on the window's span of fitted frames. Returns ``{leg bone:
+    (key frame indices, (M, 4, 4) bases)}`` and the motion bone's ``(key frame indices,
+    bases)`` where the lock moves it (or None): equal to ``lock``'s on those frames, at
+    the cost of the span instead of the clip.
     """
     start = lock_window.start
     basis = feet.fitted_basis
     basis[start:start + len(motion_span), feet.motion] = motion_span
-    changes = foot_lock.lock_window_changes(lock_window, basis, solved.frame_rotations,
-                                            object_matrix, feet.leg_local)
+    changes = foot_lock.lock_window_changes(lock_window, basis, path_span, object_matrix,
+                                            feet.leg_local)
     offset = entry.fitted.start
     bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
              for name in feet.leg_names.values()}

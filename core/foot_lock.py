@@ -793,16 +793,18 @@ def lock_window_changes(
     """``lock_feet_changes`` of the whole plan, on the window's frames only:
     ``{joint: (frames, bases)}`` with frames (of the whole plan) in ``first..last``.
 
-    ``basis`` (N, J, 4, 4), ``edited_path`` (N, 4) and ``leg_local`` are the whole
-    plan's (only the window's frames are read). Equal to the whole lock there up to
-    rounding, at the cost of the window's frames instead of the clip's.
+    ``basis`` (N, J, 4, 4) and ``leg_local`` are the whole plan's (only the window's
+    frames are read); ``edited_path`` is too, or only its (S, 4) rows on the window's
+    span. Equal to the whole lock there up to rounding, at the cost of the window's
+    frames instead of the clip's.
     """
-    span = slice(window.start, window.start + window.plan.frame_count)
+    count = window.plan.frame_count
+    span = slice(window.start, window.start + count)
     local = None if leg_local is None else {j: m[span] for j, m in leg_local.items()}
     low, high = window.first - window.start, window.last - window.start
+    path = edited_path if len(edited_path) == count else edited_path[span]
     changes, _report = lock_feet_changes(
-        window.plan, basis[span], edited_path[span], object_matrix, leg_local=local,
-        only=(low, high),
+        window.plan, basis[span], path, object_matrix, leg_local=local, only=(low, high),
     )
     return {joint: (frames + window.start, values)
             for joint, (frames, values) in changes.items() if len(frames)}

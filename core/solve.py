@@ -16,7 +16,7 @@ With the unedited curve this reproduces the input to rounding. No per-frame loop
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -182,8 +182,17 @@ def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float):
     return point, direction
 
 
-def solve(binding: PathBinding, curve) -> SolvedMotion:
-    """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited)."""
+def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> SolvedMotion:
+    """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited).
+
+    ``frames``: indices of the frames to solve (default: all); the arrays then hold those
+    frames alone. Each frame is solved on its own, so they equal the whole solve's there
+    but for quaternion signs (made continuous over the frames asked for) and frames where
+    the path's tangent vanishes (a cusp: they take the heading of the frame before them
+    among those asked for).
+    """
+    if frames is not None:
+        binding = _restricted(binding, np.asarray(frames, dtype=np.int64))
     table = ArcLengthTable.for_curve(curve)
     window = binding.heading_window
     if binding.progress == TIME:
@@ -199,6 +208,18 @@ def solve(binding: PathBinding, curve) -> SolvedMotion:
     rotations = quat_multiply(frame_rotation, binding.residual_rotation)
     return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length,
                         frame_rotation)
+
+
+def _restricted(binding: PathBinding, frames: np.ndarray) -> PathBinding:
+    """``binding`` on the frames ``frames`` (indices) only."""
+    return replace(
+        binding,
+        frames=binding.frames[frames],
+        u_time=binding.u_time[frames],
+        distance=binding.distance[frames],
+        residual_translation=binding.residual_translation[frames],
+        residual_rotation=binding.residual_rotation[frames],
+    )
 
 
 def _compose_heading(tangent, point, binding: PathBinding):

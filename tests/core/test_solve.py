@@ -256,3 +256,25 @@ def test_standing_hold_counts_seconds_not_keys():
 
     half = RootTrack(track.frames[::2], track.positions[::2], track.rotations[::2])
     assert abs(eased_seconds(half) - eased_seconds(track)) < 0.1
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("orientation", ["HEADING", "TANGENT"])
+def test_solving_some_frames_gives_the_whole_solves_values_there(mode, orientation):
+    """A drag solves the frames on screen alone: positions, rotations and path frames
+    equal the whole solve's there (quaternions up to sign)."""
+    track = walk()
+    fit = fit_path(track, degree=3, control_points=8)
+    binding = bind(track, fit.curve, mode, orientation)
+    points = fit.curve.points.copy()
+    points[4:] += (0.3, 0.8, 0.0)  # a drag
+    edited = NurbsCurve(points, order=fit.curve.order, weights=fit.curve.weights)
+    whole = solve(binding, edited)
+    for frames in (np.arange(250, 262), np.array([0]), np.array([599]), np.arange(600)):
+        part = solve(binding, edited, frames)
+        np.testing.assert_allclose(part.positions, whole.positions[frames], atol=1e-12)
+        for name in ("rotations", "frame_rotations"):
+            dots = np.abs(np.sum(getattr(part, name) * getattr(whole, name)[frames], axis=1))
+            np.testing.assert_allclose(dots, 1.0, atol=1e-12)
+        np.testing.assert_array_equal(part.parameters, whole.parameters[frames])
+        assert part.path_length == whole.path_length
