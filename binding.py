@@ -668,7 +668,7 @@ def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
     frames = _current_window(entry)
     settings = ob.mocap_path
     if frames is None or ({name for name in settings.locked_bones.split(",") if name}
-                          != set(entry.feet.leg_names.values())):
+                          != set(entry.feet.leg_names.values())) or not _plays_directly(ob):
         return None
     window = feet_io.window(entry.feet, *frames)
     span = slice(window.start, window.start + window.plan.frame_count)
@@ -692,6 +692,14 @@ def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
                                            shown, locations, quaternions, entry.writer,
                                            eased_ok))
     return solved.path_length if written else None
+
+
+def _plays_directly(ob) -> bool:
+    """Whether the output action is the armature's active action, read at scene time
+    (an NLA strip or tweak mode would show other frames than the scene's)."""
+    data = ob.animation_data
+    return (data is not None and data.action == ob.mocap_path.output_action
+            and not data.use_tweak_mode)
 
 
 def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
@@ -740,6 +748,8 @@ def resolve(ob, force: bool = True) -> bool:
             raise io.MotionError("the output action was deleted: Fit Path again")
         _check_owner(ob)
         entry = cached_binding(ob)
+        if entry.feet is not None:
+            feet_io.check_scale(ob)  # the object may have been scaled since the cache
         fingerprint, curve = curve_fingerprint(ob)
         if not force and fingerprint == entry.last_solved:
             return False

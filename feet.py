@@ -82,17 +82,34 @@ def detect(ob, bag, frames: np.ndarray, settings, fps: float) -> list[tuple[str,
     return rows
 
 
-def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
-    """Everything the lock needs that depends only on the source and the contacts."""
+def check_scale(ob) -> None:
+    """Lock Feet's IK needs the armature object scaled alike on every axis."""
     scale = np.array(ob.matrix_world.to_scale())
     if np.ptp(scale) > 1e-6 * np.abs(scale).max():
         raise io.MotionError(
             f"Lock Feet needs {ob.name!r} scaled alike on every axis (it is "
             f"{scale[0]:.3g}, {scale[1]:.3g}, {scale[2]:.3g}): apply or even out the scale")
+
+
+def _check_leg_scale(skeleton, legs, world: np.ndarray) -> None:
+    """The lock takes the legs' scale as one for the clip: no scale keyed above them."""
+    for leg in legs:
+        scale = np.linalg.norm(world[:, leg.hip, :3, 0], axis=1)
+        if np.ptp(scale) > 1e-6 * scale.max():
+            raise io.MotionError(
+                f"Lock Feet needs the bones above {skeleton.names[leg.hip]!r} unscaled over "
+                f"the clip (their scale keys change it {np.ptp(scale) / scale.max():.1%}): "
+                "remove the scale keys")
+
+
+def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
+    """Everything the lock needs that depends only on the source and the contacts."""
+    check_scale(ob)
     frames = entry.frames
     fitted_frames = frames[entry.fitted]
     skeleton, basis, world = source_world_of(ob, bag, fitted_frames, settings)
     legs = find_legs(ob, skeleton, settings.fitted_bone, world, settings)
+    _check_leg_scale(skeleton, legs, world)
     contacts = []
     for leg in legs:
         ankle = skeleton.names[leg.ankle]

@@ -7,10 +7,13 @@ guarded, looks everything up on each call and never raises into Blender.
 
 With Lock Feet on, a drag in the viewport locks the feet on the current frame only (all
 it shows); a one-shot timer locks the whole clip and measures the foot slide once the drag
-has stopped for a moment, and so does a frame change or a save that comes first.
+has stopped for a moment, and so does a frame change (on the main thread) or a save
+that comes first.
 """
 
 from __future__ import annotations
+
+import threading
 
 import bpy
 from bpy.app.handlers import persistent
@@ -102,11 +105,13 @@ def on_depsgraph_update(scene, depsgraph) -> None:
         return
     _running = True
     try:
-        resolve_changed(depsgraph)
+        rewritten = resolve_changed(depsgraph)
     finally:
         _running = False
     if binding.has_pending():
-        complete_when_settled()
+        # the settle counts from the last drag step, not from any unrelated update
+        if rewritten or not bpy.app.timers.is_registered(_on_settled):
+            complete_when_settled()
         _watch_frames(True)
 
 
@@ -130,11 +135,13 @@ def _unwatch_frames() -> None:
 
 @persistent
 def on_frame_change_or_save(*_args) -> None:
-    """Another frame is about to show, or the file to be written or rendered: finish a
-    drag's lock now rather than show or store the legs locked on one frame only."""
+    """Another frame is about to show, or the file to be written: finish a drag's lock
+    now rather than show or store the legs locked on one frame only."""
     global _running
     if _running or not binding.has_pending():
         return
+    if threading.current_thread() is not threading.main_thread():
+        return  # a render job's thread: keys are written on the main thread only
     _running = True
     try:
         binding.complete_pending()
@@ -167,14 +174,21 @@ def on_load_or_undo(*_args) -> None:
     binding.find_stored_pending()
     if binding.has_pending():
         complete_when_settled()
-        _watch_frames(True)
+    _watch_frames(binding.has_pending())  # (load and undo never run inside that list)
+
+
+@persistent
+def on_load_failed(*_args) -> None:
+    """The file stays: the locks ``on_load_pre`` stopped waiting for are pending still."""
+    if binding.has_pending():
+        complete_when_settled()
 
 
 _HANDLERS = (
     (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
     (bpy.app.handlers.save_pre, on_frame_change_or_save),
-    (bpy.app.handlers.render_init, on_frame_change_or_save),
     (bpy.app.handlers.load_pre, on_load_pre),
+    (bpy.app.handlers.load_post_fail, on_load_failed),
     (bpy.app.handlers.load_post, on_load_or_undo),
     (bpy.app.handlers.undo_post, on_load_or_undo),
     (bpy.app.handlers.redo_post, on_load_or_undo),

@@ -185,14 +185,18 @@ def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float):
 def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> SolvedMotion:
     """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited).
 
-    ``frames``: indices of the frames to solve (default: all); the arrays then hold those
-    frames alone. Each frame is solved on its own, so they equal the whole solve's there
-    but for quaternion signs (made continuous over the frames asked for) and frames where
-    the path's tangent vanishes (a cusp: they take the heading of the frame before them
-    among those asked for).
+    ``frames``: indices (not a mask) of the frames to solve (default: all); the arrays
+    then hold those frames alone. Each frame is solved on its own, so they equal the
+    whole solve's there but for quaternion signs (made continuous over the frames asked
+    for) and, with a heading window of 0, frames where the path's tangent vanishes (a
+    cusp: they take the heading of the last valid frame before them among those asked
+    for, else the first after; "vanishes" is relative to the largest tangent among them).
     """
     if frames is not None:
-        binding = _restricted(binding, np.asarray(frames, dtype=np.int64))
+        frames = np.asarray(frames)
+        if frames.dtype == bool:
+            raise TypeError("frames: pass frame indices, not a mask (np.flatnonzero(mask))")
+        binding = _restricted(binding, frames.astype(np.int64))
     table = ArcLengthTable.for_curve(curve)
     window = binding.heading_window
     if binding.progress == TIME:

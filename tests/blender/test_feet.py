@@ -912,3 +912,111 @@ def test_remove_path_while_a_drag_is_pending_leaves_nothing_pending(
     assert settings.feet_pending
     assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
     assert not settings.feet_pending and not mp.binding.has_pending()
+
+
+def test_a_drag_on_a_take_played_by_an_nla_strip_shows_the_whole_lock(
+        clean_scene, sample_walk_bvh, live_drags):
+    """A strip starting later shows other action frames than the scene's: each drag step
+    then locks the whole clip, so the frame on screen follows the drag."""
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    rotate_points(settings.curve, 60.0)
+    settings.lock_feet = True
+    data = ob.animation_data
+    strip = data.nla_tracks.new().strips.new("walk", 41, data.action)
+    strip.action_slot = data.action_slot
+    data.action = None
+    for step in range(3):
+        drag_live(mp, ob, 120, (0.0, (-1) ** step * 0.25 * settings.original_length, 0.0))
+        np.testing.assert_allclose(current_pose(ob), whole_lock(mp, ob)[1], atol=1e-4)
+
+
+def test_lock_feet_refuses_keyed_scale_above_the_legs_and_a_later_uneven_scale(
+        clean_scene, sample_walk_bvh):
+    ob = import_bvh(sample_walk_bvh, fit=False)
+    settings = ob.mocap_path
+    hips = ob.pose.bones["Hips"]
+    for frame, size in ((1, 1.0), (60, 1.1)):  # into the source action
+        hips.scale = (size, size, size)
+        hips.keyframe_insert("scale", frame=frame)
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    settings.lock_feet = True
+    assert settings.status == "BROKEN"
+    assert "unscaled over the clip" in settings.status_message
+
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    assert settings.status == "LIVE", settings.status_message
+    ob.scale = (1.0, 1.4, 1.0)  # after the binding was cached
+    bpy.context.view_layer.update()
+    assert settings.status == "BROKEN"
+    assert "scaled alike" in settings.status_message
+
+
+def test_the_settle_waits_for_drags_not_for_other_updates(clean_scene, sample_walk_bvh,
+                                                          live_drags, monkeypatch):
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    probe = bpy.data.objects.new("probe", None)
+    bpy.context.scene.collection.objects.link(probe)
+    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    assert settings.feet_pending
+    restarts = []
+    original = mp.handlers.complete_when_settled
+    monkeypatch.setattr(mp.handlers, "complete_when_settled",
+                        lambda: (restarts.append(1), original()))
+    for _ in range(5):
+        probe.location.x += 1.0
+        bpy.context.view_layer.update()
+    assert not restarts  # another add-on's updates do not postpone the lock
+    drag_live(mp, ob, 70, (0.0, -0.2 * settings.original_length, 0.0))
+    assert restarts == [1]
+
+
+def test_a_failed_load_or_another_file_leaves_the_timers_right(clean_scene, sample_walk_bvh,
+                                                              live_drags, tmp_path):
+    mp = live_drags
+    handlers = mp.handlers
+    good = tmp_path / "good.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(good))
+    broken = tmp_path / "broken.blend"
+    broken.write_bytes(good.read_bytes()[: good.stat().st_size // 3])
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    assert settings.feet_pending
+    with pytest.raises(RuntimeError):
+        bpy.ops.wm.open_mainfile(filepath=str(broken))
+    assert mp.binding.has_pending()  # this file stays, its lock still to finish
+    assert bpy.app.timers.is_registered(handlers._on_settled)
+    bpy.ops.wm.open_mainfile(filepath=str(good))  # another file: nothing left to finish
+    assert not mp.binding.has_pending()
+    assert not bpy.app.timers.is_registered(handlers._on_settled)
+    assert handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
+
+
+def test_a_frame_change_off_the_main_thread_writes_nothing(clean_scene, sample_walk_bvh,
+                                                           live_drags):
+    """A render job calls frame handlers from its own thread: keys are written on the
+    main thread only (the settle timer finishes the lock there)."""
+    import threading
+
+    mp = live_drags
+    ob = import_bvh(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    half = output_keys(settings, handles=False)
+    worker = threading.Thread(target=mp.handlers.on_frame_change_or_save,
+                              args=(bpy.context.scene,))
+    worker.start()
+    worker.join()
+    assert settings.feet_pending and mp.binding.has_pending()
+    assert_keys_equal(output_keys(settings, handles=False), half)
+    mp.handlers.on_frame_change_or_save(bpy.context.scene)  # the main thread: finished
+    assert not settings.feet_pending

@@ -278,3 +278,11 @@ def test_solving_some_frames_gives_the_whole_solves_values_there(mode, orientati
             np.testing.assert_allclose(dots, 1.0, atol=1e-12)
         np.testing.assert_array_equal(part.parameters, whole.parameters[frames])
         assert part.path_length == whole.path_length
+
+
+def test_solving_some_frames_takes_indices_not_a_mask():
+    track = walk()
+    fit = fit_path(track, degree=3, control_points=8)
+    binding = bind(track, fit.curve)
+    with pytest.raises(TypeError, match="not a mask"):
+        solve(binding, fit.curve, np.arange(600) < 10)
