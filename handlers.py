@@ -95,7 +95,15 @@ def _on_settled() -> None:
     finally:
         _running = False
     _watch_frames(binding.has_pending())
+    _redraw_sidebars()  # the Feet panel's figures changed behind its back
     return None  # one shot
+
+
+def _redraw_sidebars() -> None:
+    for window in bpy.context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "VIEW_3D":
+                area.tag_redraw()
 
 
 @persistent

@@ -101,12 +101,22 @@ def slide_rows(scene, settings) -> tuple[tuple[str, str, str], ...]:
     )
 
 
+def pending_text(settings) -> str | None:
+    """What the Feet panel says while a drag's whole lock is still to come."""
+    if settings.feet_pending:
+        return "Dragged: the frame on screen is locked, the whole clip when you stop"
+    return None
+
+
 def _slide_table(box, scene, settings) -> None:
     grid = box.grid_flow(row_major=True, columns=3, even_columns=True, align=True)
     for row in slide_rows(scene, settings):
         for text in row:
             grid.label(text=text)
     box.label(text="% of leg length a frame; skating: frames over 2.5 cm", icon="INFO")
+    pending = pending_text(settings)
+    if pending:
+        box.label(text=pending, icon="TIME")
 
 
 class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):

@@ -726,6 +726,8 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     assert settings.feet_pending and binding.has_pending()
     assert bpy.app.timers.is_registered(handlers._on_settled)
     assert settings.slide_after == measured  # measured once the drag stops
+    panel = mp.ui.panel
+    assert "when you stop" in panel.pending_text(settings)
     live, live_pose = output_keys(settings, handles=False), current_pose(ob)
     assert settings.feet_pending  # reading the pose finished nothing
     whole, whole_pose = whole_lock(mp, ob)
@@ -744,6 +746,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     half = output_keys(settings, handles=False)
     assert handlers._on_settled() is None  # the timer's one shot, run by hand
     assert not settings.feet_pending and not binding.has_pending()
+    assert panel.pending_text(settings) is None
     settled = output_keys(settings, handles=False)
     assert any(not np.allclose(half[key], settled[key], atol=1e-5) for key in settled)
     assert_keys_equal(settled, whole_lock(mp, ob)[0])
