@@ -100,8 +100,8 @@ def complete_pending() -> None:
     for ob in bound_armatures():
         if ob.session_uid in pending and ob.mocap_path.lock_feet:
             request_resolve(ob)
-        elif ob.session_uid in pending and ob.mocap_path.feet_pending:
-            ob.mocap_path.feet_pending = False
+        elif ob.session_uid in pending:
+            _mark_pending(ob, False)
 
 
 def _mark_pending(ob, pending: bool) -> None:
@@ -667,8 +667,8 @@ def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
     """
     frames = _current_window(entry)
     settings = ob.mocap_path
-    if frames is None or ({name for name in settings.locked_bones.split(",") if name}
-                          != set(entry.feet.leg_names.values())) or not _plays_directly(ob):
+    if frames is None or (_locked_bones(settings) != set(entry.feet.leg_names.values())
+                          or not _plays_directly(ob)):
         return None
     window = feet_io.window(entry.feet, *frames)
     span = slice(window.start, window.start + window.plan.frame_count)
@@ -828,12 +828,17 @@ def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
             setattr(settings, name, value)
 
 
+def _locked_bones(settings) -> set[str]:
+    """The leg bones whose keys Lock Feet last wrote in the output action."""
+    return {name for name in settings.locked_bones.split(",") if name}
+
+
 def _restore_unlocked(settings, output_bag, locked: set[str], writer: io.KeyWriter) -> None:
     """Bones Lock Feet wrote before but not now get the source's keys back.
 
     Only those: keys the animator edited in the output action on other bones stay.
     """
-    previous = {name for name in settings.locked_bones.split(",") if name}
+    previous = _locked_bones(settings)
     if previous - locked:
         source = settings.source_action
         source_bag = io.channelbag(source, source.slots.get(settings.source_slot))

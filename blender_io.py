@@ -320,7 +320,7 @@ def write_bone_motion_at(ob, bag, bone_name: str, key_count: int, indices: np.nd
     the segment after the first key eases: its handles would stay stale.
     """
     mode = ob.pose.bones[bone_name].rotation_mode
-    prop = "rotation_quaternion" if mode == "QUATERNION" else "rotation_euler"
+    prop = _rotation_property(ob, bone_name)
     channels = [("location", axis) for axis in range(3)]
     channels += [(prop, axis) for axis in range(4 if mode == "QUATERNION" else 3)]
     indices = np.asarray(indices, dtype=np.int64)

@@ -170,13 +170,9 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
     basis[:, feet.motion] = motion_basis[fitted]
     changes, _report = foot_lock.lock_feet_changes(feet.plan, basis, solved.frame_rotations,
                                                    object_matrix, leg_local=feet.leg_local)
-    bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
-             for name in feet.leg_names.values()}
-    for joint, (indices, new) in changes.items():
-        if joint == feet.motion:
-            motion_basis[fitted.start + indices] = new
-        elif joint in feet.leg_names:
-            bases[feet.leg_names[joint]] = (fitted.start + indices, new)
+    bases, moved = _by_bone(feet, entry, changes)
+    if moved is not None:
+        motion_basis[moved[0]] = moved[1]
     if not measure:
         return bases, None
     return bases, _locked_slide(feet, basis, changes, object_matrix)
@@ -206,6 +202,13 @@ def lock_live(feet: FeetCache, entry, lock_window, motion_span: np.ndarray,
     basis[start:start + len(motion_span), feet.motion] = motion_span
     changes = foot_lock.lock_window_changes(lock_window, basis, path_span, object_matrix,
                                             feet.leg_local)
+    return _by_bone(feet, entry, changes)
+
+
+def _by_bone(feet: FeetCache, entry, changes: dict):
+    """Core's ``{joint: (fitted frame indices, bases)}`` as ``{leg bone: (key frame
+    indices, bases)}`` for every leg bone (empty where nothing changed) and the motion
+    bone's ``(key frame indices, bases)`` (None where the lock did not move it)."""
     offset = entry.fitted.start
     bases = {name: (np.zeros(0, dtype=int), np.zeros((0, 4, 4)))
              for name in feet.leg_names.values()}

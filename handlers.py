@@ -84,9 +84,19 @@ def complete_when_settled() -> None:
 
 
 def _on_settled() -> None:
+    if not _complete_pending():
+        return SETTLE_SECONDS  # inside a re-solve: try again shortly
+    _watch_frames(binding.has_pending())
+    _redraw_sidebars()  # the Feet panel's figures changed behind its back
+    return None  # one shot
+
+
+def _complete_pending() -> bool:
+    """``binding.complete_pending`` under the re-entry guard, never raising into
+    Blender; False (nothing done) inside a re-solve."""
     global _running
     if _running:
-        return SETTLE_SECONDS  # inside a re-solve: try again shortly
+        return False
     _running = True
     try:
         binding.complete_pending()
@@ -94,9 +104,7 @@ def _on_settled() -> None:
         print(f"Mocap Path: locking the feet: {error}")
     finally:
         _running = False
-    _watch_frames(binding.has_pending())
-    _redraw_sidebars()  # the Feet panel's figures changed behind its back
-    return None  # one shot
+    return True
 
 
 def _redraw_sidebars() -> None:
@@ -145,18 +153,12 @@ def _unwatch_frames() -> None:
 def on_frame_change_or_save(*_args) -> None:
     """Another frame is about to show, or the file to be written: finish a drag's lock
     now rather than show or store the legs locked on one frame only."""
-    global _running
-    if _running or not binding.has_pending():
+    if not binding.has_pending():
         return
     if threading.current_thread() is not threading.main_thread():
         return  # a render job's thread: keys are written on the main thread only
-    _running = True
-    try:
-        binding.complete_pending()
-    except Exception as error:  # noqa: BLE001 - never raise into Blender
-        print(f"Mocap Path: locking the feet: {error}")
-    finally:
-        _running = False
+    if not _complete_pending():
+        return
     if not bpy.app.timers.is_registered(_unwatch_frames):
         bpy.app.timers.register(_unwatch_frames, first_interval=0.0)
 
