@@ -682,13 +682,25 @@ def current_pose(ob) -> np.ndarray:
     return np.array([world @ np.array(bone.matrix) for bone in ob.pose.bones])
 
 
-def drag_live(mp, ob, frame: float, delta) -> None:
-    """A drag step in the viewport on ``frame`` (a subframe too): no frame change, no
+def locked_walk(path: Path, degrees: float | None = None):
+    """The clip imported and fitted, its path bent ``degrees`` (if given), Lock Feet on:
+    the armature and its settings."""
+    ob = import_bvh(path)
+    settings = ob.mocap_path
+    if degrees is not None:
+        rotate_points(settings.curve, degrees)
+    settings.lock_feet = True
+    return ob, settings
+
+
+def drag_live(ob, frame: float, share: float) -> None:
+    """A drag step in the viewport on ``frame`` (a subframe too): the last but one
+    control point moved sideways by ``share`` of the path's length; no frame change, no
     settle timer run."""
     scene = bpy.context.scene
     if scene.frame_current_final != frame:
         scene.frame_set(int(frame), subframe=frame - int(frame))
-    move_point(ob.mocap_path.curve, -2, delta)
+    move_point(ob.mocap_path.curve, -2, (0.0, share * ob.mocap_path.original_length, 0.0))
 
 
 def whole_lock(mp, ob) -> tuple[dict, np.ndarray]:
@@ -721,7 +733,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     assert not settings.feet_pending
     measured = settings.slide_after
     frame = int(frames[len(frames) // 2])
-    drag_live(mp, ob, frame, (0.0, 0.3 * settings.original_length, 0.0))
+    drag_live(ob, frame, 0.3)
     assert settings.status == "LIVE", settings.status_message
     assert settings.feet_pending and binding.has_pending()
     assert bpy.app.timers.is_registered(handlers._on_settled)
@@ -741,7 +753,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
                                    - whole[key][1:2 * len(frames):2]) > 1e-5)
         assert index not in at
     # elsewhere the legs wait: the settle timer locks the whole clip, as a forced re-solve
-    drag_live(mp, ob, frame, (0.0, -0.3 * settings.original_length, 0.0))
+    drag_live(ob, frame, -0.3)
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
     assert handlers._on_settled() is None  # the timer's one shot, run by hand
@@ -761,12 +773,10 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
 def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk_bvh, live_drags,
                                                         tmp_path):
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh)
     frames = frames_of(settings)
     frame = int(frames[len(frames) // 3])
-    drag_live(mp, ob, frame, (0.0, 0.1 * settings.original_length, 0.0))
+    drag_live(ob, frame, 0.1)
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
     watcher = mp.handlers.on_frame_change_or_save
@@ -781,7 +791,7 @@ def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk
     bpy.app.timers.unregister(mp.handlers._unwatch_frames)
     assert watcher not in bpy.app.handlers.frame_change_pre
 
-    drag_live(mp, ob, frame + 5, (0.0, -0.1 * settings.original_length, 0.0))
+    drag_live(ob, frame + 5, -0.1)
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
     path = tmp_path / "saved.blend"
@@ -799,11 +809,9 @@ def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk
 def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
         clean_scene, sample_walk_bvh, live_drags):
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh)
     frame = int(frames_of(settings)[10])
-    drag_live(mp, ob, frame, (0.0, 0.4 * settings.original_length, 0.0))
+    drag_live(ob, frame, 0.4)
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
     # what undo or a load brings back: the drag's keys and its flag, in a fresh Python
@@ -862,7 +870,7 @@ def test_a_drag_between_keys_or_on_a_subframe_shows_the_whole_lock(
         frame = float(round(frame)) + (0.0 if eased else 0.5)
         if eased and round(frame) % 2 == round(first) % 2:
             frame += 1.0  # between two keys of the clip on twos
-        drag_live(mp, ob, frame, (0.0, (-1) ** step * 0.2 * settings.original_length, 0.0))
+        drag_live(ob, frame, (-1) ** step * 0.2)
         assert settings.feet_pending
         live_pose = current_pose(ob)
         np.testing.assert_allclose(live_pose, whole_lock(mp, ob)[1], atol=1e-4,
@@ -875,9 +883,7 @@ def test_a_frame_handler_that_updates_the_view_layer_skips_no_other(
     depsgraph handler inside the frame-change list: ours stays in it (removed by a
     timer later), so the handler after theirs still runs."""
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh)
     probe = bpy.data.objects.new("probe", None)
     bpy.context.scene.collection.objects.link(probe)
     calls = []
@@ -890,7 +896,7 @@ def test_a_frame_handler_that_updates_the_view_layer_skips_no_other(
     def third(*_args):
         calls.append("third")
 
-    drag_live(mp, ob, 80, (0.0, 0.2 * settings.original_length, 0.0))
+    drag_live(ob, 80, 0.2)
     frame_handlers = bpy.app.handlers.frame_change_pre
     assert mp.handlers.on_frame_change_or_save in frame_handlers
     frame_handlers.append(theirs)
@@ -908,10 +914,8 @@ def test_a_frame_handler_that_updates_the_view_layer_skips_no_other(
 def test_remove_path_while_a_drag_is_pending_leaves_nothing_pending(
         clean_scene, sample_walk_bvh, live_drags):
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
-    drag_live(mp, ob, 80, (0.0, 0.2 * settings.original_length, 0.0))
+    ob, settings = locked_walk(sample_walk_bvh)
+    drag_live(ob, 80, 0.2)
     assert settings.feet_pending
     assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
     assert not settings.feet_pending and not mp.binding.has_pending()
@@ -922,16 +926,13 @@ def test_a_drag_on_a_take_played_by_an_nla_strip_shows_the_whole_lock(
     """A strip starting later shows other action frames than the scene's: each drag step
     then locks the whole clip, so the frame on screen follows the drag."""
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    rotate_points(settings.curve, 60.0)
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh, 60.0)
     data = ob.animation_data
     strip = data.nla_tracks.new().strips.new("walk", 41, data.action)
     strip.action_slot = data.action_slot
     data.action = None
     for step in range(3):
-        drag_live(mp, ob, 120, (0.0, (-1) ** step * 0.25 * settings.original_length, 0.0))
+        drag_live(ob, 120, (-1) ** step * 0.25)
         np.testing.assert_allclose(current_pose(ob), whole_lock(mp, ob)[1], atol=1e-4)
 
 
@@ -948,9 +949,7 @@ def test_lock_feet_refuses_keyed_scale_above_the_legs_and_a_later_uneven_scale(
     assert settings.status == "BROKEN"
     assert "unscaled over the clip" in settings.status_message
 
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh)
     assert settings.status == "LIVE", settings.status_message
     ob.scale = (1.0, 1.4, 1.0)  # after the binding was cached
     bpy.context.view_layer.update()
@@ -961,12 +960,10 @@ def test_lock_feet_refuses_keyed_scale_above_the_legs_and_a_later_uneven_scale(
 def test_the_settle_waits_for_drags_not_for_other_updates(clean_scene, sample_walk_bvh,
                                                           live_drags, monkeypatch):
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
+    ob, settings = locked_walk(sample_walk_bvh)
     probe = bpy.data.objects.new("probe", None)
     bpy.context.scene.collection.objects.link(probe)
-    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    drag_live(ob, 70, 0.2)
     assert settings.feet_pending
     restarts = []
     original = mp.handlers.complete_when_settled
@@ -976,7 +973,7 @@ def test_the_settle_waits_for_drags_not_for_other_updates(clean_scene, sample_wa
         probe.location.x += 1.0
         bpy.context.view_layer.update()
     assert not restarts  # another add-on's updates do not postpone the lock
-    drag_live(mp, ob, 70, (0.0, -0.2 * settings.original_length, 0.0))
+    drag_live(ob, 70, -0.2)
     assert restarts == [1]
 
 
@@ -988,10 +985,8 @@ def test_a_failed_load_or_another_file_leaves_the_timers_right(clean_scene, samp
     bpy.ops.wm.save_as_mainfile(filepath=str(good))
     broken = tmp_path / "broken.blend"
     broken.write_bytes(good.read_bytes()[: good.stat().st_size // 3])
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
-    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    ob, settings = locked_walk(sample_walk_bvh)
+    drag_live(ob, 70, 0.2)
     assert settings.feet_pending
     with pytest.raises(RuntimeError):
         bpy.ops.wm.open_mainfile(filepath=str(broken))
@@ -1010,10 +1005,8 @@ def test_a_frame_change_off_the_main_thread_writes_nothing(clean_scene, sample_w
     import threading
 
     mp = live_drags
-    ob = import_bvh(sample_walk_bvh)
-    settings = ob.mocap_path
-    settings.lock_feet = True
-    drag_live(mp, ob, 70, (0.0, 0.2 * settings.original_length, 0.0))
+    ob, settings = locked_walk(sample_walk_bvh)
+    drag_live(ob, 70, 0.2)
     half = output_keys(settings, handles=False)
     worker = threading.Thread(target=mp.handlers.on_frame_change_or_save,
                               args=(bpy.context.scene,))
