@@ -63,7 +63,7 @@ bench-quick: setup
 $(STAMP_LTS): requirements-dev.txt Makefile
 	@test -x $(PYTHON_LTS) || $(PY) -m venv $(VENV_LTS)
 	$(PYTHON_LTS) -m pip install $(PIP_FLAGS) bpy==$(BPY_LTS) \
-		$$(grep -E '^(pytest|numpy)==' requirements-dev.txt)
+		$$(grep -E '^(pytest|numpy|hypothesis)==' requirements-dev.txt)
 	@touch $@
 
 test-lts: $(STAMP_LTS)
