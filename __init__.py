@@ -6,10 +6,8 @@ the motion relative to it, and re-solve the root live while the curve is dragged
 
 from __future__ import annotations
 
-import bpy
-
-from . import handlers, operators, properties, ui
-from .operators import import_bvh
+from . import operators, ui
+from .blender import handlers, properties
 
 _modules = (properties, operators, ui, handlers)
 
@@ -17,10 +15,8 @@ _modules = (properties, operators, ui, handlers)
 def register() -> None:
     for module in _modules:
         module.register()
-    bpy.types.TOPBAR_MT_file_import.append(import_bvh.menu_import)
 
 
 def unregister() -> None:
-    bpy.types.TOPBAR_MT_file_import.remove(import_bvh.menu_import)
     for module in reversed(_modules):
         module.unregister()

@@ -160,7 +160,7 @@ def _fresh_scene():
 
 
 def _import(input_path: Path, scale: float):
-    from mocap_path import bvh_import
+    from mocap_path.blender import bvh_import
     from mocap_path.core.bvh import BvhError
 
     if not input_path.is_file():
@@ -223,8 +223,8 @@ def _fit_section(ob, scale: float, explicit_frames) -> dict:
 
 
 def fit_clip(input_path: Path, out: Path, args) -> str:
-    from mocap_path import binding
-    from mocap_path.blender_io import read_curve
+    from mocap_path.blender import bind
+    from mocap_path.blender.io import read_curve
     from mocap_path.core import path_json
 
     frames = parse_frames(args.frames)
@@ -234,7 +234,7 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
            "bone": args.bone, "frames": frames}
     _apply_fit_settings(ob, fit, clip.num_frames, str(input_path))
     try:
-        binding.fit(ob, scene)
+        bind.fit(ob, scene)
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
     document = path_json.make_document(read_curve(ob.mocap_path.curve),
@@ -256,7 +256,7 @@ def _set_curve(ob, curve) -> None:
     """Replace the bound curve's geometry by ``curve`` (world coordinates)."""
     import bpy
 
-    from mocap_path import blender_io as io
+    from mocap_path.blender import io
 
     curve_object = ob.mocap_path.curve
     old = curve_object.data
@@ -267,8 +267,7 @@ def _set_curve(ob, curve) -> None:
 
 
 def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
-    from mocap_path import binding, bvh_export, report
-    from mocap_path import blender_io as io
+    from mocap_path.blender import bind, binding, bvh_export, io, report, solver
     from mocap_path.core import bvh, path_json
 
     timings: dict[str, float] = {}
@@ -307,13 +306,13 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             raise CliError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
     mark = time.perf_counter()
     try:
-        binding.fit(ob, scene)
+        bind.fit(ob, scene)
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
     timings["fit"] = time.perf_counter() - mark
     mark = time.perf_counter()
     _set_curve(ob, curve)
-    _resolve(binding, ob, input_path)
+    _resolve(solver, ob, input_path)
     timings["solve"] = time.perf_counter() - mark
     settings = ob.mocap_path
     source_bag = io.channelbag(settings.source_action,
@@ -331,7 +330,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             raise CliError(f"{input_path}: no foot contacts found: --feet lock needs planted "
                            "feet (try --foot-bones)")
         settings.lock_feet = True
-        _resolve(binding, ob, input_path)
+        _resolve(solver, ob, input_path)
         timings["feet"] = time.perf_counter() - mark
         if args.report:
             feet_report["locked"] = report.feet_metrics(ob, output_bag, binding.scene_fps(scene))
@@ -356,7 +355,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     timings["write"] = time.perf_counter() - mark
     try:  # all or nothing: a failed preview or report takes the output with it
         if args.preview:
-            from mocap_path import preview
+            from mocap_path.blender import preview
 
             mark = time.perf_counter()
             preview.render_preview(Path(args.preview), scene, ob, source_bag, output_bag)
@@ -375,9 +374,9 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             f"{clip.num_frames} frames")
 
 
-def _resolve(binding, ob, input_path: Path) -> None:
+def _resolve(solver, ob, input_path: Path) -> None:
     try:
-        binding.resolve(ob)
+        solver.resolve(ob)
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
 

@@ -10,7 +10,7 @@
     (``foreach_set('co')`` + ``update()`` on the same F-curves, no ``add``);
   - the whole drag, Blender's re-evaluation included, against that rewrite followed
     by ``view_layer.update()`` (what any key write costs before it is seen).
-  With Lock Feet on, as in the UI (``binding.LIVE_DRAGS = True``), the scene on the
+  With Lock Feet on, as in the UI (``solver.LIVE_DRAGS = True``), the scene on the
   clip's middle frame: a drag locks and writes the frame on screen; the settle timer then
   locks and measures the whole clip once (timed on its own). For reference, a drag that
   locks and measures the whole clip on every step (what headless re-solves do).
@@ -81,11 +81,10 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
     import numpy as np
 
     from bench import allocator
-    from mocap_path import binding, bvh_import, handlers
-    from mocap_path import blender_io as io
+    from mocap_path.blender import bind, bvh_import, handlers, io, lifecycle, solver
 
     ob, clip, _ = bvh_import.import_clip(str(path), 0.0, bpy.context.scene)
-    binding.fit(ob, bpy.context.scene)
+    bind.fit(ob, bpy.context.scene)
     settings = ob.mocap_path
     points = settings.curve.data.splines[0].points
     index = len(points) // 2
@@ -148,7 +147,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         settings.lock_feet = True
         fitted = range(round(settings.fitted_frame_start), round(settings.fitted_frame_end) + 1)
         scene.frame_set(fitted[len(fitted) // 2])  # the frame on screen while dragging
-        binding.LIVE_DRAGS = True  # as in the UI: that frame live, the clip once it stops
+        solver.LIVE_DRAGS = True  # as in the UI: that frame live, the clip once it stops
         try:
             drag(0)
             live_faults = allocator.minor_faults()
@@ -158,14 +157,14 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
             for step in range(repeats):
                 drag(step)
                 started = time.perf_counter()
-                binding.complete_pending()  # what the settle timer runs
+                handlers.complete_pending()  # what the settle timer runs
                 settle_seconds.append(time.perf_counter() - started)
             settle_ms = 1e3 * statistics.median(settle_seconds)
-            binding.LIVE_DRAGS = False  # headless: the whole clip locked and measured
+            solver.LIVE_DRAGS = False  # headless: the whole clip locked and measured
             drag(0)
             whole_ms = _median_ms(drag, repeats)
         finally:
-            binding.LIVE_DRAGS = None
+            solver.LIVE_DRAGS = None
         settings.lock_feet = False
     scene = bpy.context.scene
     frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
@@ -175,7 +174,7 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
             scene.frame_set(frame)
 
     bound_ms = _median_ms(playback, 3) / len(frames)
-    binding.remove(ob)
+    lifecycle.remove(ob)
     unbound_ms = _median_ms(playback, 3) / len(frames)
     bpy.data.objects.remove(ob)
     return {
@@ -222,7 +221,7 @@ def _recipe_write_ms(curves, keys, repeats: int) -> float:
     import bpy
     import numpy as np
 
-    from mocap_path import blender_io as io
+    from mocap_path.blender import io
 
     action = bpy.data.actions.new("mocap_bench_scratch")
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 from bpy.props import BoolProperty
 
-from .. import binding
+from ..blender import lifecycle
 from .common import active_armature, poll_armature
 
 
@@ -28,7 +28,7 @@ class MOCAP_PATH_OT_bake(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            baked = binding.bake(active_armature(context), self.keep_binding)
+            baked = lifecycle.bake(active_armature(context), self.keep_binding)
         except ValueError as error:
             self.report({"ERROR"}, f"Bake: {error}")
             return {"CANCELLED"}
@@ -37,3 +37,4 @@ class MOCAP_PATH_OT_bake(bpy.types.Operator):
 
 
 classes = (MOCAP_PATH_OT_bake,)
+register, unregister = bpy.utils.register_classes_factory(classes)

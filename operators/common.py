@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .. import binding
+from ..blender import binding
 
 
 def active_armature(context):

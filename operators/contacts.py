@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .. import binding
+from ..blender import solver
 from .common import active_armature, poll_armature
 
 
@@ -33,7 +33,7 @@ class MOCAP_PATH_OT_contact_add(bpy.types.Operator):
         row["frame_start"] = context.scene.frame_current
         row["frame_end"] = context.scene.frame_current + 10
         settings.contact_index = len(settings.contacts) - 1
-        binding.request_resolve(active_armature(context))
+        solver.request_resolve(active_armature(context))
         return {"FINISHED"}
 
 
@@ -57,7 +57,7 @@ class MOCAP_PATH_OT_contact_remove(bpy.types.Operator):
         settings = active_armature(context).mocap_path
         settings.contacts.remove(_active_index(settings))
         settings.contact_index = _active_index(settings)
-        binding.request_resolve(active_armature(context))
+        solver.request_resolve(active_armature(context))
         return {"FINISHED"}
 
 
@@ -99,3 +99,4 @@ class MOCAP_PATH_OT_contacts_to_markers(bpy.types.Operator):
 
 
 classes = classes + (MOCAP_PATH_OT_contacts_to_markers,)
+register, unregister = bpy.utils.register_classes_factory(classes)

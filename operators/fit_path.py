@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .. import binding
+from ..blender import bind
 from .common import active_armature, poll_armature
 
 
@@ -22,8 +22,8 @@ class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
     def execute(self, context):
         ob = active_armature(context)
         try:
-            notes = binding.fit(ob, context.scene)
-        except Exception as error:  # noqa: BLE001 - a report, never a traceback
+            notes = bind.fit(ob, context.scene)
+        except ValueError as error:  # the project's errors (MotionError, BvhError, ...)
             self.report({"ERROR"}, f"Fit Path: {error}")
             return {"CANCELLED"}
         for note in notes:
@@ -38,3 +38,4 @@ class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
 
 
 classes = (MOCAP_PATH_OT_fit_path,)
+register, unregister = bpy.utils.register_classes_factory(classes)

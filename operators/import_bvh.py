@@ -8,7 +8,7 @@ import bpy
 from bpy.props import BoolProperty, CollectionProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from .. import binding, bvh_import
+from ..blender import bind, bvh_import
 from ..core.bvh import BvhError
 
 
@@ -59,7 +59,7 @@ class MOCAP_PATH_OT_import_bvh(bpy.types.Operator, ImportHelper):
             imported += 1
             if self.fit:
                 try:
-                    for note in binding.fit(ob, context.scene):
+                    for note in bind.fit(ob, context.scene):
                         self.report({"WARNING"}, note)
                 except ValueError as error:
                     self.report({"WARNING"}, f"Imported {ob.name!r}, but Fit Path: {error}")
@@ -84,3 +84,14 @@ def menu_import(self, context):
 
 
 classes = (MOCAP_PATH_OT_import_bvh, MOCAP_PATH_FH_bvh)
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
+def register() -> None:
+    _register_classes()
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+
+def unregister() -> None:
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    _unregister_classes()

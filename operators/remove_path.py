@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .. import binding
+from ..blender import lifecycle
 from .common import active_armature, poll_armature
 
 
@@ -20,8 +20,9 @@ class MOCAP_PATH_OT_remove_path(bpy.types.Operator):
         return poll_armature(cls, context, need_binding=True)
 
     def execute(self, context):
-        binding.remove(active_armature(context))
+        lifecycle.remove(active_armature(context))
         return {"FINISHED"}
 
 
 classes = (MOCAP_PATH_OT_remove_path,)
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .. import binding
+from ..blender import lifecycle
 from .common import active_armature, poll_armature
 
 
@@ -21,7 +21,7 @@ class MOCAP_PATH_OT_reset_path(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            binding.reset(active_armature(context))
+            lifecycle.reset(active_armature(context))
         except ValueError as error:
             self.report({"ERROR"}, f"Reset Path: {error}")
             return {"CANCELLED"}
@@ -29,3 +29,4 @@ class MOCAP_PATH_OT_reset_path(bpy.types.Operator):
 
 
 classes = (MOCAP_PATH_OT_reset_path,)
+register, unregister = bpy.utils.register_classes_factory(classes)

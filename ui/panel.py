@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import bpy
 
+from ..operators.common import active_armature
+
 
 def _split_layout(panel):
     """The panel's layout with labels beside their fields, Blender's property style."""
@@ -11,11 +13,6 @@ def _split_layout(panel):
     layout.use_property_split = True
     layout.use_property_decorate = False
     return layout
-
-
-def _armature(context):
-    ob = context.active_object
-    return ob if ob is not None and ob.type == "ARMATURE" else None
 
 
 class SidebarPanel:
@@ -32,7 +29,7 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
     def draw(self, context):
         layout = _split_layout(self)
         layout.operator("mocap_path.import_bvh", icon="IMPORT")
-        ob = _armature(context)
+        ob = active_armature(context)
         if ob is None:
             layout.label(text="Select a mocap armature", icon="INFO")
             return
@@ -125,7 +122,7 @@ class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        ob = _armature(context)
+        ob = active_armature(context)
         return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
@@ -152,7 +149,7 @@ class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
 
     @classmethod
     def poll(cls, context):
-        return _armature(context) is not None
+        return active_armature(context) is not None
 
     def draw(self, context):
         layout = _split_layout(self)

@@ -376,7 +376,7 @@ def test_dragging_the_end_moves_motion_bone(bound, mp, progress, edit):
     settings.progress = progress
     frames = bound.fitted_frames
     before, _ = bone_world(bound.ob, bound.bone, frames)
-    original = mp.blender_io.read_curve(bound.curve)
+    original = mp.blender.io.read_curve(bound.curve)
     shift = 0.3 * settings.original_length
     delta = shift * sideways(bound.curve)
     if edit == "end_point":
@@ -385,7 +385,7 @@ def test_dragging_the_end_moves_motion_bone(bound, mp, progress, edit):
         bend(bound.curve, delta)
     assert settings.status == "LIVE", settings.status_message
     after, _ = bone_world(bound.ob, bound.bone, frames)
-    edited = mp.blender_io.read_curve(bound.curve)
+    edited = mp.blender.io.read_curve(bound.curve)
     end_before = original.evaluate(np.array([1.0]), derivatives=0)[0][0]
     end_after = edited.evaluate(np.array([1.0]), derivatives=0)[0][0]
     assert np.linalg.norm(end_after - end_before) == pytest.approx(shift, rel=1e-5)
@@ -595,7 +595,7 @@ def test_deleted_curve_breaks_binding_and_remove_restores(bound, how):
 
 def _import_plain(mp, path: Path, rotate_mode: str):
     """Blender's own BVH importer (no path), at the add-on's guessed scale."""
-    scale, _unit = mp.bvh_import.guess_scale(mp.core.bvh.parse_bvh(path).skeleton)
+    scale, _unit = mp.blender.bvh_import.guess_scale(mp.core.bvh.parse_bvh(path).skeleton)
     before = set(bpy.data.objects)
     assert bpy.ops.import_anim.bvh(
         filepath=str(path), global_scale=scale, rotate_mode=rotate_mode,
@@ -718,7 +718,7 @@ def test_euler_keys_at_gimbal_lock(mp, walk_bvh, order):
     bag = anim_utils.action_get_channelbag_for_slot(
         ob.animation_data.action, ob.animation_data.action_slot
     )
-    mp.blender_io.write_bone_motion(ob, bag, bone, frames, *mp.blender_io.pose_of_basis(basis))
+    mp.blender.io.write_bone_motion(ob, bag, bone, frames, *mp.blender.io.pose_of_basis(basis))
     for frame, rotation in zip(frames, wanted):
         bpy.context.scene.frame_set(int(frame))
         got = np.array(pose_bone.matrix_basis)[:3, :3]
@@ -790,9 +790,9 @@ def test_save_reopen_stays_live(bound, mp, tmp_path):
     path = tmp_path / "bound.blend"
     assert bpy.ops.wm.save_as_mainfile(filepath=str(path)) == {"FINISHED"}
     assert bpy.ops.wm.open_mainfile(filepath=str(path)) == {"FINISHED"}
-    assert not mp.binding._cache  # load_post dropped the cached arrays
-    assert mp.handlers.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
-    assert hasattr(mp.handlers.on_depsgraph_update, "_bpy_persistent")  # @persistent
+    assert not mp.blender.solver._cache  # load_post dropped the cached arrays
+    assert mp.blender.handlers.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
+    assert hasattr(mp.blender.handlers.on_depsgraph_update, "_bpy_persistent")  # @persistent
     settings = bound.settings
     assert settings.status == "LIVE" and settings.is_bound
     reopened, _ = bone_world(bound.ob, bound.bone, frames)
@@ -838,7 +838,7 @@ def test_handler_without_bindings_writes_nothing(clean_scene, mp, walk_bvh):
     clean_scene.collection.objects.link(mesh)
     bpy.context.view_layer.update()
     names, keys = datablock_names(), all_action_keys()
-    with _Spy(mp.handlers) as spy:
+    with _Spy(mp.blender.handlers) as spy:
         mesh.location.x += 1.0
         bpy.context.view_layer.update()
         ob.location.y += 1.0
@@ -847,7 +847,7 @@ def test_handler_without_bindings_writes_nothing(clean_scene, mp, walk_bvh):
     assert [rewritten for _, rewritten in spy.calls] == [0, 0]
     assert datablock_names() == names
     assert not changed_channels(keys, all_action_keys())
-    assert not mp.binding._cache
+    assert not mp.blender.solver._cache
     assert not ob.mocap_path.is_bound and ob.mocap_path.status == "NONE"
 
 
@@ -856,7 +856,7 @@ def test_handler_only_resolves_touched_bindings(bound, mp):
     bpy.context.scene.collection.objects.link(mesh)
     bpy.context.view_layer.update()
     keys = all_action_keys()
-    with _Spy(mp.handlers) as spy:
+    with _Spy(mp.blender.handlers) as spy:
         mesh.location.x += 1.0  # unrelated
         bpy.context.view_layer.update()
         unrelated = list(spy.calls)

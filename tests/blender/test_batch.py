@@ -302,8 +302,8 @@ CHECK_BLEND = textwrap.dedent("""
     import bpy
     batch.load_addon()  # registers Object.mocap_path, as the CLI does
     bpy.ops.wm.open_mainfile(filepath=sys.argv[2])
-    from mocap_path import binding
-    from mocap_path.blender_io import read_curve
+    from mocap_path.blender import solver
+    from mocap_path.blender.io import read_curve
     ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     s = ob.mocap_path
     action = ob.animation_data.action if ob.animation_data else None
@@ -315,7 +315,7 @@ CHECK_BLEND = textwrap.dedent("""
         "source_kept": s.source_action is not None and s.source_action != s.output_action,
         "original_points": len(s.original_points),
         "curve_points": read_curve(s.curve).points.tolist(),
-        "resolves": binding.resolve(ob),
+        "resolves": solver.resolve(ob),
     }), flush=True)
     batch._exit(0)  # the bpy 4.5 module can hang in interpreter teardown
 """)

@@ -117,9 +117,9 @@ def test_a_duplicated_armature_does_not_steal_or_destroy_the_original_path(
     bpy.context.scene.collection.objects.link(copy)
     bend(ob)
     assert ob.mocap_path.status == "LIVE"
-    binding = importlib.import_module(f"{addon_module_name}.binding")
+    solver = importlib.import_module(f"{addon_module_name}.blender.solver")
     with pytest.raises(ValueError, match="shares the path"):
-        binding.resolve(copy)
+        solver.resolve(copy)
     bpy.context.view_layer.objects.active = copy
     assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
     assert ob.mocap_path.curve == curve and curve.name in bpy.data.objects
@@ -276,7 +276,7 @@ def test_curves_keep_endpoint_off(clean_scene, addon):
     """A path JSON's "endpoint": false reaches the Blender curve (it was always on)."""
     from core.curves import NurbsCurve
 
-    io = addon.module().blender_io
+    io = addon.module().blender.io
     points = np.array([[0.0, 0, 0], [1, 0, 0], [2, 1, 0], [3, 1, 0], [4, 0, 0]])
     for endpoint in (True, False):
         data = io.new_curve_data("path", NurbsCurve(points, order=4, endpoint=endpoint))

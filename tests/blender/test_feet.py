@@ -228,13 +228,13 @@ def test_refit_with_feet_locked_resolves_once(mp, sample_walk_bvh, monkeypatch):
     settings.lock_feet = True
     rows = contacts_of(settings)
     forced = []
-    resolve = mp.binding.resolve
+    resolve = mp.blender.solver.resolve
 
     def counting(ob, force=True):
         forced.append(force)
         return resolve(ob, force=force)
 
-    monkeypatch.setattr(mp.binding, "resolve", counting)
+    monkeypatch.setattr(mp.blender.solver, "resolve", counting)
     assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
     assert forced.count(True) == 1  # the handler's unforced calls find nothing to do
     assert contacts_of(settings) == rows and settings.status == "LIVE"
@@ -669,9 +669,9 @@ def test_batch_apply_feet_lock_report(batch_reports, shared_clip, name):
 @pytest.fixture
 def live_drags(mp):
     """Drags as in the UI: the current frame locked live, the rest when they stop."""
-    mp.binding.LIVE_DRAGS = True
+    mp.blender.solver.LIVE_DRAGS = True
     yield mp
-    mp.binding.LIVE_DRAGS = None
+    mp.blender.solver.LIVE_DRAGS = None
 
 
 def current_pose(ob) -> np.ndarray:
@@ -706,12 +706,12 @@ def drag_live(ob, frame: float, share: float) -> None:
 def whole_lock(mp, ob) -> tuple[dict, np.ndarray]:
     """The output keys and the pose on screen of a whole re-solve, what a drag must
     settle to; the binding is left that way."""
-    live = mp.binding.LIVE_DRAGS
-    mp.binding.LIVE_DRAGS = False
+    live = mp.blender.solver.LIVE_DRAGS
+    mp.blender.solver.LIVE_DRAGS = False
     try:
-        mp.binding.resolve(ob)  # forced: the whole clip, measured
+        mp.blender.solver.resolve(ob)  # forced: the whole clip, measured
     finally:
-        mp.binding.LIVE_DRAGS = live
+        mp.blender.solver.LIVE_DRAGS = live
     return output_keys(ob.mocap_path, handles=False), current_pose(ob)
 
 
@@ -724,7 +724,7 @@ def assert_keys_equal(got: dict, expected: dict) -> None:
 def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
         clean_scene, sample_walk_bvh, live_drags):
     mp = live_drags
-    binding, handlers = mp.binding, mp.handlers
+    handlers = mp.blender.handlers
     ob = import_bvh(sample_walk_bvh)
     settings = ob.mocap_path
     contacts, frames = contacts_of(settings), frames_of(settings)
@@ -735,7 +735,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     frame = int(frames[len(frames) // 2])
     drag_live(ob, frame, 0.3)
     assert settings.status == "LIVE", settings.status_message
-    assert settings.feet_pending and binding.has_pending()
+    assert settings.feet_pending and handlers.has_pending()
     assert bpy.app.timers.is_registered(handlers._on_settled)
     assert settings.slide_after == measured  # measured once the drag stops
     panel = mp.ui.panel
@@ -757,7 +757,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
     assert handlers._on_settled() is None  # the timer's one shot, run by hand
-    assert not settings.feet_pending and not binding.has_pending()
+    assert not settings.feet_pending and not handlers.has_pending()
     assert panel.pending_text(settings) is None
     settled = output_keys(settings, handles=False)
     assert any(not np.allclose(half[key], settled[key], atol=1e-5) for key in settled)
@@ -779,16 +779,16 @@ def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk
     drag_live(ob, frame, 0.1)
     assert settings.feet_pending
     half = output_keys(settings, handles=False)
-    watcher = mp.handlers.on_frame_change_or_save
+    watcher = mp.blender.handlers.on_frame_change_or_save
     assert watcher in bpy.app.handlers.frame_change_pre  # only while a lock is pending
     bpy.context.scene.frame_set(frame + 5)  # scrubbing shows another frame: locked first
-    assert not settings.feet_pending and not mp.binding.has_pending()
+    assert not settings.feet_pending and not mp.blender.handlers.has_pending()
     scrubbed = output_keys(settings, handles=False)
     assert any(not np.allclose(half[key], scrubbed[key], atol=1e-5) for key in scrubbed)
     assert_keys_equal(scrubbed, whole_lock(mp, ob)[0])
-    assert bpy.app.timers.is_registered(mp.handlers._unwatch_frames)
-    mp.handlers._unwatch_frames()  # the timer's one shot, run by hand
-    bpy.app.timers.unregister(mp.handlers._unwatch_frames)
+    assert bpy.app.timers.is_registered(mp.blender.handlers._unwatch_frames)
+    mp.blender.handlers._unwatch_frames()  # the timer's one shot, run by hand
+    bpy.app.timers.unregister(mp.blender.handlers._unwatch_frames)
     assert watcher not in bpy.app.handlers.frame_change_pre
 
     drag_live(ob, frame + 5, -0.1)
@@ -802,7 +802,7 @@ def test_a_frame_change_or_a_save_finishes_a_drags_lock(clean_scene, sample_walk
     assert_keys_equal(saved, whole_lock(mp, ob)[0])
     bpy.ops.wm.open_mainfile(filepath=str(path))
     ob = bpy.data.objects[name]
-    assert not ob.mocap_path.feet_pending and not mp.binding.has_pending()
+    assert not ob.mocap_path.feet_pending and not mp.blender.handlers.has_pending()
     assert_keys_equal(output_keys(ob.mocap_path, handles=False), saved)
 
 
@@ -816,16 +816,16 @@ def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
     half = output_keys(settings, handles=False)
     # what undo or a load brings back: the drag's keys and its flag, in a fresh Python
     # state (the cache and the pending set are gone)
-    mp.handlers.on_load_or_undo()
-    assert mp.binding.has_pending()
-    assert bpy.app.timers.is_registered(mp.handlers._on_settled)
-    assert mp.handlers.on_frame_change_or_save in bpy.app.handlers.frame_change_pre
-    mp.handlers._on_settled()
-    assert not settings.feet_pending and not mp.binding.has_pending()
+    mp.blender.handlers.on_load_or_undo()
+    assert mp.blender.handlers.has_pending()
+    assert bpy.app.timers.is_registered(mp.blender.handlers._on_settled)
+    assert mp.blender.handlers.on_frame_change_or_save in bpy.app.handlers.frame_change_pre
+    mp.blender.handlers._on_settled()
+    assert not settings.feet_pending and not mp.blender.handlers.has_pending()
     settled = output_keys(settings, handles=False)
     assert any(not np.allclose(half[key], settled[key], atol=1e-5) for key in settled)
     assert_keys_equal(settled, whole_lock(mp, ob)[0])
-    assert mp.handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
+    assert mp.blender.handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
 
 
 def _eased_clip_on_twos(sample_walk_bvh):
@@ -898,7 +898,7 @@ def test_a_frame_handler_that_updates_the_view_layer_skips_no_other(
 
     drag_live(ob, 80, 0.2)
     frame_handlers = bpy.app.handlers.frame_change_pre
-    assert mp.handlers.on_frame_change_or_save in frame_handlers
+    assert mp.blender.handlers.on_frame_change_or_save in frame_handlers
     frame_handlers.append(theirs)
     frame_handlers.append(third)
     try:
@@ -918,7 +918,7 @@ def test_remove_path_while_a_drag_is_pending_leaves_nothing_pending(
     drag_live(ob, 80, 0.2)
     assert settings.feet_pending
     assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
-    assert not settings.feet_pending and not mp.binding.has_pending()
+    assert not settings.feet_pending and not mp.blender.handlers.has_pending()
 
 
 def test_a_drag_on_a_take_played_by_an_nla_strip_shows_the_whole_lock(
@@ -966,8 +966,8 @@ def test_the_settle_waits_for_drags_not_for_other_updates(clean_scene, sample_wa
     drag_live(ob, 70, 0.2)
     assert settings.feet_pending
     restarts = []
-    original = mp.handlers.complete_when_settled
-    monkeypatch.setattr(mp.handlers, "complete_when_settled",
+    original = mp.blender.handlers.complete_when_settled
+    monkeypatch.setattr(mp.blender.handlers, "complete_when_settled",
                         lambda: (restarts.append(1), original()))
     for _ in range(5):
         probe.location.x += 1.0
@@ -980,7 +980,7 @@ def test_the_settle_waits_for_drags_not_for_other_updates(clean_scene, sample_wa
 def test_a_failed_load_or_another_file_leaves_the_timers_right(clean_scene, sample_walk_bvh,
                                                               live_drags, tmp_path):
     mp = live_drags
-    handlers = mp.handlers
+    handlers = mp.blender.handlers
     good = tmp_path / "good.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(good))
     broken = tmp_path / "broken.blend"
@@ -990,10 +990,10 @@ def test_a_failed_load_or_another_file_leaves_the_timers_right(clean_scene, samp
     assert settings.feet_pending
     with pytest.raises(RuntimeError):
         bpy.ops.wm.open_mainfile(filepath=str(broken))
-    assert mp.binding.has_pending()  # this file stays, its lock still to finish
+    assert mp.blender.handlers.has_pending()  # this file stays, its lock still to finish
     assert bpy.app.timers.is_registered(handlers._on_settled)
     bpy.ops.wm.open_mainfile(filepath=str(good))  # another file: nothing left to finish
-    assert not mp.binding.has_pending()
+    assert not mp.blender.handlers.has_pending()
     assert not bpy.app.timers.is_registered(handlers._on_settled)
     assert handlers.on_frame_change_or_save not in bpy.app.handlers.frame_change_pre
 
@@ -1008,11 +1008,11 @@ def test_a_frame_change_off_the_main_thread_writes_nothing(clean_scene, sample_w
     ob, settings = locked_walk(sample_walk_bvh)
     drag_live(ob, 70, 0.2)
     half = output_keys(settings, handles=False)
-    worker = threading.Thread(target=mp.handlers.on_frame_change_or_save,
+    worker = threading.Thread(target=mp.blender.handlers.on_frame_change_or_save,
                               args=(bpy.context.scene,))
     worker.start()
     worker.join()
-    assert settings.feet_pending and mp.binding.has_pending()
+    assert settings.feet_pending and mp.blender.handlers.has_pending()
     assert_keys_equal(output_keys(settings, handles=False), half)
-    mp.handlers.on_frame_change_or_save(bpy.context.scene)  # the main thread: finished
+    mp.blender.handlers.on_frame_change_or_save(bpy.context.scene)  # the main thread: finished
     assert not settings.feet_pending

@@ -10,7 +10,7 @@ from bpy_extras import anim_utils
 
 @pytest.fixture
 def io(clean_scene, addon):
-    return addon.module().blender_io
+    return addon.module().blender.io
 
 
 def output_bag(ob):

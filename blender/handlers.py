@@ -13,14 +13,53 @@ that comes first.
 
 from __future__ import annotations
 
+import functools
 import threading
 
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding
+from . import binding, solver
 
-_running = False
+
+def _guarded(busy_result):
+    """Run the function unless one guarded call is already under way (a re-solve writes
+    keys, and those updates call the handlers again); then return ``busy_result``."""
+    def decorate(function):
+        @functools.wraps(function)
+        def guarded(*args, **kwargs):
+            if _guarded.running:
+                return busy_result
+            _guarded.running = True
+            try:
+                return function(*args, **kwargs)
+            finally:
+                _guarded.running = False
+        return guarded
+    return decorate
+
+
+_guarded.running = False
+
+
+def has_pending() -> bool:
+    """Whether a drag left some binding locked on one frame only (its stored flag)."""
+    return any(ob.mocap_path.feet_pending for ob in binding.bound_armatures())
+
+
+def complete_pending() -> None:
+    """Lock the whole clip, and measure the feet, of every armature a drag left pending.
+
+    A lock that fails marks its binding broken (the panel says why) and is not pending
+    any more: the next re-solve writes the whole clip.
+    """
+    for ob in binding.bound_armatures():
+        settings = ob.mocap_path
+        if not settings.feet_pending:
+            continue
+        if settings.lock_feet:
+            solver.request_resolve(ob)
+        binding.mark_pending(ob, False)
 
 
 def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str]]:
@@ -41,6 +80,7 @@ def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str]]:
     return objects, curves, actions
 
 
+@_guarded(busy_result=None)
 def resolve_changed(depsgraph) -> int:
     """Re-solve every binding touched by this update; returns how many were rewritten."""
     objects, curves, actions = _changed_ids(depsgraph)
@@ -65,9 +105,9 @@ def resolve_changed(depsgraph) -> int:
             continue  # already says why; nothing changed that could mend it
         source_changed = settings.source_action.name in actions
         if source_changed:
-            binding.forget(ob)
+            solver.forget(ob)
         try:
-            rewritten += binding.resolve(ob, force=source_changed)
+            rewritten += solver.resolve(ob, force=source_changed)
         except Exception as error:  # noqa: BLE001 - never raise into Blender
             print(f"Mocap Path: {ob.name}: {error}")
     return rewritten
@@ -86,24 +126,19 @@ def complete_when_settled() -> None:
 def _on_settled() -> None:
     if not _complete_pending():
         return SETTLE_SECONDS  # inside a re-solve: try again shortly
-    _watch_frames(binding.has_pending())
+    _watch_frames(has_pending())
     _redraw_sidebars()  # the Feet panel's figures changed behind its back
     return None  # one shot
 
 
+@_guarded(busy_result=False)
 def _complete_pending() -> bool:
-    """``binding.complete_pending`` under the re-entry guard, never raising into
-    Blender; False (nothing done) inside a re-solve."""
-    global _running
-    if _running:
-        return False
-    _running = True
+    """``complete_pending`` under the re-entry guard, never raising into Blender; False
+    (nothing done) inside a re-solve."""
     try:
-        binding.complete_pending()
+        complete_pending()
     except Exception as error:  # noqa: BLE001 - never raise into Blender
         print(f"Mocap Path: locking the feet: {error}")
-    finally:
-        _running = False
     return True
 
 
@@ -116,15 +151,10 @@ def _redraw_sidebars() -> None:
 
 @persistent
 def on_depsgraph_update(scene, depsgraph) -> None:
-    global _running
-    if _running:
-        return
-    _running = True
-    try:
-        rewritten = resolve_changed(depsgraph)
-    finally:
-        _running = False
-    if binding.has_pending():
+    rewritten = resolve_changed(depsgraph)
+    if rewritten is None:
+        return  # inside a re-solve
+    if has_pending():
         # the settle counts from the last drag step, not from any unrelated update
         if rewritten or not bpy.app.timers.is_registered(_on_settled):
             complete_when_settled()
@@ -145,7 +175,7 @@ def _watch_frames(watch: bool) -> None:
 
 
 def _unwatch_frames() -> None:
-    _watch_frames(binding.has_pending())
+    _watch_frames(has_pending())
     return None  # one shot
 
 
@@ -153,7 +183,7 @@ def _unwatch_frames() -> None:
 def on_frame_change_or_save(*_args) -> None:
     """Another frame is about to show, or the file to be written: finish a drag's lock
     now rather than show or store the legs locked on one frame only."""
-    if not binding.has_pending():
+    if not has_pending():
         return
     if threading.current_thread() is not threading.main_thread():
         return  # a render job's thread: keys are written on the main thread only
@@ -180,17 +210,16 @@ def on_load_pre(*_args) -> None:
 def on_load_or_undo(*_args) -> None:
     """Cached bindings describe the old file state: drop them. A state a drag left
     half locked (kept by undo, or saved) is locked whole shortly."""
-    binding.clear_cache()
-    binding.find_stored_pending()
-    if binding.has_pending():
+    solver.clear_cache()
+    if has_pending():
         complete_when_settled()
-    _watch_frames(binding.has_pending())  # (load and undo never run inside that list)
+    _watch_frames(has_pending())  # (load and undo never run inside that list)
 
 
 @persistent
 def on_load_failed(*_args) -> None:
     """The file stays: the locks ``on_load_pre`` stopped waiting for are pending still."""
-    if binding.has_pending():
+    if has_pending():
         complete_when_settled()
 
 
@@ -217,4 +246,4 @@ def unregister() -> None:
             handlers.remove(function)
     _watch_frames(False)
     _stop_timers()
-    binding.clear_cache()
+    solver.clear_cache()

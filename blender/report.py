@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import blender_io as io
+from ..core.skeleton import forward_kinematics
+from . import feet as feet_io
+from . import io
 
 
 def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, float]) -> dict:
@@ -31,9 +33,6 @@ def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, floa
 
 def feet_metrics(ob, bag, fps: float) -> dict:
     """Per foot: contact intervals (frames) and the foot slide during them in ``bag``."""
-    from . import feet as feet_io
-    from .core.skeleton import forward_kinematics
-
     settings = ob.mocap_path
     frames = io.bone_key_frames(bag, settings.fitted_bone)
     skeleton = io.armature_skeleton(ob)

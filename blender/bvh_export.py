@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import blender_io as io
-from .core import bvh
+from ..core import bvh
+from . import io
 
 BVH_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 

@@ -15,8 +15,9 @@ import bpy
 import numpy as np
 from bpy_extras import anim_utils
 
-from .core import rotations
-from .core.curves import BezierCurve, NurbsCurve
+from ..core import rotations
+from ..core.curves import BezierCurve, NurbsCurve
+from ..core.skeleton import Skeleton
 
 EULER_MODES = rotations.EULER_ORDERS
 
@@ -499,8 +500,6 @@ def changed_bones(source_bag, output_bag) -> set[str]:
 
 def armature_skeleton(ob):
     """The armature as a ``core.skeleton.Skeleton`` (bone order: parents first)."""
-    from .core.skeleton import Skeleton
-
     bones = list(ob.data.bones)
     index = {bone.name: i for i, bone in enumerate(bones)}
     parents = [index[bone.parent.name] if bone.parent else -1 for bone in bones]

@@ -19,6 +19,8 @@ from bpy.props import (
     StringProperty,
 )
 
+from . import bind, solver
+
 PROGRESS_ITEMS = (
     ("PROJECTED", "Projected", "Distance of the root's closest point on the path, kept monotone: "
      "a standing actor stays put (recommended)"),
@@ -49,16 +51,12 @@ STATUS_ITEMS = (
 
 def _resolve_now(self, context):
     """Settings that need no refit re-solve at once (new progress, orientation, feet)."""
-    from . import binding
-
-    binding.request_resolve(self.id_data)
+    solver.request_resolve(self.id_data)
 
 
 def _feet_changed(self, context):
     """Other foot bones: their contacts are detected afresh, then the binding re-solves."""
-    from . import binding
-
-    binding.redetect_contacts(self.id_data)
+    bind.redetect_contacts(self.id_data)
 
 
 class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):

@@ -12,10 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import blender_io as io
-from .core import contacts as core_contacts
-from .core import foot_lock
-from .core.skeleton import (
+from ..core import contacts as core_contacts
+from ..core import foot_lock
+from ..core.skeleton import (
     Leg,
     ancestors,
     find_feet,
@@ -24,6 +23,7 @@ from .core.skeleton import (
     rest_pose,
     world_transforms,
 )
+from . import io
 
 
 @dataclass

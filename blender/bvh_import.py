@@ -12,7 +12,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .core import bvh
+from ..core import bvh
 
 KNOWN_UNITS = {"metres": 1.0, "centimetres": 0.01, "inches": 0.0254, "CMU units": 0.056444}
 STANDING_HEIGHT = 1.7  # metres, a typical adult

@@ -13,7 +13,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from . import blender_io as io
+from . import io
 
 ORIGINAL = (0.25, 0.45, 0.75, 1.0)
 EDITED = (0.95, 0.45, 0.1, 1.0)

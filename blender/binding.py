@@ -1,0 +1,101 @@
+"""The binding as the armature stores it (``Object.mocap_path``): the lookups that fitting,
+the re-solve and the lifecycle share.
+
+Nothing here keeps Python state: every function reads the stored binding afresh.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..core.track import RootTrack
+from . import io
+
+
+def bound_armatures():
+    """Armature objects in the file that carry a binding."""
+    return [
+        ob
+        for ob in bpy.data.objects
+        if ob.type == "ARMATURE" and ob.mocap_path.source_action is not None
+    ]
+
+
+def check_armature(ob) -> str | None:
+    """Why ``ob`` cannot get a path, or None."""
+    if ob is None or ob.type != "ARMATURE":
+        return "select an armature with a mocap action"
+    if ob.library is not None or ob.override_library is not None:
+        return f"{ob.name!r} is linked from a library and read-only: make it local first"
+    settings = ob.mocap_path
+    action = settings.source_action or (ob.animation_data and ob.animation_data.action)
+    if action is None:
+        return f"{ob.name!r} has no action: import or assign a mocap clip first"
+    return None
+
+
+def source(ob):
+    settings = ob.mocap_path
+    if settings.source_action is not None:
+        action = settings.source_action
+        slot = action.slots.get(settings.source_slot) if settings.source_slot else None
+    else:
+        action = ob.animation_data.action
+        slot = ob.animation_data.action_slot
+    bag = io.channelbag(action, slot)
+    if bag is None:
+        raise io.MotionError(f"action {action.name!r} has no animation for {ob.name!r}")
+    return action, slot, bag
+
+
+def root_track(world: io.WorldTrack, fitted: slice) -> RootTrack:
+    return RootTrack(
+        world.frames[fitted], world.positions[fitted], world.quaternions[fitted]
+    )
+
+
+def scene_fps(scene=None) -> float:
+    scene = scene or bpy.context.scene
+    return scene.render.fps / scene.render.fps_base
+
+
+def binding_fps(settings) -> float:
+    """The frame rate the binding was fitted at (the scene's, for files fitted before it
+    was stored): changing the scene's rate later does not change the solve."""
+    return settings.fitted_fps or scene_fps()
+
+
+def assign(ob, action, slot_identifier: str) -> None:
+    ob.animation_data.action = action
+    if slot_identifier and action.slots.get(slot_identifier):
+        ob.animation_data.action_slot = action.slots[slot_identifier]
+
+
+def original_curve(settings):
+    """The fitted path as stored in the binding (world coordinates)."""
+    points = settings.original_points
+    co = np.array([p.co for p in points], dtype=float)
+    if settings.fitted_curve_type == "BEZIER":
+        left = np.array([p.handle_left for p in points], dtype=float)
+        right = np.array([p.handle_right for p in points], dtype=float)
+        return io.BezierCurve(co, left, right)
+    weights = np.array([p.weight for p in points], dtype=float)
+    return io.NurbsCurve(co, order=min(settings.fitted_order, len(co)), weights=weights)
+
+
+OWNER_KEY = "mocap_path_owner"
+
+
+def sharers(ob, pointer: str, datablock) -> list:
+    """The other bound armatures whose binding's ``pointer`` (curve, ghost, source_action,
+    output_action) is ``datablock``: duplicates, or two bindings of one take."""
+    return [other for other in bound_armatures() if other != ob
+            and getattr(other.mocap_path, pointer) == datablock]
+
+
+def mark_pending(ob, pending: bool) -> None:
+    """Record whether a drag left the whole clip's lock to do: the stored flag that undo
+    and save keep, and that the handlers' settle timer and frame watch finish."""
+    if ob.mocap_path.feet_pending != pending:
+        ob.mocap_path.feet_pending = pending

@@ -1,0 +1,454 @@
+"""The re-solve: the motion bone solved in core onto the current curve and written in bulk.
+
+The only state kept in Python is a cache of numpy arrays (the core binding) keyed by the
+armature's ``session_uid`` and a fingerprint of what it was built from, rebuilt from the
+stored binding whenever it is missing or stale.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..core.solve import PathBinding, bind, solve
+from . import binding, io
+from . import feet as feet_io
+
+
+@dataclass
+class CachedBinding:
+    """Arrays derived from the source action, valid while ``fingerprint`` matches."""
+
+    fingerprint: str
+    bone: str
+    frames: np.ndarray  # every key frame of the motion bone (N,)
+    fitted: slice  # the fitted range within ``frames``
+    source_world: np.ndarray  # (N, 4, 4) at the fit-time object matrix
+    basis_from_armature: np.ndarray  # (N, 4, 4) inverse of parent pose @ rest
+    euler_reference: np.ndarray | None
+    path_binding: PathBinding
+    feet: object = None  # feet.FeetCache when Lock Feet is on
+    last_solved: str = ""
+    unrotated: np.ndarray | None = None  # (M, 3, 3) R_bound^T @ linear part, fitted frames
+    basis_quaternions: np.ndarray | None = None  # (N, 4) rotations of basis_from_armature
+    rigid: bool = False  # no scale or shear anywhere: the re-solve may stay in quaternions
+    end_inverses: np.ndarray | None = None  # (2, 4, 4) inverses of the first, last fitted
+    basis_constant: bool = False  # basis_from_armature is one matrix on every frame
+    writer: io.KeyWriter | None = None  # remembers the keys last written to the output
+
+    def __post_init__(self) -> None:
+        source = self.source_world[self.fitted]
+        bound = io.rotations.quat_to_matrix(io.WorldTrack(self.frames[self.fitted], source)
+                                            .quaternions)
+        self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
+        self.end_inverses = np.linalg.inv(source[[0, -1]])
+        linear = self.basis_from_armature[:, :3, :3]
+        self.rigid = bool(
+            np.allclose(self.unrotated, np.eye(3), atol=1e-5)
+            and np.allclose(linear @ np.swapaxes(linear, 1, 2), np.eye(3), atol=1e-5)
+        )
+        self.basis_quaternions = io.rotations.quat_from_matrix(linear)
+        self.basis_constant = bool(np.all(self.basis_from_armature == self.basis_from_armature[:1]))
+        self.writer = io.KeyWriter()
+
+
+_cache: dict[int, CachedBinding] = {}
+
+
+# Drags lock the current frame only: None means in the UI only (headless runs have no
+# timers to finish the lock, so every re-solve there locks the whole clip).
+LIVE_DRAGS: bool | None = None
+
+
+def live_drags() -> bool:
+    return not bpy.app.background if LIVE_DRAGS is None else LIVE_DRAGS
+
+
+def clear_cache() -> None:
+    """Forget every cached binding (file load, undo): they are rebuilt on demand."""
+    _cache.clear()
+
+
+def forget(ob) -> None:
+    """Drop the cached binding of one armature (its source changed)."""
+    _cache.pop(ob.session_uid, None)
+
+
+def _fingerprint(ob) -> str:
+    settings = ob.mocap_path
+    action = settings.source_action
+    bag = io.channelbag(action, action.slots.get(settings.source_slot))
+    key_count = sum(len(fc.keyframe_points) for fc in bag.fcurves) if bag else 0
+    parts = (
+        action.name, settings.fitted_bone, settings.progress, settings.orientation,
+        settings.fitted_frame_start, settings.fitted_frame_end, key_count,
+        tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
+        tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
+        settings.lock_feet, settings.foot_bones, binding.binding_fps(settings),
+        tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
+    )
+    return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def _build_cache(ob, fingerprint: str) -> CachedBinding:
+    settings = ob.mocap_path
+    action, _slot, bag = binding.source(ob)
+    bone = settings.fitted_bone
+    object_matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    world = io.read_world_track(ob, bag, bone, object_matrix)
+    start = int(np.searchsorted(world.frames, settings.fitted_frame_start - 1e-4))
+    stop = int(np.searchsorted(world.frames, settings.fitted_frame_end + 1e-4, side="right"))
+    fitted = slice(start, stop)
+    bone_data = ob.data.bones[bone]
+    parent_rest = np.broadcast_to(io.rest_relative(bone_data), world.matrices.shape).copy()
+    if bone_data.parent is not None:
+        parent_rest = io.pose_matrices(ob, bag, bone_data.parent.name, world.frames) @ parent_rest
+    path_binding = bind(
+        binding.root_track(world, fitted), binding.original_curve(settings), settings.progress,
+        settings.orientation, fps=binding.binding_fps(settings),
+    )
+    entry = CachedBinding(
+        fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),
+        io.first_euler(bag, bone), path_binding,
+    )
+    if settings.lock_feet:
+        entry.feet = feet_io.build(ob, bag, entry, settings, binding.original_curve(settings),
+                                   binding.binding_fps(settings))
+    return entry
+
+
+def cached_binding(ob) -> CachedBinding:
+    fingerprint = _fingerprint(ob)
+    entry = _cache.get(ob.session_uid)
+    if entry is None or entry.fingerprint != fingerprint:
+        entry = _build_cache(ob, fingerprint)
+        _cache[ob.session_uid] = entry
+    return entry
+
+
+def _fitted_world(entry: CachedBinding, solved, frames: slice) -> np.ndarray:
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice), solved."""
+    return _world_of(entry, solved.rotations[frames], solved.positions[frames], frames)
+
+
+def _world_of(entry: CachedBinding, rotations: np.ndarray, positions: np.ndarray,
+              frames: slice) -> np.ndarray:
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice) from their
+    solved ``rotations`` (M, 4) and ``positions`` (M, 3).
+
+    Each frame's matrix turns as a whole, from the rotation it was bound with to the
+    solved one: scale, and the shear a non-uniformly scaled object adds, stay the
+    source's (rebuilding rotation * column scale dropped the shear: no identity).
+    """
+    world = np.zeros((len(rotations), 4, 4))
+    world[:, :3, :3] = io.rotations.quat_to_matrix(rotations)
+    if not entry.rigid:
+        world[:, :3, :3] = world[:, :3, :3] @ entry.unrotated[frames]
+    world[:, :3, 3] = positions
+    world[:, 3, 3] = 1.0
+    return world
+
+
+def _outside_world(entry: CachedBinding, solved) -> list[tuple[slice, np.ndarray]]:
+    """World matrices of the frames outside the fitted range: the nearest end, rigidly."""
+    start, stop = entry.fitted.start, entry.fitted.stop
+    moved = []
+    for end, outside, inverse in ((slice(0, 1), slice(0, start), 0),
+                                  (slice(-1, None), slice(stop, len(entry.frames)), 1)):
+        if outside.stop > outside.start:
+            new = _fitted_world(entry, solved, end)[0]
+            moved.append((outside, new @ entry.end_inverses[inverse]
+                          @ entry.source_world[outside]))
+    return moved
+
+
+def solved_world(entry: CachedBinding, curve):
+    """World matrices (N, 4, 4) of the motion bone with the fitted range on ``curve``,
+    and the ``SolvedMotion``."""
+    solved = solve(entry.path_binding, curve)
+    world = np.empty_like(entry.source_world)
+    world[entry.fitted] = _fitted_world(entry, solved, slice(None))
+    for outside, matrices in _outside_world(entry, solved):
+        world[outside] = matrices
+    return world, solved
+
+
+def solved_pose(entry: CachedBinding, curve):
+    """Positions (N, 3) and rotations (N, 4) of the motion bone, for rigid rigs.
+
+    The quaternion twin of ``solved_world``: no (N, 4, 4) matrices but on the frames
+    outside the fitted range.
+    """
+    solved = solve(entry.path_binding, curve)
+    positions = np.empty((len(entry.frames), 3))
+    rotations = np.empty((len(entry.frames), 4))
+    positions[entry.fitted] = solved.positions
+    rotations[entry.fitted] = solved.rotations
+    for outside, matrices in _outside_world(entry, solved):
+        positions[outside] = matrices[:, :3, 3]
+        rotations[outside] = io.rotations.quat_from_linear(matrices[:, :3, :3])
+    return positions, rotations, solved
+
+
+def _basis_locations(entry: CachedBinding, armature_positions: np.ndarray) -> np.ndarray:
+    """Bone locations (N, 3) of armature-space positions: ``basis_from_armature`` applied
+    (one matrix for all frames when the bone has no animated parent)."""
+    if entry.basis_constant:
+        frame = entry.basis_from_armature[0]
+        return armature_positions @ frame[:3, :3].T + frame[:3, 3]
+    frame = entry.basis_from_armature
+    return np.einsum("nij,nj->ni", frame[:, :3, :3], armature_positions) + frame[:, :3, 3]
+
+
+@dataclass
+class _Solved:
+    """A re-solve of the motion bone on every key frame: its basis matrices (N, 4, 4), or
+    for rigid rigs its pose channels only (locations (N, 3), quaternions (N, 4))."""
+
+    solved: object  # core.solve.SolvedMotion of the fitted frames
+    basis: np.ndarray | None = None
+    locations: np.ndarray | None = None
+    quaternions: np.ndarray | None = None
+
+
+def _solve_motion(ob, entry: CachedBinding, curve, channels_only: bool) -> _Solved:
+    """The motion bone re-solved on ``curve``; in pose channels when ``channels_only``
+    and the rig is rigid (no (N, 4, 4) matrices), else as basis matrices."""
+    object_rotation = _rigid_rotation(ob)
+    if channels_only and entry.rigid and object_rotation is not None:
+        # rigid rig: stay in quaternions; only the translations need the frames
+        positions, rotations, solved = solved_pose(entry, curve)
+        unrotate = io.rotations.quat_conjugate(object_rotation)
+        if entry.basis_constant:  # one constant factor: one product a frame
+            quaternions = io.rotations.quat_multiply(
+                io.rotations.quat_multiply(entry.basis_quaternions[0], unrotate), rotations)
+        else:
+            quaternions = io.rotations.quat_multiply(
+                entry.basis_quaternions, io.rotations.quat_multiply(unrotate, rotations))
+        object_inverse = np.array(ob.matrix_world.inverted())
+        locations = _basis_locations(
+            entry, positions @ object_inverse[:3, :3].T + object_inverse[:3, 3])
+        return _Solved(solved, locations=locations, quaternions=quaternions)
+    world, solved = solved_world(entry, curve)
+    return _Solved(solved, basis=entry.basis_from_armature @ (np.array(
+        ob.matrix_world.inverted()) @ world))
+
+
+def _resolve_whole(ob, entry: CachedBinding, output_bag, motion: _Solved, curve,
+                   measure: bool) -> None:
+    """Lock the feet on every frame (Lock Feet on) and write whole F-curves."""
+    settings = ob.mocap_path
+    leg_bases = {}
+    if entry.feet is not None:
+        if motion.basis is None:
+            motion = _solve_motion(ob, entry, curve, channels_only=False)
+        leg_bases, after = feet_io.lock(entry.feet, entry, motion.basis, motion.solved, curve,
+                                        np.array(ob.matrix_world), measure=measure)
+        if after is not None:
+            _store_slide(settings, entry.feet.source_slide, after)
+    locations, quaternions = motion.locations, motion.quaternions
+    if quaternions is None:
+        locations, quaternions = io.pose_of_basis(motion.basis)  # the lock moved the root
+    io.write_bone_motion(ob, output_bag, entry.bone, entry.frames, locations, quaternions,
+                         entry.euler_reference, writer=entry.writer)
+    _restore_unlocked(settings, output_bag, set(leg_bases), entry.writer)
+    if leg_bases:
+        io.write_rotation_frames(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                 writer=entry.writer)
+
+
+def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
+    """A drag's re-solve with Lock Feet on: solve, lock and write the frame on screen only
+    (the motion bone is solved on the window's span of frames alone). Returns the edited
+    path's length.
+
+    None, writing nothing that a whole write would not replace, when that cannot be
+    done exactly: the frame is outside the fitted range (the lock does not reach there),
+    the output's leg channels are not the binding's, or the frame lies between two keys
+    whose segment eases (stale handles would bend it).
+    """
+    frames = _current_window(entry)
+    settings = ob.mocap_path
+    if frames is None or (_locked_bones(settings) != set(entry.feet.leg_names.values())
+                          or not _plays_directly(ob)):
+        return None
+    window = feet_io.window(entry.feet, *frames)
+    span = slice(window.start, window.start + window.plan.frame_count)
+    solved = solve(entry.path_binding, curve, np.arange(span.start, span.stop))
+    world = _world_of(entry, solved.rotations, solved.positions, span)
+    first_key = entry.fitted.start + span.start
+    motion_span = entry.basis_from_armature[first_key:first_key + len(world)] @ (
+        np.array(ob.matrix_world.inverted()) @ world)
+    leg_bases, moved = feet_io.lock_live(entry.feet, entry, window, motion_span,
+                                         solved.frame_rotations, np.array(ob.matrix_world))
+    shown = entry.fitted.start + np.arange(frames[0], frames[1] + 1)
+    basis = motion_span[shown - first_key]
+    if moved is not None:
+        basis[np.searchsorted(shown, moved[0])] = moved[1]
+    locations, quaternions = io.pose_of_basis(basis)
+    eased_ok = len(shown) == 1  # on a key, its value alone is what shows
+    # legs first: they check their channels before the motion bone is written
+    written = (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys,
+                                         shown, entry.writer, eased_ok)
+               and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames),
+                                           shown, locations, quaternions, entry.writer,
+                                           eased_ok))
+    return solved.path_length if written else None
+
+
+def _plays_directly(ob) -> bool:
+    """Whether the output action is the armature's active action, read at scene time
+    (an NLA strip or tweak mode would show other frames than the scene's)."""
+    data = ob.animation_data
+    return (data is not None and data.action == ob.mocap_path.output_action
+            and not data.use_tweak_mode)
+
+
+def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
+    """The fitted frames (indices) the scene's current frame shows (subframe included):
+    its key, or the two keys around it; None outside the fitted range."""
+    fitted = entry.frames[entry.fitted]
+    frame = bpy.context.scene.frame_current_final
+    if not fitted[0] - 1e-4 <= frame <= fitted[-1] + 1e-4:
+        return None
+    after = int(np.searchsorted(fitted, frame - 1e-4))
+    before = after if abs(fitted[after] - frame) <= 1e-4 else after - 1
+    return before, after
+
+
+def curve_fingerprint(ob) -> tuple[str, object]:
+    """The current curve (world) and a hash of what the solve depends on live."""
+    settings = ob.mocap_path
+    curve = io.read_curve(settings.curve)
+    data = io.curve_points_array(curve)
+    matrix = np.array(ob.matrix_world).ravel()
+    kind = repr((type(curve).__name__, getattr(curve, "order", 4),
+                 getattr(curve, "endpoint", True))).encode()
+    return hashlib.sha1(kind + data.tobytes() + matrix.tobytes()).hexdigest(), curve
+
+
+def _set_status(settings, status: str, message: str = "") -> None:
+    if settings.status != status:
+        settings.status = status
+    if settings.status_message != message:
+        settings.status_message = message
+
+
+def resolve(ob, force: bool = True) -> bool:
+    """Re-solve the motion bone onto the current curve and rewrite the output action.
+
+    Returns True when keys were written. Errors mark the binding broken and re-raise.
+    """
+    settings = ob.mocap_path
+    if settings.source_action is None:
+        return False
+    try:
+        if settings.curve is None or not settings.curve.users_collection:
+            raise io.MotionError("the path curve was deleted: Fit Path makes a new one, Remove "
+                                 "Path restores the source")
+        if settings.output_action is None:
+            raise io.MotionError("the output action was deleted: Fit Path again")
+        _check_owner(ob)
+        entry = cached_binding(ob)
+        if entry.feet is not None:
+            feet_io.check_scale(ob)  # the object may have been scaled since the cache
+        fingerprint, curve = curve_fingerprint(ob)
+        if not force and fingerprint == entry.last_solved:
+            return False
+        live = entry.feet is not None and not force and live_drags()
+        output = settings.output_action
+        output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
+        if force:
+            entry.writer.forget()  # the output's keys may have changed since the last write
+        path_length = _resolve_live(ob, entry, output_bag, curve) if live else None
+        if path_length is None:
+            motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None)
+            path_length = motion.solved.path_length
+            _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
+        binding.mark_pending(ob, live)
+        entry.last_solved = fingerprint
+    except Exception as error:
+        _set_status(settings, "BROKEN", str(error))
+        raise
+    if abs(settings.edited_length - path_length) > 1e-9:
+        settings.edited_length = path_length
+    _set_status(settings, "LIVE")
+    return True
+
+
+def _check_owner(ob) -> None:
+    """A duplicated armature shares its original's curve: only the owner may drive it."""
+    curve_object = ob.mocap_path.curve
+    if not binding.sharers(ob, "curve", curve_object):
+        if curve_object.get(binding.OWNER_KEY) != ob.name:
+            curve_object[binding.OWNER_KEY] = ob.name  # follows renames
+        return
+    if curve_object.get(binding.OWNER_KEY) != ob.name:
+        raise io.MotionError(
+            f"{ob.name!r} shares the path of {curve_object.get(binding.OWNER_KEY)!r} "
+            "(a duplicate?): Fit Path to give it its own path"
+        )
+
+
+def _rigid_rotation(ob) -> np.ndarray | None:
+    """The object's rotation quaternion when its scale is uniform (no shear), else None."""
+    scale = ob.matrix_world.to_scale()
+    if max(scale) - min(scale) > 1e-6 * max(scale):
+        return None
+    return np.array(ob.matrix_world.to_quaternion())
+
+
+def _store_slide(settings, before: list[dict], after: list[dict]) -> None:
+    """The panel's foot-slide figures: means over the feet (weighted by contact steps),
+    the largest single-frame slide, and the skating share, source and locked."""
+    def mean(reports, key):
+        steps = sum(r.get("steps", 0) for r in reports)
+        return sum(r[key] * r.get("steps", 0) for r in reports) / steps if steps else 0.0
+
+    def largest(reports, key):
+        return max((r[key] for r in reports if r.get("steps")), default=0.0)
+
+    for name, value in (("slide_before", mean(before, "mean_pct")),
+                        ("slide_after", mean(after, "mean_pct")),
+                        ("slide_length_before", mean(before, "mean")),
+                        ("slide_length_after", mean(after, "mean")),
+                        ("slide_max_before", largest(before, "max_pct")),
+                        ("slide_max_after", largest(after, "max_pct")),
+                        ("skating_before", 100.0 * mean(before, "skating_ratio")),
+                        ("skating_after", 100.0 * mean(after, "skating_ratio"))):
+        if abs(getattr(settings, name) - value) > 1e-9:
+            setattr(settings, name, value)
+
+
+def _locked_bones(settings) -> set[str]:
+    """The leg bones whose keys Lock Feet last wrote in the output action."""
+    return {name for name in settings.locked_bones.split(",") if name}
+
+
+def _restore_unlocked(settings, output_bag, locked: set[str], writer: io.KeyWriter) -> None:
+    """Bones Lock Feet wrote before but not now get the source's keys back.
+
+    Only those: keys the animator edited in the output action on other bones stay.
+    """
+    previous = _locked_bones(settings)
+    if previous - locked:
+        source = settings.source_action
+        source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
+        for name in previous - locked:
+            io.copy_bone_keys(source_bag, output_bag, name)
+            writer.forget(io.bone_path(name, ""))
+    if previous != locked:
+        settings.locked_bones = ",".join(sorted(locked))
+
+
+def request_resolve(ob) -> None:
+    """Re-solve after a settings change; errors only mark the binding broken."""
+    if ob is None or ob.mocap_path.source_action is None:
+        return
+    try:
+        resolve(ob)
+    except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
+        print(f"Mocap Path: {ob.name}: {error}")
