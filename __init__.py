@@ -9,7 +9,7 @@ from __future__ import annotations
 from . import operators, ui
 from .blender import handlers, properties
 
-_modules = (properties, operators, ui, handlers)
+_modules = (properties, *operators.modules, ui, handlers)
 
 
 def register() -> None:

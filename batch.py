@@ -30,19 +30,28 @@ class CliError(Exception):
     """A problem with the user's input: printed as one ``error:`` line, exit code 2."""
 
 
+def _package():
+    """This folder as the ``mocap_path`` package, its ``__init__`` not run yet: the pure
+    core then imports as ``mocap_path.core`` without Blender (argument parsing, the
+    parent of ``--jobs`` workers), and the add-on loaded later uses the same modules."""
+    module = sys.modules.get("mocap_path")
+    if module is None:
+        spec = importlib.util.spec_from_file_location(
+            "mocap_path", HERE / "__init__.py", submodule_search_locations=[str(HERE)]
+        )
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["mocap_path"] = module
+    return module
+
+
 def load_addon():
     """Import this folder as the ``mocap_path`` package and register it."""
-    if "mocap_path" in sys.modules:
-        return sys.modules["mocap_path"]
-    import bpy  # noqa: F401  (the add-on needs Blender)
+    module = _package()
+    if not hasattr(module, "register"):
+        import bpy  # noqa: F401  (the add-on needs Blender)
 
-    spec = importlib.util.spec_from_file_location(
-        "mocap_path", HERE / "__init__.py", submodule_search_locations=[str(HERE)]
-    )
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["mocap_path"] = module
-    spec.loader.exec_module(module)
-    module.register()
+        module.__spec__.loader.exec_module(module)
+        module.register()
     return module
 
 
@@ -62,6 +71,9 @@ def parse_frames(text: str | None):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    _package()
+    from mocap_path.core.progress import PROGRESS_CHOICES, PROJECTED, cli_progress_name
+
     # no abbreviations: an abbreviated --out or --path would slip past the per-clip
     # options the parallel workers are given
     parser = argparse.ArgumentParser(prog="batch.py", description=__doc__.split("\n")[0],
@@ -95,8 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="output file (.bvh .blend .fbx .glb), or a folder for many")
     apply.add_argument("--format", choices=("bvh", "blend", "fbx", "glb"), default="bvh",
                        help="output format when --out is a folder")
-    apply.add_argument("--progress", choices=("time", "arclength", "projected"),
-                       default="projected")
+    apply.add_argument("--progress", choices=[cli_progress_name(m) for m in PROGRESS_CHOICES],
+                       default=cli_progress_name(PROJECTED))
     apply.add_argument("--orientation", choices=("heading", "tangent"), default="heading")
     apply.add_argument("--feet", choices=("off", "lock"), default="off",
                        help="lock planted feet with leg IK (default: off)")
@@ -249,7 +261,9 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
 
 
 def _progress_mode(text: str) -> str:
-    return {"time": "TIME", "arclength": "ARC_LENGTH", "projected": "PROJECTED"}[text]
+    from mocap_path.core.progress import PROGRESS_MODES, cli_progress_name
+
+    return next(mode for mode in PROGRESS_MODES if cli_progress_name(mode) == text)
 
 
 def _set_curve(ob, curve) -> None:

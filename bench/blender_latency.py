@@ -53,7 +53,7 @@ def _setup():
 
 
 def _clips(quick: bool, folder: Path) -> list[tuple[str, Path]]:
-    from mocap_path.core import bvh, sample_clip
+    from core import bvh, sample_clip
 
     clips = []
     long_clip = SHARED / LONG_CLIP
@@ -249,7 +249,7 @@ def _batch_row(name: str, path: Path, folder: Path) -> dict:
     import bpy
 
     import batch
-    from mocap_path.core import path_json
+    from core import path_json
 
     path_file = folder / "path.json"
     fit_args = batch.build_parser().parse_args(["fit", str(path), "--out", str(path_file)])

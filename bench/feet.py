@@ -5,7 +5,7 @@ prints no numbers.
 
 Pipeline per clip (the default fit: cubic polynomial, default control points):
 
-* skeleton and bases from the BVH (``core.skeleton.from_bvh``), leading T-pose frames
+* skeleton and bases from the BVH (``core.bvh.from_bvh``), leading T-pose frames
   dropped, in Blender's Z-up metres (``bvh_object_matrix(metres per unit)``);
 * legs by ``core.skeleton.find_feet``; contacts on the source by
   ``core.foot_lock.detect_leg_contacts``;
@@ -149,12 +149,12 @@ def _targets_table(rows: list[list]) -> Table:
 
 def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict],
               targets: list[list]) -> None:
-    from core import foot_lock, skeleton
+    from core import bvh, foot_lock, skeleton
     from core.contacts import foot_slide
 
-    skel, basis = skeleton.from_bvh(clip.bvh_clip)
+    skel, basis = bvh.from_bvh(clip.bvh_clip)
     basis = basis[clip.dropped_tpose :]
-    top = skeleton.bvh_object_matrix(clip.metres_per_unit)
+    top = bvh.bvh_object_matrix(clip.metres_per_unit)
     source_world = skeleton.forward_kinematics(skel, basis, top)
     motion = skel.index(clip.joint)
     track = clip.track

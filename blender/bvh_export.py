@@ -13,14 +13,12 @@ import numpy as np
 from ..core import bvh
 from . import io
 
-BVH_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-
 
 def _to_bvh_space(matrices: np.ndarray, scale: float) -> np.ndarray:
     """Blender world transforms (..., 4, 4) expressed in BVH axes and units."""
     converted = matrices.copy()
-    converted[..., :3, :3] = BVH_TO_BLENDER.T @ matrices[..., :3, :3] @ BVH_TO_BLENDER
-    converted[..., :3, 3] = matrices[..., :3, 3] @ BVH_TO_BLENDER / scale
+    converted[..., :3, :3] = bvh.BVH_TO_Z_UP.T @ matrices[..., :3, :3] @ bvh.BVH_TO_Z_UP
+    converted[..., :3, 3] = matrices[..., :3, 3] @ bvh.BVH_TO_Z_UP / scale
     return converted
 
 

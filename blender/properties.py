@@ -19,15 +19,11 @@ from bpy.props import (
     StringProperty,
 )
 
+from ..core.progress import PROGRESS_CHOICES, PROJECTED
 from . import bind, solver
 
-PROGRESS_ITEMS = (
-    ("PROJECTED", "Projected", "Distance of the root's closest point on the path, kept monotone: "
-     "a standing actor stays put (recommended)"),
-    ("ARC_LENGTH", "Arc Length", "Arc length of the fitted path at the frame's time (Gleicher "
-     "2001): keeps the speed, but pauses can slide"),
-    ("TIME", "Time", "The path parameter is time: speed changes with the path's length"),
-)
+PROGRESS_ITEMS = tuple((mode, label, description)
+                       for mode, (label, description) in PROGRESS_CHOICES.items())
 ORIENTATION_ITEMS = (
     ("HEADING", "Heading", "Turn the character about the up axis only: slopes do not pitch it"),
     ("TANGENT", "Tangent", "Follow the full 3D tangent, pitch included (the original method)"),
@@ -165,7 +161,7 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                            description="Last frame to fit (0: the clip's last)")
 
     # solve settings (live)
-    progress: EnumProperty(name="Progress", items=PROGRESS_ITEMS, default="PROJECTED",
+    progress: EnumProperty(name="Progress", items=PROGRESS_ITEMS, default=PROJECTED,
                            update=_resolve_now,
                            description="How each frame maps to a distance along the path")
     orientation: EnumProperty(name="Orientation", items=ORIENTATION_ITEMS, default="HEADING",

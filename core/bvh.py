@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .skeleton import Skeleton, joint_index
+
 __all__ = [
     "POSITION_CHANNELS",
     "ROTATION_CHANNELS",
@@ -51,6 +53,9 @@ __all__ = [
     "skeleton_extent",
     "motion_joint",
     "leading_tpose_frames",
+    "BVH_TO_Z_UP",
+    "bvh_object_matrix",
+    "from_bvh",
 ]
 
 POSITION_CHANNELS: tuple[str, str, str] = ("Xposition", "Yposition", "Zposition")
@@ -145,8 +150,6 @@ class BvhSkeleton:
 
     def index(self, joint: int | str) -> int:
         """Joint index from an index or a name (raises KeyError/IndexError)."""
-        from .skeleton import joint_index  # local: skeleton imports this module lazily too
-
         return joint_index(self.names, joint)
 
     def children(self, joint: int | str) -> list[int]:
@@ -1107,3 +1110,36 @@ def leading_tpose_frames(clip: BvhClip) -> int:
 
 def _leading_true(flags: np.ndarray) -> int:
     return len(flags) if flags.all() else int(np.argmin(flags))
+
+
+# --------------------------------------------------------------------------------------
+# Into the pose-space skeleton (core.skeleton) and Blender's Z-up world
+# --------------------------------------------------------------------------------------
+
+# BVH files are +Y up; Blender imports them as (x, y, z)_blender = (x, -z, y)_bvh.
+BVH_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def bvh_object_matrix(scale: float = 1.0) -> np.ndarray:
+    """Object matrix (4, 4) that puts a +Y-up BVH skeleton into Blender's +Z-up world."""
+    matrix = np.eye(4)
+    matrix[:3, :3] = scale * BVH_TO_Z_UP
+    return matrix
+
+
+def from_bvh(clip) -> tuple[Skeleton, np.ndarray]:
+    """Skeleton and basis (N, J, 4, 4) of a ``BvhClip`` in BVH space.
+
+    ``rest_local = T(offset)``; the basis is ``T(local position - offset) R`` (zero
+    translation for joints without position channels; position channels replace the
+    offset, as in the Bandai files). World = ``object_matrix @ FK``: use
+    ``bvh_object_matrix(scale)`` for Blender's Z-up world.
+    """
+    bvh_skeleton = clip.skeleton
+    offsets = np.asarray(bvh_skeleton.offsets, dtype=float)
+    count = len(offsets)
+    rest = np.broadcast_to(np.eye(4), (count, 4, 4)).copy()
+    rest[:, :3, 3] = offsets
+    basis = joint_local_matrices(clip)
+    basis[..., :3, 3] -= offsets
+    return Skeleton(tuple(bvh_skeleton.names), np.asarray(bvh_skeleton.parents), rest), basis

@@ -23,12 +23,26 @@ TIME = "TIME"
 ARC_LENGTH = "ARC_LENGTH"
 PROJECTED = "PROJECTED"
 PROGRESS_MODES = (TIME, ARC_LENGTH, PROJECTED)
+# Each mode's label and tooltip, in the order the panel and the CLI list them (the
+# recommended one first): the one spelling the add-on and the batch both read.
+PROGRESS_CHOICES: dict[str, tuple[str, str]] = {
+    PROJECTED: ("Projected", "Distance of the root's closest point on the path, kept "
+                "monotone: a standing actor stays put (recommended)"),
+    ARC_LENGTH: ("Arc Length", "Arc length of the fitted path at the frame's time (Gleicher "
+                 "2001): keeps the speed, but pauses can slide"),
+    TIME: ("Time", "The path parameter is time: speed changes with the path's length"),
+}
 SPEED_LIMIT = 1.5  # progress along the path at most this times the root's own speed
+
+
+def cli_progress_name(mode: str) -> str:
+    """A mode as the batch CLI spells it: lower case, no underscore (``arclength``)."""
+    return mode.lower().replace("_", "")
 
 
 def check_progress_mode(mode: str) -> None:
     if mode not in PROGRESS_MODES:
-        raise ValueError(f"unknown progress mode {mode!r}: use TIME, ARC_LENGTH or PROJECTED")
+        raise ValueError(f"unknown progress mode {mode!r}: use {', '.join(PROGRESS_CHOICES)}")
 
 
 def project_onto_curve(

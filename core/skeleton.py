@@ -27,9 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# BVH files are +Y up; Blender imports them as (x, y, z)_blender = (x, -z, y)_bvh.
-BVH_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-
 _ZERO_BONE = 1e-6  # a bone shorter than this fraction of the chain's longest is a point
 _SIDE_TIE = 0.05  # lateral offsets closer than this fraction of the leg length are a tie
 
@@ -257,38 +254,6 @@ def local_basis_from_world(
         frame = parent_world @ skeleton.rest_local[index]
         result.append(inverse_similarity(frame) @ world[:, index])
     return np.stack(result, axis=1)
-
-
-# --------------------------------------------------------------------------------------
-# BVH
-# --------------------------------------------------------------------------------------
-
-
-def bvh_object_matrix(scale: float = 1.0) -> np.ndarray:
-    """Object matrix (4, 4) that puts a +Y-up BVH skeleton into Blender's +Z-up world."""
-    matrix = np.eye(4)
-    matrix[:3, :3] = scale * BVH_TO_Z_UP
-    return matrix
-
-
-def from_bvh(clip) -> tuple[Skeleton, np.ndarray]:
-    """Skeleton and basis (N, J, 4, 4) of a ``core.bvh.BvhClip`` in BVH space.
-
-    ``rest_local = T(offset)``; the basis is ``T(local position - offset) R`` (zero
-    translation for joints without position channels; position channels replace the
-    offset, as in the Bandai files). World = ``object_matrix @ FK``: use
-    ``bvh_object_matrix(scale)`` for Blender's Z-up world.
-    """
-    from . import bvh  # local import: bvh is only needed for files
-
-    bvh_skeleton = clip.skeleton
-    offsets = np.asarray(bvh_skeleton.offsets, dtype=float)
-    count = len(offsets)
-    rest = np.broadcast_to(np.eye(4), (count, 4, 4)).copy()
-    rest[:, :3, 3] = offsets
-    basis = bvh.joint_local_matrices(clip)
-    basis[..., :3, 3] -= offsets
-    return Skeleton(tuple(bvh_skeleton.names), np.asarray(bvh_skeleton.parents), rest), basis
 
 
 # --------------------------------------------------------------------------------------

@@ -1,17 +1,11 @@
-"""Operators: one module per user action, each a thin shell around ``blender/``."""
+"""Operators: one module per user action, each a thin shell around ``blender/``.
+
+Each module registers its own classes (and ``import_bvh`` its menu entry); the package's
+``register()`` runs them in the order of ``modules``.
+"""
 
 from __future__ import annotations
 
 from . import bake, contacts, fit_path, import_bvh, remove_path, reset_path
 
-_modules = (import_bvh, fit_path, reset_path, bake, remove_path, contacts)
-
-
-def register() -> None:
-    for module in _modules:
-        module.register()
-
-
-def unregister() -> None:
-    for module in reversed(_modules):
-        module.unregister()
+modules = (import_bvh, fit_path, reset_path, bake, remove_path, contacts)

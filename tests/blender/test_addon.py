@@ -58,7 +58,7 @@ def walk_bvh(tmp_path_factory) -> Path:
 
 @pytest.fixture
 def mp(clean_scene, addon):
-    """The add-on package (``binding``, ``handlers``, ``blender_io``, ``operators`` ...)."""
+    """The add-on package (``blender.solver``, ``blender.handlers``, ``operators`` ...)."""
     return addon.module()
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from core import bvh
+from core.bvh import bvh_object_matrix, from_bvh
 from core.contacts import (
     REFERENCE_LEG_LENGTH,
     SKATE_DISTANCE,
@@ -20,7 +21,7 @@ from core.contacts import (
 )
 from core.foot_lock import detect_leg_contacts
 from core.sample_clip import make_walk
-from core.skeleton import bvh_object_matrix, find_feet, forward_kinematics, from_bvh, rest_pose
+from core.skeleton import find_feet, forward_kinematics, rest_pose
 
 
 def test_hysteresis_matches_a_loop():

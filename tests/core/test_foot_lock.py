@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from core import bvh
+from core.bvh import bvh_object_matrix, from_bvh
 from core.contacts import foot_slide, mask_of
 from core.curves import NurbsCurve
 from core.fit import fit_path
@@ -25,7 +26,7 @@ from core.foot_lock import (
 from core.leg_ik import MAX_EXTENSION, knee_angle
 from core.rotations import quat_from_matrix
 from core.sample_clip import make_walk
-from core.skeleton import bvh_object_matrix, find_feet, forward_kinematics, from_bvh, rest_pose
+from core.skeleton import find_feet, forward_kinematics, rest_pose
 from core.solve import bind, solve
 from core.track import RootTrack
 

@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 
 from core import bvh
+from core.bvh import bvh_object_matrix, from_bvh
 from core.rotations import quat_normalize, quat_to_matrix
 from core.sample_clip import make_walk_clip
 from core.skeleton import (
     Skeleton,
     ancestors,
-    bvh_object_matrix,
     chain,
     children,
     descendants,
     find_feet,
     forward_kinematics,
-    from_bvh,
     inverse_similarity,
     local_basis_from_world,
     local_transforms,
