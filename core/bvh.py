@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .skeleton import Skeleton, joint_index
+from .skeleton import Skeleton, ancestors, children, joint_index
 
 __all__ = [
     "POSITION_CHANNELS",
@@ -154,8 +154,7 @@ class BvhSkeleton:
 
     def children(self, joint: int | str) -> list[int]:
         """Indices of the direct children of a joint."""
-        j = self.index(joint)
-        return [int(c) for c in np.flatnonzero(self.parents == j)]
+        return children(self, joint)
 
     @property
     def depths(self) -> np.ndarray:
@@ -168,12 +167,7 @@ class BvhSkeleton:
 
     def ancestors(self, joint: int | str) -> list[int]:
         """Chain from the ROOT down to ``joint`` (inclusive), root first."""
-        j = self.index(joint)
-        chain = []
-        while j >= 0:
-            chain.append(j)
-            j = int(self.parents[j])
-        return chain[::-1]
+        return ancestors(self, joint)
 
     # ---- channels -----------------------------------------------------------------------
     def column(self, joint: int | str, channel: str) -> int | None:
