@@ -6,19 +6,32 @@
 
 It loads the add-on from its own folder and runs the same fit and solve as the sidebar.
 Exit codes: 0 success; 2 bad input (one ``error:`` line on stderr, no output written);
-1 when some of many clips failed (each has a FAIL line).
+1 when some of many clips failed (each has a FAIL line) or one clip could not be written
+(e.g. a full disk: one ``error:`` line, and every file as it was before the run).
+
+Outputs never overwrite an input or each other: every output path of the run is checked
+against every input and every other output (resolved: ``.``, symlinks, hard links and
+case) before any work. One clip's files are written into hidden folders beside their
+targets and moved into place together at the end; SIGTERM and SIGINT remove them.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
 import glob
 import importlib.util
+import math
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+import zlib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -28,6 +41,18 @@ OUTPUT_FORMATS = (".bvh", ".blend", ".fbx", ".glb", ".json")
 
 class CliError(Exception):
     """A problem with the user's input: printed as one ``error:`` line, exit code 2."""
+
+
+class WriteError(Exception):
+    """An output that could not be written whole (full disk, ...): one ``error:`` line,
+    exit code 1, and none of the clip's files are moved into place."""
+
+
+class BatchArgumentParser(argparse.ArgumentParser):
+    """argparse with the CLI's error style: one ``error:`` line on stderr, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
 def load_addon():
@@ -64,8 +89,8 @@ def parse_frames(text: str | None):
 def build_parser() -> argparse.ArgumentParser:
     # no abbreviations: an abbreviated --out or --path would slip past the per-clip
     # options the parallel workers are given
-    parser = argparse.ArgumentParser(prog="batch.py", description=__doc__.split("\n")[0],
-                                     allow_abbrev=False)
+    parser = BatchArgumentParser(prog="batch.py", description=__doc__.split("\n")[0],
+                                 allow_abbrev=False)
     commands = parser.add_subparsers(dest="command", required=True)
 
     fit = commands.add_parser("fit", help="fit a path to clips and write path JSON",
@@ -132,20 +157,223 @@ def _argv() -> list[str]:
 # --- one clip -----------------------------------------------------------------------------
 
 
-def _temporary_beside(target: Path) -> Path:
-    if not target.parent.is_dir():
-        raise CliError(f"{target.parent}: output folder does not exist")
-    handle, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.",
-                                    suffix=target.suffix)
-    os.close(handle)
-    return Path(name)
+# --- output safety --------------------------------------------------------------------
+# Every output of a run is checked against every input and every other output before any
+# work (check_run_outputs). One clip's files are written into hidden staging folders
+# beside their targets and moved into place together (Staging.commit); the staging
+# folders go on any exit, SIGTERM and SIGINT included (_on_signal). A worker started by
+# a parent batch dies with it and never commits once that parent is gone.
+
+STAGING_PREFIX = ".mocap_path-"
+PARENT_ENV = "MOCAP_PATH_BATCH_PARENT"  # a worker's parent pid, set by run_many
+_LIVE_STAGINGS: set[Staging] = set()
+_WORKERS: set[subprocess.Popen] = set()
+_held = {"depth": 0, "signal": None}  # signals that came during a commit, handled after
 
 
-def _commit(temporary: Path, target: Path) -> None:
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(temporary, 0o666 & ~umask)  # mkstemp made it 0600
-    os.replace(temporary, target)
+def _identity(path: Path) -> str:
+    """The file ``path`` names, to compare: absolute, ``.``, ``..`` and symlinks resolved,
+    case folded (two names that differ only in case are one file on many disks)."""
+    return os.path.realpath(path).casefold()
+
+
+def _inode(path: Path) -> tuple[int, int] | None:
+    try:
+        status = os.stat(path)
+    except OSError:
+        return None
+    return status.st_dev, status.st_ino
+
+
+def _run_outputs(command: str, jobs, args, many: bool) -> list[tuple[Path, str, Path]]:
+    """(input, option, target) of every file the run will write."""
+    outputs = []
+    for input_path, target, _path_file in jobs:
+        outputs.append((input_path, "--out", target))
+        if command != "apply":
+            continue
+        if many:
+            files = _per_clip_files(args, input_path)
+        else:
+            files = {option: Path(getattr(args, option)) for option in PER_CLIP_SUFFIX
+                     if getattr(args, option, None)}
+        outputs += [(input_path, f"--{option}", path) for option, path in files.items()]
+    return outputs
+
+
+def check_run_outputs(command: str, jobs, args, many: bool) -> None:
+    """Refuse (CliError) an output that is an input, another output, a folder, or lies in
+    a folder that is missing or not writable. Nothing is written but a probe folder."""
+    inputs = {}
+    for input_path, _target, path_file in jobs:
+        for path in (input_path, path_file):
+            if path is not None:
+                inputs[_identity(path)] = path
+                if (inode := _inode(path)) is not None:
+                    inputs[inode] = path
+    written: dict[object, tuple[Path, str, Path]] = {}
+    folders = {}
+    for entry in _run_outputs(command, jobs, args, many):
+        input_path, option, target = entry
+        keys = [_identity(target)] + [key for key in [_inode(target)] if key is not None]
+        for key in keys:
+            if key in inputs:
+                raise CliError(f"{option} {target}: is the input {inputs[key]}, which would "
+                               "be overwritten: choose another output name")
+            if key in written:
+                other_input, other_option, other = written[key]
+                if other_input == input_path:
+                    raise CliError(f"{other_option} {other} and {option} {target} name the "
+                                   "same file: give each output its own name")
+                raise CliError(f"{other_input} and {input_path} would both write {target}: "
+                               "rename one or give them separate runs")
+        written.update(dict.fromkeys(keys, entry))
+        if target.is_dir():
+            raise CliError(f"{option} {target}: is a folder; name a file")
+        if not target.parent.is_dir():
+            raise CliError(f"{option} {target}: the folder {target.parent} does not exist")
+        folders.setdefault(_identity(target.parent), (option, target.parent))
+    for option, folder in folders.values():
+        try:
+            os.rmdir(tempfile.mkdtemp(dir=folder, prefix=STAGING_PREFIX))
+        except OSError as error:
+            raise CliError(f"{option}: cannot write in the folder {folder} "
+                           f"({error.strerror})") from error
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGTERM / SIGINT that come inside wait until the block is done (see _on_signal)."""
+    _held["depth"] += 1
+    try:
+        yield
+    finally:
+        _held["depth"] -= 1
+    if _held["depth"] == 0 and _held["signal"] is not None:
+        signum, _held["signal"] = _held["signal"], None
+        _on_signal(signum, None)
+
+
+def _on_signal(signum: int, _frame) -> None:
+    """Stop the workers, remove every staging folder, end with 128 + the signal number."""
+    if _held["depth"]:
+        _held["signal"] = signum
+        return
+    for worker in list(_WORKERS):
+        with contextlib.suppress(OSError):
+            worker.send_signal(signal.SIGTERM)
+    for staging in list(_LIVE_STAGINGS):
+        staging.discard()
+    raise SystemExit(128 + signum)
+
+
+def install_signal_handlers() -> None:
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, _on_signal)
+
+
+def _parent_gone() -> bool:
+    """Whether this is a worker whose parent batch has ended."""
+    parent = os.environ.get(PARENT_ENV)
+    return bool(parent) and os.getppid() != int(parent)
+
+
+def die_with_parent() -> None:
+    """In a worker: end (SIGTERM, so staging is removed) as soon as the parent ends.
+
+    Linux: prctl(PR_SET_PDEATHSIG); elsewhere, and as a fallback, a thread that watches
+    the parent pid. A worker whose parent is already gone ends at once.
+    """
+    if not os.environ.get(PARENT_ENV):
+        return
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    if _parent_gone():
+        raise SystemExit(128 + signal.SIGTERM)
+
+    def watch():
+        while not _parent_gone():
+            time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+class Staging:
+    """One clip's outputs: written via ``path_for`` into hidden folders beside their
+    targets, moved into place together by ``commit``; ``discard`` removes what is left."""
+
+    def __init__(self) -> None:
+        self.moves: list[tuple[Path, Path]] = []
+        self.folders: list[Path] = []
+
+    def __enter__(self) -> Staging:
+        _LIVE_STAGINGS.add(self)
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.discard()
+
+    def path_for(self, target: Path) -> Path:
+        """Where to write ``target``'s content (its folder must exist)."""
+        if not target.parent.is_dir():
+            raise CliError(f"{target.parent}: output folder does not exist")
+        with _signals_held():
+            folder = Path(tempfile.mkdtemp(dir=target.parent, prefix=STAGING_PREFIX))
+            self.folders.append(folder)
+        temporary = folder / target.name
+        self.moves.append((temporary, target))
+        return temporary
+
+    def commit(self) -> None:
+        """Move every written file into place (all or none: signals wait; a worker whose
+        parent has ended commits nothing). Modes: the replaced file's, else 0666 - umask."""
+        with _signals_held():
+            if _parent_gone():
+                raise WriteError("the batch that started this worker has ended: "
+                                 "nothing written")
+            for temporary, target in self.moves:
+                if not temporary.is_file():
+                    raise WriteError(f"{target}: was not written")
+            umask = os.umask(0)
+            os.umask(umask)
+            for temporary, target in self.moves:
+                try:
+                    mode = os.stat(target).st_mode & 0o7777
+                except OSError:
+                    mode = 0o666 & ~umask
+                os.chmod(temporary, mode)
+                os.replace(temporary, target)
+
+    def discard(self) -> None:
+        for folder in self.folders:
+            shutil.rmtree(folder, ignore_errors=True)
+        self.folders = []
+        _LIVE_STAGINGS.discard(self)
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def check_png(path: Path, target: Path) -> None:
+    """Raise WriteError unless ``path`` is a whole PNG: every chunk there with a right CRC,
+    ending in IEND (Blender does not report a failed write: a full disk gave a cut file)."""
+    data = path.read_bytes() if path.is_file() else b""
+    position = len(PNG_SIGNATURE)
+    if data.startswith(PNG_SIGNATURE):
+        while position + 12 <= len(data):
+            length = int.from_bytes(data[position:position + 4], "big")
+            end = position + 12 + length
+            body = data[position + 4:end - 4]
+            if end > len(data) or zlib.crc32(body) != int.from_bytes(data[end - 4:end], "big"):
+                break
+            if body[:4] == b"IEND":
+                if end == len(data):
+                    return
+                break
+            position = end
+    raise WriteError(f"{target}: the preview PNG was not written whole (is the disk full?)")
 
 
 def _fresh_scene():
@@ -239,10 +467,9 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
         raise CliError(f"{input_path}: {error}") from error
     document = path_json.make_document(read_curve(ob.mocap_path.curve),
                                        _fit_section(ob, scale, frames))
-    try:
-        path_json.write_json_atomic(out, document)
-    except FileNotFoundError as error:
-        raise CliError(str(error)) from error
+    with Staging() as staging:
+        _write(out, lambda path: path_json.write_json_atomic(path, document), staging)
+        staging.commit()
     settings = ob.mocap_path
     return f"fit RMS {settings.fit_rms:.4f} m, max {settings.fit_max:.4f} m, " \
            f"{settings.fitted_control_points} control points"
@@ -267,9 +494,9 @@ def _set_curve(ob, curve) -> None:
 
 
 def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
-    from mocap_path import binding, bvh_export, report
+    from mocap_path import binding, report
     from mocap_path import blender_io as io
-    from mocap_path.core import bvh, path_json
+    from mocap_path.core import path_json
 
     timings: dict[str, float] = {}
     started = time.perf_counter()
@@ -335,44 +562,55 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         timings["feet"] = time.perf_counter() - mark
         if args.report:
             feet_report["locked"] = report.feet_metrics(ob, output_bag, binding.scene_fps(scene))
-    mark = time.perf_counter()
-    temporary = _temporary_beside(out)
-    try:
-        suffix = out.suffix.lower()
-        if suffix == ".bvh":
-            bvh.write_bvh(temporary, bvh_export.retargeted_clip(clip, ob, source_bag,
-                                                                output_bag, scale))
-        elif suffix == ".blend":
-            import bpy
-
-            temporary.unlink()  # else Blender keeps the empty placeholder as a .blend1 backup
-            bpy.ops.wm.save_as_mainfile(filepath=str(temporary), copy=True)
-        else:
-            _export_baked(ob, temporary, suffix)
-        _commit(temporary, out)
-    finally:
-        if temporary.exists():
-            temporary.unlink()
-    timings["write"] = time.perf_counter() - mark
-    try:  # all or nothing: a failed preview or report takes the output with it
+    with Staging() as staging:  # all or nothing: the files move into place together
+        mark = time.perf_counter()
+        _write(out, lambda path: _write_output(path, clip, ob, source_bag, output_bag, scale),
+               staging)
+        timings["write"] = time.perf_counter() - mark
         if args.preview:
             from mocap_path import preview
 
             mark = time.perf_counter()
-            preview.render_preview(Path(args.preview), scene, ob, source_bag, output_bag)
+            target = Path(args.preview)
+            temporary = _write(target, lambda path: preview.render_preview(
+                path, scene, ob, source_bag, output_bag), staging)
+            check_png(temporary, target)
             timings["preview"] = time.perf_counter() - mark
         timings["total"] = time.perf_counter() - started
         if args.report:
             document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
             document["feet"] = feet_report
-            path_json.write_json_atomic(args.report, document)
-    except Exception:
-        for written in (out, Path(args.preview) if args.preview else None):
-            if written is not None and written.exists():
-                written.unlink()
-        raise
+            _write(Path(args.report), lambda path: path_json.write_json_atomic(path, document),
+                   staging)
+        staging.commit()
     return (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
             f"{clip.num_frames} frames")
+
+
+def _write(target: Path, write, staging: Staging) -> Path:
+    """``write(path)`` into ``staging`` for ``target``; an OSError becomes a WriteError."""
+    temporary = staging.path_for(target)
+    try:
+        write(temporary)
+    except OSError as error:
+        raise WriteError(f"{target}: cannot write ({error.strerror or error})") from error
+    return temporary
+
+
+def _write_output(path: Path, clip, ob, source_bag, output_bag, scale: float) -> None:
+    """The bent clip as .bvh, .blend, .fbx or .glb (from ``path``'s suffix)."""
+    from mocap_path import bvh_export
+    from mocap_path.core import bvh
+
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        bvh.write_bvh(path, bvh_export.retargeted_clip(clip, ob, source_bag, output_bag, scale))
+    elif suffix == ".blend":
+        import bpy
+
+        bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    else:
+        _export_baked(ob, path, suffix)
 
 
 def _resolve(binding, ob, input_path: Path) -> None:
@@ -515,7 +753,7 @@ def run_many(command: str, jobs, args, argv) -> int:
     def work(job_and_command):
         (input_path, target, path_file), worker = job_and_command
         started = time.perf_counter()
-        result = subprocess.run(worker, capture_output=True, text=True)
+        result = _run_worker(worker)
         elapsed = time.perf_counter() - started
         lines = [line for line in result.stdout.splitlines() if line.startswith(("ok ", "FAIL"))]
         errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
@@ -530,6 +768,20 @@ def run_many(command: str, jobs, args, argv) -> int:
             failures += not ok
             print(line, flush=True)
     return failures
+
+
+def _run_worker(worker: list[str]) -> subprocess.CompletedProcess:
+    """Run one worker; it knows this process as its parent (die_with_parent) and is
+    stopped by _on_signal."""
+    environment = {**os.environ, PARENT_ENV: str(os.getpid())}
+    with subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          env=environment) as process:
+        _WORKERS.add(process)
+        try:
+            stdout, stderr = process.communicate()
+        finally:
+            _WORKERS.discard(process)
+    return subprocess.CompletedProcess(worker, process.returncode, stdout, stderr)
 
 
 # --- demo ---------------------------------------------------------------------------------
@@ -600,16 +852,35 @@ def bend_curve(curve, degrees: float):
 # --- main ---------------------------------------------------------------------------------
 
 
+def check_numbers(args) -> None:
+    """Refuse a non-finite or out-of-range number option."""
+    scale = getattr(args, "scale", 0.0)
+    if not (math.isfinite(scale) and 0.0 <= scale <= MAX_SCALE):
+        raise CliError(f"--scale {scale}: use 0 (guess from the skeleton) or metres per BVH "
+                       f"unit up to {MAX_SCALE:g}")
+    if getattr(args, "jobs", 1) < 1:
+        raise CliError(f"--jobs {args.jobs}: use 1 or more")
+
+
+MAX_SCALE = 1000.0  # metres per BVH unit
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = _argv() if argv is None else argv
     args = build_parser().parse_args(argv)
+    install_signal_handlers()
+    die_with_parent()
     try:
         if args.command == "demo":
             return demo(args)
+        check_numbers(args)
         inputs = expand_inputs(args.input)
         if not inputs:
             raise CliError(f"{args.input}: no .bvh files found")
         jobs, many = _jobs_for(args.command, args, inputs)
+        if many:
+            _check_folders(args, len(jobs))
+        check_run_outputs(args.command, jobs, args, many)
         if not many:
             input_path, target, path_file = jobs[0]
             started = time.perf_counter()
@@ -617,13 +888,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"ok   {input_path.name} -> {target} ({time.perf_counter() - started:.2f} s) "
                   f"{message}")
             return 0
-        if not Path(args.out).is_dir():
-            raise CliError(f"{args.out}: output folder does not exist")
-        for option in ("report", "preview"):
-            folder = getattr(args, option, None)
-            if folder and not Path(folder).is_dir():
-                raise CliError(f"--{option} {folder}: with {len(jobs)} clips it names a folder "
-                               "(one file per clip), and that folder does not exist")
         failures = run_many(args.command, jobs, args, argv)
         if failures:  # 1, never 2: that code means bad input, whatever the clip count
             print(f"{failures} of {len(jobs)} clips failed", file=sys.stderr)
@@ -631,6 +895,20 @@ def main(argv: list[str] | None = None) -> int:
     except CliError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except (WriteError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+
+
+def _check_folders(args, clip_count: int) -> None:
+    """With many clips --out, --report and --preview name existing folders."""
+    if not Path(args.out).is_dir():
+        raise CliError(f"{args.out}: output folder does not exist")
+    for option in ("report", "preview"):
+        folder = getattr(args, option, None)
+        if folder and not Path(folder).is_dir():
+            raise CliError(f"--{option} {folder}: with {clip_count} clips it names a folder "
+                           "(one file per clip), and that folder does not exist")
 
 
 def _exit(code: int) -> None:
@@ -644,4 +922,8 @@ def _exit(code: int) -> None:
 
 
 if __name__ == "__main__":
-    _exit(main())
+    try:
+        exit_code = main()
+    except SystemExit as stop:  # a signal (_on_signal) or argparse
+        exit_code = stop.code if isinstance(stop.code, int) else 1
+    _exit(exit_code)
