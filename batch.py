@@ -37,6 +37,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 OUTPUT_FORMATS = (".bvh", ".blend", ".fbx", ".glb", ".json")
+# Deepest joint chain Blender's glTF exporter writes (it recurses per joint; with bpy
+# 5.0.1 a 300-joint chain exports and a 400-joint one raises RecursionError)
+GLB_MAX_DEPTH = 300
 
 
 class CliError(Exception):
@@ -401,10 +404,9 @@ def _import(input_path: Path, scale: float):
     return scene, ob, clip, scale
 
 
-FIT_RANGES = {"degree": (1, 12), "control_points": (0, 64), "order": (2, 6)}
-
-
 def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
+    from mocap_path.core.path_json import FIT_RANGES
+
     settings = ob.mocap_path
     for name, (low, high) in FIT_RANGES.items():  # the panel's ranges, never clamped
         value = fit.get(name)
@@ -519,6 +521,10 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         raise CliError(f"{path_file}: fit section: scale must be a number") from error
     scene, ob, clip, scale = _import(input_path, scale)
     timings["import"] = time.perf_counter() - started
+    depth = int(clip.skeleton.depths.max()) + 1
+    if out.suffix.lower() == ".glb" and depth > GLB_MAX_DEPTH:
+        raise CliError(f"{input_path}: the skeleton is {depth} joints deep; Blender's glTF "
+                       f"exporter handles at most {GLB_MAX_DEPTH}: write .fbx, .bvh or .blend")
     try:
         _apply_fit_settings(ob, fit, clip.num_frames,
                             f"{path_file} (fit section, for {input_path})")
@@ -550,8 +556,11 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     feet_report = {}
     if args.report:
         fps = binding.scene_fps(scene)
-        feet_report = {"source": report.feet_metrics(ob, source_bag, fps),
-                       "unlocked": report.feet_metrics(ob, output_bag, fps)}
+        try:
+            feet_report = {"source": report.feet_metrics(ob, source_bag, fps),
+                           "unlocked": report.feet_metrics(ob, output_bag, fps)}
+        except ValueError as error:  # e.g. no legs: the report measures the feet
+            raise CliError(f"{input_path}: --report: {error} (--foot-bones)") from error
     if args.feet == "lock":
         mark = time.perf_counter()
         if not settings.contacts:
@@ -862,7 +871,8 @@ def check_numbers(args) -> None:
         raise CliError(f"--jobs {args.jobs}: use 1 or more")
 
 
-MAX_SCALE = 1000.0  # metres per BVH unit
+MAX_SCALE = 1000.0  # metres per BVH unit, as core.path_json.MAX_SCALE (not imported: the
+# numbers are checked before the add-on is loaded)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -67,6 +67,11 @@ _INT_RE = re.compile(r"^[0-9]+$")
 _KEYWORDS = {"ROOT", "JOINT", "END", "OFFSET", "CHANNELS", "{", "}", "MOTION"}
 _FALLBACK_FORMAT = "%.6f"
 
+# Sane ranges: what a motion capture file holds (anything else is refused, not clamped)
+MAX_ABS_VALUE = 1e6  # |OFFSET| and |channel value|, file units or degrees
+MIN_FRAME_TIME = 1e-4  # seconds: 10,000 frames per second
+MAX_FRAME_TIME = 1.0  # seconds: one frame per second
+
 
 class BvhError(ValueError):
     """A BVH file could not be read.  ``str(err)`` reads ``walk.bvh:412: reason``.
@@ -391,6 +396,8 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
             f"bad frame count {m.group(1)!r} (expected a whole number)", source, i_frames + 1
         )
     n_frames = int(m.group(1))
+    if n_frames == 0:
+        raise BvhError("'Frames: 0': a clip needs at least one frame", source, i_frames + 1)
 
     i_time = _next_nonblank(lines, i_frames + 1)
     if i_time is None:
@@ -410,6 +417,14 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
     if not (np.isfinite(frame_time) and frame_time > 0.0) or frame_time_text.count(" "):
         raise BvhError(
             f"bad Frame Time {frame_time_text!r} (expected a positive number of seconds)",
+            source,
+            i_time + 1,
+        )
+    if not MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME:
+        raise BvhError(
+            f"Frame Time {frame_time_text} is out of range (expected {MIN_FRAME_TIME:g} to "
+            f"{MAX_FRAME_TIME:g} seconds, {1 / MAX_FRAME_TIME:g} to {1 / MIN_FRAME_TIME:g} "
+            "frames per second)",
             source,
             i_time + 1,
         )
@@ -448,6 +463,15 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
         frame, col = divmod(k, max(n_cols, 1))
         raise BvhError(
             f"not a number: {_snippet(flat[k])} (frame index {frame}, value {col + 1} of {n_cols})",
+            source,
+            data_idx[frame] + 1,
+        )
+    too_large = np.flatnonzero(np.abs(values) > MAX_ABS_VALUE)
+    if too_large.size:
+        frame, col = divmod(int(too_large[0]), max(n_cols, 1))
+        raise BvhError(
+            f"value {flat[too_large[0]]} is out of range (frame index {frame}, value {col + 1} "
+            f"of {n_cols}; expected at most {MAX_ABS_VALUE:g} in size)",
             source,
             data_idx[frame] + 1,
         )
@@ -567,8 +591,13 @@ def _parse_hierarchy(
                 j += 1
             if not name_parts:
                 raise err(f"{tok} without a joint name", line)
+            name = " ".join(name_parts)
+            if name in names:
+                first_line = decl_line[names.index(name)]
+                raise err(f"joint name {name!r} is used twice (first at line {first_line}): "
+                          "every joint needs its own name", line)
             idx = len(names)
-            names.append(" ".join(name_parts))
+            names.append(name)
             parents.append(stack[-1][1] if stack else -1)
             offsets.append(None)
             channels.append(None)
@@ -609,6 +638,10 @@ def _parse_hierarchy(
             if len(vals) < 3 or any(v is None for v in vals):
                 got = " ".join(t for t, _ in tokens[i + 1 : i + 4])
                 raise err(f"OFFSET needs 3 numbers, got {got!r}", line)
+            if any(abs(v) > MAX_ABS_VALUE for v in vals):
+                got = " ".join(t for t, _ in tokens[i + 1 : i + 4])
+                raise err(f"OFFSET {got} is out of range (expected numbers at most "
+                          f"{MAX_ABS_VALUE:g} in size)", line)
             off = np.array(vals, dtype=np.float64)
             top = stack[-1]
             if top[0] == "end":

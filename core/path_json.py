@@ -11,6 +11,12 @@
 A Bezier curve is ``{"type": "BEZIER", "points": [{"co": [...], "left": [...],
 "right": [...]}, ...]}``. World is Blender's world after import with the importer's
 default axes (BVH +Y up becomes +Z: Blender (x, y, z) = BVH (x, -z, y)), times the scale.
+
+Every value is checked on reading (``read_path_file``) and refused, never coerced, with
+the file, the key and what was expected: coordinates finite and at most ``MAX_COORDINATE``
+metres in size, at most ``MAX_POINTS`` points, weights finite in
+[``MIN_WEIGHT``, ``MAX_WEIGHT``], whole numbers where the fit needs them (``true`` and
+``3.7`` are not), ``follow_height`` a boolean, ``scale`` 0 (guess) to ``MAX_SCALE``.
 """
 
 from __future__ import annotations
@@ -25,10 +31,86 @@ import numpy as np
 from .curves import BezierCurve, NurbsCurve
 
 FORMAT = "mocap-path/1"
+MAX_COORDINATE = 1e5  # metres: Blender keeps curve points in float32 (about 1 cm there)
+MAX_POINTS = 100_000  # control points or Bezier points of one path
+MIN_WEIGHT, MAX_WEIGHT = 1e-6, 1e6
+MAX_SCALE = 1000.0  # metres per BVH unit
+# the panel's ranges (never clamped): whole numbers of the fit section
+FIT_RANGES = {"degree": (1, 12), "control_points": (0, 64), "order": (2, 6)}
+FIT_CHOICES = {"method": ("POLYNOMIAL", "BSPLINE"), "curve": ("NURBS", "BEZIER"),
+               "progress": ("PROJECTED", "ARC_LENGTH", "TIME")}
 
 
 class PathFileError(ValueError):
     """A path file that cannot be used; the message names the file and the problem."""
+
+
+def _shown(value) -> str:
+    """A value as the file spells it, shortened."""
+    try:
+        text = json.dumps(value, allow_nan=True)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(value)
+    return text if len(text) <= 40 else text[:40] + "..."
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _whole(value, where: str, low: int, high: int) -> int:
+    """``value`` if it is a whole number (not a boolean, not 3.0) in [low, high]."""
+    if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+        raise PathFileError(f"{where}: expected a whole number {low} to {high}, "
+                            f"got {_shown(value)}")
+    return value
+
+
+def _finite(value, where: str, low: float, high: float) -> float:
+    """``value`` if it is a number (not a boolean) in [low, high] (so not NaN)."""
+    if not _is_number(value):
+        raise PathFileError(f"{where}: expected a number, got {_shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        number = float("inf")
+    if not low <= number <= high:  # NaN fails too
+        raise PathFileError(f"{where}: expected a number {low:g} to {high:g}, "
+                            f"got {_shown(value)}")
+    return number
+
+
+def validate_fit(fit, where: str) -> dict:
+    """The fit section, every known key checked (unknown keys are kept, unread)."""
+    if not isinstance(fit, dict):
+        raise PathFileError(f"{where}: expected an object, got {_shown(fit)}")
+    for key, (low, high) in FIT_RANGES.items():
+        if fit.get(key) is not None:
+            _whole(fit[key], f"{where}: {key}", low, high)
+    for key, choices in FIT_CHOICES.items():
+        value = fit.get(key)
+        if value is not None and (not isinstance(value, str) or value.upper() not in choices):
+            raise PathFileError(f"{where}: {key}: expected one of {', '.join(choices)}, "
+                                f"got {_shown(value)}")
+    frames = fit.get("frames")
+    if frames is not None:
+        whole = isinstance(frames, list) and len(frames) == 2 and all(
+            isinstance(frame, int) and not isinstance(frame, bool) for frame in frames)
+        if not (whole and 1 <= frames[0] < frames[1]):
+            raise PathFileError(f"{where}: frames: expected [first, last], whole frame numbers "
+                                f"with 1 <= first < last, got {_shown(frames)}")
+    if fit.get("bone") is not None and not isinstance(fit["bone"], str):
+        raise PathFileError(f"{where}: bone: expected a bone name, got {_shown(fit['bone'])}")
+    if "follow_height" in fit and not isinstance(fit["follow_height"], bool):
+        raise PathFileError(f"{where}: follow_height: expected true or false, "
+                            f"got {_shown(fit['follow_height'])}")
+    if fit.get("scale") is not None:
+        _finite(fit["scale"], f"{where}: scale (metres per BVH unit, 0 to guess)", 0.0,
+                MAX_SCALE)
+    for key in ("rms", "max"):
+        if fit.get(key) is not None:
+            _finite(fit[key], f"{where}: {key} (metres)", 0.0, MAX_COORDINATE)
+    return fit
 
 
 def curve_to_dict(curve) -> dict:
@@ -50,40 +132,51 @@ def curve_to_dict(curve) -> dict:
 
 
 def _vectors(values, where: str) -> np.ndarray:
+    """(N, 3) coordinates: lists of three numbers (no booleans), each finite and at most
+    MAX_COORDINATE in size."""
+    if not isinstance(values, list) or not all(
+            isinstance(row, list) and len(row) == 3 and all(map(_is_number, row))
+            for row in values):
+        raise PathFileError(f"{where}: points must be [x, y, z] triples of numbers")
     try:
-        array = np.array(values, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise PathFileError(f"{where}: points must be [x, y, z] numbers") from error
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise PathFileError(f"{where}: points must be [x, y, z] triples")
-    if not np.all(np.isfinite(array)):
-        raise PathFileError(f"{where}: points contain NaN or infinity")
+        array = np.array(values, dtype=float).reshape(-1, 3)
+    except OverflowError:
+        array = np.full((1, 3), np.inf)
+    bad = ~(np.abs(array) <= MAX_COORDINATE)  # NaN and infinity too
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise PathFileError(f"{where}: point {row}: expected finite coordinates at most "
+                            f"{MAX_COORDINATE:g} m in size, got {_shown(values[row])}")
     return array
 
 
 def curve_from_dict(data: dict, where: str = "curve"):
+    """The curve of a path file's ``curve`` object; PathFileError names what is wrong."""
     if not isinstance(data, dict):
         raise PathFileError(f"{where}: must be an object with a type and points")
     kind = data.get("type")
     points = data.get("points")
     if not isinstance(points, list):
         raise PathFileError(f"{where}: no points list")
+    if len(points) > MAX_POINTS:
+        raise PathFileError(f"{where}: {len(points)} points: at most {MAX_POINTS} are "
+                            "supported")
     try:
         if kind == "BEZIER":
             if len(points) < 2:
                 raise PathFileError(f"{where}: a Bezier path needs at least 2 points, "
                                     f"got {len(points)}")
-            try:
-                co = _vectors([p["co"] for p in points], where)
-                left = _vectors([p["left"] for p in points], where)
-                right = _vectors([p["right"] for p in points], where)
-            except (KeyError, TypeError) as error:
-                raise PathFileError(f"{where}: Bezier points need co, left and right") from error
+            if not all(isinstance(p, dict) and {"co", "left", "right"} <= p.keys()
+                       for p in points):
+                raise PathFileError(f"{where}: Bezier points need co, left and right")
+            co, left, right = (_vectors([p[key] for p in points], f"{where}: {key}")
+                               for key in ("co", "left", "right"))
             return BezierCurve(co, left, right)
         if kind == "NURBS":
-            order = data.get("order", 4)
-            if not isinstance(order, int):
-                raise PathFileError(f"{where}: order must be an integer")
+            order = _whole(data.get("order", 4), f"{where}: order", 2, 6)
+            if not isinstance(data.get("endpoint", True), bool):
+                raise PathFileError(f"{where}: endpoint: expected true or false, "
+                                    f"got {_shown(data['endpoint'])}")
             co = _vectors(points, where)
             if len(co) < order:
                 raise PathFileError(
@@ -91,13 +184,19 @@ def curve_from_dict(data: dict, where: str = "curve"):
                     f"a NURBS path needs at least {order}"
                 )
             weights = data.get("weights")
+            if weights is not None:
+                if not isinstance(weights, list) or len(weights) != len(co):
+                    raise PathFileError(f"{where}: weights: expected one number per point "
+                                        f"({len(co)})")
+                weights = [_finite(w, f"{where}: weights: {i}", MIN_WEIGHT, MAX_WEIGHT)
+                           for i, w in enumerate(weights)]
             return NurbsCurve(co, order=order, weights=weights,
-                              endpoint=bool(data.get("endpoint", True)))
+                              endpoint=data.get("endpoint", True))
     except PathFileError:
         raise
     except ValueError as error:
         raise PathFileError(f"{where}: {error}") from error
-    raise PathFileError(f"{where}: unknown curve type {kind!r} (use NURBS or BEZIER)")
+    raise PathFileError(f"{where}: unknown curve type {_shown(kind)} (use NURBS or BEZIER)")
 
 
 def make_document(curve, fit: dict) -> dict:
@@ -120,6 +219,11 @@ def read_path_file(path: str | os.PathLike) -> tuple[object, dict]:
         raise PathFileError(
             f"{name}:{error.lineno}: not valid JSON ({error.msg})"
         ) from error
+    except ValueError as error:  # e.g. an integer of more than 4300 digits
+        raise PathFileError(f"{name}: not a usable JSON file ({error})") from error
+    except RecursionError as error:  # the decoder recurses once per nested [ or {
+        raise PathFileError(f"{name}: JSON nested too deeply (a path file is 4 levels "
+                            "deep)") from error
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         found = document.get("format") if isinstance(document, dict) else None
         raise PathFileError(f"{name}: not a {FORMAT} path file (format is {found!r})")
@@ -128,6 +232,7 @@ def read_path_file(path: str | os.PathLike) -> tuple[object, dict]:
     fit = document.get("fit")
     if not isinstance(fit, dict):
         raise PathFileError(f"{name}: no fit section")
+    validate_fit(fit, f"{name}: fit section")
     curve = curve_from_dict(document.get("curve"), f"{name}: curve")
     return curve, fit
 
