@@ -423,6 +423,23 @@ def _bad_bvh(kind: str, walk: str) -> tuple[str, int | None, str]:
         return "", 1, "empty"
     if kind == "no_motion":
         return "\n".join(walk.split("\n")[:motion]) + "\n", None, "MOTION"
+    lines = walk.split("\n")
+    if kind == "zero_frames":  # Blender's importer raised IndexError
+        return "\n".join([*lines[:motion + 1], "Frames: 0", lines[motion + 2], ""]), \
+            motion + 2, "at least one frame"
+    if kind == "frame_time_tiny":  # Blender refused the scene's frame rate
+        lines[motion + 2] = "Frame Time: 1e-300"
+        return "\n".join(lines), motion + 3, "out of range"
+    if kind == "offset_huge":  # Blender's importer failed to invert a matrix
+        index = next(i for i, line in enumerate(lines) if "OFFSET" in line and i > 3)
+        lines[index] = "OFFSET 1e200 0 0"
+        return "\n".join(lines), index + 1, "OFFSET"
+    if kind == "duplicate_names":  # the right thigh got the left thigh's rotations
+        text = walk.replace("JOINT RightUpLeg", "JOINT LeftUpLeg")
+        text = text.replace("JOINT RightLeg", "JOINT LeftLeg")
+        index = [i for i, line in enumerate(text.split("\n"))
+                 if line.strip() == "JOINT LeftUpLeg"][1]
+        return text, index + 1, "used twice"
     raise ValueError(kind)
 
 
@@ -449,12 +466,27 @@ def _bad_path_json(kind: str, walk_path: dict) -> tuple[bytes, str, int | None]:
     if kind == "unknown_bone":
         document["fit"]["bone"] = "NoSuchBone"
         return json.dumps(document).encode(), "NoSuchBone", None
-    raise ValueError(kind)
+    if kind == "nested_deep":
+        return b"[" * 100_000 + b"]" * 100_000, "nested", None
+    if kind == "points_huge":  # ran with the root collapsed to a point
+        document["curve"]["points"] = [[c * 1e10 for c in p] for p in document["curve"]["points"]]
+        return json.dumps(document).encode(), "point", None
+    edits = {"frames_one": ("frames", [1]), "frames_fraction": ("frames", [1.5, 100]),
+             "scale_nan": ("scale", float("nan")), "scale_infinite": ("scale", float("inf")),
+             "scale_huge": ("scale", 1e300), "follow_height_text": ("follow_height", "no"),
+             "degree_true": ("degree", True), "degree_fraction": ("degree", 3.7)}
+    key, value = edits[kind]
+    document["fit"][key] = value
+    return json.dumps(document).encode(), key, None
 
 
-BAD_BVH = ("missing", "truncated", "value_count", "not_a_number", "empty", "no_motion")
+BAD_BVH = ("missing", "truncated", "value_count", "not_a_number", "empty", "no_motion",
+           "zero_frames", "frame_time_tiny", "offset_huge", "duplicate_names")
 BAD_PATH_JSON = ("missing", "not_json", "not_text", "other_format", "not_an_object",
-                 "too_few_points", "bezier_one_point", "unknown_bone")
+                 "too_few_points", "bezier_one_point", "unknown_bone", "nested_deep",
+                 "points_huge", "frames_one", "frames_fraction", "scale_nan",
+                 "scale_infinite", "scale_huge", "follow_height_text", "degree_true",
+                 "degree_fraction")
 BAD_OUTPUT = ("fit_out", "apply_out", "report", "preview", "output_format", "fit_bone",
               "report_folder")
 BAD_CASES = ([f"bvh-{kind}-{command}" for kind in BAD_BVH for command in ("fit", "apply")]

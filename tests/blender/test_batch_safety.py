@@ -285,3 +285,93 @@ def test_a_good_run_commits_every_file_and_leaves_nothing_hidden(work):
     assert json.loads((work / "r.json").read_text())["frames"] > 0
     assert (work / "v.png").read_bytes().startswith(b"\x89PNG")
     assert hidden(work) == []
+
+
+# --- clips the core reads pass Blender too; odd ones get one error line --------------------------
+
+
+def _motion(path: Path):
+    return bvh.parse_bvh(path).motion
+
+
+@pytest.fixture(scope="module")
+def plain_outputs(clip_and_path, tmp_path_factory) -> dict[str, Path]:
+    """``apply`` of the plain walk, feet off and feet locked: what the variants must match."""
+    clip, path = clip_and_path
+    folder = tmp_path_factory.mktemp("plain")
+    outputs = {"off": folder / "off.bvh", "lock": folder / "lock.bvh"}
+    for feet, out in outputs.items():
+        result = run_cli(folder, "apply", clip, "--path", path, "--out", out, "--feet", feet)
+        assert result.returncode == 0, result.stderr
+    return outputs
+
+
+@pytest.mark.parametrize("variant", ["bom", "latin1"])
+def test_bom_and_latin1_clips_pass_blenders_importer(variant, clip_and_path, plain_outputs,
+                                                     tmp_path):
+    """The core read them and Blender's importer raised; now both read the same clip."""
+    clip, path = clip_and_path
+    data = clip.read_bytes()
+    if variant == "bom":
+        data = b"\xef\xbb\xbf" + data
+    else:
+        data = data.replace(b"JOINT LeftToeBase", "JOINT LeftToeBasé".encode("latin-1"))
+    (tmp_path / "odd.bvh").write_bytes(data)
+    result = run_cli(tmp_path, "apply", "odd.bvh", "--path", path, "--out", "out.bvh")
+    assert result.returncode == 0, result.stderr
+    assert (_motion(tmp_path / "out.bvh") == _motion(plain_outputs["off"])).all()
+    if variant == "latin1":  # written back in the file's own encoding
+        assert "JOINT LeftToeBasé".encode("latin-1") in (tmp_path / "out.bvh").read_bytes()
+
+
+@pytest.mark.parametrize("name", ["Left Leg", "LeftLeg" + "x" * 60])
+def test_joint_names_blender_changes_still_lock_the_feet(name, clip_and_path, plain_outputs,
+                                                        tmp_path):
+    """Blender names the bone "Left_Leg", or cuts the name at 63 bytes: the lock raised
+    KeyError; now the clip is keyed by Blender's names and the file keeps its own."""
+    clip, path = clip_and_path
+    text = clip.read_text().replace("JOINT LeftLeg", f"JOINT {name}")
+    (tmp_path / "odd.bvh").write_text(text)
+    result = run_cli(tmp_path, "apply", "odd.bvh", "--path", path, "--out", "out.bvh",
+                     "--feet", "lock")
+    assert result.returncode == 0, result.stderr
+    assert f"JOINT {name}\n" in (tmp_path / "out.bvh").read_text()
+    assert (_motion(tmp_path / "out.bvh") == _motion(plain_outputs["lock"])).all()
+
+
+def _chain_clip(joints: int, frames: int = 30) -> str:
+    """A straight chain of ``joints`` joints whose root walks along x."""
+    lines = ["HIERARCHY", "ROOT J0", "{", "OFFSET 0 0 0",
+             "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"]
+    for joint in range(1, joints):
+        lines += [f"JOINT J{joint}", "{", "OFFSET 0 0.3 0", "CHANNELS 3 Zrotation Xrotation "
+                  "Yrotation"]
+    lines += ["End Site", "{", "OFFSET 0 0.3 0", "}"] + ["}"] * joints
+    rotations = " 0" * (3 * joints)
+    rows = [f"{frame * 2.0:.2f} 90 0{rotations}" for frame in range(frames)]
+    return "\n".join([*lines, "MOTION", f"Frames: {frames}", "Frame Time: 0.033333", *rows, ""])
+
+
+def _path_without_bone(path: Path, folder: Path) -> Path:
+    document = json.loads(path.read_text())
+    for key in ("bone", "frames", "scale"):
+        document["fit"].pop(key)
+    (folder / "path.json").write_text(json.dumps(document))
+    return folder / "path.json"
+
+
+@pytest.mark.parametrize("case", ["one_joint_report", "glb_500_chain"])
+def test_clips_a_step_cannot_handle_get_one_error_line(case, clip_and_path, tmp_path):
+    """A report of a clip without legs (no feet to measure) and a .glb of a 500-joint chain
+    (the glTF exporter recursed too deep) raised tracebacks; nothing may be written."""
+    path = _path_without_bone(clip_and_path[1], tmp_path)
+    joints, out, extra, words = {
+        "one_joint_report": (1, "out.bvh", ["--report", "report.json"], "--report"),
+        "glb_500_chain": (500, "out.glb", [], "deep"),
+    }[case]
+    (tmp_path / "clip.bvh").write_text(_chain_clip(joints))
+    before = snapshot(tmp_path)
+    error = one_error_line(run_cli(tmp_path, "apply", "clip.bvh", "--path", path, "--out", out,
+                                   *extra), 2)
+    assert words in error and "clip.bvh" in error, error
+    assert snapshot(tmp_path) == before
