@@ -36,19 +36,25 @@ def _breakpoints(count: int, order: int, endpoint: bool) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _piece_matrix(count: int, order: int, endpoint: bool) -> np.ndarray:
-    """(k, K, S): power-basis coefficient m of knot span s per control point (uniform
-    spans of [0, 1], t in [0, 1] within a span), from the basis at Chebyshev nodes."""
+def _piece_matrix(count: int, order: int, endpoint: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Per knot span s (uniform spans of [0, 1], t in [0, 1] within a span): the (k, k)
+    matrix from the span's k control points to its power-basis coefficients, as
+    (S, k, k) ``[s, m, r]`` (coefficient m, point ``first[s] + r``), and ``first`` (S,).
+
+    From the basis at Chebyshev nodes of each span; a span sees only its k points, so
+    memory and time are O(S k^2), linear in the point count.
+    """
     knots = _knots(count, order, endpoint)
     spans = len(_breakpoints(count, order, endpoint)) - 1
     inverse, nodes = _power_basis_inverse(order)
     start, end = bspline.knot_domain(knots, order)
     u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
-    basis = bspline.evaluate(np.eye(count), knots, order, start + u * (end - start))
-    matrix = inverse @ basis.reshape(spans, order, count)  # (S, k, K)
-    matrix = np.ascontiguousarray(matrix.transpose(1, 2, 0))
-    matrix.flags.writeable = False
-    return matrix
+    knot_spans, values = bspline.basis_functions(knots, order, start + u * (end - start))
+    first = knot_spans.reshape(spans, order)[:, 0] - order + 1
+    local = inverse @ values.reshape(spans, order, order)  # (S, k nodes, k points) -> (S, m, r)
+    local.flags.writeable = False
+    first.flags.writeable = False
+    return local, first
 
 
 def _evaluate_pieces(
@@ -122,16 +128,16 @@ class NurbsCurve:
     def _power_coefficients(self) -> np.ndarray:
         """Polynomial coefficients per knot span (k, D, S) of (x w, y w, z w, w).
 
-        Linear in the control points through a matrix that depends only on the point
-        count, order and Endpoint (cached): a drag costs one small product.
+        Linear in the control points through per-span matrices that depend only on the
+        point count, order and Endpoint (cached): a drag costs one small product per span.
         Non-rational curves keep only (x, y, z): no division when evaluating.
         """
-        matrix = _piece_matrix(len(self.points), self.order, self.endpoint)
-        if not self.is_rational:
-            pieces = np.einsum("mks,kd->mds", matrix, self.points)
-            return np.ascontiguousarray(pieces)
-        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
-        return np.ascontiguousarray(np.einsum("mks,kd->mds", matrix, homogeneous))
+        local, first = _piece_matrix(len(self.points), self.order, self.endpoint)
+        control = self.points
+        if self.is_rational:
+            control = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        gathered = control[first[:, None] + np.arange(self.order)]  # (S, k, D)
+        return np.ascontiguousarray(np.einsum("smr,srd->mds", local, gathered))
 
     @property
     def is_rational(self) -> bool:

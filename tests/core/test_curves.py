@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from core import bspline
+from core import bspline, curves
 from core.curves import BezierCurve, NurbsCurve, nurbs_to_bezier
 
 RNG = np.random.default_rng(7)
@@ -82,3 +82,24 @@ def test_bad_curves_raise_clear_errors():
         NurbsCurve(np.zeros((5, 3)), weights=[1, 1, 0, 1, 1])
     with pytest.raises(ValueError, match="cubic"):
         nurbs_to_bezier(NurbsCurve(np.zeros((5, 3)), order=3))
+
+
+@pytest.mark.parametrize("endpoint", [True, False])
+def test_memory_is_linear_in_the_control_points(endpoint):
+    """A 2,000-point NURBS is built with per-span matrices (S, k, k), not a dense point by
+    span one: the dense way allocated ~0.7 GB here (15.9 GB for 10,000 points)."""
+    import tracemalloc
+
+    count = 2000
+    points = np.column_stack((np.arange(count) * 0.01, np.sin(np.arange(count) * 0.01),
+                              np.zeros(count)))
+    curves._piece_matrix.cache_clear()
+    tracemalloc.start()
+    try:
+        curve = curves.NurbsCurve(points, order=4, endpoint=endpoint)
+        _size, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 20 * count * 4 * 4 * 8, peak  # a few (S, k, k) arrays, not S * K
+    u = np.linspace(0.0, 1.0, 101)
+    np.testing.assert_allclose(curve.evaluate(u, 0)[0], curve.evaluate_reference(u), atol=1e-9)
