@@ -238,7 +238,8 @@ def check_run_outputs(command: str, jobs, args, many: bool) -> None:
         folders.setdefault(_identity(target.parent), (option, target.parent))
     for option, folder in folders.values():
         try:
-            os.rmdir(tempfile.mkdtemp(dir=folder, prefix=STAGING_PREFIX))
+            with _signals_held():  # the probe is never left behind
+                os.rmdir(tempfile.mkdtemp(dir=folder, prefix=STAGING_PREFIX))
         except OSError as error:
             raise CliError(f"{option}: cannot write in the folder {folder} "
                            f"({error.strerror})") from error
