@@ -49,6 +49,9 @@ def fit(ob, scene=None) -> list[str]:
     if problem:
         raise io.MotionError(problem)
     settings = ob.mocap_path
+    if settings.is_bound:
+        _check_source_kept(ob)
+        solver.follow_renames(ob)
     _check_playing_take(ob)
     action, slot, bag = binding.source(ob)
     bone = settings.bone or io.find_motion_bone(ob, bag)
@@ -161,6 +164,21 @@ def redetect_contacts(ob) -> None:
     solver.request_resolve(ob)
 
 
+def _check_source_kept(ob) -> None:
+    """A binding whose source action was deleted: refused. Its output is the source bent
+    onto the path; binding it as a new source would bend the bend (and lose the edited
+    path); Remove Path keeps it as the armature's action, then it may be bound."""
+    settings = ob.mocap_path
+    if settings.source_action is not None:
+        return
+    output = settings.output_action
+    named = f" {output.name!r}" if output is not None else ""
+    raise io.MotionError(
+        f"the source action of {ob.name!r} was deleted: Fit Path does not bind the bent "
+        f"output{named} in its place. Undo (Ctrl+Z) brings the source back; or Remove Path "
+        "(it keeps the bent motion as the armature's action), then Fit Path binds that")
+
+
 def _check_playing_take(ob) -> None:
     """A bound armature must play its output action for Fit Path to refit it.
 
@@ -212,8 +230,11 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     first_fit = settings.source_action is None
     collection = ob.users_collection[0] if ob.users_collection else bpy.context.scene.collection
     name = f"{ob.name}_path"
-    curve_object = _replace_curve(settings.curve, name, path_fit.curve, collection, created)
-    ghost = _replace_curve(settings.ghost, f"{name}_original", path_fit.curve, collection, created)
+    # a path converted to a mesh is the user's now: new curves, the mesh left as it is
+    curve_object = _replace_curve(binding.own_curve(settings.curve), name, path_fit.curve,
+                                  collection, created)
+    ghost = _replace_curve(binding.own_curve(settings.ghost), f"{name}_original",
+                           path_fit.curve, collection, created)
     _style_ghost(ghost)
     if first_fit:
         holders = binding.sharers(ob, "source_action", action)

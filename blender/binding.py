@@ -14,12 +14,41 @@ from . import io
 
 
 def bound_armatures():
-    """Armature objects in the file that carry a binding."""
-    return [
-        ob
-        for ob in bpy.data.objects
-        if ob.type == "ARMATURE" and ob.mocap_path.source_action is not None
-    ]
+    """Armature objects in the file that carry a binding (its source action may be gone:
+    the binding stands, Broken, until Remove Path)."""
+    return [ob for ob in bpy.data.objects if ob.type == "ARMATURE" and ob.mocap_path.is_bound]
+
+
+def missing_part(settings) -> str | None:
+    """What the binding lost that it cannot be solved without (the message the panel
+    shows, with how to recover), or None when its source, curve and output are there."""
+    if settings.source_action is None:
+        output = settings.output_action
+        kept = f" ({output.name!r})" if output is not None else ""
+        return ("the source action was deleted: Undo (Ctrl+Z) brings it back; Remove Path "
+                f"keeps the bent motion{kept} as the armature's action")
+    curve_object = settings.curve
+    if curve_object is None or not curve_object.users_collection:
+        return ("the path curve was deleted: Fit Path makes a new one, Remove Path restores "
+                "the source")
+    if curve_object.type != "CURVE":
+        return (f"the path curve {curve_object.name!r} is a {curve_object.type.lower()} now "
+                "(converted?): Undo (Ctrl+Z) brings the curve back; Fit Path makes a new "
+                f"curve, Remove Path restores the source, and both leave {curve_object.name!r} "
+                "to you")
+    if settings.output_action is None:
+        return "the output action was deleted: Fit Path again"
+    return None
+
+
+def own_curve(curve_object):
+    """``curve_object`` when it is still a curve (the binding's to replace or delete); an
+    object converted to another type is the user's now: None, and our tag comes off it."""
+    if curve_object is None or curve_object.type == "CURVE":
+        return curve_object
+    if OWNER_KEY in curve_object:
+        del curve_object[OWNER_KEY]
+    return None
 
 
 def check_armature(ob) -> str | None:

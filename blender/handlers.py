@@ -62,51 +62,67 @@ def complete_pending() -> None:
         binding.mark_pending(ob, False)
 
 
-def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str]]:
+def _changed_ids(depsgraph) -> tuple[set[str], set[str], set[str], set[str]]:
+    """Names of the objects (moved or reshaped, of any type: a path curve converted to a
+    mesh is one), curves, actions and armatures this update touched."""
     objects: set[str] = set()
     curves: set[str] = set()
     actions: set[str] = set()
+    armatures: set[str] = set()
     for update in depsgraph.updates:
         datablock = update.id.original
         if isinstance(datablock, bpy.types.Object):
-            if datablock.type in {"ARMATURE", "CURVE"} and (
-                update.is_updated_transform or update.is_updated_geometry
-            ):
+            if update.is_updated_transform or update.is_updated_geometry:
                 objects.add(datablock.name)
         elif isinstance(datablock, bpy.types.Curve):
             curves.add(datablock.name)
         elif isinstance(datablock, bpy.types.Action):
             actions.add(datablock.name)
-    return objects, curves, actions
+        elif isinstance(datablock, bpy.types.Armature):
+            armatures.add(datablock.name)  # bones renamed, added or removed
+    return objects, curves, actions, armatures
+
+
+def _touched(ob, changed) -> bool:
+    objects, curves, actions, armatures = changed
+    settings = ob.mocap_path
+    curve_object = settings.curve
+    return (ob.name in objects or ob.data.name in armatures
+            or settings.source_action.name in actions
+            or curve_object.name in objects
+            or (curve_object.data is not None and curve_object.data.name in curves))
 
 
 @_guarded(busy_result=None)
 def resolve_changed(depsgraph) -> int:
-    """Re-solve every binding touched by this update; returns how many were rewritten."""
-    objects, curves, actions = _changed_ids(depsgraph)
-    if not (objects or curves or actions):
+    """Re-solve every binding touched by this update; returns how many were rewritten.
+
+    A binding that lost its source, curve or output is marked Broken (once: it then
+    waits for a change that could mend it); one whose armature changed first follows
+    renamed bones (``solver.follow_renames``).
+    """
+    changed = _changed_ids(depsgraph)
+    if not any(changed):
         return 0
+    armatures = changed[3]
     rewritten = 0
     for ob in binding.bound_armatures():
         if ob.library is not None or ob.override_library is not None:
             continue  # linked: read-only, it shows the library file's result
         settings = ob.mocap_path
-        curve_object = settings.curve
-        touched = (
-            ob.name in objects
-            or settings.source_action.name in actions
-            or curve_object is None
-            or curve_object.name in objects
-            or (curve_object.data is not None and curve_object.data.name in curves)
-        )
-        if not touched:
+        problem = binding.missing_part(settings)
+        if problem is not None:
+            if settings.status == "BROKEN" and settings.status_message == problem:
+                continue  # already says why; nothing changed that could mend it
+        elif not _touched(ob, changed):
             continue
-        if curve_object is None and settings.status == "BROKEN":
-            continue  # already says why; nothing changed that could mend it
-        source_changed = settings.source_action.name in actions
-        if source_changed:
-            solver.forget(ob)
         try:
+            renamed = (problem is None and ob.data.name in armatures
+                       and solver.follow_renames(ob))
+            source_changed = renamed or (problem is None
+                                         and settings.source_action.name in changed[2])
+            if source_changed:
+                solver.forget(ob)
             rewritten += solver.resolve(ob, force=source_changed)
         except Exception as error:  # noqa: BLE001 - never raise into Blender
             print(f"Mocap Path: {ob.name}: {error}")

@@ -11,8 +11,9 @@ from . import binding, io, solver
 def reset(ob) -> None:
     """Put the curve back to the fitted original."""
     settings = ob.mocap_path
-    if settings.curve is None:
-        raise io.MotionError("the path curve was deleted: Fit Path again or Remove Path")
+    problem = binding.missing_part(settings)
+    if problem is not None:
+        raise io.MotionError(problem)
     original = binding.original_curve(settings)
     curve_object = settings.curve
     curve_object.matrix_world = np.eye(4).tolist()
@@ -38,33 +39,49 @@ def bake(ob, keep_binding: bool = True) -> bpy.types.Action:
     return baked
 
 
-def remove(ob) -> None:
-    """Remove curve, ghost, output action and binding; re-assign the source action."""
+def remove(ob) -> list[str]:
+    """Remove curve, ghost, output action and binding; re-assign the source action.
+
+    Bones renamed since the fit are followed first, so that the source plays on the rig as
+    it is. An object converted from the path curve (a mesh now) is the user's: unlinked
+    and left. With the source action deleted, the output, the only motion left of the
+    take, stays as the armature's action. Returns notes for the user.
+    """
     settings = ob.mocap_path
+    notes = []
     source = settings.source_action
     slot_identifier = settings.source_slot
+    if source is not None:
+        try:
+            solver.follow_renames(ob)
+        except io.MotionError as error:
+            notes.append(f"{source.name!r} is back, but not all its channels play: {error}")
     for pointer in ("curve", "ghost"):
         curve_object = getattr(settings, pointer)
-        if curve_object is not None and binding.sharers(ob, pointer, curve_object):
-            # a duplicate's binding: the original keeps its curves
+        if curve_object is None:
+            continue
+        if binding.sharers(ob, pointer, curve_object) or binding.own_curve(curve_object) is None:
+            # a duplicate's binding (the original keeps its curves), or no curve any more
+            # (converted: the user's object now): unlinked, left as it is
             setattr(settings, pointer, None)
             continue
-        if curve_object is not None:
-            data = curve_object.data
-            setattr(settings, pointer, None)
-            bpy.data.objects.remove(curve_object)
-            if data is not None and data.users == 0:
-                bpy.data.curves.remove(data)
+        data = curve_object.data
+        setattr(settings, pointer, None)
+        bpy.data.objects.remove(curve_object)
+        if isinstance(data, bpy.types.Curve) and data.users == 0:
+            bpy.data.curves.remove(data)
     output = settings.output_action
     if ob.animation_data is None:
         ob.animation_data_create()
+    settings.output_action = None
     if source is not None:
         binding.assign(ob, source, slot_identifier)
         if not binding.sharers(ob, "source_action", source):  # else another binding keeps it
             source.use_fake_user = settings.source_had_fake_user
-    settings.output_action = None
-    if output is not None and output.users == 0:  # kept if an NLA strip still uses it
-        bpy.data.actions.remove(output)
+        if output is not None and output.users == 0:  # kept if an NLA strip still uses it
+            bpy.data.actions.remove(output)
+    elif output is not None:
+        notes.append(_keep_output(ob, output, slot_identifier))
     settings.source_action = None
     settings.contacts.clear()
     settings.locked_bones = ""
@@ -74,3 +91,18 @@ def remove(ob) -> None:
     settings.status = "NONE"
     settings.status_message = ""
     solver.forget(ob)
+    return notes
+
+
+def _keep_output(ob, output, slot_identifier: str) -> str:
+    """The source action is gone: the bent output is all that is left of the take. It
+    plays on the armature (unless the armature plays another action: then a fake user
+    keeps it in the file). Returns the note for the user."""
+    playing = ob.animation_data.action
+    if playing is None or playing == output:
+        binding.assign(ob, output, slot_identifier)
+        return (f"the source action was deleted: {ob.name!r} keeps the bent motion "
+                f"{output.name!r} as its action")
+    output.use_fake_user = True
+    return (f"the source action was deleted: the bent motion {output.name!r} is kept in the "
+            f"file (fake user); {ob.name!r} plays {playing.name!r}")

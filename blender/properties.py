@@ -206,7 +206,9 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
 
     @property
     def is_bound(self) -> bool:
-        return self.source_action is not None
+        """A binding stands from Fit Path to Remove Path, even when its source action was
+        deleted (then it is Broken: the status says so)."""
+        return self.source_action is not None or self.status != "NONE"
 
 
 classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_contact, MOCAP_PATH_PG_binding)

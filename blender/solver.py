@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.solve import PathBinding, bind, solve
-from . import binding, io
+from . import binding, io, renames
 from . import feet as feet_io
 
 
@@ -343,14 +343,14 @@ def resolve(ob, force: bool = True) -> bool:
     Returns True when keys were written. Errors mark the binding broken and re-raise.
     """
     settings = ob.mocap_path
-    if settings.source_action is None:
+    if not settings.is_bound:
         return False
     try:
-        if settings.curve is None or not settings.curve.users_collection:
-            raise io.MotionError("the path curve was deleted: Fit Path makes a new one, Remove "
-                                 "Path restores the source")
-        if settings.output_action is None:
-            raise io.MotionError("the output action was deleted: Fit Path again")
+        problem = binding.missing_part(settings)
+        if problem is not None:
+            raise io.MotionError(problem)
+        if renames.names_missing(ob) and follow_renames(ob):
+            force = True  # the output's channels were renamed too: its keys are new to us
         _check_owner(ob)
         entry = cached_binding(ob)
         if entry.feet is not None:
@@ -377,6 +377,20 @@ def resolve(ob, force: bool = True) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+def follow_renames(ob) -> bool:
+    """Follow bones renamed since the binding last saw them (``renames.follow``); the
+    bindings that changed lose their cache. Returns whether any did; raises
+    ``MotionError`` when a bone's new name cannot be told."""
+    try:
+        changed = renames.follow(ob)
+    except io.MotionError as error:
+        _set_status(ob.mocap_path, "BROKEN", str(error))
+        raise
+    for armature in changed:
+        forget(armature)
+    return bool(changed)
 
 
 def _check_owner(ob) -> None:
@@ -446,7 +460,7 @@ def _restore_unlocked(settings, output_bag, locked: set[str], writer: io.KeyWrit
 
 def request_resolve(ob) -> None:
     """Re-solve after a settings change; errors only mark the binding broken."""
-    if ob is None or ob.mocap_path.source_action is None:
+    if ob is None or not ob.mocap_path.is_bound:
         return
     try:
         resolve(ob)

@@ -20,7 +20,8 @@ class MOCAP_PATH_OT_remove_path(bpy.types.Operator):
         return poll_armature(cls, context, need_binding=True)
 
     def execute(self, context):
-        lifecycle.remove(active_armature(context))
+        for note in lifecycle.remove(active_armature(context)):
+            self.report({"WARNING"}, f"Remove Path: {note}")
         return {"FINISHED"}
 
 
