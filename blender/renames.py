@@ -79,14 +79,12 @@ def _pairs(stale: list[Channel], current: list[Channel]) -> list[tuple[str, str]
     """(old, new) bone names of the channels that are the same property in both lists,
     aligned in order, under another bone name. Channels added or removed on either side
     elsewhere do not shift the alignment (difflib's matching blocks)."""
-    keys_stale = [(bone, rest, index) for bone, rest, index in stale]
-    keys_current = [(bone, rest, index) for bone, rest, index in current]
-    matcher = difflib.SequenceMatcher(None, keys_stale, keys_current, autojunk=False)
+    matcher = difflib.SequenceMatcher(None, stale, current, autojunk=False)
     pairs = []
     for tag, i1, i2, j1, j2 in matcher.get_opcodes():
         if tag != "replace":
-            continue
-        j = j1
+            continue  # equal, or channels only one side has
+        j = j1  # pair the block's channels in order, property by property
         for bone, rest, index in stale[i1:i2]:
             for k in range(j, j2):
                 new_bone, new_rest, new_index = current[k]
@@ -235,14 +233,18 @@ def follow(ob) -> list:
 
 def _lost_message(ob, lost: list[str], unclear: dict[str, str], played) -> str:
     names = ", ".join(map(repr, lost))
+    one = len(lost) == 1
+    bones, them, are = (f"bone {names}", "it", "is") if one else (f"bones {names}", "them",
+                                                                  "are")
+    their = "its new name" if one else "their new names"
     if any(name in unclear for name in lost):
         why = "; ".join(f"{name!r}: {unclear[name]}" for name in lost if name in unclear)
-        return (f"bone(s) {names} of {ob.name!r} were renamed, and their new names cannot be "
-                f"told ({why}): rename them back, then rename one at a time, to a name no "
-                "other channel uses")
+        return (f"{bones} of {ob.name!r} {'was' if one else 'were'} renamed, and {their} "
+                f"cannot be told ({why}): rename {them} back, then rename one at a time, "
+                "to a name no other channel uses")
     if played is None:
-        return (f"bone(s) {names} are not in {ob.name!r} any more, and their new names cannot "
-                f"be told ({ob.name!r} played neither the path's output nor its source when "
-                f"they were renamed): rename them back to {names}")
-    return (f"bone(s) {names} are not in {ob.name!r} any more (deleted, or renamed while it "
+        return (f"{bones} {are} not in {ob.name!r} any more, and {their} cannot be told "
+                f"({ob.name!r} played neither the path's output nor its source when "
+                f"{'it was' if one else 'they were'} renamed): rename {them} back to {names}")
+    return (f"{bones} {are} not in {ob.name!r} any more (deleted, or renamed while it "
             f"played another action?): Undo (Ctrl+Z), or rename a bone back to {lost[0]!r}")

@@ -194,7 +194,7 @@ def test_a_rename_that_cannot_be_told_says_what_to_do_and_remove_still_moves_the
     assert settings.status == "BROKEN"
     message = settings.status_message
     assert "'LeftFoot'" in message and "cannot be told" in message
-    assert "rename them back" in message
+    assert "rename it back" in message
     assert settings.fitted_bone == "Pelvis"
     active(ob)
     assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
@@ -214,10 +214,10 @@ def test_a_rename_with_no_record_says_rename_it_back_and_then_is_live(
     rename(ob, {"Hips": "Pelvis"})
     bend(ob)
     assert settings.status == "BROKEN"
-    assert "rename them back to 'Hips'" in settings.status_message
+    assert "rename it back to 'Hips'" in settings.status_message
     assert "bpy_prop_collection" not in settings.status_message
     active(ob)
-    with pytest.raises(RuntimeError, match="rename them back to 'Hips'"):
+    with pytest.raises(RuntimeError, match="rename it back to 'Hips'"):
         bpy.ops.mocap_path.fit_path()
     rename(ob, {"Pelvis": "Hips"})
     assert settings.status == "LIVE", settings.status_message
