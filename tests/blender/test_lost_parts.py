@@ -134,6 +134,28 @@ def test_a_renamed_motion_bone_is_followed_live_through_refit_and_remove(
     assert np.ptp(moving[:, :2], axis=0).max() > 0.5  # the root walks
 
 
+def test_a_bone_renamed_while_the_source_plays_renames_the_output_alike(
+        clean_scene, sample_walk_bvh):
+    """The source assigned back by hand: Blender renames its channels, so the output's
+    are renamed alike, and Fit Path puts the output back on the renamed rig."""
+    ob = import_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    bend(ob)
+    output = settings.output_action
+    bent = channels(output)
+    ob.animation_data.action = settings.source_action
+    rename(ob, {"Hips": "Pelvis"})
+    assert settings.fitted_bone == "Pelvis", settings.status_message
+    assert_same_channels(channels(output), renamed(bent, {"Hips": "Pelvis"}))
+    active(ob)
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert ob.animation_data.action == output and settings.status == "LIVE"
+    before = motion_keys(ob, "Pelvis")
+    bend(ob)
+    assert settings.status == "LIVE", settings.status_message
+    assert not np.array_equal(motion_keys(ob, "Pelvis"), before)
+
+
 def test_renamed_and_swapped_leg_bones_are_followed_in_every_setting(
         clean_scene, sample_walk_bvh):
     """Lock Feet on: contact rows, foot bones and locked leg bones name the feet; a
