@@ -1,0 +1,246 @@
+"""Length: Curve. A clip made to walk a given arc length, to the curve's end.
+
+The motion's *distance along its path* (``measure``) must match the target arc length
+``L``. The clip is rebuilt as lead-in, ``N`` loops, lead-out (``core.cycle``), with
+``N`` chosen from the distances of those parts along the source's path:
+``D(N) = D_in + N D_loop + D_out``. What whole loops cannot match is absorbed by a
+uniform time warp ``w = L / D(N)`` within ``1 +- max_warp``: the motion is resampled to
+``w`` times as many frames (``core.retime``) and its ground travel stretched by the same
+factor about its start, so it walks as fast as the source, in ``w`` times longer
+strides, and on the last frame it is at distance ``L``: the path point at the curve's
+end. A clip that starts or ends standing still does so (the stop is resampled, not
+moved across the ground).
+
+Choosing the loop and ``N``: ``N = 1`` (the source, warped) when that is within the
+warp; else the clip's loop (``core.loop.find_loop``) with the ``N`` that needs the
+least warp; else, to drop more than one loop can, a longer window of whole strides
+played no times (``N = 0``: one seam, ``core.loop.best_window``): the least seam error
+(% of a leg) plus ``WARP_COST |log w|``, the error at most ``MAX_DROP_ERROR``.
+
+``measure(track) -> float``: the last frame's distance along the motion's own path,
+scene units. The default is the length of the root's ground path smoothed over one
+second (``path_distances``). Pass the pipeline's own measure (``fitted_measure``: the
+fitted curve and ``core.solve.bind``'s progress on it) and the last frame lands on
+the curve's end exactly: a fit is linear in the points, so stretching the travel by
+``s`` stretches the fitted path and the distances by ``s``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cycle import build_cycle
+from .loop import MAX_DROP_ERROR, MAX_SEAM_ERROR, LoopWindow, best_window, find_loop
+from .motion import Motion
+from .retime import retime, scale_travel, uniform_times
+from .track import RootTrack
+
+MAX_WARP = 0.10  # the uniform time warp stays within 1 +- this
+SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over this long
+WARP_COST = 10.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
+
+Measure = Callable[[RootTrack], float]
+
+
+@dataclass(frozen=True)
+class LengthPlan:
+    """The loop, its count and the warp expected (``warp = target / estimate``);
+    ``estimate``: the distance ``D(count)`` along the path before the warp (scene
+    units); ``target``: the arc length asked for."""
+
+    loop: LoopWindow
+    count: int
+    warp: float
+    estimate: float
+    target: float
+
+
+@dataclass(frozen=True, eq=False)
+class CurveLength:
+    """A motion made to walk ``target`` along its path.
+
+    ``motion``: the result (bases, contacts, world); ``source_frames`` (M,) float: the
+    source frame each output frame plays (fractional: the warp); ``seams`` (S,) the
+    output frames that start a loop after a seam; ``loop``, ``count``; ``warp``: output
+    duration over the built motion's (> 1: slower, more frames); ``travel_scale``: the
+    ground travel's stretch; ``distance``: the built motion's distance along its path
+    before the warp and ``target`` (scene units)."""
+
+    motion: Motion
+    source_frames: np.ndarray
+    seams: np.ndarray
+    loop: LoopWindow
+    count: int
+    warp: float
+    travel_scale: float
+    distance: float
+    target: float
+
+
+def path_distances(track: RootTrack, fps: float, seconds: float = SMOOTH_SECONDS) -> np.ndarray:
+    """(N,) cumulative length of the root's ground path (x, y) smoothed by a centred
+    moving average over ``seconds`` (shrinking at the ends), scene units."""
+    ground = track.positions[:, :2]
+    count = len(ground)
+    half = max(1, int(round(0.5 * seconds * fps)))
+    index = np.arange(count)
+    low, high = np.maximum(index - half, 0), np.minimum(index + half, count - 1)
+    width = np.minimum(index - low, high - index)  # symmetric: no lag at the ends
+    summed = np.concatenate((np.zeros((1, 2)), np.cumsum(ground, axis=0)))
+    smooth = (summed[index + width + 1] - summed[index - width]) / (2 * width + 1)[:, None]
+    steps = np.linalg.norm(np.diff(smooth, axis=0), axis=1)
+    return np.concatenate(([0.0], np.cumsum(steps)))
+
+
+def fitted_measure(fit: Callable[[RootTrack], object], fps: float,
+                   progress: str = "PROJECTED") -> Measure:
+    """The pipeline's measure: ``bind(track, fit(track), progress).distance[-1]``, the
+    last frame's progress along the motion's fitted path (``fit`` returns the curve)."""
+    from .solve import bind  # solve imports fit and progress: keep the import local
+
+    def measure(track: RootTrack) -> float:
+        return float(bind(track, fit(track), progress, fps=fps).distance[-1])
+
+    return measure
+
+
+def _parts(motion: Motion, loop: LoopWindow, total: float) -> tuple[float, float, float]:
+    """Distances (lead-in, one loop, lead-out) along the source's path, scaled to sum
+    to ``total``."""
+    s = path_distances(motion.root_track(), motion.fps)
+    scale = total / s[-1] if s[-1] > 0.0 else 0.0
+    return (scale * s[loop.start], scale * (s[loop.stop] - s[loop.start]),
+            scale * (s[-1] - s[loop.stop]))
+
+
+def _best_count(parts: tuple[float, float, float], target: float) -> tuple[int, float]:
+    """The count ``N >= 0`` whose ``D(N)`` needs the least warp, and ``D(N)``."""
+    lead_in, loop, lead_out = parts
+    if loop <= 0.0:
+        return 1, lead_in + lead_out
+    exact = (target - lead_in - lead_out) / loop
+    options = {max(0, int(np.floor(exact))), max(0, int(np.ceil(exact)))}
+    count = min(options, key=lambda n: abs(np.log(target / (lead_in + n * loop + lead_out))))
+    return count, lead_in + count * loop + lead_out
+
+
+def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
+                candidates: list[LoopWindow] | None = None, measure: Measure | None = None,
+                max_warp: float = MAX_WARP, max_error: float = MAX_SEAM_ERROR) -> LengthPlan:
+    """The loop and count for ``target`` (see the module docstring). ``loop``: the one
+    to use (``--cycle A:B``; no other window is tried), else the clip's own
+    (``LoopError`` when it has none); ``candidates``, ``drops``: ``loop_candidates`` of
+    kind LOOPS and STRIDES when already found. ValueError when nothing fits within the
+    warp."""
+    target = float(target)
+    if not (np.isfinite(target) and target > 0.0):
+        raise ValueError(f"the curve's length must be positive, got {target}")
+    measure = measure or _default_measure(motion.fps)
+    total = measure(motion.root_track())
+    given = loop is not None
+    if loop is None:
+        loop = find_loop(motion, max_error, candidates=candidates)
+    if abs(target / total - 1.0) <= max_warp:
+        return LengthPlan(loop, 1, target / total, total, target)
+    count, estimate = _best_count(_parts(motion, loop, total), target)
+    if abs(target / estimate - 1.0) <= max_warp:
+        return LengthPlan(loop, count, target / estimate, total, target)
+    if not given and target < total:
+        drop = _drop(motion, target, total, max_warp)
+        if drop is not None:
+            return drop
+    lead_in, _, lead_out = _parts(motion, loop, total)
+    if target < lead_in + lead_out:
+        raise ValueError(
+            f"the curve ({target:.3g} units) is too short for this clip: without its loop "
+            f"({loop.describe()}) the clip still walks {lead_in + lead_out:.3g} units, and no "
+            f"longer window of whole strides can be dropped within the {100 * max_warp:g}% "
+            "time warp: draw a longer curve, or use Length: Clip"
+        )
+    raise ValueError(
+        f"no number of loops ({loop.describe()}) walks {target:.3g} units within the "
+        f"{100 * max_warp:g}% time warp"
+    )
+
+
+def _drop(motion: Motion, target: float, total: float, max_warp: float) -> LengthPlan | None:
+    """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
+    error plus ``WARP_COST`` per unit of ``|log warp|``, its error at most
+    ``MAX_DROP_ERROR``."""
+    s = path_distances(motion.root_track(), motion.fps)
+    s = s * (total / s[-1]) if s[-1] > 0.0 else s
+
+    def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+        kept = s[starts][:, None] + (s[-1] - s[stops])[None, :]
+        warp = np.abs(np.log(target / np.maximum(kept, 1e-300)))
+        return np.where(warp <= np.log1p(max_warp), WARP_COST * warp, np.inf)
+
+    window = best_window(motion, penalty)
+    if window is None or window.error_pct > MAX_DROP_ERROR:
+        return None
+    kept = s[window.start] + s[-1] - s[window.stop]
+    warp = target / kept
+    if abs(warp - 1.0) > max_warp:  # the refinement moved it out: rare, one frame
+        return None
+    return LengthPlan(window, 0, warp, kept, target)
+
+
+def _default_measure(fps: float) -> Measure:
+    """The length of the root's smoothed ground path (``path_distances``)."""
+    return lambda track: float(path_distances(track, fps)[-1])
+
+
+def _source_times(source: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Source frames played at built-motion ``times``: interpolated between consecutive
+    source frames, the nearer one across a seam."""
+    low = np.minimum(np.floor(times).astype(np.int64), len(source) - 2)
+    t = times - low
+    step = source[low + 1] - source[low]
+    return np.where(step == 1.0, source[low] + t, np.where(t < 0.5, source[low], source[low + 1]))
+
+
+def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
+               candidates: list[LoopWindow] | None = None, measure: Measure | None = None,
+               max_warp: float = MAX_WARP, max_error: float = MAX_SEAM_ERROR) -> CurveLength:
+    """``motion`` rebuilt to walk ``target`` (scene units) along its path, ending there
+    on its last frame (see the module docstring and ``plan_length``)."""
+    measure = measure or _default_measure(motion.fps)
+    plan = plan_length(motion, target, loop, candidates, measure, max_warp, max_error)
+    count = plan.count
+    tried: dict[int, tuple] = {}
+    for _ in range(3):  # the estimate is close; a neighbouring count when it was not
+        built = build_cycle(motion, plan.loop, count)
+        distance = measure(built.motion.root_track())
+        tried[count] = (built, distance)
+        warp = target / distance
+        if abs(warp - 1.0) <= max_warp:
+            break
+        count = count + 1 if warp > 1.0 else count - 1
+        if count < 0 or count in tried:
+            break
+    count, (built, distance) = min(tried.items(),
+                                   key=lambda item: abs(np.log(target / item[1][1])))
+    warp = target / distance
+    if abs(warp - 1.0) > max_warp:
+        raise ValueError(
+            f"the loop ({plan.loop.describe()}) walks {distance:.3g} units in {count} loop(s), "
+            f"a time warp of {warp:.3f} for {target:.3g} units: beyond 1 +- {max_warp:g}"
+        )
+    times = uniform_times(len(built.motion), warp)
+    warped = retime(built.motion, times)
+    scale = target / measure(warped.root_track())
+    result = scale_travel(warped, scale)
+    return CurveLength(
+        motion=result,
+        source_frames=_source_times(built.source_frames, times),
+        seams=np.searchsorted(times, built.seams),
+        loop=plan.loop,
+        count=count,
+        warp=(len(times) - 1) / (len(built.motion) - 1),
+        travel_scale=scale,
+        distance=distance,
+        target=float(target),
+    )
