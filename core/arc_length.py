@@ -29,11 +29,15 @@ def curve_speed(curve) -> SpeedFunction:
 
 @dataclass(frozen=True)
 class ArcLengthTable:
-    """Breakpoints ``u`` (M,), cumulative arc length ``s`` (M,), speed ``ds/du`` (M,)."""
+    """Breakpoints ``u`` (M,), cumulative arc length ``s`` (M,), speed ``ds/du`` (M,) and
+    ``end_speed`` (M-1,): the speed at the end of each interval, from its own side (a
+    Bezier's segments each take an equal share of u, so where two segments of unequal
+    length meet the speed jumps; None: the same as ``speed[1:]``)."""
 
     u: np.ndarray
     s: np.ndarray
     speed: np.ndarray
+    end_speed: np.ndarray | None = None
 
     @property
     def length(self) -> float:
@@ -64,7 +68,14 @@ class ArcLengthTable:
         piece_speed = speed(samples.ravel()).reshape(samples.shape)
         pieces = piece_speed @ gauss_weights * widths / 2.0
         s = np.concatenate(([0.0], np.cumsum(pieces)))
-        return cls(u=u, s=s, speed=speed(u))
+        # each interval's own speed at its ends: a hair inside it, on its own piece
+        start_speed = speed(u[:-1] + 1e-9 * widths)
+        end_speed = speed(u[1:] - 1e-9 * widths)
+        return cls(u=u, s=s, speed=np.append(start_speed, end_speed[-1]), end_speed=end_speed)
+
+    @property
+    def _end_speed(self) -> np.ndarray:
+        return self.speed[1:] if self.end_speed is None else self.end_speed
 
     @classmethod
     def for_curve(cls, curve, subdivisions: int | None = None, nodes: int = 6) -> ArcLengthTable:
@@ -77,7 +88,7 @@ class ArcLengthTable:
             self.s[index],
             self.s[index + 1],
             self.speed[index] * width,
-            self.speed[index + 1] * width,
+            self._end_speed[index] * width,
             width,
         )
 
@@ -118,7 +129,7 @@ class ArcLengthTable:
         width = np.diff(self.u)
         chord = np.diff(self.s)
         m0 = self.speed[:-1] * width
-        m1 = self.speed[1:] * width
+        m1 = self._end_speed * width
         positive = chord > 0.0
         inverse_chord = np.where(positive, 1.0 / np.where(positive, chord, 1.0), 0.0)
         n0 = np.clip(np.where(m0 > 0.0, chord / np.where(m0 > 0.0, m0, 1.0), 0.0), 0.0, 3.0)

@@ -46,3 +46,23 @@ def test_inverse_round_trip():
     dense = curve.evaluate(np.linspace(0, 1, 200001), 0)[0]
     polyline = np.linalg.norm(np.diff(dense, axis=0), axis=1).sum()
     assert abs(polyline - table.length) / table.length < 1e-6
+
+
+def test_bezier_with_unequal_segments_is_exact_on_both_sides_of_a_joint():
+    """A drawn Bezier whose segments differ in length has a parametric speed that jumps
+    at each point (each segment gets an equal share of u): s(u) and its inverse must use
+    each segment's own speed at its ends, not the next segment's."""
+    from core.curves import BezierCurve
+
+    co = np.array([[0.0, 0, 0], [10.0, 0, 0], [11.0, 0, 0], [20.0, 0, 0]])
+    step = np.diff(co, axis=0) / 3.0
+    right = np.vstack((co[:-1] + step, co[-1:] + step[-1:]))
+    left = np.vstack((co[:1] - step[:1], co[1:] - step))
+    curve = BezierCurve(co=co, left=left, right=right)  # straight, uniform speed per segment
+    table = ArcLengthTable.for_curve(curve)
+    u = np.linspace(0.0, 1.0, 3001)
+    exact = curve.evaluate(u, 0)[0][:, 0]  # on a straight line along +x, s = x
+    assert np.abs(table.s_of_u(u) - exact).max() < 1e-9 * table.length
+    s = np.linspace(0.0, table.length, 3001)
+    points = curve.evaluate(table.u_of_s(s), 0)[0][:, 0]
+    assert np.abs(points - s).max() < 1e-9 * table.length
