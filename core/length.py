@@ -15,7 +15,8 @@ Choosing the loop and ``N``: ``N = 1`` (the source, warped) when that is within 
 warp; else the clip's loop (``core.loop.find_loop``) with the ``N`` that needs the
 least warp; else, to drop more than one loop can, a longer window of whole strides
 played no times (``N = 0``: one seam, ``core.loop.best_window``): the least seam error
-(% of a leg) plus ``WARP_COST |log w|``, the error at most ``MAX_DROP_ERROR``.
+(% of a leg) plus ``WARP_COST |log w|`` and the pace's cost (the strides kept should
+walk at the clip's pace), the error at most ``MAX_DROP_ERROR``.
 
 ``measure(track) -> float``: the last frame's distance along the motion's own path,
 scene units. The default is the length of the root's ground path smoothed over one
@@ -33,7 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cycle import build_cycle
-from .loop import MAX_DROP_ERROR, MAX_SEAM_ERROR, LoopWindow, best_window, find_loop
+from .loop import (
+    MAX_DROP_ERROR,
+    MAX_SEAM_ERROR,
+    PACE_COST,
+    LoopWindow,
+    best_window,
+    find_loop,
+)
 from .motion import Motion
 from .retime import retime, scale_travel, uniform_times
 from .track import RootTrack
@@ -168,15 +176,20 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
 
 def _drop(motion: Motion, target: float, total: float, max_warp: float) -> LengthPlan | None:
     """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
-    error plus ``WARP_COST`` per unit of ``|log warp|``, its error at most
-    ``MAX_DROP_ERROR``."""
+    error plus ``WARP_COST`` per unit of ``|log warp|`` and ``PACE_COST`` per unit of
+    ``|log pace|`` (the rest's mean speed over the clip's: dropping the fast strides of
+    a clip would slow it down), its error at most ``MAX_DROP_ERROR``."""
     s = path_distances(motion.root_track(), motion.fps)
     s = s * (total / s[-1]) if s[-1] > 0.0 else s
+    last = len(s) - 1
 
     def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
         kept = s[starts][:, None] + (s[-1] - s[stops])[None, :]
+        frames = starts[:, None] + (last - stops)[None, :]
+        pace = kept * last / np.maximum(frames, 1) / max(s[-1], 1e-300)
         warp = np.abs(np.log(target / np.maximum(kept, 1e-300)))
-        return np.where(warp <= np.log1p(max_warp), WARP_COST * warp, np.inf)
+        cost = WARP_COST * warp + PACE_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
+        return np.where(warp <= np.log1p(max_warp), cost, np.inf)
 
     window = best_window(motion, penalty)
     if window is None or window.error_pct > MAX_DROP_ERROR:

@@ -41,6 +41,7 @@ MIN_SPEED = 0.15  # legs a second: a loop that travels slower covers no curve
 MIN_TURN_RADIUS = 4.0  # legs: repeated, a loop walks a circle at least this wide (radius)
 HOP_PHASE = 0.15  # share of a cycle: landings of two legs closer than this are together
 LOOP_CYCLES = 2  # the loop spans one gait cycle or two; longer windows drop more
+PACE_COST = 10.0  # % of a leg of seam error worth a loop's pace off the clip's by e (x2.7)
 _BLOCK = 1024  # rows of the pair matrices computed at once
 
 
@@ -59,7 +60,8 @@ class LoopWindow:
 
     ``cycles`` gait cycles (landings of each leg, 0 when the legs land unequally);
     ``together``: share of the first leg's landings that come with another leg's (1 for
-    hops); ``standing``: frames in it where the root stands; ``error`` the seam's RMS
+    hops); ``standing``: frames in it where the root stands; ``pace``: the root's mean
+    speed in it over the clip's median moving speed; ``error`` the seam's RMS
     point-cloud distance (scene units) and ``error_pct`` in % of a leg;
     ``pose_error_pct``: the same on the seam frame alone; ``velocity_error_pct``: RMS
     joint velocity mismatch at the seam, % of a leg per second; ``transform`` (4, 4)
@@ -74,6 +76,7 @@ class LoopWindow:
     cycles: int
     together: float
     standing: int
+    pace: float
     error: float
     error_pct: float
     pose_error_pct: float
@@ -87,6 +90,12 @@ class LoopWindow:
     @property
     def frames(self) -> int:
         return self.stop - self.start
+
+    @property
+    def score(self) -> float:
+        """The seam error (% of a leg) plus what its pace costs (``PACE_COST``): how
+        loops rank."""
+        return self.error_pct + float(_pace_cost(np.array(self.pace)))
 
     @property
     def speed(self) -> float:
@@ -191,7 +200,24 @@ def _standing_counts(motion: Motion, frames: np.ndarray) -> np.ndarray:
     standing = np.zeros(len(motion) + 1, dtype=np.int64)
     for start, stop in standing_runs(root, motion.fps, motion.leg_length):
         standing[start + 1:stop + 1] = 1
-    return np.cumsum(standing)[frames]
+    return np.cumsum(standing)[np.minimum(frames, len(motion))]
+
+
+def _speed_sums(motion: Motion) -> tuple[np.ndarray, float]:
+    """Cumulative sums (N + 1,) of the root's horizontal speed per frame (central
+    differences, scene units a second) and its mean over the moving frames (the
+    clip's pace)."""
+    root = motion.world[:, motion.motion_joint, :2, 3]
+    speed = np.linalg.norm(np.gradient(root, axis=0), axis=1) * motion.fps
+    moving = np.diff(_standing_counts(motion, np.arange(len(motion) + 1))) == 0
+    pace = float(np.mean(speed[moving])) if moving.any() else float(np.mean(speed))
+    return np.concatenate(([0.0], np.cumsum(speed))), max(pace, 1e-300)
+
+
+def _pace_cost(pace: np.ndarray) -> np.ndarray:
+    """The seam-error worth (% of a leg) of a loop whose mean speed is ``pace`` times the
+    clip's."""
+    return PACE_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
 
 
 def ground_transform(turn: float, source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -234,6 +260,7 @@ def evaluate_window(motion: Motion, start: int, stop: int) -> LoopWindow:
     whole = int(cycles[0]) if len(cycles) and np.all(cycles == cycles[0]) else 0
     together = np.diff(_together_counts(motion, ends))[0] / max(int(cycles[0]), 1)
     standing = int(np.diff(_standing_counts(motion, ends))[0])
+    sums, pace = _speed_sums(motion)
     root = motion.world[:, motion.motion_joint, :2, 3]
     error = float(np.sqrt(residual[0, 0] / first[0].shape[1]))
     return LoopWindow(
@@ -242,6 +269,7 @@ def evaluate_window(motion: Motion, start: int, stop: int) -> LoopWindow:
         cycles=whole,
         together=float(together),
         standing=standing,
+        pace=float((sums[stop] - sums[start]) / (stop - start) / pace),
         error=error,
         error_pct=100.0 * error / leg,
         pose_error_pct=100.0 * float(np.sqrt(np.mean(pose**2))) / leg,
@@ -276,6 +304,8 @@ def _best_pairs(motion: Motion, kind: str = LOOPS,
     landings = _landing_counts(motion, frames)
     together = _together_counts(motion, frames)
     standing = _standing_counts(motion, frames)
+    sums, pace = _speed_sums(motion)
+    sums = sums[frames]
     root = motion.world[frames, motion.motion_joint, :2, 3]
     min_speed = MIN_SPEED * motion.leg_length / motion.fps  # per frame
     min_frames = max(2, int(round(0.25 * motion.fps)))
@@ -300,6 +330,8 @@ def _best_pairs(motion: Motion, kind: str = LOOPS,
             if kind == LOOPS:
                 stops = standing[None, :] > standing[rows, None]
                 valid &= ~hops & ~stops & (travel >= min_speed * span) & (travel >= radius)
+                mean = (sums[None, :] - sums[rows, None]) / np.maximum(span, 1) / pace
+                residual = residual + _pace_cost(mean)
             keys = np.where(valid, cycles[0], -1)
         else:
             keys = np.where(later, 0, -1)
@@ -339,14 +371,18 @@ def _refined(motion: Motion, start: int, stop: int, strides: bool) -> LoopWindow
 
 
 def loop_candidates(motion: Motion, kind: str = LOOPS) -> list[LoopWindow]:
-    """The best window of each stride count, lowest seam error first. ``LOOPS``: windows
-    that repeat (whole strides of legs that do not land together, no standing, travelling
-    at least ``MIN_SPEED`` legs a second, turning no tighter than ``MIN_TURN_RADIUS``);
+    """The best window of each stride count. ``LOOPS``: windows that repeat (whole strides
+    of legs that do not land together, no standing, travelling at least ``MIN_SPEED``
+    legs a second, turning no tighter than ``MIN_TURN_RADIUS``), ranked by
+    ``LoopWindow.score`` (the seam error and the pace's cost: a loop walks at the clip's
+    pace);
     ``STRIDES``: any window of whole strides (to drop: played no times, it may hold a
-    turn or a stop)."""
+    turn or a stop), lowest seam error first."""
     if kind not in (LOOPS, STRIDES):
         raise ValueError(f"unknown window kind {kind!r}: use LOOPS or STRIDES")
     found = [_refined(motion, a, b, True) for a, b, _ in _best_pairs(motion, kind).values()]
+    if kind == LOOPS:
+        return sorted(found, key=lambda w: (w.score, w.cycles))
     return sorted(found, key=lambda w: (w.error, w.cycles))
 
 
@@ -382,8 +418,10 @@ def find_loop(motion: Motion, max_error: float = MAX_SEAM_ERROR,
     if candidates is None:
         candidates = loop_candidates(motion)
     short = [w for w in candidates if w.cycles <= LOOP_CYCLES]
-    if short and short[0].error_pct <= max_error:
-        return short[0]
+    good = [w for w in short if not w.problem(max_error)]
+    if good:
+        return good[0]
+    short.sort(key=lambda w: w.error)
     refusal = ("no loop worth the name in this clip (a dance, a jump or a stand does not "
                "loop; a walk or a run does)")
     if short:
