@@ -48,7 +48,7 @@ from .track import RootTrack
 
 MAX_WARP = 0.10  # the uniform time warp stays within 1 +- this
 SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over this long
-WARP_COST = 10.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
+WARP_COST = 30.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
 
 Measure = Callable[[RootTrack], float]
 
@@ -215,6 +215,15 @@ def _source_times(source: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.where(step == 1.0, source[low] + t, np.where(t < 0.5, source[low], source[low + 1]))
 
 
+def _whole_frames(frames: int, warp: float, max_warp: float) -> float:
+    """``warp`` rounded to a whole number of output frames, the rounding kept within
+    ``1 +- max_warp``."""
+    span = frames - 1
+    count = round(span * warp)
+    low, high = int(np.ceil(span * (1.0 - max_warp))), int(np.floor(span * (1.0 + max_warp)))
+    return min(max(count, low), high) / span if span > 0 else 1.0
+
+
 def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
                candidates: list[LoopWindow] | None = None, measure: Measure | None = None,
                max_warp: float = MAX_WARP, max_error: float = MAX_SEAM_ERROR) -> CurveLength:
@@ -242,7 +251,7 @@ def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
             f"the loop ({plan.loop.describe()}) walks {distance:.3g} units in {count} loop(s), "
             f"a time warp of {warp:.3f} for {target:.3g} units: beyond 1 +- {max_warp:g}"
         )
-    times = uniform_times(len(built.motion), warp)
+    times = uniform_times(len(built.motion), _whole_frames(len(built.motion), warp, max_warp))
     warped = retime(built.motion, times)
     scale = target / measure(warped.root_track())
     result = scale_travel(warped, scale)

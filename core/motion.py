@@ -95,6 +95,20 @@ class Motion:
             contacts = [c.intervals for c in detect_leg_contacts(legs, world, fps)]
         return cls(skeleton, basis, top, motion, fps, tuple(legs), tuple(contacts), world)
 
+    @classmethod
+    def from_bvh(cls, clip, metres_per_unit: float = 1.0, skip_tpose: bool = True) -> Motion:
+        """A ``core.bvh.BvhClip`` in Blender's Z-up world, ``metres_per_unit`` scaled (the
+        object matrix ``skeleton.bvh_object_matrix``); the motion joint found from the
+        data (``bvh.motion_joint``); leading T-pose frames dropped unless ``skip_tpose``
+        is False."""
+        from . import bvh
+        from .skeleton import bvh_object_matrix, from_bvh
+
+        skeleton, basis = from_bvh(clip)
+        first = bvh.leading_tpose_frames(clip) if skip_tpose else 0
+        return cls.from_basis(skeleton, basis[first:], bvh_object_matrix(metres_per_unit),
+                              bvh.motion_joint(clip), clip.fps)
+
     def __len__(self) -> int:
         return len(self.basis)
 
