@@ -340,6 +340,8 @@ def _best_pairs(motion: Motion, kind: str = LOOPS,
             flat = int(np.argmin(scores))
             value = float(scores.flat[flat])
             row, column = divmod(flat, scores.shape[1])
+            if not np.isfinite(value):
+                continue  # every window of this count is ruled out (an infinite penalty)
             if key not in best or value < best[key][2]:
                 best[int(key)] = (int(frames[low + row]), int(frames[column]), value)
     return best

@@ -1,0 +1,167 @@
+"""core.length (Length: Curve): loops added or dropped and a uniform warp of at most 10%
+put the motion's last frame at the curve's end; stops stay stops."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core import bvh
+from core.curves import NurbsCurve
+from core.cycle import build_cycle
+from core.fit import fit_path
+from core.length import MAX_WARP, fit_length, fitted_measure, path_distances, plan_length
+from core.loop import find_loop
+from core.motion import Motion
+from core.sample_clip import make_walk
+from core.solve import bind, solve
+
+
+@pytest.fixture(scope="module")
+def long_walk():
+    sample = make_walk(walk_seconds=6.0)
+    return sample, Motion.from_bvh(sample.clip, 0.01)
+
+
+def distance(motion: Motion) -> float:
+    return float(path_distances(motion.root_track(), motion.fps)[-1])
+
+
+def best_count(motion: Motion, loop, target: float, around: int) -> int:
+    """The count whose built motion, measured, needs the least warp (brute force)."""
+    counts = [n for n in range(around - 2, around + 3) if n >= 0]
+    return min(counts, key=lambda n: abs(np.log(target / distance(build_cycle(motion, loop,
+                                                                               n).motion))))
+
+
+@pytest.mark.parametrize("factor", [0.6, 1.0, 1.7, 5.0])
+def test_the_count_and_warp_walk_the_target_to_its_end(long_walk, factor) -> None:
+    _, motion = long_walk
+    total = distance(motion)
+    target = factor * total
+    result = fit_length(motion, target)
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    assert abs(result.warp - 1.0) <= MAX_WARP
+    assert len(result.motion) == round((len(motion.basis) - 1 + (result.count - 1)
+                                        * result.loop.frames) * result.warp) + 1
+    if factor == 1.0:
+        assert result.count == 1 and result.warp == 1.0
+        np.testing.assert_allclose(result.motion.basis, motion.basis, atol=1e-12)
+    elif factor < 1.0:
+        assert result.count == 0 and result.loop.cycles >= 1  # whole strides dropped
+        assert len(result.motion) < len(motion)
+    else:
+        loop = find_loop(motion)  # the clip's loop, repeated
+        assert (result.loop.start, result.loop.stop) == (loop.start, loop.stop)
+        assert result.count == best_count(motion, result.loop, target, result.count)
+        assert result.count > 1
+
+
+def test_the_pipeline_puts_the_last_frame_at_the_curve_end(long_walk) -> None:
+    """With the pipeline's own measure (the fitted path, PROJECTED progress), the built
+    motion bent onto a curve 1.7x as long ends on the curve's end."""
+    _, motion = long_walk
+
+    def fit(track):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return fit_path(track, control_points=16, method="BSPLINE").curve
+
+    track = motion.root_track()
+    own = fit(track)
+    start, end = own.evaluate(np.array([0.0, 1.0]), 0)[0]
+    target_end = start + 1.7 * (end - start)
+    curve = NurbsCurve(np.linspace(start, target_end, 6), order=4)  # a straight line
+    length = float(np.linalg.norm(target_end - start))
+    result = fit_length(motion, length, measure=fitted_measure(fit, motion.fps))
+    built = result.motion.root_track()
+    binding = bind(built, fit(built), "PROJECTED", fps=motion.fps)
+    assert binding.distance[-1] == pytest.approx(length, rel=1e-6)
+    solved = solve(binding, curve)
+    leg = motion.leg_length
+    offset = np.linalg.norm(track.positions[-1, :2] - end[:2])
+    gap = np.linalg.norm(solved.positions[-1, :2] - target_end[:2])
+    assert gap <= offset + 0.25 * leg
+    clip_length = solve(bind(track, own, "PROJECTED", fps=motion.fps), curve).positions[-1]
+    assert np.linalg.norm(clip_length[:2] - target_end[:2]) > 5.0 * leg  # Length: Clip
+
+
+def _ground_drift(motion: Motion, frames: np.ndarray) -> float:
+    root = motion.world[frames, motion.motion_joint, :2, 3]
+    return float(np.linalg.norm(root - root[0], axis=1).max())
+
+
+def test_a_clip_that_ends_standing_ends_standing(long_walk) -> None:
+    sample, motion = long_walk
+    first, last = sample.pause
+    stopping = Motion.from_basis(motion.skeleton, motion.basis[:last], motion.object_matrix,
+                                 motion.motion_joint, motion.fps)
+    result = fit_length(stopping, 1.7 * distance(stopping))
+    assert result.count > 1
+    played = result.source_frames
+    stop = np.flatnonzero(played >= first)
+    assert stop[-1] == len(result.motion) - 1  # the stop is the end, all of it
+    assert len(stop) == pytest.approx((last - first) * result.warp, abs=2)
+    leg = motion.leg_length
+    assert _ground_drift(result.motion, stop) <= (
+        _ground_drift(stopping, np.arange(first, last)) + 0.005 * leg)
+
+
+def test_a_clip_that_starts_standing_starts_standing(long_walk) -> None:
+    sample, motion = long_walk
+    first, last = sample.pause
+    starting = Motion.from_basis(motion.skeleton, motion.basis[first:], motion.object_matrix,
+                                 motion.motion_joint, motion.fps)
+    result = fit_length(starting, 2.5 * distance(starting))
+    stand = np.flatnonzero(result.source_frames < last - first)
+    assert stand[0] == 0 and len(stand) == pytest.approx((last - first) * result.warp, abs=2)
+    assert _ground_drift(result.motion, stand) <= (
+        _ground_drift(starting, np.arange(last - first)) + 0.005 * motion.leg_length)
+
+
+def test_curves_too_short_or_empty_are_refused(long_walk) -> None:
+    _, motion = long_walk
+    total = distance(motion)
+    with pytest.raises(ValueError, match="too short for this clip"):
+        fit_length(motion, 0.005 * total)
+    with pytest.raises(ValueError, match="must be positive"):
+        fit_length(motion, 0.0)
+    loop = find_loop(motion)
+    with pytest.raises(ValueError, match="too short for this clip"):
+        plan_length(motion, 0.6 * total, loop=loop)  # a given loop: no other window
+
+
+@settings(max_examples=8, deadline=None)
+@given(factor=st.floats(1.15, 4.0))
+def test_any_longer_curve_is_walked_to_its_end(long_walk, factor) -> None:
+    _, motion = long_walk
+    target = factor * distance(motion)
+    result = fit_length(motion, target)
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    assert abs(result.warp - 1.0) <= MAX_WARP
+    assert result.count == best_count(motion, result.loop, target, result.count)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name", ["bandai2_run_normal_040", "cmu_02_01_walk_straight"])
+@pytest.mark.parametrize("factor", [0.6, 1.7, 5.0])
+def test_shared_walks_reach_any_length(shared_clip, name, factor) -> None:
+    clip = bvh.parse_bvh(shared_clip(name))
+    motion = Motion.from_bvh(clip, 0.056444 if name.startswith("cmu") else 0.01)
+    target = factor * distance(motion)
+    result = fit_length(motion, target)
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    assert abs(result.warp - 1.0) <= MAX_WARP
+    # the built motion's root speed stays the source's (the warp slows the legs by what
+    # the travel stretches)
+    fps = motion.fps
+
+    def speed(m: Motion) -> float:
+        root = m.world[:, m.motion_joint, :2, 3]
+        return float(np.median(np.linalg.norm(np.gradient(root, axis=0), axis=1))) * fps
+
+    assert speed(result.motion) == pytest.approx(speed(motion), rel=0.12)
