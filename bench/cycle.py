@@ -7,9 +7,10 @@ measure is the pipeline's own: the fitted path and PROJECTED progress), then the
 pipeline as the add-on runs it: ``fit_path`` on the built motion, ``bind`` (PROJECTED),
 ``solve`` on the target, ``foot_lock.with_root_motion`` and ``lock_feet``.
 
-Fit: direct B-spline (``BSPLINE``), one control point per 1.2 legs of travel, at least
-16, for the source and for the built motion alike (a cubic polynomial cannot follow a
-built motion forty metres long whose loops turn a little each).
+Fit: direct B-spline (``BSPLINE``), one control point per 1.2 legs of travel or 1.5 a
+second, whichever is more, at least 16, for the source and for the built motion alike
+(a cubic polynomial cannot follow a built motion forty metres long whose loops turn a
+little each; a count per second keeps the built motion's lead-in fitted as the source's).
 
 Targets: (a) an S-curve five times the fitted path's length, drawn as a Bezier from the
 fitted path's start along its start tangent (straight, a left arc and a right arc of
@@ -24,7 +25,8 @@ on its own fitted path):
 * speed ratio: median horizontal root speed over moving frames (``bench.metrics``),
   result over source (target within 12%);
 * lateral p95: the root's distance to its curve (``distance_to_path``), 95th
-  percentile, result minus source (target <= 5% of a leg);
+  percentile (on at most 1000 evenly spaced frames), result minus source (target <= 5%
+  of a leg);
 * one-frame ratio: over the body's joints, the largest one-frame move of the result over
   that joint's largest in the source; the worst joint (target <= 1.35);
 * skating share: the share of samples in which a foot point (ankle, toe) within 6% of a
@@ -74,6 +76,7 @@ QUICK_WALKS = ("cmu_02_01_walk_straight.bvh", "cmu_131_02_start_walk_stop.bvh")
 PROGRESS = "PROJECTED"
 POINTS_PER_LEG = 1.0 / 1.2  # fit control points per leg of travel
 MIN_POINTS = 16
+POINTS_PER_SECOND = 1.5
 S_RADIUS = 4.0  # metres
 S_TURN = np.pi / 2  # each arc of the S, at most
 SKATE_FPS = 20.0
@@ -88,9 +91,12 @@ def load_motion(clip: clip_io.Clip) -> Motion:
     return Motion.from_bvh(clip.bvh_clip, clip.metres_per_unit)
 
 
-def fit_curve(track, leg: float):
+def fit_curve(track, leg: float, fps: float):
     """The bench's fit (module docstring)."""
-    points = int(min(len(track), max(MIN_POINTS, round(track.travel() / leg * POINTS_PER_LEG))))
+    seconds = (track.frames[-1] - track.frames[0]) / fps
+    points = max(MIN_POINTS, round(track.travel() / leg * POINTS_PER_LEG),
+                 round(seconds * POINTS_PER_SECOND))
+    points = int(min(len(track), points))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return fit_path(track, 3, points, 4, method="BSPLINE").curve
@@ -146,7 +152,7 @@ def follow(motion: Motion, curve, leg: float):
     """The core pipeline on ``motion`` along ``curve``: (locked world (N, J, 4, 4), the
     solved motion, the binding, the motion's fitted curve)."""
     track = motion.root_track()
-    fitted = fit_curve(track, leg)
+    fitted = fit_curve(track, leg, motion.fps)
     binding = bind(track, fitted, PROGRESS, fps=motion.fps)
     solved = solve(binding, curve)
     top = motion.object_matrix
@@ -220,11 +226,18 @@ def stop_drift(root: np.ndarray, played: np.ndarray, stop: tuple[int, int] | Non
     return run_drift(root, frames[0], frames[-1] + 1) / leg if len(frames) > 1 else None
 
 
+def lateral_p95(positions: np.ndarray, curve) -> float:
+    """95th percentile of the distance to ``curve`` (``distance_to_path``), on at most
+    1000 evenly spaced frames (its cost is frames x curve samples)."""
+    step = max(1, len(positions) // 1000)
+    return float(np.percentile(distance_to_path(positions[::step], curve), 95))
+
+
 def source_reference(motion: Motion) -> dict:
     """The source on its own fitted path: what each measure compares against."""
     leg = motion.leg_length
     track = motion.root_track()
-    curve = fit_curve(track, leg)
+    curve = fit_curve(track, leg, motion.fps)
     binding = bind(track, curve, PROGRESS, fps=motion.fps)
     frames = solve(binding, curve).frame_rotations
     positions = track.positions
@@ -237,7 +250,7 @@ def source_reference(motion: Motion) -> dict:
         "binding": binding,
         "end offset": float(np.linalg.norm(positions[-1, :2] - end[:2])) / leg,
         "speed": float(np.median(horizontal_speed(positions, motion.fps)[moving])),
-        "lateral": float(np.percentile(distance_to_path(positions, curve), 95)) / leg,
+        "lateral": lateral_p95(positions, curve) / leg,
         "skate": skating_share(motion.world, motion),
         "lock skate": skating_share(locked, motion),
         "facing": facing(motion.world, motion, frames),
@@ -261,8 +274,7 @@ def measure_row(motion: Motion, reference: dict, result, curve) -> dict:
     return {
         "end gap": float(np.linalg.norm(root[-1, :2] - end[:2])) / leg - reference["end offset"],
         "speed": speed / reference["speed"],
-        "lateral": float(np.percentile(distance_to_path(root, curve), 95)) / leg
-        - reference["lateral"],
+        "lateral": lateral_p95(root, curve) / leg - reference["lateral"],
         "step": one_frame_ratio(world, motion.world, motion.body_joints),
         "skate": skating_share(world, built) - reference["skate"],
         "facing": float(np.degrees(np.median(np.abs(np.angle(np.exp(1j * turn)))))),
@@ -327,7 +339,8 @@ def clip_rows(clip: clip_io.Clip, tables: dict[str, Table]) -> None:
     tables["loops"].add(clip.short, f"{loop.start}-{loop.stop - 1}", loop.cycles,
                         loop.error_pct, loop.pose_error_pct, search_ms,
                         reference["lock skate"] - reference["skate"], "")
-    measure = fitted_measure(lambda track: fit_curve(track, leg), motion.fps, PROGRESS)
+    measure = fitted_measure(lambda track: fit_curve(track, leg, motion.fps), motion.fps,
+                             PROGRESS)
     for name, curve in _targets(motion, reference["curve"]).items():
         target = ArcLengthTable.for_curve(curve).length
         tables["before"].add(clip.short, name, *clip_length_row(motion, reference, curve))

@@ -8,6 +8,9 @@ chooses another file, also for ``--quick``). The exit status is non-zero only wh
 section raises or a correctness check (baseline reproduction, identity) fails, never
 because something is slow: targets are reported as met / not met.
 
+Length: Curve (issue 14, ``bench/cycle.py``): loops and a time warp on the shared walks
+and runs along an S-curve and the fitted path scaled; ``--quick`` measures two clips.
+
 Plug-in sections: if ``bench/blender_latency.py`` exists, its ``run(quick: bool)`` is
 called. It may return a ``bench.report.Section``, a ``Table``, a list of Tables, or a
 list of rows as dicts (column name -> value), rendered as one table; ``None`` or ``[]``
@@ -96,6 +99,22 @@ def _feet(quick: bool, quality_state: dict, errors: list[str]) -> Section | None
         return Section("Foot sliding", text=["**ERROR** (see stderr)."])
 
 
+CYCLE_TITLE = "Walk any curve to its end (Length: Curve)"
+
+
+def _cycle(quick: bool, errors: list[str]) -> Section | None:
+    """Length: Curve on the shared walks and runs (issue 14): ``bench/cycle.py``."""
+    try:
+        from bench import cycle
+    except ImportError as exc:
+        return Section(CYCLE_TITLE, text=[f"Not measured: {exc}."])
+    try:
+        return cycle.run(quick)
+    except Exception:
+        errors.append(f"bench/cycle.py:\n{traceback.format_exc()}")
+        return Section(CYCLE_TITLE, text=["**ERROR** (see stderr)."])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and 3 clips (CI)")
@@ -165,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
     if feet_section is not None:
         sections.append(feet_section)
         print(feet_section.markdown(), flush=True)
+
+    cycle_section = attempt("Length: Curve", lambda: _cycle(args.quick, errors))
+    if cycle_section is not None:
+        sections.append(cycle_section)
+        print(cycle_section.markdown(), flush=True)
 
     for section in attempt("Plug-ins", lambda: _plugins(args.quick, errors)) or []:
         sections.append(section)
