@@ -11,12 +11,13 @@ strides, and on the last frame it is at distance ``L``: the path point at the cu
 end. A clip that starts or ends standing still does so (the stop is resampled, not
 moved across the ground).
 
-Choosing the loop and ``N``: ``N = 1`` (the source, warped) when that is within the
-warp; else the clip's loop (``core.loop.find_loop``) with the ``N`` that needs the
-least warp; else, to drop more than one loop can, a longer window of whole strides
-played no times (``N = 0``: one seam, ``core.loop.best_window``): the least seam error
-(% of a leg) plus ``WARP_COST |log w|`` and the pace's cost (the strides kept should
-walk at the clip's pace), the error at most ``MAX_DROP_ERROR``.
+Choosing the loop and ``N``: of ``N = 1`` (the source, warped) and the clip's loop
+(``core.loop.find_loop``) with the ``N`` that needs the least warp, the one within the
+warp that costs least: its seam error (none for ``N = 1``) plus ``WARP_COST |log w|``
+(the warp stretches every stride). Else, to drop more than one loop can, a longer
+window of whole strides played no times (``N = 0``: one seam, ``core.loop.best_window``):
+the least seam error (% of a leg) plus ``WARP_COST |log w|`` and the pace's cost (the
+strides kept should walk at the clip's pace), the error at most ``MAX_DROP_ERROR``.
 
 ``measure(track) -> float``: the last frame's distance along the motion's own path,
 scene units. The default is the length of the root's ground path smoothed over one
@@ -140,9 +141,8 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
                 max_warp: float = MAX_WARP, max_error: float = MAX_SEAM_ERROR) -> LengthPlan:
     """The loop and count for ``target`` (see the module docstring). ``loop``: the one
     to use (``--cycle A:B``; no other window is tried), else the clip's own
-    (``LoopError`` when it has none); ``candidates``, ``drops``: ``loop_candidates`` of
-    kind LOOPS and STRIDES when already found. ValueError when nothing fits within the
-    warp."""
+    (``LoopError`` when it has none); ``candidates``: ``loop_candidates(motion)`` when
+    already found. ValueError when nothing fits within the warp."""
     target = float(target)
     if not (np.isfinite(target) and target > 0.0):
         raise ValueError(f"the curve's length must be positive, got {target}")
@@ -151,11 +151,12 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
     given = loop is not None
     if loop is None:
         loop = find_loop(motion, max_error, candidates=candidates)
-    if abs(target / total - 1.0) <= max_warp:
-        return LengthPlan(loop, 1, target / total, total, target)
+    plans = [LengthPlan(loop, 1, target / total, total, target)]
     count, estimate = _best_count(_parts(motion, loop, total), target)
-    if abs(target / estimate - 1.0) <= max_warp:
-        return LengthPlan(loop, count, target / estimate, total, target)
+    plans.append(LengthPlan(loop, count, target / estimate, estimate, target))
+    plans = [plan for plan in plans if abs(plan.warp - 1.0) <= max_warp]
+    if plans:
+        return min(plans, key=_cost)
     if not given and target < total:
         drop = _drop(motion, target, total, max_warp)
         if drop is not None:
@@ -172,6 +173,14 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
         f"no number of loops ({loop.describe()}) walks {target:.3g} units within the "
         f"{100 * max_warp:g}% time warp"
     )
+
+
+def _cost(plan: LengthPlan) -> float:
+    """What a plan costs, in % of a leg: its loop's seam error (none when the clip plays
+    once, as it is) plus ``WARP_COST`` per unit ``|log warp|`` (the warp stretches every
+    stride)."""
+    seam = 0.0 if plan.count == 1 else plan.loop.error_pct
+    return seam + WARP_COST * abs(float(np.log(plan.warp)))
 
 
 def _drop(motion: Motion, target: float, total: float, max_warp: float) -> LengthPlan | None:

@@ -21,6 +21,12 @@ a few matrix products: for centred clouds ``A``, ``B`` (horizontal coordinates `
 ``S = sum(a_x b_y - a_y b_x)``, and the residual is ``|A|^2 + |B|^2 - 2 sqrt(C^2 + S^2)``
 plus the heights' ``|A_z - B_z|^2``. The best pair of each stride count is then refined
 at the clip's full frame rate.
+
+A loop must also repeat as locomotion: the legs land in turn (not together, as in a hop
+or a jump), the root never stands in it, travels ``MIN_SPEED`` legs a second or more and,
+repeated, walks no circle tighter than ``MIN_TURN_RADIUS`` legs. Loops rank by the seam
+error plus the cost of walking off the clip's pace (``LoopWindow.score``); the loop is the
+best of one or two gait cycles with a seam error up to ``MAX_SEAM_ERROR``.
 """
 
 from __future__ import annotations
@@ -54,14 +60,14 @@ class LoopError(ValueError):
         self.best = best
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LoopWindow:
     """A loop ``[start, stop)`` (frame indices) and its seam.
 
     ``cycles`` gait cycles (landings of each leg, 0 when the legs land unequally);
     ``together``: share of the first leg's landings that come with another leg's (1 for
     hops); ``standing``: frames in it where the root stands; ``pace``: the root's mean
-    speed in it over the clip's median moving speed; ``error`` the seam's RMS
+    speed in it over its mean over the clip's moving frames; ``error`` the seam's RMS
     point-cloud distance (scene units) and ``error_pct`` in % of a leg;
     ``pose_error_pct``: the same on the seam frame alone; ``velocity_error_pct``: RMS
     joint velocity mismatch at the seam, % of a leg per second; ``transform`` (4, 4)
@@ -428,8 +434,8 @@ def find_loop(motion: Motion, max_error: float = MAX_SEAM_ERROR,
                "loop; a walk or a run does)")
     if short:
         raise LoopError(
-            f"{refusal}: the best window found, {short[0].describe()}, has a seam error "
-            f"above {max_error:g}% of a leg",
+            f"{refusal}: the best window found, {short[0].describe()}: "
+            f"{short[0].problem(max_error)}",
             short[0],
         )
     strides = _best_pairs(motion, STRIDES)

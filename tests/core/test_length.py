@@ -165,3 +165,14 @@ def test_shared_walks_reach_any_length(shared_clip, name, factor) -> None:
         return float(np.median(np.linalg.norm(np.gradient(root, axis=0), axis=1))) * fps
 
     assert speed(result.motion) == pytest.approx(speed(motion), rel=0.12)
+
+
+def test_a_loop_beats_stretching_every_stride(long_walk) -> None:
+    """8% longer: playing the clip once would stretch every stride by 8%; one more loop
+    (a seam of 0.1% of a leg) needs a far smaller warp, and costs less."""
+    _, motion = long_walk
+    total = distance(motion)
+    plan = plan_length(motion, 1.08 * total)
+    assert plan.count == 2 and abs(plan.warp - 1.0) < 0.02
+    same = plan_length(motion, 1.02 * total)  # a 2% stretch is cheaper than any seam
+    assert same.count == 1
