@@ -56,21 +56,22 @@ class CycledMotion:
 
 
 def step_powers(transform: np.ndarray, powers: np.ndarray) -> np.ndarray:
-    """``transform^p`` (P, 4, 4) of a ground-plane rigid motion for integer ``powers``
-    (P,), negative ones included: turn ``p * angle``; the shift summed in closed form
-    ``t_p = (I + R + ... + R^(p-1)) t``."""
+    """``transform^p`` (P, 4, 4) of a rigid ``transform`` for integer ``powers`` (P,),
+    negative ones included: one product per power from the lowest to the highest asked
+    for (one per loop, not per frame)."""
     transform = np.asarray(transform, dtype=float)
-    powers = np.asarray(powers, dtype=np.int64)
-    unique, inverse = np.unique(powers, return_inverse=True)
-    table = np.empty((len(unique), 4, 4))
-    inverse_step = inverse_similarity(transform)
-    for row, power in enumerate(unique):  # one product per loop, not per frame
-        step = transform if power >= 0 else inverse_step
-        matrix = np.eye(4)
-        for _ in range(abs(int(power))):
-            matrix = step @ matrix
-        table[row] = matrix
-    return table[inverse.reshape(-1)]
+    powers = np.asarray(powers, dtype=np.int64).reshape(-1)
+    if not len(powers):
+        return np.zeros((0, 4, 4))
+    low, high = min(int(powers.min()), 0), max(int(powers.max()), 0)
+    table = np.empty((high - low + 1, 4, 4))
+    table[-low] = np.eye(4)
+    inverse = inverse_similarity(transform)
+    for power in range(1, high + 1):
+        table[power - low] = transform @ table[power - 1 - low]
+    for power in range(-1, low - 1, -1):
+        table[power - low] = inverse @ table[power + 1 - low]
+    return table[powers - low]
 
 
 def frame_plan(count_frames: int, loop: LoopWindow, count: int) -> tuple[np.ndarray, np.ndarray]:
