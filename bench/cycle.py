@@ -53,7 +53,7 @@ import numpy as np
 
 from bench import clips as clip_io
 from bench.metrics import distance_to_path, horizontal_speed, run_drift, runs, standing_mask
-from bench.report import Section, Table, verdict
+from bench.report import Section, Table
 from core import skeleton
 from core.arc_length import ArcLengthTable
 from core.curves import BezierCurve, NurbsCurve
@@ -298,18 +298,19 @@ def clip_length_row(motion: Motion, reference: dict, curve) -> list:
             None if drift is None else 100 * (drift - reference["stop drift"])]
 
 
-def _met(row: dict) -> bool:
-    checks = [
-        row["end gap"] <= TARGETS["end gap"],
-        abs(row["speed"] - 1.0) <= TARGETS["speed"],
-        row["lateral"] <= TARGETS["lateral"],
-        row["step"] <= TARGETS["step"],
-        row["skate"] <= TARGETS["skate"],
-        row["facing"] <= TARGETS["facing"],
-    ]
-    if row["stop drift"] is not None:
-        checks.append(row["stop drift"] <= TARGETS["stop drift"])
-    return all(checks)
+def missed(row: dict) -> list[str]:
+    """The targets a row misses (``TARGETS``), by name."""
+    checks = {
+        "end gap": row["end gap"] <= TARGETS["end gap"],
+        "speed": abs(row["speed"] - 1.0) <= TARGETS["speed"],
+        "lateral": row["lateral"] <= TARGETS["lateral"],
+        "1-frame move": row["step"] <= TARGETS["step"],
+        "skating": row["skate"] <= TARGETS["skate"],
+        "facing": row["facing"] <= TARGETS["facing"],
+        "final-stop drift": row["stop drift"] is None
+        or row["stop drift"] <= TARGETS["stop drift"],
+    }
+    return [name for name, met in checks.items() if not met]
 
 
 def _targets(motion: Motion, fitted) -> dict:
@@ -324,7 +325,7 @@ def _targets(motion: Motion, fitted) -> dict:
     }
 
 
-def clip_rows(clip: clip_io.Clip, tables: dict[str, Table]) -> None:
+def clip_rows(clip: clip_io.Clip, tables: dict[str, Table], misses: list[list[str]]) -> None:
     motion = load_motion(clip)
     leg = motion.leg_length
     started = time.perf_counter()
@@ -349,15 +350,17 @@ def clip_rows(clip: clip_io.Clip, tables: dict[str, Table]) -> None:
             result = fit_length(motion, target, candidates=candidates, measure=measure)
         except ValueError as error:
             tables["curve"].add(clip.short, name, target, *([None] * 10), f"refused: {error}")
+            misses.append(["refused"])
             continue
         build_ms = 1e3 * (time.perf_counter() - started)
         row = measure_row(motion, reference, result, curve)
+        misses.append(missed(row))
         tables["curve"].add(
             clip.short, name, target, row["end gap"], row["speed"], 100 * row["lateral"],
             row["step"], row["skate"], row["facing"],
             None if row["stop drift"] is None else 100 * row["stop drift"],
             f"{result.count} × {result.loop.start}-{result.loop.stop - 1}", result.warp,
-            build_ms, verdict(_met(row)),
+            build_ms, "met" if not misses[-1] else "missed: " + ", ".join(misses[-1]),
         )
 
 
@@ -386,8 +389,17 @@ def run(quick: bool) -> Section:
             ["clip", "curve", "end gap leg", "worst 1-frame ratio",
              "final-stop drift +% leg"]),
     }
+    misses: list[list[str]] = []
     for path in paths:
-        clip_rows(clip_io.load(path), tables)
+        clip_rows(clip_io.load(path), tables, misses)
+    if misses:
+        counts = {name: sum(name in row for row in misses) for row in misses for name in row}
+        section.text = [
+            f"{sum(not row for row in misses)} of {len(misses)} clip × curve rows meet every "
+            "target of issue 14" + (": missed " + ", ".join(
+                f"{name} ({count})" for name, count in sorted(counts.items())) if counts else "")
+            + ".",
+        ]
     tables["loops"].notes = [
         "Lock Feet alone: the skating share of the source locked on its own fitted path "
         "minus the source's (what `core.foot_lock` adds with no edit at all)."]
