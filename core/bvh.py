@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .rotations import matrix_to_euler
 from .skeleton import Skeleton, ancestors, children, joint_index
 
 __all__ = [
@@ -1019,7 +1020,6 @@ def set_joint_rotations(
     existing values (so unmodified rotations give back the file's own numbers, wraps at
     +-180 degrees included).  The joint must have all three rotation channels.
     """
-    from .rotations import matrix_to_euler
 
     skel = clip.skeleton
     j = skel.index(joint)

@@ -45,6 +45,7 @@ from .loop import (
 )
 from .motion import Motion
 from .retime import retime, scale_travel, uniform_times
+from .solve import bind
 from .track import RootTrack
 
 MAX_WARP = 0.10  # the uniform time warp stays within 1 +- this
@@ -108,7 +109,6 @@ def fitted_measure(fit: Callable[[RootTrack], object], fps: float,
                    progress: str = "PROJECTED") -> Measure:
     """The pipeline's measure: ``bind(track, fit(track), progress).distance[-1]``, the
     last frame's progress along the motion's fitted path (``fit`` returns the curve)."""
-    from .solve import bind  # solve imports fit and progress: keep the import local
 
     def measure(track: RootTrack) -> float:
         return float(bind(track, fit(track), progress, fps=fps).distance[-1])

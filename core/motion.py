@@ -14,7 +14,9 @@ from functools import cached_property
 
 import numpy as np
 
+from . import bvh
 from . import contacts as contacts_module
+from .foot_lock import detect_leg_contacts
 from .rotations import quat_from_linear
 from .skeleton import Leg, Skeleton, descendants, find_feet, forward_kinematics, rest_pose
 from .track import RootTrack
@@ -82,7 +84,6 @@ class Motion:
     ) -> Motion:
         """A ``Motion`` whose legs (``find_feet``) and contacts
         (``foot_lock.detect_leg_contacts``) are found when not given."""
-        from .foot_lock import detect_leg_contacts  # foot_lock imports solve: keep it lazy
 
         top = np.eye(4) if object_matrix is None else np.asarray(object_matrix, dtype=float)
         basis = np.asarray(basis, dtype=float)
@@ -98,15 +99,12 @@ class Motion:
     @classmethod
     def from_bvh(cls, clip, metres_per_unit: float = 1.0, skip_tpose: bool = True) -> Motion:
         """A ``core.bvh.BvhClip`` in Blender's Z-up world, ``metres_per_unit`` scaled (the
-        object matrix ``skeleton.bvh_object_matrix``); the motion joint found from the
+        object matrix ``bvh.bvh_object_matrix``); the motion joint found from the
         data (``bvh.motion_joint``); leading T-pose frames dropped unless ``skip_tpose``
         is False."""
-        from . import bvh
-        from .skeleton import bvh_object_matrix, from_bvh
-
-        skeleton, basis = from_bvh(clip)
+        skeleton, basis = bvh.from_bvh(clip)
         first = bvh.leading_tpose_frames(clip) if skip_tpose else 0
-        return cls.from_basis(skeleton, basis[first:], bvh_object_matrix(metres_per_unit),
+        return cls.from_basis(skeleton, basis[first:], bvh.bvh_object_matrix(metres_per_unit),
                               bvh.motion_joint(clip), clip.fps)
 
     def __len__(self) -> int:
