@@ -7,6 +7,14 @@
   degree < order).
 * Direct B-spline: least squares of the root positions against the B-spline basis
   at ``u_f``, a tighter smooth path for wandering motions.
+* Auto (the default): the direct B-spline through the root's first and last positions
+  (equality constraints: with clamped knots the end control points *are* the curve's
+  ends, so they are fixed and the inner points solved by least squares), with the fewest
+  control points ``K`` for which the path hugs the root (``core.fit_quality.BOUNDS``:
+  RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
+  6. Knots stay uniform: Blender's NURBS have no knot vector of their own, and the path
+  parameter is the frame's normalized time (``TIME`` progress reads it), so adaptive knots
+  could not be drawn.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
 heights stay in the residual. Errors are distances from the root to the path (its
@@ -24,13 +32,16 @@ import numpy as np
 from . import bspline
 from .arc_length import ArcLengthTable
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
-from .progress import project_onto_curve
+from .fit_quality import BOUNDS, FitQuality, estimated_leg_length, fit_error, measure
 from .track import RootTrack
 
 MAX_DEGREE = 12
+AUTO = "AUTO"
 POLYNOMIAL = "POLYNOMIAL"
 BSPLINE = "BSPLINE"
-METHODS = (POLYNOMIAL, BSPLINE)
+METHODS = (AUTO, POLYNOMIAL, BSPLINE)
+MAX_CONTROL_POINTS = 64  # the add-on's and the CLI's Control Points limit
+AUTO_EXTRA_POINTS = 6  # Auto: at most one control point per leg of travel plus these
 NURBS = "NURBS"
 BEZIER = "BEZIER"
 CURVE_TYPES = (NURBS, BEZIER)
@@ -66,6 +77,7 @@ class PathFit:
     conversion_error: float = 0.0
     warnings: tuple[str, ...] = field(default=())
     control_points: int = 0  # of the B-spline fitted (a Bezier path shows fewer points)
+    quality: FitQuality | None = None  # errors in % of a leg, gaps at the ends, verdict
 
 
 def _check_degree(degree: int, frame_count: int) -> tuple[int, list[str]]:
@@ -103,15 +115,59 @@ def fit_polynomial(
     return PolynomialPath(coefficients, follow_height, floor_height), notes
 
 
-def _least_squares_control(
+def _normal_equations(
     u: np.ndarray, target: np.ndarray, control_points: int, order: int, smoothing: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(B^T B + s D^T D, B^T target)`` for the clamped uniform basis ``B`` at ``u``.
+
+    Built from the k non-zero basis values per sample (O(N k^2), no dense N x K matrix);
+    ``D`` is the second difference of the control points, ``s = smoothing N / K``.
+    """
+    knots = bspline.clamped_uniform_knots(control_points, order)
+    spans, values = bspline.basis_functions(knots, order, u)
+    columns = spans[:, None] - order + 1 + np.arange(order)
+    pairs = columns[:, :, None] * control_points + columns[:, None, :]
+    products = values[:, :, None] * values[:, None, :]
+    normal = np.bincount(pairs.ravel(), products.ravel(), control_points**2)
+    normal = normal.reshape(control_points, control_points)
+    right = np.stack([np.bincount(columns.ravel(), (values * target[:, None, axis]).ravel(),
+                                  control_points) for axis in range(target.shape[1])], axis=1)
+    if smoothing > 0.0 and control_points >= 3:
+        second_difference = np.diff(np.eye(control_points), n=2, axis=0)
+        normal += smoothing * len(u) / control_points * (second_difference.T @ second_difference)
+    return normal, right
+
+
+def _least_squares_control(
+    u: np.ndarray,
+    target: np.ndarray,
+    control_points: int,
+    order: int,
+    smoothing: float,
+    ends: np.ndarray | None = None,
 ) -> np.ndarray:
     """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2.
 
     Normal equations ``(B^T B + s D^T D) P = B^T target``: K x K, well conditioned for a
     B-spline basis sampled densely (each row is a partition of unity over k points);
     least squares by SVD is the fallback where a span holds no sample.
+
+    ``ends`` (2, 3): the first and last control points are fixed there (with clamped knots
+    the curve starts and ends on them) and the inner ones solve the system's inner rows
+    with the ends' columns moved to the right-hand side.
     """
+    normal, right = _normal_equations(u, target, control_points, order, smoothing)
+    if ends is not None:
+        inner = slice(1, control_points - 1)
+        right = right[inner] - normal[inner][:, [0, -1]] @ ends
+        normal = normal[inner, inner]
+        if len(normal) and np.linalg.cond(normal) < 1e10:
+            right = np.linalg.solve(normal, right)
+        elif len(normal):
+            right = np.linalg.lstsq(normal, right, rcond=None)[0]
+        return np.vstack((ends[:1], right, ends[1:]))
+    if np.linalg.cond(normal) < 1e10:
+        return np.linalg.solve(normal, right)
     knots = bspline.clamped_uniform_knots(control_points, order)
     basis = bspline.basis_matrix(knots, order, u)
     if smoothing > 0.0 and control_points >= 3:
@@ -119,9 +175,6 @@ def _least_squares_control(
         scale = smoothing * len(u) / control_points
         basis = np.vstack((basis, np.sqrt(scale) * second_difference))
         target = np.vstack((target, np.zeros((control_points - 2, 3))))
-    normal = basis.T @ basis
-    if np.linalg.cond(normal) < 1e10:
-        return np.linalg.solve(normal, basis.T @ target)
     control, *_ = np.linalg.lstsq(basis, target, rcond=None)
     return control
 
@@ -164,28 +217,89 @@ def fit_bspline(
     return NurbsCurve(control, order=order)
 
 
-def fit_error(
-    track: RootTrack, curve, follow_height: bool = False, sample_limit: int = 4096
-) -> tuple[float, float]:
-    """RMS and max distance from the root to the path, scene units.
+def fit_through_ends(
+    track: RootTrack,
+    control_points: int,
+    order: int = 4,
+    follow_height: bool = False,
+    floor_height: float = 0.0,
+    smoothing: float = 1e-6,
+) -> NurbsCurve:
+    """Direct B-spline fit that starts and ends on the root's first and last positions.
 
-    The distance is to the closest point of the path near the frame's time (the same
-    local projection as ``PROJECTED`` progress), so a path that is geometrically right
-    but lags in time through a pause is not counted as wrong. Clips longer than
-    ``sample_limit`` frames are measured on that many evenly spaced frames (at 120 fps
-    and walking speed, neighbouring frames lie millimetres apart).
+    The first position is that of ``track.motion_start()`` (a leading frame that jumps is
+    left out of the fit). Ends on the ground plane without ``follow_height``.
     """
-    step = max(1, -(-len(track) // sample_limit))
-    u_time = track.time_parameter[::step]
-    positions = track.positions[::step]
-    window = 2.0 / max(len(curve.breakpoints()) - 1, 1)
-    u = project_onto_curve(curve, positions, u_time, window)
-    points = curve.evaluate(u, derivatives=0)[0]
-    offset = positions - points
+    moving = track.from_motion_start()
+    bspline.check_order(order, control_points)
+    if control_points > len(moving):
+        raise ValueError(
+            f"{control_points} control points for {len(moving)} frames: "
+            f"use at most {len(moving)} control points"
+        )
+    target = _ground(moving.positions, follow_height, floor_height)
+    control = _least_squares_control(
+        moving.time_parameter, target, control_points, order, smoothing, ends=target[[0, -1]]
+    )
     if not follow_height:
-        offset = offset[:, :2]
-    distance = np.linalg.norm(offset, axis=1)
-    return float(np.sqrt(np.mean(distance**2))), float(distance.max())
+        control[:, 2] = floor_height
+    return NurbsCurve(control, order=order)
+
+
+def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
+    """The most control points Auto may use: one per leg of travel plus 6 (at most 64,
+    at most one per frame, at least the order)."""
+    moving = track.from_motion_start()
+    legs = int(moving.travel() // leg_length)
+    ceiling = min(MAX_CONTROL_POINTS, len(moving))
+    return int(max(order, min(legs + AUTO_EXTRA_POINTS, ceiling)))
+
+
+@dataclass(frozen=True)
+class AutoChoice:
+    """What Auto picked: the count and its curve, the cap, and the fewest points that hug
+    (``control_points`` when it hugs; above the cap when only more would; 0: none up to 64)."""
+
+    control_points: int
+    curve: NurbsCurve
+    cap: int
+    needed: int
+
+    @property
+    def hugs(self) -> bool:
+        return self.needed == self.control_points
+
+
+def auto_fit(
+    track: RootTrack,
+    leg_length: float | None = None,
+    order: int = 4,
+    follow_height: bool = False,
+    floor_height: float = 0.0,
+) -> AutoChoice:
+    """The fewest control points whose fit through the ends hugs the root (``BOUNDS``).
+
+    Counts are tried from the order up, so every smaller count misses a bound (errors do
+    not fall strictly with the count on uniform knots: no bisection). When the cap misses
+    too, the count that would hug is looked for up to 64 (for the verdict's advice) and the
+    cap's fit is returned. ``leg_length`` None: the root's height above the floor.
+    """
+    leg = estimated_leg_length(track, floor_height) if leg_length is None else leg_length
+    if not leg > 0.0:
+        raise ValueError(f"the leg length must be positive, got {leg}")
+    moving = track.from_motion_start()
+    cap = auto_point_cap(track, leg, order)
+    limit = max(cap, min(MAX_CONTROL_POINTS, len(moving)))
+    capped = None
+    for count in range(order, limit + 1):
+        curve = fit_through_ends(track, count, order, follow_height, floor_height)
+        rms, worst = fit_error(moving, curve, follow_height)
+        if rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg:
+            return AutoChoice(count, curve, cap, count) if count <= cap else \
+                AutoChoice(cap, capped, cap, count)
+        if count == cap:
+            capped = curve
+    return AutoChoice(cap, capped, cap, 0)
 
 
 BSPLINE_CONTROL_POINTS = 16  # the benchmark's pick for direct fits (bench/RESULTS.md)
@@ -196,15 +310,21 @@ def default_control_points(
     order: int = 4,
     units_per_metre: float = 1.0,
     fps: float = 30.0,
-    method: str = POLYNOMIAL,
+    method: str = AUTO,
+    leg_length: float | None = None,
+    follow_height: bool = False,
+    floor_height: float = 0.0,
 ) -> int:
     """Control points when the user leaves it to us.
 
-    Polynomial paths: about one per metre of travel or per second, whichever is more (the
-    curve is the polynomial whatever the count; this is how many handles the animator
-    gets). Direct B-spline fits: 16, the count that kept the fit within 5% of a leg on
-    the most real clips in the benchmark, for the fewest points.
+    Auto: the fewest that hug the root (``auto_fit``; the leg from the root's height when
+    not given). Polynomial paths: about one per metre of travel or per second, whichever is
+    more (the curve is the polynomial whatever the count; this is how many handles the
+    animator gets). Direct B-spline fits: 16, the count that kept the fit within 5% of a
+    leg on the most real clips in the benchmark, for the fewest points.
     """
+    if method == AUTO:
+        return auto_fit(track, leg_length, order, follow_height, floor_height).control_points
     ceiling = max(order, min(48, len(track)))
     if method == BSPLINE:
         return int(np.clip(BSPLINE_CONTROL_POINTS, order, ceiling))
@@ -218,22 +338,34 @@ def fit_path(
     degree: int = 3,
     control_points: int | None = None,
     order: int = 4,
-    method: str = POLYNOMIAL,
+    method: str = AUTO,
     curve_type: str = NURBS,
     follow_height: bool = False,
     floor_height: float = 0.0,
+    leg_length: float | None = None,
 ) -> PathFit:
-    """Fit the path the animator will drag. ``control_points=None`` picks a default."""
+    """Fit the path the animator will drag. ``control_points=None`` picks a default.
+
+    ``leg_length`` (scene units, e.g. ``core.fit_quality.mean_leg_length``) scales Auto's
+    bounds and the quality report; None estimates it from the root's height above
+    ``floor_height``. ``degree`` is the polynomial's only.
+    """
     if method not in METHODS:
-        raise ValueError(f"unknown fit method {method!r}: use POLYNOMIAL or BSPLINE")
+        raise ValueError(f"unknown fit method {method!r}: use AUTO, POLYNOMIAL or BSPLINE")
     if curve_type not in CURVE_TYPES:
         raise ValueError(f"unknown curve type {curve_type!r}: use NURBS or BEZIER")
     if curve_type == BEZIER and order != 4:
         raise ValueError("a Bezier path is cubic: set the order to 4")
-    if control_points is None:
-        control_points = default_control_points(track, order, method=method)
     notes: list[str] = []
     conversion_error = 0.0
+    choice = None
+    if method == AUTO and control_points is None:
+        choice = auto_fit(track, leg_length, order, follow_height, floor_height)
+        curve, control_points = choice.curve, choice.control_points
+    elif method == AUTO:
+        curve = fit_through_ends(track, control_points, order, follow_height, floor_height)
+    elif control_points is None:
+        control_points = default_control_points(track, order, method=method)
     if method == POLYNOMIAL:
         polynomial, notes = fit_polynomial(track, degree, follow_height, floor_height)
         curve, conversion_error = polynomial_to_nurbs(polynomial, control_points, order)
@@ -243,7 +375,7 @@ def fit_path(
                 f"degree {degree} is not below the order {order}: the curve approximates the "
                 f"polynomial to {conversion_error:.3g} units"
             )
-    else:
+    elif method == BSPLINE:
         curve = fit_bspline(track, control_points, order, follow_height, floor_height)
     path = nurbs_to_bezier(curve) if curve_type == BEZIER else curve
     # A root that only moves up and down fits a floor path whose points coincide: its
@@ -254,8 +386,26 @@ def fit_path(
             "the root does not travel across the floor: the path would have zero length "
             "(fit with Follow Height, or use a clip that travels)"
         )
-    rms, worst = fit_error(track, path, follow_height)
+    quality = _quality(track, path, method, len(curve.points), leg_length, follow_height,
+                       floor_height, choice)
+    if quality is not None:
+        rms, worst = quality.rms, quality.max
+    else:
+        rms, worst = fit_error(track.from_motion_start(), path, follow_height)
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
-                   len(curve.points))
+                   len(curve.points), quality)
+
+
+def _quality(track, path, method, count, leg_length, follow_height, floor_height,
+             choice: AutoChoice | None) -> FitQuality | None:
+    """The fit's quality; None when no leg is given and the root's height gives none."""
+    if leg_length is None and method != AUTO:
+        try:
+            leg_length = estimated_leg_length(track, floor_height)
+        except ValueError:
+            return None
+    cap, needed = (0, 0) if choice is None else (choice.cap, 0 if choice.hugs else choice.needed)
+    return measure(track, path, method, count, leg_length, follow_height, floor_height,
+                   cap, needed)

@@ -9,6 +9,7 @@ import numpy as np
 from .rotations import quat_make_continuous, quat_normalize
 
 UP = np.array([0.0, 0.0, 1.0])
+JUMP_RATIO = 4.0  # a first step this many times the largest later one is not motion
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,21 @@ class RootTrack:
     def travel(self) -> float:
         """Summed frame-to-frame horizontal distance, scene units."""
         return float(np.linalg.norm(np.diff(self.positions[:, :2], axis=0), axis=1).sum())
+
+    def motion_start(self) -> int:
+        """Index of the first frame of motion: 1 when frame 0 jumps, else 0.
+
+        Some conversions put a T-pose frame first, at a root position of its own: it
+        jumps when its step to frame 1 is more than ``JUMP_RATIO`` times the largest
+        later step (a standing start, whose later steps are all zero, jumps with any move).
+        """
+        steps = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
+        return int(steps[0] > JUMP_RATIO * steps[1:].max())
+
+    def from_motion_start(self) -> RootTrack:
+        """The track without a leading frame that jumps (itself when there is none)."""
+        start = self.motion_start()
+        return self.slice(start, len(self)) if start else self
 
     def slice(self, start: int, stop: int) -> RootTrack:
         """Frames with indices start..stop-1."""

@@ -76,7 +76,7 @@ def make_case(skeleton, basis, motion, top, fps, progress="PROJECTED"):
     linear = world[:, motion, :3, :3]
     rotation = quat_from_matrix(linear / np.linalg.norm(linear[:, :, 0], axis=1)[:, None, None])
     track = RootTrack(np.arange(len(basis), dtype=float), world[:, motion, :3, 3], rotation)
-    curve = fit_path(track).curve
+    curve = fit_path(track, method="POLYNOMIAL").curve
     binding = bind(track, curve, progress)
     legs = find_feet(skeleton, motion, rest_pose(skeleton, top))
     contacts = detect_leg_contacts(legs, world, fps)

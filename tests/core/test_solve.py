@@ -39,7 +39,7 @@ def arc_curve(radius, angle, points=16):
 @pytest.mark.parametrize("curve_type", ["NURBS", "BEZIER"])
 def test_identity_unedited_curve_reproduces_the_motion(mode, orientation, curve_type):
     track = walk()
-    fit = fit_path(track, degree=3, control_points=8, curve_type=curve_type)
+    fit = fit_path(track, degree=3, control_points=8, curve_type=curve_type, method="POLYNOMIAL")
     solved = solve(bind(track, fit.curve, mode, orientation), fit.curve)
     scale = np.abs(track.positions).max()
     assert np.abs(solved.positions - track.positions).max() < 1e-9 * scale
@@ -54,7 +54,7 @@ def speed_along(positions):
 @pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
 def test_straight_walk_onto_an_arc_of_the_same_length_keeps_speed(mode):
     track = walk(sway=0.0)
-    fit = fit_path(track, degree=1, control_points=4)
+    fit = fit_path(track, degree=1, control_points=4, method="POLYNOMIAL")
     length = ArcLengthTable.for_curve(fit.curve).length
     arc = arc_curve(radius=length / (np.pi / 2), angle=np.pi / 2)
     solved = solve(bind(track, fit.curve, mode), arc)
@@ -67,7 +67,7 @@ def test_straight_walk_onto_an_arc_of_the_same_length_keeps_speed(mode):
 
 def test_twice_as_long_path_keeps_speed_in_arc_length_and_doubles_it_in_time():
     track = walk(sway=0.0)
-    fit = fit_path(track, degree=1, control_points=4)
+    fit = fit_path(track, degree=1, control_points=4, method="POLYNOMIAL")
     longer = NurbsCurve(fit.curve.points * np.array([2.0, 1.0, 1.0]), order=fit.curve.order)
     before = speed_along(track.positions)
     arc_length = solve(bind(track, fit.curve, "ARC_LENGTH"), longer)
@@ -78,7 +78,7 @@ def test_twice_as_long_path_keeps_speed_in_arc_length_and_doubles_it_in_time():
 
 def test_past_the_end_continues_straight_along_the_end_tangent():
     track = walk(sway=0.0)
-    fit = fit_path(track, degree=1, control_points=4)
+    fit = fit_path(track, degree=1, control_points=4, method="POLYNOMIAL")
     shorter = NurbsCurve(fit.curve.points * np.array([0.5, 1.0, 1.0]), order=4)
     solved = solve(bind(track, fit.curve, "ARC_LENGTH"), shorter)
     assert np.all(np.isfinite(solved.positions))
@@ -118,7 +118,7 @@ def standing_drift(positions, standing):
 
 def test_projected_progress_keeps_a_standing_actor_still_where_arc_length_slides():
     track, standing = stop_and_go()
-    fit = fit_path(track, degree=3, control_points=9)
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
     bent = bend_left_90(fit.curve)
     source = standing_drift(track.positions, standing)
     projected = standing_drift(solve(bind(track, fit.curve, "PROJECTED"), bent).positions, standing)
@@ -151,7 +151,7 @@ def test_heading_frames_do_not_pitch_but_tangent_frames_do():
 
 def test_bad_modes():
     track = walk()
-    fit = fit_path(track, control_points=6)
+    fit = fit_path(track, control_points=6, method="POLYNOMIAL")
     with pytest.raises(ValueError, match="unknown progress mode"):
         bind(track, fit.curve, "SPEED")
     with pytest.raises(ValueError, match="unknown orientation"):
@@ -172,7 +172,7 @@ def out_and_back(fps=60):
 @pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
 def test_smoothed_heading_keeps_the_root_from_jumping_where_the_path_doubles_back(mode):
     track = out_and_back()
-    fit = fit_path(track, degree=3, control_points=9)
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
     bent = bend_left_90(fit.curve)
     source_step = speed_along(track.positions).max()
     smooth = solve(bind(track, fit.curve, mode), bent)
@@ -186,7 +186,7 @@ def test_smoothed_heading_keeps_the_root_from_jumping_where_the_path_doubles_bac
 
 def test_chord_frames_are_the_tangent_on_a_straight_path():
     track = walk(sway=0.0)
-    fit = fit_path(track, degree=1, control_points=4)
+    fit = fit_path(track, degree=1, control_points=4, method="POLYNOMIAL")
     smooth = bind(track, fit.curve, "ARC_LENGTH")
     plain = bind(track, fit.curve, "ARC_LENGTH", heading_window=0.0)
     assert smooth.heading_window > 0.0
@@ -203,7 +203,7 @@ def test_projected_holds_a_standing_run_rigidly_and_stays_continuous():
     positions = track.positions + np.stack(  # slow sway along the path too
         (sway, 0.5 * sway, np.zeros(len(standing))), axis=1)  # 2 cm
     track = RootTrack(track.frames, positions, track.rotations)
-    fit = fit_path(track, degree=3, control_points=9)
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
     bent = bend_left_90(fit.curve)
     held = bind(track, fit.curve, "PROJECTED", fps=fps)
     loose = bind(track, fit.curve, "PROJECTED")
@@ -246,7 +246,7 @@ def test_standing_hold_counts_seconds_not_keys():
     sway = np.where(standing, 0.02 * np.sin(np.arange(len(standing)) * 0.08), 0.0)
     positions = track.positions + np.stack((sway, 0.5 * sway, 0.0 * sway), axis=1)
     track = RootTrack(track.frames, positions, track.rotations)
-    fit = fit_path(track, degree=3, control_points=9)
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
 
     def eased_seconds(clip):
         held = bind(clip, fit.curve, "PROJECTED", fps=fps).distance
@@ -264,7 +264,7 @@ def test_solving_some_frames_gives_the_whole_solves_values_there(mode, orientati
     """A drag solves the frames on screen alone: positions, rotations and path frames
     equal the whole solve's there (quaternions up to sign)."""
     track = walk()
-    fit = fit_path(track, degree=3, control_points=8)
+    fit = fit_path(track, degree=3, control_points=8, method="POLYNOMIAL")
     binding = bind(track, fit.curve, mode, orientation)
     points = fit.curve.points.copy()
     points[4:] += (0.3, 0.8, 0.0)  # a drag
@@ -282,7 +282,7 @@ def test_solving_some_frames_gives_the_whole_solves_values_there(mode, orientati
 
 def test_solving_some_frames_takes_indices_not_a_mask():
     track = walk()
-    fit = fit_path(track, degree=3, control_points=8)
+    fit = fit_path(track, degree=3, control_points=8, method="POLYNOMIAL")
     binding = bind(track, fit.curve)
     with pytest.raises(TypeError, match="not a mask"):
         solve(binding, fit.curve, np.arange(600) < 10)
