@@ -166,10 +166,11 @@ def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict],
     contacts = foot_lock.detect_leg_contacts(legs, source_world, clip.fps)
     count = sum(len(c.intervals) for c in contacts)
     source = _slide(contacts, foot_slide, legs, source_world, contacts, clip.fps)
-    control = default_control_points(track, ORDER, units_per_metre=1.0, fps=clip.fps)
+    control = default_control_points(track, ORDER, units_per_metre=1.0, fps=clip.fps,
+                                     method="POLYNOMIAL")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        curve = fit_path(track, DEGREE, control, ORDER).curve
+        curve = fit_path(track, DEGREE, control, ORDER, method="POLYNOMIAL").curve
     bent = NurbsCurve(bend_points(curve.points), order=ORDER)
     old_rotation = quat_to_matrix(track.rotations)
     for mode in PROGRESS_MODES:

@@ -131,7 +131,8 @@ def fit_tables(loaded: list[clip_io.Clip], quick: bool, results: Results) -> lis
         "Both fit tables measure the horizontal distance from the root to the path point at "
         "the same normalized time (Gleicher's fit error), computed here, not "
         "`PathFit.rms` (which core now measures to the closest point near that time).",
-        "Default rule: `core.fit.default_control_points(track, 4, units_per_metre=1, fps)`, "
+        "Default rule: `core.fit.default_control_points(track, 4, units_per_metre=1, fps, "
+        "method='POLYNOMIAL')`, "
         "about one point per metre of travel or per second, whichever is more (4 to 48).",
     ]
     return [poly, spline]
@@ -412,6 +413,11 @@ def run(quick: bool) -> tuple[Section, dict]:
     paths, note = clip_io.available(quick)
     if note:
         section.text.append(f"Note: {note}.")
+    section.text.append(
+        "These tables fit with the methods named in them (the cubic polynomial, Gleicher's "
+        "and the default before Auto, and the direct B-spline) at the polynomial rule's "
+        "control points, set explicitly so that their figures stay comparable; the default "
+        "fit, Auto, is measured in *Fit at default settings*.")
     if not paths:
         return section, {"ok": True, "results": [], "defaults": []}
     loaded = [clip_io.load(p) for p in paths]
@@ -421,7 +427,8 @@ def run(quick: bool) -> tuple[Section, dict]:
     )
     results: dict[str, ClipResult] = {}
     for clip in loaded:
-        points = default_control_points(clip.track, ORDER, units_per_metre=1.0, fps=clip.fps)
+        points = default_control_points(clip.track, ORDER, units_per_metre=1.0, fps=clip.fps,
+                                        method="POLYNOMIAL")
         results[clip.name] = ClipResult(clip.name, clip.leg_length, default_points=points)
         table.add(
             clip.short,

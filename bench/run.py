@@ -1,5 +1,8 @@
 """Mocap Path benchmark (issue 6): speed against the original method, quality on real clips.
 
+Sections: speed, quality on the shared clips (edits), the fit at default settings
+(``bench/fit.py``), foot sliding, plug-ins.
+
     .venv/bin/python bench/run.py          # full: 1k/10k/100k frames, all clips, RESULTS.md
     .venv/bin/python bench/run.py --quick  # CI: 1k/10k frames, 3 clips, stdout only
 
@@ -108,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     sections: list[Section] = []
 
     from bench import allocator, quality, speed
+    from bench import fit as fit_bench
 
     steady = allocator.steady_malloc()
 
@@ -160,6 +164,11 @@ def main(argv: list[str] | None = None) -> int:
             failed_checks.append("identity error above float precision on a clip")
         sections.append(section)
         print(section.markdown(), flush=True)
+
+    fit_out = attempt("Fit at default settings", lambda: fit_bench.run(args.quick))
+    if fit_out:
+        sections.append(fit_out[0])
+        print(fit_out[0].markdown(), flush=True)
 
     feet_section = attempt("Foot sliding", lambda: _feet(args.quick, quality_state, errors))
     if feet_section is not None:

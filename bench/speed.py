@@ -77,7 +77,7 @@ class Case:
     @classmethod
     def make(cls, count: int) -> Case:
         track = synthetic_track(count)
-        curve = fit_path(track, DEGREE, CONTROL_POINTS, ORDER).curve
+        curve = fit_path(track, DEGREE, CONTROL_POINTS, ORDER, method="POLYNOMIAL").curve
         # tangent frames (heading_window=0): the same math as the baseline
         bindings = {mode: bind(track, curve, mode, heading_window=0.0) for mode in PROGRESS_MODES}
         base = baseline.bind(
@@ -208,7 +208,10 @@ def fit_table(cases: list[Case], quick: bool) -> Table:
     for case in cases:
         repeats = 5 if case.count >= 100_000 else (7 if quick else 15)
         track = case.track
-        poly = timed(lambda t=track: fit_path(t, DEGREE, CONTROL_POINTS, ORDER), repeats)
+        poly = timed(
+            lambda t=track: fit_path(t, DEGREE, CONTROL_POINTS, ORDER, method="POLYNOMIAL"),
+            repeats,
+        )
         spline = timed(
             lambda t=track: fit_path(t, DEGREE, CONTROL_POINTS, ORDER, method="BSPLINE"), repeats
         )
