@@ -74,11 +74,14 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--out", required=True, help="path JSON file, or a folder for many")
     fit.add_argument("--degree", type=int, default=3, help="polynomial degree (1-12)")
     fit.add_argument("--control-points", type=int, default=0,
-                     help="curve control points (0: about one per metre or second)")
+                     help="curve control points (0: auto, the fewest that follow the root; "
+                     "polynomial, about one per metre or second; bspline, 16)")
     fit.add_argument("--order", type=int, default=4, help="B-spline order (2-6)")
     fit.add_argument("--curve", choices=("nurbs", "bezier"), default="nurbs")
-    fit.add_argument("--method", choices=("polynomial", "bspline"), default="polynomial",
-                     help="polynomial in time (Gleicher) or a direct B-spline fit")
+    fit.add_argument("--method", choices=("auto", "polynomial", "bspline"), default="auto",
+                     help="auto: the fewest B-spline points that follow the root, through "
+                     "where it starts and stops (default); polynomial in time (Gleicher); or "
+                     "a direct B-spline fit")
     fit.add_argument("--frames", help="FIRST:LAST frames to fit (default: all but a T-pose)")
     fit.add_argument("--bone", help="motion bone (default: found from the data)")
     fit.add_argument("--follow-height", action="store_true", help="fit the vertical axis too")
@@ -187,7 +190,7 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
     settings.control_points = int(fit.get("control_points", 0))
     settings.order = int(fit.get("order", 4))
     settings.curve_type = str(fit.get("curve", "NURBS")).upper()
-    settings.method = str(fit.get("method", "POLYNOMIAL")).upper()
+    settings.method = _method_setting(settings, str(fit.get("method", "POLYNOMIAL")).upper())
     settings.follow_height = bool(fit.get("follow_height", False))
     bone = fit.get("bone")
     if bone:
@@ -203,7 +206,52 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
         settings.frame_start, settings.frame_end = first, last
 
 
-def _fit_section(ob, scale: float, explicit_frames) -> dict:
+def _method_setting(settings, method: str) -> str:
+    """``method`` as the add-on's Fit setting. Transitional: until the add-on's Fit enum
+    offers AUTO (properties.py, wired outside this file), Auto falls back to the direct
+    B-spline; the path file then records BSPLINE and the fit line says so."""
+    offered = {item.identifier for item in settings.bl_rna.properties["method"].enum_items}
+    return "BSPLINE" if method == "AUTO" and method not in offered else method
+
+
+def _fit_quality(ob):
+    """The bound fit's quality (``core.fit_quality``): errors and end gaps in scene units
+    and % of a leg (the armature's thigh + shin; the root's height without legs), verdict."""
+    import numpy as np
+
+    from mocap_path import binding
+    from mocap_path import blender_io as io
+    from mocap_path.core.fit import path_quality
+    from mocap_path.core.fit_quality import mean_leg_length
+    from mocap_path.core.skeleton import rest_pose
+    from mocap_path.core.track import RootTrack
+
+    settings = ob.mocap_path
+    entry = binding.cached_binding(ob)
+    world = io.WorldTrack(entry.frames[entry.fitted], entry.source_world[entry.fitted])
+    track = RootTrack(world.frames, world.positions, world.quaternions)
+    matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    skeleton = io.armature_skeleton(ob)
+    try:
+        leg = mean_leg_length(skeleton, settings.fitted_bone, rest_pose(skeleton, matrix))
+    except ValueError:
+        leg = None
+    return path_quality(track, binding.original_curve(settings), settings.method,
+                        settings.fitted_control_points, leg, settings.follow_height,
+                        float(matrix[2, 3]), settings.fitted_order)
+
+
+def _fit_message(settings, quality) -> str:
+    """``fit RMS .. m, max .. m, ends .. / .. m (in % of a leg), N control points (method)``
+    and, on the same line (parallel runs pass one line on), the verdict when the path is not
+    a fair abstraction of the motion."""
+    message = (f"fit RMS {quality.rms:.4f} m, max {quality.max:.4f} m, ends "
+               f"{quality.start_gap:.4f} / {quality.end_gap:.4f} m ({quality.figures}), "
+               f"{settings.fitted_control_points} control points ({settings.method.lower()})")
+    return message if quality.good else f"{message}. {quality.verdict}"
+
+
+def _fit_section(ob, scale: float, explicit_frames, quality) -> dict:
     settings = ob.mocap_path
     return {
         "degree": settings.degree,
@@ -219,6 +267,7 @@ def _fit_section(ob, scale: float, explicit_frames) -> dict:
         "progress": settings.progress,
         "rms": settings.fit_rms,
         "max": settings.fit_max,
+        "quality": quality.as_dict(),
     }
 
 
@@ -237,15 +286,17 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
         binding.fit(ob, scene)
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
+    quality = _fit_quality(ob)
     document = path_json.make_document(read_curve(ob.mocap_path.curve),
-                                       _fit_section(ob, scale, frames))
+                                       _fit_section(ob, scale, frames, quality))
     try:
         path_json.write_json_atomic(out, document)
     except FileNotFoundError as error:
         raise CliError(str(error)) from error
-    settings = ob.mocap_path
-    return f"fit RMS {settings.fit_rms:.4f} m, max {settings.fit_max:.4f} m, " \
-           f"{settings.fitted_control_points} control points"
+    message = _fit_message(ob.mocap_path, quality)
+    if args.method == "auto" and ob.mocap_path.method != "AUTO":
+        message += " (this add-on has no Auto fit yet)"
+    return message
 
 
 def _progress_mode(text: str) -> str:
@@ -311,6 +362,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
     timings["fit"] = time.perf_counter() - mark
+    quality = _fit_quality(ob)
     mark = time.perf_counter()
     _set_curve(ob, curve)
     _resolve(binding, ob, input_path)
@@ -365,14 +417,16 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         if args.report:
             document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
             document["feet"] = feet_report
+            document["fit"]["quality"] = quality.as_dict()
             path_json.write_json_atomic(args.report, document)
     except Exception:
         for written in (out, Path(args.preview) if args.preview else None):
             if written is not None and written.exists():
                 written.unlink()
         raise
-    return (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
-            f"{clip.num_frames} frames")
+    message = (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
+               f"{clip.num_frames} frames, fit {quality.figures}")
+    return message if quality.good else f"{message}. {quality.verdict}"
 
 
 def _resolve(binding, ob, input_path: Path) -> None:

@@ -25,7 +25,7 @@ closest point near the frame's time): horizontal on the ground plane, 3D with
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -387,7 +387,7 @@ def fit_path(
             "(fit with Follow Height, or use a clip that travels)"
         )
     quality = _quality(track, path, method, len(curve.points), leg_length, follow_height,
-                       floor_height, choice)
+                       floor_height, order, choice)
     if quality is not None:
         rms, worst = quality.rms, quality.max
     else:
@@ -398,7 +398,7 @@ def fit_path(
                    len(curve.points), quality)
 
 
-def _quality(track, path, method, count, leg_length, follow_height, floor_height,
+def _quality(track, path, method, count, leg_length, follow_height, floor_height, order,
              choice: AutoChoice | None) -> FitQuality | None:
     """The fit's quality; None when no leg is given and the root's height gives none."""
     if leg_length is None and method != AUTO:
@@ -406,6 +406,35 @@ def _quality(track, path, method, count, leg_length, follow_height, floor_height
             leg_length = estimated_leg_length(track, floor_height)
         except ValueError:
             return None
-    cap, needed = (0, 0) if choice is None else (choice.cap, 0 if choice.hugs else choice.needed)
-    return measure(track, path, method, count, leg_length, follow_height, floor_height,
-                   cap, needed)
+    return path_quality(track, path, method, count, leg_length, follow_height, floor_height,
+                        order, choice)
+
+
+def path_quality(
+    track: RootTrack,
+    curve,
+    method: str,
+    control_points: int,
+    leg_length: float | None = None,
+    follow_height: bool = False,
+    floor_height: float = 0.0,
+    order: int = 4,
+    choice: AutoChoice | None = None,
+) -> FitQuality:
+    """The quality of ``curve``, fitted to ``track`` by ``method`` (``core.fit_quality``).
+
+    For Auto also its cap, and when a fit at or above the cap misses the bounds, the count
+    that would hug (from ``choice`` when at hand, else searched): the verdict's advice.
+    ``leg_length`` None: the root's height above ``floor_height``.
+    """
+    quality = measure(track, curve, method, control_points, leg_length, follow_height,
+                      floor_height)
+    if method != AUTO:
+        return quality
+    cap = choice.cap if choice is not None else auto_point_cap(track, quality.leg_length, order)
+    needed = 0
+    if not quality.hugs and control_points >= cap:
+        if choice is None:
+            choice = auto_fit(track, quality.leg_length, order, follow_height, floor_height)
+        needed = 0 if choice.hugs else choice.needed
+    return replace(quality, point_cap=cap, points_needed=needed)

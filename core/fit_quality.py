@@ -108,8 +108,8 @@ class FitQuality:
     leg_length: float
     travel: float  # the root's summed horizontal frame-to-frame travel
     leg_estimated: bool = False  # leg_length is the root's height, not the skeleton's
-    point_cap: int = 0  # Auto: the most points it may use (0: not Auto)
-    points_needed: int = 0  # Auto at its cap: a count that would hug (0: none found)
+    point_cap: int = 0  # Auto: the most points it may pick (0: not Auto)
+    points_needed: int = 0  # Auto at or above its cap, missing: a count that hugs (0: none)
 
     def percent(self, value: float) -> float:
         """``value`` (scene units) in % of the leg."""
@@ -191,8 +191,6 @@ def measure(
     leg_length: float | None = None,
     follow_height: bool = False,
     floor_height: float = 0.0,
-    point_cap: int = 0,
-    points_needed: int = 0,
 ) -> FitQuality:
     """The quality of ``curve`` as a path for ``track`` (``leg_length`` None: estimated)."""
     estimated = leg_length is None
@@ -204,4 +202,4 @@ def measure(
     rms, worst = fit_error(moving, curve, follow_height)
     start, end = end_gaps(track, curve, follow_height)
     return FitQuality(method, int(control_points), rms, worst, start, end, float(leg_length),
-                      moving.travel(), estimated, int(point_cap), int(points_needed))
+                      moving.travel(), estimated)

@@ -162,8 +162,10 @@ def work(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def walk_fit(work) -> Path:
-    """``fit walk.bvh``: the walk's own path JSON."""
-    result = check_ok(run_cli(work, "fit", "walk.bvh", "--out", "walk_path.json"))
+    """``fit walk.bvh``: the walk's own path JSON (the cubic polynomial, the default the
+    bent-path tests below were written for: their bend turns the points after the middle)."""
+    result = check_ok(run_cli(work, "fit", "walk.bvh", "--out", "walk_path.json",
+                              "--method", "polynomial"))
     assert re.search(r"fit RMS \d+\.\d+ m, max \d+\.\d+ m", result.stdout)
     return work / "walk_path.json"
 
@@ -283,6 +285,58 @@ def test_report_json(work, bent):
     assert {"import", "fit", "solve", "write", "preview", "total"} <= set(timings)
     assert all(value >= 0.0 for value in timings.values())
     assert timings["total"] >= max(value for name, value in timings.items() if name != "total")
+
+
+LEG_TERMS = re.compile(r"ends (?P<start>\d+\.\d+) / (?P<end>\d+\.\d+) m \(RMS (?P<rms>\d+\.\d)%, "
+                       r"max (?P<max>\d+\.\d)%, ends \d+\.\d% / \d+\.\d% of a leg\), "
+                       r"(?P<points>\d+) control points \((?P<method>\w+)\)")
+
+
+def test_fit_prints_and_records_its_error_in_leg_terms(work, tmp_path):
+    """The default fit: RMS, max and end gaps in metres and % of a leg on the clip's line
+    and in the path file, the leg being the skeleton's thigh + shin."""
+    result = check_ok(run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "path.json"))
+    line = LEG_TERMS.search(result.stdout)
+    assert line, result.stdout
+    fit = json.loads((tmp_path / "path.json").read_text())["fit"]
+    quality = fit["quality"]
+    clip = bvh.parse_bvh(work / "walk.bvh")
+    assert quality["leg_length"] == pytest.approx(leg_length(clip.skeleton) * fit["scale"],
+                                                  rel=1e-5)
+    assert not quality["leg_estimated"]
+    for name in ("rms", "max", "start_gap", "end_gap"):
+        assert quality[f"{name}_pct_leg"] == pytest.approx(
+            100 * quality[name] / quality["leg_length"], abs=1e-3)
+    assert quality["rms"] == pytest.approx(fit["rms"], abs=1e-6)
+    assert float(line["rms"]) == pytest.approx(quality["rms_pct_leg"], abs=0.051)
+    assert int(line["points"]) == fit["control_points"] == quality["control_points"]
+    assert quality["hugs"] and quality["good"] and quality["verdict"].startswith("Good fit")
+    if fit["method"] == "AUTO":  # through the actor's start and end, with few points
+        assert line["method"] == "auto"
+        assert max(quality["start_gap"], quality["end_gap"]) < 1e-4 * quality["leg_length"]
+        assert fit["control_points"] <= quality["point_cap"]
+    else:  # an add-on without the Auto item yet: the direct B-spline, and the line says so
+        assert fit["method"] == "BSPLINE" and "no Auto fit yet" in result.stdout
+
+
+def test_a_poor_fit_says_so_and_what_to_try(work, tmp_path):
+    """The cubic polynomial of the walk with a pause ends far from the actor: the line and
+    the path file say it is a poor abstraction and what to try."""
+    result = check_ok(run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "path.json",
+                              "--method", "polynomial"))
+    quality = json.loads((tmp_path / "path.json").read_text())["fit"]["quality"]
+    assert not quality["good"] and quality["start_gap_pct_leg"] > 5.0
+    assert quality["verdict"].startswith("Poor abstraction of the motion")
+    assert quality["verdict"] in result.stdout and "Try the Auto fit" in result.stdout
+
+
+def test_report_json_carries_the_fit_quality(bent):
+    report = json.loads(bent["report"].read_text())
+    recorded = bent["document"]["fit"]["quality"]
+    measured = report["fit"]["quality"]
+    for name in ("rms", "max", "start_gap", "end_gap", "leg_length"):
+        assert measured[name] == pytest.approx(recorded[name], abs=1e-5), name
+    assert measured["verdict"] == recorded["verdict"]
 
 
 def test_preview_png(bent):
