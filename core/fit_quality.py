@@ -3,8 +3,8 @@
 The numbers an animator can judge a path by, each in scene units and in % of a leg:
 
 * ``rms``, ``max``: distance from the root to the path's locally closest point (the
-  one near the frame's time, ``fit_error``): horizontal on the
-  ground plane, 3D with ``follow_height``;
+  one near the frame's time, ``fit_error``): horizontal on the ground plane, 3D with
+  ``follow_height``;
 * ``start_gap``, ``end_gap``: from the path's ends ``C(0)``, ``C(1)`` to the root's
   first and last positions (a leading frame that jumps, e.g. a T-pose frame of some
   conversions, is not the start: ``RootTrack.motion_start``).
