@@ -85,10 +85,14 @@ def fit_error(
     return float(np.sqrt(np.mean(distance**2))), float(distance.max())
 
 
-def end_gaps(track: RootTrack, curve, follow_height: bool = False) -> tuple[float, float]:
-    """Distances (scene units) from ``C(0)`` and ``C(1)`` to the root's start and end."""
+def end_gaps(
+    track: RootTrack, curve, follow_height: bool = False, start: int | None = None
+) -> tuple[float, float]:
+    """Distances (scene units) from ``C(0)`` and ``C(1)`` to the root's start and end
+    (``start``: the index of the first frame, default ``track.motion_start()``)."""
     ends = curve.evaluate(np.array([0.0, 1.0]), derivatives=0)[0]
-    offsets = ends - track.positions[[track.motion_start(), -1]]
+    first = track.motion_start() if start is None else start
+    offsets = ends - track.positions[[first, -1]]
     if not follow_height:
         offsets = offsets[:, :2]
     start, end = np.linalg.norm(offsets, axis=1)
@@ -198,8 +202,9 @@ def measure(
         leg_length = estimated_leg_length(track, floor_height)
     elif not leg_length > 0.0:
         raise ValueError(f"the leg length must be positive, got {leg_length}")
-    moving = track.from_motion_start()
+    first = track.motion_start()
+    moving = track.slice(first, len(track)) if first else track
     rms, worst = fit_error(moving, curve, follow_height)
-    start, end = end_gaps(track, curve, follow_height)
+    start, end = end_gaps(track, curve, follow_height, first)
     return FitQuality(method, int(control_points), rms, worst, start, end, float(leg_length),
                       moving.travel(), estimated)

@@ -65,7 +65,8 @@ class RootTrack:
 
     def travel(self) -> float:
         """Summed frame-to-frame horizontal distance, scene units."""
-        return float(np.linalg.norm(np.diff(self.positions[:, :2], axis=0), axis=1).sum())
+        steps = np.diff(self.positions[:, :2], axis=0)
+        return float(np.sqrt(np.einsum("ij,ij->i", steps, steps)).sum())
 
     def motion_start(self) -> int:
         """Index of the first frame of motion: 1 when frame 0 jumps, else 0.
@@ -74,8 +75,9 @@ class RootTrack:
         jumps when its step to frame 1 is more than ``JUMP_RATIO`` times the largest
         later step (a standing start, whose later steps are all zero, jumps with any move).
         """
-        steps = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
-        return int(steps[0] > JUMP_RATIO * steps[1:].max())
+        steps = np.diff(self.positions, axis=0)
+        squared = np.einsum("ij,ij->i", steps, steps)
+        return int(squared[0] > JUMP_RATIO**2 * squared[1:].max())
 
     def from_motion_start(self) -> RootTrack:
         """The track without a leading frame that jumps (itself when there is none)."""
