@@ -190,7 +190,7 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
     settings.control_points = int(fit.get("control_points", 0))
     settings.order = int(fit.get("order", 4))
     settings.curve_type = str(fit.get("curve", "NURBS")).upper()
-    settings.method = _method_setting(settings, str(fit.get("method", "POLYNOMIAL")).upper())
+    settings.method = str(fit.get("method", "POLYNOMIAL")).upper()
     settings.follow_height = bool(fit.get("follow_height", False))
     bone = fit.get("bone")
     if bone:
@@ -206,10 +206,12 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
         settings.frame_start, settings.frame_end = first, last
 
 
-def _method_setting(settings, method: str) -> str:
-    """``method`` as the add-on's Fit setting. Transitional: until the add-on's Fit enum
-    offers AUTO (properties.py, wired outside this file), Auto falls back to the direct
-    B-spline; the path file then records BSPLINE and the fit line says so."""
+def _new_fit_method(settings, method: str) -> str:
+    """``--method`` as the add-on's Fit setting for a new fit. Transitional: until the
+    add-on's Fit enum offers AUTO (properties.py, wired outside this file), Auto falls back
+    to the direct B-spline; the path file then records BSPLINE and the fit line says so.
+    (``apply`` never falls back: a path file's AUTO fit cannot be reproduced without it.)"""
+    method = method.upper()
     offered = {item.identifier for item in settings.bl_rna.properties["method"].enum_items}
     return "BSPLINE" if method == "AUTO" and method not in offered else method
 
@@ -279,8 +281,8 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
     frames = parse_frames(args.frames)
     scene, ob, clip, scale = _import(input_path, args.scale)
     fit = {"degree": args.degree, "control_points": args.control_points, "order": args.order,
-           "curve": args.curve, "method": args.method, "follow_height": args.follow_height,
-           "bone": args.bone, "frames": frames}
+           "curve": args.curve, "method": _new_fit_method(ob.mocap_path, args.method),
+           "follow_height": args.follow_height, "bone": args.bone, "frames": frames}
     _apply_fit_settings(ob, fit, clip.num_frames, str(input_path))
     try:
         binding.fit(ob, scene)
