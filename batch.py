@@ -114,11 +114,14 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--out", required=True, help="path JSON file, or a folder for many")
     fit.add_argument("--degree", type=int, default=3, help="polynomial degree (1-12)")
     fit.add_argument("--control-points", type=int, default=0,
-                     help="curve control points (0: about one per metre or second)")
+                     help="curve control points (0: auto, the fewest that follow the root; "
+                     "polynomial, about one per metre or second; bspline, 16)")
     fit.add_argument("--order", type=int, default=4, help="B-spline order (2-6)")
     fit.add_argument("--curve", choices=("nurbs", "bezier"), default="nurbs")
-    fit.add_argument("--method", choices=("polynomial", "bspline"), default="polynomial",
-                     help="polynomial in time (Gleicher) or a direct B-spline fit")
+    fit.add_argument("--method", choices=("auto", "polynomial", "bspline"), default="auto",
+                     help="auto: the fewest B-spline points that follow the root, through "
+                     "where it starts and stops (default); polynomial in time (Gleicher); or "
+                     "a direct B-spline fit")
     fit.add_argument("--frames", help="FIRST:LAST frames to fit (default: all but a T-pose)")
     fit.add_argument("--bone", help="motion bone (default: found from the data)")
     fit.add_argument("--follow-height", action="store_true", help="fit the vertical axis too")
@@ -446,7 +449,37 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
         settings.frame_start, settings.frame_end = first, last
 
 
-def _fit_section(ob, scale: float, explicit_frames) -> dict:
+def _fit_quality(ob):
+    """The bound fit's quality (``core.fit_quality``): errors and end gaps in scene units
+    and % of a leg (the armature's thigh + shin; the root's height without legs), verdict."""
+    import numpy as np
+
+    from mocap_path.blender import bind, binding, io, solver
+    from mocap_path.core.fit import path_quality
+    from mocap_path.core.track import RootTrack
+
+    settings = ob.mocap_path
+    entry = solver.cached_binding(ob)
+    world = io.WorldTrack(entry.frames[entry.fitted], entry.source_world[entry.fitted])
+    track = RootTrack(world.frames, world.positions, world.quaternions)
+    matrix = np.array(settings.fit_matrix).reshape(4, 4)
+    leg = bind.leg_length(ob, settings.fitted_bone, matrix)
+    return path_quality(track, binding.original_curve(settings), settings.method,
+                        settings.fitted_control_points, leg, settings.follow_height,
+                        float(matrix[2, 3]), settings.fitted_order)
+
+
+def _fit_message(settings, quality) -> str:
+    """``fit RMS .. m, max .. m, ends .. / .. m (in % of a leg), N control points (method)``
+    and, on the same line (parallel runs pass one line on), the verdict when the path is not
+    a fair abstraction of the motion."""
+    message = (f"fit RMS {quality.rms:.4f} m, max {quality.max:.4f} m, ends "
+               f"{quality.start_gap:.4f} / {quality.end_gap:.4f} m ({quality.figures}), "
+               f"{settings.fitted_control_points} control points ({settings.method.lower()})")
+    return message if quality.good else f"{message}. {quality.verdict}"
+
+
+def _fit_section(ob, scale: float, explicit_frames, quality) -> dict:
     settings = ob.mocap_path
     return {
         "degree": settings.degree,
@@ -462,6 +495,7 @@ def _fit_section(ob, scale: float, explicit_frames) -> dict:
         "progress": settings.progress,
         "rms": settings.fit_rms,
         "max": settings.fit_max,
+        "quality": quality.as_dict(),
     }
 
 
@@ -473,21 +507,20 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
     frames = parse_frames(args.frames)
     scene, ob, clip, scale = _import(input_path, args.scale)
     fit = {"degree": args.degree, "control_points": args.control_points, "order": args.order,
-           "curve": args.curve, "method": args.method, "follow_height": args.follow_height,
-           "bone": args.bone, "frames": frames}
+           "curve": args.curve, "method": args.method.upper(),
+           "follow_height": args.follow_height, "bone": args.bone, "frames": frames}
     _apply_fit_settings(ob, fit, clip.num_frames, str(input_path))
     try:
         bind.fit(ob, scene)
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
+    quality = _fit_quality(ob)
     document = path_json.make_document(read_curve(ob.mocap_path.curve),
-                                       _fit_section(ob, scale, frames))
+                                       _fit_section(ob, scale, frames, quality))
     with Staging() as staging:
         _write(out, lambda path: path_json.write_json_atomic(path, document), staging)
         staging.commit()
-    settings = ob.mocap_path
-    return f"fit RMS {settings.fit_rms:.4f} m, max {settings.fit_max:.4f} m, " \
-           f"{settings.fitted_control_points} control points"
+    return _fit_message(ob.mocap_path, quality)
 
 
 def _progress_mode(text: str) -> str:
@@ -558,6 +591,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     except ValueError as error:
         raise CliError(f"{input_path}: {error}") from error
     timings["fit"] = time.perf_counter() - mark
+    quality = _fit_quality(ob)
     mark = time.perf_counter()
     _set_curve(ob, curve)
     _resolve(solver, ob, input_path)
@@ -603,11 +637,13 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         if args.report:
             document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
             document["feet"] = feet_report
+            document["fit"]["quality"] = quality.as_dict()
             _write(Path(args.report), lambda path: path_json.write_json_atomic(path, document),
                    staging)
         staging.commit()
-    return (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
-            f"{clip.num_frames} frames")
+    message = (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
+               f"{clip.num_frames} frames, fit {quality.figures}")
+    return message if quality.good else f"{message}. {quality.verdict}"
 
 
 def _write(target: Path, write, staging: Staging) -> Path:

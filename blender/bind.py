@@ -13,6 +13,8 @@ import numpy as np
 
 from ..core import fit as core_fit
 from ..core.arc_length import ArcLengthTable
+from ..core.fit_quality import mean_leg_length
+from ..core.skeleton import rest_pose
 from . import binding, io, lifecycle, solver
 from . import feet as feet_io
 
@@ -71,9 +73,10 @@ def fit(ob, scene=None) -> list[str]:
     track = binding.root_track(world, fitted)
     fps = binding.scene_fps(scene)
     units_per_metre = 1.0 / (scene.unit_settings.scale_length if scene else 1.0)
-    control_points = settings.control_points or core_fit.default_control_points(
-        track, settings.order, units_per_metre, fps, settings.method
-    )
+    control_points = settings.control_points or (
+        None if settings.method == core_fit.AUTO  # Auto picks the fewest that hug the root
+        else core_fit.default_control_points(track, settings.order, units_per_metre, fps,
+                                             settings.method))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         path_fit = core_fit.fit_path(
@@ -85,6 +88,7 @@ def fit(ob, scene=None) -> list[str]:
             curve_type=settings.curve_type,
             follow_height=settings.follow_height,
             floor_height=float(object_matrix[2, 3]),
+            leg_length=leg_length(ob, bone, object_matrix),
         )
     notes = [str(w.message) for w in caught]
     created = []
@@ -115,6 +119,16 @@ def fit(ob, scene=None) -> list[str]:
             notes.append(f"the frame range {name} {value} lies outside the clip's keys "
                          f"({world.frames[0]:g}-{world.frames[-1]:g}): fitted to the clip")
     return notes
+
+
+def leg_length(ob, bone: str, object_matrix: np.ndarray) -> float | None:
+    """Mean thigh + shin of the armature's legs below ``bone`` (world units, at
+    ``object_matrix``), the leg a fit is judged by; None without legs."""
+    skeleton = io.armature_skeleton(ob)
+    try:
+        return mean_leg_length(skeleton, bone, rest_pose(skeleton, object_matrix))
+    except ValueError:
+        return None
 
 
 def _store_contacts(ob, bag, frames, fps: float, notes: list[str]) -> None:
@@ -261,6 +275,11 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     _store_points(settings, stored)
     settings.fit_rms = path_fit.rms
     settings.fit_max = path_fit.max
+    quality = path_fit.quality
+    if quality is not None:
+        settings.fit_start_gap, settings.fit_end_gap = quality.start_gap, quality.end_gap
+        settings.fit_leg_length = quality.leg_length
+        settings.fit_good, settings.fit_verdict = quality.good, quality.verdict
     settings.original_length = ArcLengthTable.for_curve(stored).length
 
 

@@ -29,6 +29,8 @@ ORIENTATION_ITEMS = (
     ("TANGENT", "Tangent", "Follow the full 3D tangent, pitch included (the original method)"),
 )
 METHOD_ITEMS = (
+    ("AUTO", "Auto", "The fewest B-spline control points that follow the root (within 3% of a "
+     "leg, 10% at most), through where the actor starts and stops (recommended)"),
     ("POLYNOMIAL", "Polynomial", "Least-squares polynomial in time (Gleicher 2001): a smooth, "
      "abstract path"),
     ("BSPLINE", "B-Spline", "Least-squares B-spline of the root: follows turns and wandering "
@@ -140,13 +142,14 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                options={"HIDDEN"})
 
     # fit settings
-    method: EnumProperty(name="Fit", items=METHOD_ITEMS, default="POLYNOMIAL",
+    method: EnumProperty(name="Fit", items=METHOD_ITEMS, default="AUTO",
                          description="How the path is fitted to the root's translation")
     degree: IntProperty(name="Degree", default=3, min=1, max=12,
                         description="Polynomial degree in time: low is smooth and abstract")
     control_points: IntProperty(name="Control Points", default=0, min=0, max=64,
-                                description="Control points of the curve (0: polynomial, about "
-                                "one per metre of travel or per second; B-spline, 16)")
+                                description="Control points of the curve (0: Auto picks the fewest "
+                                "that follow the root; polynomial, about one per metre of "
+                                "travel or per second; B-spline, 16)")
     order: IntProperty(name="Order", default=4, min=2, max=6,
                        description="B-spline order (degree + 1); Bezier paths use 4")
     curve_type: EnumProperty(name="Curve", items=CURVE_ITEMS, default="NURBS",
@@ -182,6 +185,17 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                            description="Root-mean-square distance of the root from the path")
     fit_max: FloatProperty(name="Fit Max", unit="LENGTH",
                            description="Largest distance of the root from the path")
+    fit_start_gap: FloatProperty(name="Fit Start Gap", unit="LENGTH",
+                                 description="Distance of the path's start from the root's")
+    fit_end_gap: FloatProperty(name="Fit End Gap", unit="LENGTH",
+                               description="Distance of the path's end from the root's")
+    fit_leg_length: FloatProperty(name="Fit Leg Length", unit="LENGTH",
+                                  description="The leg the fit is judged by (thigh + shin)")
+    fit_good: BoolProperty(name="Fit Good", default=True,
+                           description="The path follows the root closely and ends on it")
+    fit_verdict: StringProperty(name="Fit Verdict",
+                                description="Whether the path is a fair abstraction of the "
+                                "motion, and what to try if not")
     original_length: FloatProperty(name="Original Length", unit="LENGTH",
                                    description="Arc length of the fitted path")
     edited_length: FloatProperty(name="Edited Length", unit="LENGTH",

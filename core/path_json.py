@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from .curves import BezierCurve, NurbsCurve
+from .fit import CURVE_TYPES, METHODS
+from .progress import PROGRESS_MODES
 
 FORMAT = "mocap-path/1"
 MAX_COORDINATE = 1e5  # metres: Blender keeps curve points in float32 (about 1 cm there)
@@ -37,8 +39,7 @@ MIN_WEIGHT, MAX_WEIGHT = 1e-6, 1e6
 MAX_SCALE = 1000.0  # metres per BVH unit
 # the panel's ranges (never clamped): whole numbers of the fit section
 FIT_RANGES = {"degree": (1, 12), "control_points": (0, 64), "order": (2, 6)}
-FIT_CHOICES = {"method": ("POLYNOMIAL", "BSPLINE"), "curve": ("NURBS", "BEZIER"),
-               "progress": ("PROJECTED", "ARC_LENGTH", "TIME")}
+FIT_CHOICES = {"method": METHODS, "curve": CURVE_TYPES, "progress": PROGRESS_MODES}
 
 
 class PathFileError(ValueError):

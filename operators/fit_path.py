@@ -29,6 +29,8 @@ class MOCAP_PATH_OT_fit_path(bpy.types.Operator):
         for note in notes:
             self.report({"WARNING"}, note)
         settings = ob.mocap_path
+        if not settings.fit_good:
+            self.report({"WARNING"}, settings.fit_verdict)
         self.report(
             {"INFO"},
             f"Path fitted to {settings.fitted_bone!r}: RMS {settings.fit_rms:.3f}, "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import textwrap
+
 import bpy
 
 from ..operators.common import active_armature
@@ -58,7 +60,18 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
         system = unit.system if unit.system != "NONE" else "METRIC"
         def length(value):
             return fmt(system, "LENGTH", value * unit.scale_length, precision=3)
-        box.label(text=f"Fit RMS {length(settings.fit_rms)}, max {length(settings.fit_max)}")
+        leg = settings.fit_leg_length or 1.0
+
+        def share(value):
+            return f"{100 * value / leg:.1f}%"
+        box.label(text=f"Fit RMS {length(settings.fit_rms)} ({share(settings.fit_rms)} of a "
+                  f"leg), max {length(settings.fit_max)} ({share(settings.fit_max)})")
+        box.label(text=f"Ends {length(settings.fit_start_gap)} / {length(settings.fit_end_gap)} "
+                  f"({share(settings.fit_start_gap)} / {share(settings.fit_end_gap)}) from the "
+                  "actor's")
+        if not settings.fit_good:
+            for number, line in enumerate(textwrap.wrap(settings.fit_verdict, 60)):
+                box.label(text=line, icon="ERROR" if number == 0 else "BLANK1")
         box.label(text=f"Path {length(settings.original_length)} -> "
                   f"{length(settings.edited_length)}")
         row = layout.row(align=True)

@@ -398,9 +398,13 @@ def test_remove_path_with_feet_locked_restores_the_source(clean_scene, sample_wa
 def test_locked_legs_keep_their_lengths_and_knees(clean_scene, sample_walk_bvh, shared_clip, name,
                                                    edit):
     """bend: 90 degrees; hairpin: 160; out_of_reach: 90, and one left contact stretched
-    over the next step, so that its target lies a stride away from where the hip goes."""
+    over the next step, so that its target lies a stride away from where the hip goes.
+    The edits were set on the cubic polynomial's path (the default when written): pinned
+    there, as the Auto fit's fewer points bend sharper under the same rotation."""
     ob = import_bvh(clip_path(name, sample_walk_bvh, shared_clip))
     settings = ob.mocap_path
+    settings.method = "POLYNOMIAL"
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
     if edit == "out_of_reach":
         left = [row for row in settings.contacts if row.foot == "LeftFoot"]
         left[-2].frame_end = left[-1].frame_end
