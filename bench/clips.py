@@ -82,17 +82,24 @@ def metres_per_unit(name: str, skeleton: bvh.BvhSkeleton, joint: int) -> tuple[f
 
 
 def load(path: Path) -> Clip:
-    clip = bvh.parse_bvh(path)
+    return from_bvh(path.name, bvh.parse_bvh(path))
+
+
+def from_bvh(name: str, clip: bvh.BvhClip, scale: float | None = None) -> Clip:
+    """A parsed clip named ``name``; ``scale`` (metres per unit) or the rule by name."""
     joint = bvh.motion_joint(clip)
     drop = bvh.leading_tpose_frames(clip)
     world = bvh.forward_kinematics(clip)[drop:]
-    scale, source = metres_per_unit(path.name, clip.skeleton, joint)
+    if scale is None:
+        scale, source = metres_per_unit(name, clip.skeleton, joint)
+    else:
+        source = f"{scale:g} m/unit"
     positions = (world[:, joint, :3, 3] @ TO_Z_UP.T) * scale
     rotations = TO_Z_UP @ world[:, joint, :3, :3] @ TO_Z_UP.T
     count = len(positions)
     track = RootTrack(np.arange(count, dtype=float), positions, quat_from_matrix(rotations))
     return Clip(
-        name=path.name,
+        name=name,
         track=track,
         fps=clip.fps,
         leg_length=_hip_height(clip.skeleton, joint) * scale,

@@ -22,6 +22,7 @@ import numpy as np
 
 from .arc_length import ArcLengthTable
 from .frames import HEADING, heading_components, heading_halves, path_frames
+from .path_window import WindowedPath
 from .progress import (
     PROJECTED,
     TIME,
@@ -60,53 +61,26 @@ class SolvedMotion:
 
 
 def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float):
-    """Points, frame directions and parameters at arc lengths ``distance`` (N,).
+    """Frame origins, frame directions and parameters at arc lengths ``distance`` (N,).
 
-    The direction is the chord from ``s - window/2`` to ``s + window/2`` (the tangent
-    averaged over ``window`` scene units of path; the plain tangent when ``window`` is
-    0): where the path turns sharply or doubles back, the frame turns over that length
-    instead of flipping at a point. Past either end the path continues straight along
-    the direction at the end.
+    With a ``window`` (scene units of path), the path seen at that scale
+    (``core.path_window``): where the path turns sharply or doubles back, the frame
+    turns over that length instead of flipping at a point. With ``window`` 0, the curve
+    point and its tangent. Past either end the path continues straight along the
+    direction at the end.
     """
-    length = table.length
     u = table.u_of_s(distance)
     if window > 0.0:
-        point = curve.evaluate(u, derivatives=0)[0]
-        direction = _chord_directions(curve, table, window)(distance)
-    else:
-        point, direction = curve.evaluate(u, derivatives=1)
-    beyond = distance - np.clip(distance, 0.0, length)
+        point, direction = WindowedPath.of(curve, table, window).at(distance)
+        return point, direction, u
+    point, direction = curve.evaluate(u, derivatives=1)
+    beyond = distance - np.clip(distance, 0.0, table.length)
     outside = beyond != 0.0
     if outside.any():
         step = direction[outside]
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
     return point, direction, u
-
-
-def _chord_directions(curve, table: ArcLengthTable, window: float):
-    """Chord directions ``C(s + w/2) - C(s - w/2)`` as a function of arc length.
-
-    Sampled once per curve every quarter window of arc length from the start (so an edit
-    near the end leaves the samples before it bit for bit unchanged) and interpolated
-    linearly per frame: the cost per frame is a few multiply-adds, whatever the frame
-    count. Chords shorten one-sidedly at the ends.
-    """
-    length = table.length
-    spacing = max(0.25 * window, length / 65536)
-    count = max(1, int(np.ceil(length / spacing)))
-    grid = curve.evaluate(table.u_of_s(np.arange(count + 1) * spacing), derivatives=0)[0]
-    offset = max(1, int(round(0.5 * window / spacing)))
-    index = np.arange(count + 1)
-    chords = grid[np.minimum(index + offset, count)] - grid[np.maximum(index - offset, 0)]
-
-    def at(distance: np.ndarray) -> np.ndarray:
-        position = np.clip(distance, 0.0, length) / spacing
-        cell = np.minimum(position.astype(np.intp), count - 1)
-        fraction = (position - cell)[:, None]
-        return chords[cell] * (1.0 - fraction) + chords[cell + 1] * fraction
-
-    return at
 
 
 def root_height(track: RootTrack, curve) -> float:
@@ -116,11 +90,36 @@ def root_height(track: RootTrack, curve) -> float:
         track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2]))
 
 
-def default_heading_window(height: float, table: ArcLengthTable) -> float:
-    """Half the root's median height above the path (``root_height``, about half a leg),
-    scene units; a path that follows the height (the root is on it) falls back to 1% of
-    its length."""
-    return 0.5 * height if height > 0.0 else 0.01 * table.length
+TURN_SECONDS = 1.0  # the path frame takes at least about this long for a half turn
+SPEED_PERCENTILE = 90  # ... at this percentile of the root's speed
+
+
+def default_heading_window(
+    height: float, table: ArcLengthTable, speed: float = 0.0
+) -> float:
+    """The path window (scene units): half the root's median height above the path
+    (``root_height``, about half a leg), or the path the root covers in
+    ``TURN_SECONDS`` at ``speed`` (scene units per second), whichever is longer. The
+    frame turns at most about half a turn per window (``core.path_window``), so an edit
+    that puts a reversal where the root runs turns the body over that long at least.
+    A path that follows the height (the root is on it) falls back to 1% of its length.
+    """
+    base = 0.5 * height if height > 0.0 else 0.01 * table.length
+    return max(base, TURN_SECONDS * speed)
+
+
+def root_speed(track: RootTrack, fps: float, seconds: float = 0.25) -> float:
+    """The root's ``SPEED_PERCENTILE`` horizontal speed, scene units per second: net
+    displacement over ``seconds`` (sway and steps average out), over the clip."""
+    times = (track.frames - track.frames[0]) / fps
+    later = np.searchsorted(times, times + seconds)
+    inside = later < len(times)
+    if not inside.any():
+        return 0.0
+    start, stop = np.flatnonzero(inside), later[inside]
+    step = track.positions[stop, :2] - track.positions[start, :2]
+    speed = np.hypot(step[:, 0], step[:, 1]) / (times[stop] - times[start])
+    return float(np.percentile(speed, SPEED_PERCENTILE))
 
 
 def bind(
@@ -153,7 +152,8 @@ def bind(
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     if heading_window is None:
-        heading_window = default_heading_window(height, table)
+        speed = 0.0 if fps is None else root_speed(track, fps)
+        heading_window = default_heading_window(height, table, speed)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window)
     else:

@@ -1,0 +1,135 @@
+"""The path seen at the scale of a window: the frame a motion rides on along it.
+
+A frame bound at arc length ``s`` rides on the path frame ``(P(s), heading(s))``. Taken
+at a point (``P = C(s)``, the heading the tangent's) the frame turns as fast as the
+curve does: at a cusp (a polynomial that doubles back) it flips half a turn in one
+step, and through a turn tighter than the root's offset from the path it spins. On
+the fitted curve the residuals undo all of that; on an edited curve that moves such
+a place to other frames (a scale shifts every feature along the arc length) they do
+not, and the whole body jumps. So the frame is the path at the scale of a window
+``w`` of arc length:
+
+* point ``P(s) = 1/w int C`` over ``s +- w/2``: it moves with the chord ``V(s) =
+  (C(s + w/2) - C(s - w/2)) / w``, the path's direction of travel at that scale
+  (wiggles and loops smaller than the window cancel in it), and slows to a halt where
+  the curve doubles back. It cuts inside a turn of radius ``R`` by about
+  ``w^2 / (24 R)``; on a straight path it is the curve itself;
+* heading: the chord's angle, unwrapped along the path, averaged over ``s +- w/2``.
+  Where the chord is long this is its direction; where it shrinks through a reversal
+  (its angle swings half a turn in a short stretch, or flips at an exact cusp), the
+  mean spreads that swing over the window: the frame turns at most ``swing / w``
+  radians per unit of arc length.
+
+The curve is continued straight past both ends along its chords over the first and
+the last window (where frames whose arc length is beyond the curve go), so windows
+never shorten at the ends, and a frame a window or more past an end runs exactly
+along that line.
+
+Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of a window of arc length
+from the start (an edit near the end leaves the samples before it bit for bit
+unchanged), and interpolated linearly per frame. Units: scene units; radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arc_length import ArcLengthTable
+
+SAMPLES_PER_WINDOW = 16
+_MAX_SAMPLES = 65536
+
+
+def _end_directions(curve, table: ArcLengthTable, window: float) -> np.ndarray:
+    """Unit directions (2, 3) of the curve's straight continuations before its start and
+    past its end: its chords over the first and the last window of arc length (the
+    direction of travel there at the window's scale; a hook at an end, smaller than
+    the window, does not turn them), the end tangent where a chord vanishes."""
+    length = table.length
+    reach = min(window, length)
+    near = curve.evaluate(table.u_of_s(np.array([0.0, reach, length - reach, length])), 0)[0]
+    tangents = curve.evaluate(np.array([0.0, 1.0]), derivatives=1)[1]
+    ends = np.empty((2, 3))
+    for end, chord in ((0, near[1] - near[0]), (1, near[3] - near[2])):
+        for candidate in (chord, tangents[end]):
+            norm = float(np.linalg.norm(candidate))
+            if norm > 1e-9 * reach:
+                ends[end] = candidate / norm
+                break
+        else:
+            ends[end] = (1.0, 0.0, 0.0)
+    return ends
+
+
+def _means(values: np.ndarray, half: int) -> np.ndarray:
+    """Trapezoid means of samples ``values`` (M, ...) over ``2 half`` cells centred on
+    each of the samples ``half .. M - 1 - half``."""
+    cells = 0.5 * (values[1:] + values[:-1])
+    total = np.concatenate((np.zeros((1,) + values.shape[1:]), np.cumsum(cells, axis=0)))
+    return (total[2 * half:] - total[: len(total) - 2 * half]) / (2 * half)
+
+
+@dataclass(frozen=True)
+class WindowedPath:
+    """Frame origins ``points`` (M, 3), ``headings`` (M,) (radians, unwrapped) and mean
+    slopes ``slopes`` (M,) (rise per arc length) every ``spacing`` from arc length
+    ``origin``; past the samples the frame runs straight along ``ends`` (2, 3)."""
+
+    origin: float
+    spacing: float
+    points: np.ndarray
+    headings: np.ndarray
+    slopes: np.ndarray
+    ends: np.ndarray
+
+    @classmethod
+    def of(cls, curve, table: ArcLengthTable, window: float) -> WindowedPath:
+        """The frames of ``curve`` (with its arc-length ``table``) for ``window``."""
+        length = table.length
+        spacing = max(window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
+        half = max(1, int(round(0.5 * window / spacing)))
+        before = 4 * half + 1  # samples past each end: the outer frames lie on the lines
+        count = int(np.ceil(length / spacing)) + 2 * before
+        s = (np.arange(count + 1) - before) * spacing
+        grid = curve.evaluate(table.u_of_s(np.clip(s, 0.0, length)), derivatives=0)[0]
+        ends = _end_directions(curve, table, window)
+        grid += (np.minimum(s, 0.0)[:, None] * ends[0]
+                 + np.maximum(s - length, 0.0)[:, None] * ends[1])
+        chord = grid[2 * half:] - grid[: len(grid) - 2 * half]  # at samples half..
+        angle = np.arctan2(chord[:, 1], chord[:, 0])
+        flat = np.hypot(chord[:, 0], chord[:, 1])
+        valid = flat > 1e-9 * window
+        if not valid.any():
+            angle = np.zeros(len(chord))
+        elif not valid.all():  # no horizontal travel: keep the heading before
+            index = np.maximum.accumulate(np.where(valid, np.arange(len(chord)), -1))
+            angle = angle[np.where(index < 0, int(np.argmax(valid)), index)]
+        headings = _means(np.unwrap(angle), half)  # at samples 2 half ..
+        points = _means(grid, half)[half:len(grid) - 3 * half]
+        rise = chord[:, 2] / (2 * half * spacing)
+        slopes = np.clip(_means(rise, half), -1.0, 1.0)
+        return cls(float(s[2 * half]), spacing, points, headings, slopes, ends)
+
+    def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Frame origins (N, 3) and unit directions (N, 3) at arc lengths ``distance``:
+        the heading horizontally scaled by the cosine of the mean slope, which is z."""
+        distance = np.asarray(distance, dtype=float)
+        last = len(self.points) - 1
+        position = (distance - self.origin) / self.spacing
+        clipped = np.clip(position, 0.0, last)
+        cell = np.minimum(clipped.astype(np.intp), last - 1)
+        fraction = clipped - cell
+        points = (self.points[cell] * (1.0 - fraction)[:, None]
+                  + self.points[cell + 1] * fraction[:, None])
+        heading = self.headings[cell] * (1.0 - fraction) + self.headings[cell + 1] * fraction
+        slope = self.slopes[cell] * (1.0 - fraction) + self.slopes[cell + 1] * fraction
+        beyond = (position - clipped) * self.spacing
+        outside = beyond != 0.0
+        if outside.any():
+            ahead = beyond[outside, None]
+            points[outside] += ahead * np.where(ahead > 0.0, self.ends[1], self.ends[0])
+        level = np.sqrt(1.0 - slope * slope)
+        directions = np.stack((level * np.cos(heading), level * np.sin(heading), slope), axis=1)
+        return points, directions
