@@ -10,7 +10,7 @@
   ``STILL_SPEED`` leg lengths a second instead of its own near-zero move. The bones
   below the motion joint keep their source poses: the re-solved root carries them.
   TIME progress changes the speed with the path's own stretch by definition, so its
-  ratio is also given over the largest stretch ``|dC'/du| / |dC/du|`` at the frames.
+  ratio is also given over that speed-up (``stretch``).
 """
 
 from __future__ import annotations
@@ -162,11 +162,8 @@ def one_frame_ratio(body: Body, positions: np.ndarray, rotations: np.ndarray) ->
 
 
 def stretch(original, edited, u: np.ndarray) -> float:
-    """Largest ``|C'_edited(u)| / |C'(u)|`` at the frames' parameters ``u`` (TIME's own
-    speed-up of the path), at least 1."""
-    before = np.linalg.norm(original.evaluate(u, derivatives=1)[1][:, :2], axis=1)
-    after = np.linalg.norm(edited.evaluate(u, derivatives=1)[1][:, :2], axis=1)
-    moving = before > 1e-9 * max(float(before.max(initial=0.0)), 1e-300)
-    if not moving.any():
-        return 1.0
-    return max(1.0, float((after[moving] / before[moving]).max()))
+    """How much faster TIME progress runs on ``edited``: its largest horizontal path
+    speed ``|dC'/du|`` over the original's at the frames' parameters ``u``, at least 1."""
+    before = np.linalg.norm(original.evaluate(u, derivatives=1)[1][:, :2], axis=1).max()
+    after = np.linalg.norm(edited.evaluate(u, derivatives=1)[1][:, :2], axis=1).max()
+    return max(1.0, float(after / before)) if before > 0.0 else 1.0

@@ -7,8 +7,12 @@
 * ``PROJECTED``: the arc length of the root's closest point on the path, found by
   descent from the frame's time (local, never jumping across a wandering path), kept
   monotone within a tolerance and never faster than 1.5x the root's own speed: a
-  standing actor stays put instead of sliding. Given the clip's fps, ``hold_standing``
-  then holds it still over each standing run (one path point per run).
+  standing actor stays put instead of sliding. Given the clip's fps, ``smoothed``
+  averages it over ``SMOOTH_SECONDS`` (where the closest point hops across a turn of a
+  wandering path, the path point ramps instead of gliding at the speed limit for a few
+  frames: on an edited path, that glide turned the frame fast enough to jerk the body)
+  and ``hold_standing`` then holds it still over each standing run (one path point per
+  run).
 """
 
 from __future__ import annotations
@@ -117,6 +121,25 @@ def progress_distances(
     steps = np.linalg.norm(np.diff(np.asarray(positions)[:, :2], axis=0), axis=1)
     slack = 0.1 * float(np.median(steps)) if len(steps) else 0.0
     return speed_limited(distance, SPEED_LIMIT * steps + slack)
+
+
+SMOOTH_SECONDS = 0.25  # s: PROJECTED progress is averaged over about this long
+
+
+def smoothed(distance: np.ndarray, width: int) -> np.ndarray:
+    """``distance`` (N,) averaged twice over ``width`` samples (a triangle twice as wide),
+    the ends held: a hop of the projection becomes a ramp over that long, and the
+    progress stays monotone where it was."""
+    distance = np.asarray(distance, dtype=float)
+    if width < 2 or len(distance) < 2:
+        return distance
+    for _ in range(2):
+        before, after = (width - 1) // 2, width // 2
+        padded = np.concatenate((np.full(before, distance[0]), distance,
+                                 np.full(after, distance[-1])))
+        total = np.concatenate(([0.0], np.cumsum(padded)))
+        distance = (total[width:] - total[:-width]) / width
+    return distance
 
 
 STANDING_WINDOW = 0.25  # s: a window this long whose net travel is slow is standing

@@ -25,10 +25,12 @@ from .frames import HEADING, heading_components, heading_halves, path_frames
 from .path_window import WindowedPath
 from .progress import (
     PROJECTED,
+    SMOOTH_SECONDS,
     TIME,
     check_progress_mode,
     hold_standing,
     progress_distances,
+    smoothed,
 )
 from .rotations import quat_conjugate, quat_make_continuous, quat_multiply
 from .track import RootTrack
@@ -91,7 +93,7 @@ def root_height(track: RootTrack, curve) -> float:
 
 
 TURN_SECONDS = 1.0  # the path frame takes at least about this long for a half turn
-SPEED_PERCENTILE = 90  # ... at this percentile of the root's speed
+SPEED_PERCENTILE = 99  # ... at this percentile of the root's speed
 
 
 def default_heading_window(
@@ -135,8 +137,10 @@ def bind(
 
     ``heading_window`` (scene units): the length of path the frame direction averages
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
-    ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress holds
-    still over the clip's standing runs (``progress.hold_standing``).
+    ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
+    smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
+    runs (``progress.hold_standing``), and the default window grows with the root's
+    speed (``default_heading_window``).
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
@@ -150,6 +154,8 @@ def bind(
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
+        width = int(round(SMOOTH_SECONDS * sample_rate / 2))
+        distance = smoothed(distance, width)
         distance = hold_standing(distance, track.positions, sample_rate, height)
     if heading_window is None:
         speed = 0.0 if fps is None else root_speed(track, fps)
