@@ -503,6 +503,7 @@ class _LegState:
     inverse_scale: float  # 1 / the object's scale
     weight: np.ndarray
     reach: np.ndarray  # distance the leg may reach without moving the root (M,)
+    released: int = 0  # contacts locked only partly or not at all (``release``)
 
 
 def _leg_targets(
@@ -631,6 +632,7 @@ def _leg_targets(
         inverse_scale=inverse_scale,
         weight=weight,
         reach=np.maximum(reach * leg.leg_length, natural_distance),
+        released=int(np.sum(keep[np.unique(which)] < 1.0)) if inside else 0,
     )
 
 
@@ -858,7 +860,9 @@ def lock_feet_changes(
     them once made: only the motion joint's basis changes between calls).
 
     Report: per leg (``legs``) the contacts (after splits at jumps; ``source_contacts``
-    before), ``locked_contacts``, ``contact_frames``, ``locked_frames`` (with blends),
+    before), ``locked_contacts``, ``released_contacts`` (of those, locked only partly or
+    not at all: the re-solved foot moved ``release[0]`` leg lengths or more from its
+    target), ``contact_frames``, ``locked_frames`` (with blends),
     ``max_miss`` / ``max_miss_pct`` (ankle short of its target, scene units / % leg),
     ``clamped_frames`` (soft reach limit used); ``root_offset_frames``,
     ``max_root_offset`` / ``max_root_offset_pct``; ``time_ms``.
@@ -969,6 +973,7 @@ def lock_feet_changes(
                 "side": leg.side,
                 "contacts": int(len(state.plan.intervals)),
                 "locked_contacts": int(len(np.unique(state.plan.which))),
+                "released_contacts": state.released,
                 "source_contacts": int(len(next(p for p in plan.legs if p.leg is leg).intervals)),
                 "contact_frames": int(state.plan.contact_count),
                 "locked_frames": int(len(frames)),
@@ -985,6 +990,7 @@ def lock_feet_changes(
                     "side": leg_plan.leg.side,
                     "contacts": int(len(leg_plan.intervals)),
                     "locked_contacts": 0,
+                    "released_contacts": 0,
                     "source_contacts": int(len(leg_plan.intervals)),
                     "contact_frames": 0,
                     "locked_frames": 0,

@@ -38,7 +38,7 @@ import numpy as np
 
 from .arc_length import ArcLengthTable
 
-SAMPLES_PER_WINDOW = 16
+SAMPLES_PER_WINDOW = 8
 _MAX_SAMPLES = 65536
 
 
@@ -73,15 +73,15 @@ def _means(values: np.ndarray, half: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class WindowedPath:
-    """Frame origins ``points`` (M, 3), ``headings`` (M,) (radians, unwrapped) and mean
-    slopes ``slopes`` (M,) (rise per arc length) every ``spacing`` from arc length
-    ``origin``; past the samples the frame runs straight along ``ends`` (2, 3)."""
+    """Frames every ``spacing`` of arc length from ``origin``: ``samples`` (M, 6) hold
+    the frame origin (x, y, z) and the unit direction (the mean heading horizontally,
+    scaled by the cosine of the mean slope, which is z), ``steps`` (M - 1, 6) their
+    differences; past the samples the frame runs straight along ``ends`` (2, 3)."""
 
     origin: float
     spacing: float
-    points: np.ndarray
-    headings: np.ndarray
-    slopes: np.ndarray
+    samples: np.ndarray
+    steps: np.ndarray
     ends: np.ndarray
 
     @classmethod
@@ -106,30 +106,30 @@ class WindowedPath:
         elif not valid.all():  # no horizontal travel: keep the heading before
             index = np.maximum.accumulate(np.where(valid, np.arange(len(chord)), -1))
             angle = angle[np.where(index < 0, int(np.argmax(valid)), index)]
-        headings = _means(np.unwrap(angle), half)  # at samples 2 half ..
-        points = _means(grid, half)[half:len(grid) - 3 * half]
-        rise = chord[:, 2] / (2 * half * spacing)
-        slopes = np.clip(_means(rise, half), -1.0, 1.0)
-        return cls(float(s[2 * half]), spacing, points, headings, slopes, ends)
+        heading = _means(np.unwrap(angle), half)  # at samples 2 half ..
+        slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
+        level = np.sqrt(1.0 - slope * slope)
+        samples = np.empty((len(heading), 6))
+        samples[:, :3] = _means(grid, half)[half:len(grid) - 3 * half]
+        samples[:, 3] = level * np.cos(heading)
+        samples[:, 4] = level * np.sin(heading)
+        samples[:, 5] = slope
+        return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends)
 
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Frame origins (N, 3) and unit directions (N, 3) at arc lengths ``distance``:
-        the heading horizontally scaled by the cosine of the mean slope, which is z."""
+        """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
+        interpolated linearly between the samples (the directions so nearly unit: a
+        sample's heading differs from the next by at most a turn over 8 samples)."""
         distance = np.asarray(distance, dtype=float)
-        last = len(self.points) - 1
+        last = len(self.samples) - 1
         position = (distance - self.origin) / self.spacing
         clipped = np.clip(position, 0.0, last)
         cell = np.minimum(clipped.astype(np.intp), last - 1)
-        fraction = clipped - cell
-        points = (self.points[cell] * (1.0 - fraction)[:, None]
-                  + self.points[cell + 1] * fraction[:, None])
-        heading = self.headings[cell] * (1.0 - fraction) + self.headings[cell + 1] * fraction
-        slope = self.slopes[cell] * (1.0 - fraction) + self.slopes[cell + 1] * fraction
+        values = self.samples[cell] + (clipped - cell)[:, None] * self.steps[cell]
+        points, directions = values[:, :3], values[:, 3:]
         beyond = (position - clipped) * self.spacing
         outside = beyond != 0.0
         if outside.any():
             ahead = beyond[outside, None]
             points[outside] += ahead * np.where(ahead > 0.0, self.ends[1], self.ends[0])
-        level = np.sqrt(1.0 - slope * slope)
-        directions = np.stack((level * np.cos(heading), level * np.sin(heading), slope), axis=1)
         return points, directions

@@ -154,8 +154,7 @@ def bind(
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
-        width = int(round(SMOOTH_SECONDS * sample_rate / 2))
-        distance = smoothed(distance, width)
+        distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     if heading_window is None:
         speed = 0.0 if fps is None else root_speed(track, fps)
