@@ -286,3 +286,25 @@ def test_solving_some_frames_takes_indices_not_a_mask():
     binding = bind(track, fit.curve)
     with pytest.raises(TypeError, match="not a mask"):
         solve(binding, fit.curve, np.arange(600) < 10)
+
+
+def test_projected_progress_ramps_where_the_closest_point_hops():
+    """Walking straight 0.3 m beside a path with a 4 cm notch, the closest point hops
+    over the notch and the speed limit made it glide at 1.5x the root's speed, starting
+    and stopping within a frame (on an edited path that turned the frame fast enough to
+    jerk the body). Given the fps, the progress is averaged over SMOOTH_SECONDS: it
+    ramps, never changing its rate by more than a small share of the root's speed a
+    frame, and stays monotone."""
+    fps = 60.0
+    t = np.arange(int(6 * fps)) / fps
+    positions = np.stack((t, np.full_like(t, -0.3), np.full_like(t, 0.95)), axis=1)
+    track = RootTrack(np.arange(len(t)), positions, yaw_quat(np.zeros(len(t))))
+    x = np.array([0.0, 1, 2, 2.9, 2.95, 3.0, 3.05, 3.1, 4, 5, 6])
+    y = np.array([0.0, 0, 0, 0, 0.04, 0.04, 0.04, 0, 0, 0, 0])
+    curve = NurbsCurve(np.stack((x, y, np.zeros_like(x)), axis=1), order=2)
+    raw = np.diff(bind(track, curve, "PROJECTED").distance) * fps  # m/s; the root: 1 m/s
+    assert raw.max() > 1.5 and np.abs(np.diff(raw)).max() > 0.5  # the glide, reproduced
+    rate = np.diff(bind(track, curve, "PROJECTED", fps=fps).distance) * fps
+    assert rate.max() < 1.3
+    assert np.abs(np.diff(rate)).max() < 0.2
+    assert rate.min() >= 0.0

@@ -1,0 +1,141 @@
+"""Path frames at the window's scale: no jump where an edit moves a reversal, the window
+grows with the root's speed, rigid edits change no step, straight past the ends."""
+
+import numpy as np
+import pytest
+
+from core.arc_length import ArcLengthTable
+from core.curves import NurbsCurve
+from core.fit import fit_path
+from core.path_window import WindowedPath
+from core.rotations import quat_to_matrix, yaw_quat
+from core.solve import TURN_SECONDS, bind, default_heading_window, root_speed, solve
+from core.track import RootTrack
+
+MODES = ["TIME", "ARC_LENGTH", "PROJECTED"]
+# Points carried by the root, as a body's joints are: the root, a hand, the head (metres).
+BODY = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.5], [0.3, -0.2, 0.9]])
+
+
+def ease(t):
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def out_and_back(speed=1.0, fps=60):
+    """Out 3 m along +X at ``speed`` m/s, a 1 s turn on the spot, back 2 m: a smooth
+    source whose cubic polynomial path doubles back (a cusp) where it turns."""
+    out, back = 3.0 / speed, 2.0 / speed
+    t = np.arange(int((out + back + 1.0) * fps)) / fps
+    x = speed * (np.minimum(t, out) - np.clip(t - out - 1.0, 0.0, back))
+    positions = np.stack((x, 0.02 * np.sin(2 * np.pi * t), np.full_like(t, 0.95)), axis=1)
+    return RootTrack(np.arange(len(t)), positions, yaw_quat(np.pi * ease(t - out)))
+
+
+def largest_steps(positions, rotations):
+    """Largest one-frame move of each body point (B,)."""
+    points = positions[:, None] + np.einsum("nij,bj->nbi", quat_to_matrix(rotations), BODY)
+    return np.linalg.norm(np.diff(points, axis=0), axis=2).max(axis=0)
+
+
+def jump_ratio(track, solved):
+    """Worst body point's largest one-frame move, re-solved over source."""
+    source = largest_steps(track.positions, track.rotations)
+    return float((largest_steps(solved.positions, solved.rotations) / source).max())
+
+
+def scaled(curve, factor):
+    points = curve.points[0] + factor * (curve.points - curve.points[0])
+    points[:, 2] = curve.points[:, 2]
+    return NurbsCurve(points, order=curve.order)
+
+
+@pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
+def test_a_reversal_the_edit_moves_turns_the_body_over_the_window(mode):
+    """Scaled to 0.6, the polynomial's cusp comes 1.2 m before the turn on the spot: the
+    walker must turn there. The chord frame (the mean tangent) flipped half a turn in one
+    frame at the cusp (24x the source's largest move); the mean of the chord's angle
+    turns over the window."""
+    track = out_and_back()
+    fit = fit_path(track, degree=3, control_points=9)
+    binding = bind(track, fit.curve, mode)
+    assert jump_ratio(track, solve(binding, scaled(fit.curve, 0.6))) < 2.0
+    identity = solve(binding, fit.curve)
+    assert np.abs(identity.positions - track.positions).max() < 1e-9
+
+
+def test_the_window_grows_with_the_roots_speed():
+    """Running at 3 m/s, a half-leg window turns the body half a turn in 0.16 s where
+    the scaled path doubles back; given the fps, the window is the path covered in
+    TURN_SECONDS at the root's (99th percentile) speed."""
+    fps = 60.0
+    track = out_and_back(speed=3.0, fps=int(fps))
+    fit = fit_path(track, degree=3, control_points=9)
+    binding = bind(track, fit.curve, "ARC_LENGTH", fps=fps)
+    assert jump_ratio(track, solve(binding, scaled(fit.curve, 0.6))) < 2.0
+    assert binding.heading_window == pytest.approx(TURN_SECONDS * 3.0, rel=0.02)
+    assert root_speed(track, fps) == pytest.approx(3.0, rel=0.01)
+    table = ArcLengthTable.for_curve(fit.curve)
+    assert default_heading_window(0.95, table) == pytest.approx(0.475)  # no speed: half a leg
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("orientation", ["HEADING", "TANGENT"])
+def test_turning_or_moving_the_whole_path_changes_no_step(mode, orientation):
+    track = out_and_back()
+    fit = fit_path(track, degree=3, control_points=9)
+    binding = bind(track, fit.curve, mode, orientation, fps=60.0)
+    angle = np.radians(30.0)
+    turn = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0],
+                     [0.0, 0.0, 1.0]])
+    pivot = fit.curve.points[0]
+    moved = NurbsCurve((fit.curve.points - pivot) @ turn.T + pivot + (1.5, -0.7, 0.0), order=4)
+    solved = solve(binding, moved)
+    expected = (track.positions - pivot) @ turn.T + pivot + (1.5, -0.7, 0.0)
+    assert np.abs(solved.positions - expected).max() < 1e-9
+    relative = quat_to_matrix(solved.rotations) @ np.swapaxes(quat_to_matrix(track.rotations), 1, 2)
+    assert np.abs(relative - turn).max() < 1e-9
+    steps = np.linalg.norm(np.diff(solved.positions, axis=0), axis=1)
+    source = np.linalg.norm(np.diff(track.positions, axis=0), axis=1)
+    assert np.abs(steps - source).max() < 1e-9
+
+
+def test_frames_a_window_past_the_end_run_straight_along_the_end_chord():
+    """A hook at the end (the last control point pulled 3 cm sideways) does not turn the
+    continuation: past the end the frame runs along the chord over the last window."""
+    x = np.linspace(0.0, 5.0, 8)
+    points = np.stack((x, np.zeros(8), np.zeros(8)), axis=1)
+    points[-1, 1] = 0.03
+    curve = NurbsCurve(points, order=4)
+    table = ArcLengthTable.for_curve(curve)
+    window = 0.5
+    path = WindowedPath.of(curve, table, window)
+    end = curve.evaluate(np.array([1.0]), 0)[0][0]
+    chord = end - curve.evaluate(table.u_of_s(np.array([table.length - window])), 0)[0][0]
+    chord /= np.linalg.norm(chord)
+    beyond = table.length + np.array([1.5, 2.0, 4.0]) * window
+    origins, directions = path.at(beyond)
+    np.testing.assert_allclose(directions, np.broadcast_to(chord, (3, 3)), atol=1e-12)
+    np.testing.assert_allclose(origins, end + (beyond - table.length)[:, None] * chord,
+                               atol=1e-12)
+    tangent = curve.evaluate(np.array([1.0]), 1)[1][0]
+    assert np.degrees(np.arccos(tangent[0] / np.linalg.norm(tangent))) > 2.0  # hooked
+
+
+def test_the_frame_turns_no_faster_than_the_swing_over_the_window():
+    """At an exact cusp (a path straight out and straight back) the chord vanishes and
+    its direction flips; the frame heading turns half a turn over about a window, never
+    faster than pi per window of arc length."""
+    points = np.array([[0.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [2.0, 0, 0], [1.0, 0, 0],
+                       [0.0, 0, 0]])
+    curve = NurbsCurve(points, order=2)
+    table = ArcLengthTable.for_curve(curve)
+    window = 0.4
+    s = np.linspace(0.0, table.length, 4001)
+    _, directions = WindowedPath.of(curve, table, window).at(s)
+    heading = np.unwrap(np.arctan2(directions[:, 1], directions[:, 0]))
+    assert abs(heading[-1] - heading[0]) == pytest.approx(np.pi, abs=1e-9)
+    rate = np.abs(np.diff(heading) / np.diff(s))
+    assert rate.max() < 1.05 * np.pi / window
+    turning = s[np.flatnonzero(rate > 1e-9)]
+    assert turning.max() - turning.min() < 2.2 * window  # turns near the cusp only
