@@ -10,7 +10,7 @@
   ``STILL_SPEED`` leg lengths a second instead of its own near-zero move. The bones
   below the motion joint keep their source poses: the re-solved root carries them.
   TIME progress changes the speed with the path's own stretch by definition, so its
-  ratio is also given over that speed-up (``stretch``).
+  steps are also taken over that speed-up (``stretch``, frame by frame).
 """
 
 from __future__ import annotations
@@ -151,19 +151,31 @@ class Jump:
     frame: int
 
 
-def one_frame_ratio(body: Body, positions: np.ndarray, rotations: np.ndarray) -> Jump:
-    """Largest one-frame move of each joint over the source's (floored); the worst."""
+def one_frame_ratio(
+    body: Body, positions: np.ndarray, rotations: np.ndarray,
+    allowance: np.ndarray | None = None,
+) -> Jump:
+    """Largest one-frame move of each joint over the source's (floored); the worst.
+
+    ``allowance`` (N - 1,), at least 1: how much faster each step may be by definition
+    (TIME's ``stretch``); the steps are divided by it first."""
     joints = body.moved(positions, rotations)
     step = np.diff(joints, axis=0)
     step = np.sqrt(np.einsum("nbi,nbi->nb", step, step))
+    if allowance is not None:
+        step = step / allowance[:, None]
     ratio = step.max(axis=0) / body.source_step
     joint = int(np.argmax(ratio))
     return Jump(float(ratio[joint]), joint, int(np.argmax(step[:, joint])))
 
 
-def stretch(original, edited, u: np.ndarray) -> float:
-    """How much faster TIME progress runs on ``edited``: its largest horizontal path
-    speed ``|dC'/du|`` over the original's at the frames' parameters ``u``, at least 1."""
-    before = np.linalg.norm(original.evaluate(u, derivatives=1)[1][:, :2], axis=1).max()
-    after = np.linalg.norm(edited.evaluate(u, derivatives=1)[1][:, :2], axis=1).max()
-    return max(1.0, float(after / before)) if before > 0.0 else 1.0
+def stretch(original, edited, u: np.ndarray) -> np.ndarray:
+    """How much faster TIME progress runs on ``edited`` at each step (N - 1,): the
+    larger, over the step's two frames, of the horizontal path speed ``|dC'/du|`` over
+    the original's (floored at a tenth of its median, where the path all but stops),
+    at least 1."""
+    before = np.linalg.norm(original.evaluate(u, derivatives=1)[1][:, :2], axis=1)
+    after = np.linalg.norm(edited.evaluate(u, derivatives=1)[1][:, :2], axis=1)
+    floor = 0.1 * float(np.median(before))
+    ratio = after / np.maximum(before, floor) if floor > 0.0 else np.ones(len(u))
+    return np.maximum(1.0, np.maximum(ratio[1:], ratio[:-1]))

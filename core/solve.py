@@ -94,20 +94,27 @@ def root_height(track: RootTrack, curve) -> float:
 
 TURN_SECONDS = 1.0  # the path frame takes at least about this long for a half turn
 SPEED_PERCENTILE = 99  # ... at this percentile of the root's speed
+OFFSET_WINDOWS = 4.0  # the window is at least this x the root's usual distance from the path
+OFFSET_PERCENTILE = 90
 
 
 def default_heading_window(
-    height: float, table: ArcLengthTable, speed: float = 0.0
+    height: float, table: ArcLengthTable, speed: float = 0.0, offset: float = 0.0
 ) -> float:
-    """The path window (scene units): half the root's median height above the path
-    (``root_height``, about half a leg), or the path the root covers in
-    ``TURN_SECONDS`` at ``speed`` (scene units per second), whichever is longer. The
-    frame turns at most about half a turn per window (``core.path_window``), so an edit
-    that puts a reversal where the root runs turns the body over that long at least.
-    A path that follows the height (the root is on it) falls back to 1% of its length.
+    """The path window (scene units), the longest of: half the root's median height
+    above the path (``root_height``, about half a leg); the path the root covers in
+    ``TURN_SECONDS`` at ``speed`` (scene units per second); ``OFFSET_WINDOWS`` x
+    ``offset``, the root's usual distance from the path (``root_offset``).
+
+    The frame turns at most about half a turn per window (``core.path_window``): an edit
+    that puts a reversal where the root runs turns the body over ``TURN_SECONDS`` at
+    least, and a root ``|r|`` from the path swings at most ``pi |r| / w`` times as far as
+    the path point moves (a poor fit, the root a leg from its path, would otherwise
+    swing the whole body round the path point wherever an edit turns it). A path that
+    follows the height (the root is on it) falls back to 1% of its length.
     """
     base = 0.5 * height if height > 0.0 else 0.01 * table.length
-    return max(base, TURN_SECONDS * speed)
+    return max(base, TURN_SECONDS * speed, OFFSET_WINDOWS * offset)
 
 
 def root_speed(track: RootTrack, fps: float, seconds: float = 0.25) -> float:
@@ -122,6 +129,13 @@ def root_speed(track: RootTrack, fps: float, seconds: float = 0.25) -> float:
     step = track.positions[stop, :2] - track.positions[start, :2]
     speed = np.hypot(step[:, 0], step[:, 1]) / (times[stop] - times[start])
     return float(np.percentile(speed, SPEED_PERCENTILE))
+
+
+def root_offset(track: RootTrack, curve, table: ArcLengthTable, distance: np.ndarray) -> float:
+    """The root's ``OFFSET_PERCENTILE`` horizontal distance from its point on the curve
+    at arc lengths ``distance``, scene units."""
+    offset = track.positions - curve.evaluate(table.u_of_s(distance), derivatives=0)[0]
+    return float(np.percentile(np.hypot(offset[:, 0], offset[:, 1]), OFFSET_PERCENTILE))
 
 
 def bind(
@@ -151,14 +165,19 @@ def bind(
         progress, curve, table, track.positions, u_time, backtrack_tolerance
     )
     height = root_height(track, curve)
+    if heading_window is None:
+        speed = 0.0 if fps is None else root_speed(track, fps)
+        offset = root_offset(track, curve, table, distance)
+        heading_window = default_heading_window(height, table, speed, offset)
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
-        distance = hold_standing(distance, track.positions, sample_rate, height)
-    if heading_window is None:
-        speed = 0.0 if fps is None else root_speed(track, fps)
-        heading_window = default_heading_window(height, table, speed)
+        swing = None
+        if heading_window > 0.0:  # the frame turns at most pi per window (path_window)
+            offset = track.positions - curve.evaluate(table.u_of_s(distance), 0)[0]
+            swing = 1.0 + np.pi * np.hypot(offset[:, 0], offset[:, 1]) / heading_window
+        distance = hold_standing(distance, track.positions, sample_rate, height, swing)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window)
     else:

@@ -139,3 +139,30 @@ def test_the_frame_turns_no_faster_than_the_swing_over_the_window():
     assert rate.max() < 1.05 * np.pi / window
     turning = s[np.flatnonzero(rate > 1e-9)]
     assert turning.max() - turning.min() < 2.2 * window  # turns near the cusp only
+
+
+def test_the_window_grows_with_the_roots_distance_from_the_path(shared_clip):
+    """The long dance's cubic polynomial runs about a leg from the dancer. A 90 degree
+    bend at any control point turned the frame under her and swung her round a path
+    point a metre away (1.47x the source's largest move with a window of the speed
+    alone); the window is at least OFFSET_WINDOWS x her usual distance from the path."""
+    from bench import clips as clip_io
+    from bench import edits
+    from core.fit import default_control_points
+    from core.solve import OFFSET_WINDOWS, root_offset
+
+    clip = clip_io.load(shared_clip("cmu_94_01_indian_dance_long"))
+    points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
+    curve = fit_path(clip.track, 3, points, 4).curve
+    binding = bind(clip.track, curve, "PROJECTED", fps=clip.fps)
+    table = ArcLengthTable.for_curve(curve)
+    offset = root_offset(clip.track, curve, table, np.asarray(binding.distance))
+    assert offset > 0.5 * clip.leg_length  # a poor fit: the case in point
+    body = edits.Body.of(clip)
+    for pivot in range(1, len(curve.points) - 2, 3):
+        for sign in (-1.0, 1.0):
+            bent = curve.points.copy()
+            bent[pivot + 1:] = edits._rotate(bent[pivot + 1:], bent[pivot], sign * np.pi / 2)
+            solved = solve(binding, NurbsCurve(bent, order=4))
+            assert edits.one_frame_ratio(body, solved.positions, solved.rotations).ratio < 1.3
+    assert binding.heading_window >= OFFSET_WINDOWS * 0.9 * offset

@@ -1,0 +1,118 @@
+"""Property: no everyday edit of a fitted path makes a joint jump.
+
+Hypothesis draws edits of the kinds an animator makes (scale the path 0.5-2x about a
+point, drag one control point up to two legs sideways or along, bend it 90 degrees at
+a control point, turn or move the whole path) and checks, for every progress mode, that
+no joint at or below the motion joint moves in one frame more than ``BOUND`` x its
+largest one-frame move in the source (``bench.edits.one_frame_ratio``: the bones below
+the motion joint carried by the re-solved root; a joint that barely moves measured
+against 0.1 leg lengths a second). TIME progress speeds the motion up where the edit
+stretches the path, by definition: its ratio is taken over that speed-up. On the
+generated walk (``core.sample_clip``) always; on the shared clips when ``../shared``
+is there. The path is Gleicher's cubic polynomial fit at the default control points.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bench import clips as clip_io
+from bench import edits
+from core.curves import NurbsCurve
+from core.fit import default_control_points, fit_path
+from core.progress import PROGRESS_MODES
+from core.sample_clip import make_walk_clip
+from core.solve import bind, solve
+
+# Measured: at most 1.31 over 1,500 draws; 1.36 in TIME where the first point is dragged
+# two legs both sideways and along (the start both stretches and turns).
+BOUND = 1.4
+SHARED_MOCAP_DIR = clip_io.DEFAULT_DIR
+SHARED = sorted(SHARED_MOCAP_DIR.glob("*.bvh")) if SHARED_MOCAP_DIR.is_dir() else []
+
+
+@functools.cache
+def prepared(name: str):
+    """A clip's body, fitted curve and a binding per progress mode (cached)."""
+    if name == "generated walk":
+        clip = clip_io.from_bvh(name, make_walk_clip(), scale=0.01)
+    else:
+        clip = clip_io.load(SHARED_MOCAP_DIR / name)
+    points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        curve = fit_path(clip.track, 3, points, 4).curve
+    bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps) for mode in PROGRESS_MODES}
+    return clip, edits.Body.of(clip), curve, bindings
+
+
+@st.composite
+def everyday_edit(draw):
+    """(name, function of (control points, leg length) -> edited points)."""
+    kind = draw(st.sampled_from(["scale", "drag", "bend", "turn", "move"]))
+    unit = st.floats(0.0, 1.0)
+    if kind == "scale":
+        factor, index, offset = draw(st.floats(0.5, 2.0)), draw(unit), draw(unit)
+
+        def edit(points, leg):
+            pivot = points[int(index * (len(points) - 1))] + (offset - 0.5) * 2.0 * leg
+            moved = pivot + factor * (points - pivot)
+            moved[:, 2] = points[:, 2]
+            return moved
+
+        return f"scale {factor:.2f}", edit
+    if kind == "drag":
+        index, sideways, along = draw(unit), draw(st.floats(-2.0, 2.0)), draw(st.floats(-2.0, 2.0))
+
+        def edit(points, leg):
+            moved = np.array(points, dtype=float)
+            left = edits._sideways(points)
+            ahead = np.array([left[1], -left[0], 0.0])
+            moved[int(index * (len(points) - 1))] += leg * (sideways * left + along * ahead)
+            return moved
+
+        return f"drag {sideways:.2f}/{along:.2f}", edit
+    if kind == "bend":
+        index, sign = draw(unit), draw(st.sampled_from([-1.0, 1.0]))
+
+        def edit(points, leg):
+            pivot = 1 + int(index * (len(points) - 3))
+            moved = np.array(points, dtype=float)
+            moved[pivot + 1:] = edits._rotate(moved[pivot + 1:], moved[pivot], sign * np.pi / 2)
+            return moved
+
+        return f"bend {sign:+.0f}", edit
+    angle, dx, dy = draw(st.floats(-np.pi, np.pi)), draw(st.floats(-5, 5)), draw(st.floats(-5, 5))
+    if kind == "turn":
+        return f"turn {angle:.2f}", lambda points, leg: edits._rotate(points, points[0], angle)
+    return f"move {dx:.1f},{dy:.1f}", lambda points, leg: points + np.array([dx, dy, 0.0]) * leg
+
+
+def check(name: str, edit) -> None:
+    clip, body, curve, bindings = prepared(name)
+    edited = NurbsCurve(edit[1](curve.points, clip.leg_length), order=curve.order)
+    for mode, binding in bindings.items():
+        solved = solve(binding, edited)
+        allowance = edits.stretch(curve, edited, binding.u_time) if mode == "TIME" else None
+        jump = edits.one_frame_ratio(body, solved.positions, solved.rotations, allowance)
+        assert jump.ratio <= BOUND, (name, edit[0], mode, jump)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(everyday_edit())
+def test_no_everyday_edit_makes_the_generated_walk_jump(edit):
+    check("generated walk", edit)
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not SHARED, reason=f"shared mocap clips not found at {SHARED_MOCAP_DIR}")
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from([path.name for path in SHARED] or ["-"]), everyday_edit())
+def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
+    check(name, edit)
