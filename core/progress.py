@@ -173,8 +173,7 @@ def standing_runs(positions: np.ndarray, fps: float, height: float) -> list[tupl
 
 
 def hold_standing(
-    distance: np.ndarray, positions: np.ndarray, fps: float, height: float,
-    swing: np.ndarray | None = None,
+    distance: np.ndarray, positions: np.ndarray, fps: float, height: float
 ) -> np.ndarray:
     """Distances held still over each standing run, eased in and out beside it.
 
@@ -186,11 +185,7 @@ def hold_standing(
     of it) and over ``HOLD_BLEND`` seconds or longer, so that the path point never gains
     more than ``HOLD_RATE`` x the root's median moving step a frame on the root (faster, the
     edited path would drag the root sideways). Where the gap is too short for that, the
-    run is held only partly (its correction scaled down). ``swing`` (N,), at least 1:
-    how many times further than the path point the root moves when the point moves (a
-    root ``|r|`` from a path whose frame turns ``k`` radians per unit of arc length
-    swings ``1 + k |r|`` times as far); a run eases that many times slower. One pass
-    per run.
+    run is held only partly (its correction scaled down). One pass per run.
     """
     distance = np.asarray(distance, dtype=float)
     count = len(distance)
@@ -213,18 +208,14 @@ def hold_standing(
             min((start - stops[number]) // 2, start),
             min((starts[number + 1] - stop) // 2, count - stop),
         )
-        run_rate = rate
-        if swing is not None:
-            run_rate = rate / float(swing[start - room[0]:stop + room[1]].max())
         edge = (held - distance[start], held - distance[stop - 1])
-        scale = min([1.0] + [side_room * run_rate / (1.5 * abs(change))
+        scale = min([1.0] + [side_room * rate / (1.5 * abs(change))
                              for side_room, change, beyond in zip(room, edge, (start, count - stop),
                                                                   strict=True)
                              if abs(change) > 0.0 and beyond > 0])  # frames to ease into
         correction[start:stop] = scale * (held - distance[start:stop])
         for side, (side_room, change) in enumerate(zip(room, edge, strict=True)):
-            frames = min(side_room,
-                         max(blend, int(np.ceil(1.5 * abs(scale * change) / run_rate))))
+            frames = min(side_room, max(blend, int(np.ceil(1.5 * abs(scale * change) / rate))))
             if frames <= 0:
                 continue
             ease = 1.0 - smoothstep(np.arange(1, frames + 1) / (frames + 1.0))

@@ -173,11 +173,7 @@ def bind(
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
-        swing = None
-        if heading_window > 0.0:  # the frame turns at most pi per window (path_window)
-            offset = track.positions - curve.evaluate(table.u_of_s(distance), 0)[0]
-            swing = 1.0 + np.pi * np.hypot(offset[:, 0], offset[:, 1]) / heading_window
-        distance = hold_standing(distance, track.positions, sample_rate, height, swing)
+        distance = hold_standing(distance, track.positions, sample_rate, height)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window)
     else:
