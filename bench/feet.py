@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import time
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -147,23 +148,74 @@ def _targets_table(rows: list[list]) -> Table:
     return table
 
 
+@dataclass
+class Rig:
+    """A clip's skeleton in Blender's Z-up metres, its source pose and its feet."""
+
+    skeleton: object  # core.skeleton.Skeleton
+    basis: np.ndarray  # (N, J, 4, 4) source bases
+    top: np.ndarray  # object matrix
+    source_world: np.ndarray  # (N, J, 4, 4)
+    motion: int
+    legs: list
+    contacts: list  # core.contacts.ContactResult per leg, on the source
+
+    @classmethod
+    def of(cls, clip: clip_io.Clip) -> Rig:
+        from core import foot_lock, skeleton
+
+        skel, basis = skeleton.from_bvh(clip.bvh_clip)
+        basis = basis[clip.dropped_tpose :]
+        top = skeleton.bvh_object_matrix(clip.metres_per_unit)
+        source_world = skeleton.forward_kinematics(skel, basis, top)
+        motion = skel.index(clip.joint)
+        track = clip.track
+        mismatch = np.abs(source_world[:, motion, :3, 3] - track.positions).max()
+        if mismatch > 1e-6 * max(1.0, float(np.abs(track.positions).max())):
+            raise RuntimeError(
+                f"{clip.name}: core.skeleton and core.bvh disagree by {mismatch:g} m")
+        sample = source_world[:: max(1, len(source_world) // 64)]
+        legs = skeleton.find_feet(skel, motion, skeleton.rest_pose(skel, top), poses=sample)
+        contacts = foot_lock.detect_leg_contacts(legs, source_world, clip.fps)
+        return cls(skel, basis, top, source_world, motion, legs, contacts)
+
+    def moved_basis(self, track, solved) -> np.ndarray:
+        """Bases (N, J, 4, 4) with the motion joint on the re-solved root ``solved`` (a
+        ``core.solve.SolvedMotion`` of ``track``): the unlocked, *bent* motion."""
+        from core import skeleton
+
+        turn = quat_to_matrix(solved.rotations) @ np.swapaxes(quat_to_matrix(track.rotations), 1, 2)
+        world = self.source_world.copy()
+        world[:, self.motion, :3, :3] = turn @ self.source_world[:, self.motion, :3, :3]
+        world[:, self.motion, :3, 3] = solved.positions
+        basis = self.basis.copy()
+        basis[:, self.motion] = skeleton.local_basis_from_world(
+            self.skeleton, world, [self.motion], self.top)[:, 0]
+        return basis
+
+    def world(self, basis: np.ndarray) -> np.ndarray:
+        from core import skeleton
+
+        return skeleton.forward_kinematics(self.skeleton, basis, self.top)
+
+    def plan(self, binding, curve, fps: float):
+        from core import foot_lock
+
+        return foot_lock.plan_foot_lock(
+            self.skeleton, self.legs, self.source_world,
+            foot_lock.path_rotations(binding, curve), self.contacts, fps=fps,
+            motion_joint=self.motion,
+        )
+
+
 def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict],
               targets: list[list]) -> None:
-    from core import foot_lock, skeleton
+    from core import foot_lock
     from core.contacts import foot_slide
 
-    skel, basis = skeleton.from_bvh(clip.bvh_clip)
-    basis = basis[clip.dropped_tpose :]
-    top = skeleton.bvh_object_matrix(clip.metres_per_unit)
-    source_world = skeleton.forward_kinematics(skel, basis, top)
-    motion = skel.index(clip.joint)
+    rig = Rig.of(clip)
+    legs, contacts, source_world = rig.legs, rig.contacts, rig.source_world
     track = clip.track
-    mismatch = np.abs(source_world[:, motion, :3, 3] - track.positions).max()
-    if mismatch > 1e-6 * max(1.0, float(np.abs(track.positions).max())):
-        raise RuntimeError(f"{clip.name}: core.skeleton and core.bvh disagree by {mismatch:g} m")
-    sample = source_world[:: max(1, len(source_world) // 64)]
-    legs = skeleton.find_feet(skel, motion, skeleton.rest_pose(skel, top), poses=sample)
-    contacts = foot_lock.detect_leg_contacts(legs, source_world, clip.fps)
     count = sum(len(c.intervals) for c in contacts)
     source = _slide(contacts, foot_slide, legs, source_world, contacts, clip.fps)
     control = default_control_points(track, ORDER, units_per_metre=1.0, fps=clip.fps)
@@ -171,31 +223,17 @@ def clip_rows(clip: clip_io.Clip, table: Table, summary: list[dict],
         warnings.simplefilter("ignore")
         curve = fit_path(track, DEGREE, control, ORDER).curve
     bent = NurbsCurve(bend_points(curve.points), order=ORDER)
-    old_rotation = quat_to_matrix(track.rotations)
     for mode in PROGRESS_MODES:
         binding = bind(track, curve, mode, fps=clip.fps)
         solved = solve(binding, bent)
-        turn = quat_to_matrix(solved.rotations) @ np.swapaxes(old_rotation, 1, 2)
-        world = source_world.copy()
-        world[:, motion, :3, :3] = turn @ source_world[:, motion, :3, :3]
-        world[:, motion, :3, 3] = solved.positions
-        bent_basis = basis.copy()
-        bent_basis[:, motion] = skeleton.local_basis_from_world(skel, world, [motion], top)[:, 0]
-        bent_world = skeleton.forward_kinematics(skel, bent_basis, top)
-        plan = foot_lock.plan_foot_lock(
-            skel,
-            legs,
-            source_world,
-            foot_lock.path_rotations(binding, curve),
-            contacts,
-            fps=clip.fps,
-            motion_joint=motion,
-        )
+        bent_basis = rig.moved_basis(track, solved)
+        bent_world = rig.world(bent_basis)
+        plan = rig.plan(binding, curve, clip.fps)
         edited_path = foot_lock.path_rotations(binding, bent, solved.parameters)
         start = time.perf_counter()
-        locked_basis, report = foot_lock.lock_feet(plan, bent_basis, edited_path, top)
+        locked_basis, report = foot_lock.lock_feet(plan, bent_basis, edited_path, rig.top)
         lock_ms = 1e3 * (time.perf_counter() - start)
-        locked_world = skeleton.forward_kinematics(skel, locked_basis, top)
+        locked_world = rig.world(locked_basis)
         unlocked = _slide(contacts, foot_slide, legs, bent_world, contacts, clip.fps)
         locked = _slide(contacts, foot_slide, legs, locked_world, contacts, clip.fps)
         miss = max((leg["max_miss_pct"] for leg in report["legs"]), default=0.0)

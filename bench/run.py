@@ -166,6 +166,13 @@ def main(argv: list[str] | None = None) -> int:
         sections.append(feet_section)
         print(feet_section.markdown(), flush=True)
 
+    from bench import robustness
+
+    robust = attempt("Edit robustness", lambda: robustness.run(args.quick, quality_state))
+    if robust is not None:
+        sections.append(robust)
+        print(robust.markdown(), flush=True)
+
     for section in attempt("Plug-ins", lambda: _plugins(args.quick, errors)) or []:
         sections.append(section)
         print(section.markdown(), flush=True)

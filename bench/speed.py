@@ -73,6 +73,7 @@ class Case:
     edited: np.ndarray
     bindings: dict[str, PathBinding]
     baseline_binding: baseline.BaselineBinding
+    windowed: PathBinding  # PROJECTED with the add-on's default path frames
 
     @classmethod
     def make(cls, count: int) -> Case:
@@ -83,7 +84,8 @@ class Case:
         base = baseline.bind(
             track.positions, track.rotations, track.time_parameter, curve.points, ORDER
         )
-        return cls(count, track, curve, bend_points(curve.points), bindings, base)
+        windowed = bind(track, curve, "PROJECTED")
+        return cls(count, track, curve, bend_points(curve.points), bindings, base, windowed)
 
     def core_resolve(self, mode: str = "ARC_LENGTH"):
         """What a control-point move costs: the curve from the new points, then solve."""
@@ -173,8 +175,7 @@ def resolve_table(cases: list[Case], quick: bool) -> tuple[Table, dict[int, dict
         f"Baseline runs are skipped and estimated per frame from the smaller size only if they "
         f"would take over {BASELINE_LIMIT_S:g} s.",
         "The core bindings here use tangent path frames (`heading_window=0`), the baseline's "
-        "own math; the add-on's default chord frames (tangent averaged over half a leg of "
-        "path, sampled once per curve) cost the same per frame within noise.",
+        "own math; the add-on's default path frames are timed in the next table.",
     ]
     return table, results
 
@@ -182,15 +183,22 @@ def resolve_table(cases: list[Case], quick: bool) -> tuple[Table, dict[int, dict
 def modes_table(cases: list[Case], quick: bool) -> Table:
     table = Table(
         "Core re-solve by progress mode (curve build + solve, ms, best of repeats)",
-        ["frames", *PROGRESS_MODES, "of which curve build"],
+        ["frames", *PROGRESS_MODES, "PROJECTED, default path frames", "of which curve build"],
     )
     for case in cases:
         repeats = 7 if case.count >= 100_000 else (15 if quick else 30)
         row = [
             timed(lambda c=case, m=mode: c.core_resolve(m), repeats).ms for mode in PROGRESS_MODES
         ]
+        windowed = timed(
+            lambda c=case: solve(c.windowed, NurbsCurve(c.edited, order=ORDER)), repeats).ms
         build = timed(lambda c=case: NurbsCurve(c.edited, order=ORDER), repeats).ms
-        table.add(case.count, *row, build)
+        table.add(case.count, *row, windowed, build)
+    table.notes = [
+        "Tangent path frames (`heading_window=0`) but in the 'default path frames' column: "
+        "the add-on's frames (`core.path_window`: the path's mean point and mean heading "
+        "over the window, sampled once per curve, one gather a frame).",
+    ]
     return table
 
 
