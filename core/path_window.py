@@ -6,28 +6,28 @@ curve does: at a cusp (a polynomial that doubles back) it flips half a turn in o
 step, and through a turn tighter than the root's offset from the path it spins. On
 the fitted curve the residuals undo all of that; on an edited curve that moves such
 a place to other frames (a scale shifts every feature along the arc length) they do
-not, and the whole body jumps. So the frame is the path at the scale of a window
-``w`` of arc length:
+not, and the whole body jumps. So the frame is the path at the scale of a window:
 
-* point ``P(s) = 1/w int C`` over ``s +- w/2``: it moves with the chord ``V(s) =
-  (C(s + w/2) - C(s - w/2)) / w``, the path's direction of travel at that scale
-  (wiggles and loops smaller than the window cancel in it), and slows to a halt where
-  the curve doubles back. It cuts inside a turn of radius ``R`` by about
-  ``w^2 / (24 R)``; on a straight path it is the curve itself;
-* heading: the chord's angle, unwrapped along the path, averaged over ``s +- w/2``.
-  Where the chord is long this is its direction; where it shrinks through a reversal
-  (its angle swings half a turn in a short stretch, or flips at an exact cusp), the
-  mean spreads that swing over the window: the frame turns at most ``swing / w``
-  radians per unit of arc length.
+* heading: the angle of the chord ``C(s + w/2) - C(s - w/2)`` (the path's direction
+  of travel at the scale ``w``; wiggles and loops smaller than the window cancel in
+  it), unwrapped along the path and averaged over ``s +- w/2``. Where the chord is
+  long this is its direction; where it shrinks through a reversal (its angle swings
+  half a turn in a short stretch, or flips at an exact cusp) the mean spreads the
+  swing over the window: the frame turns at most ``swing / w`` radians per unit of arc
+  length;
+* origin: the path's mean point over ``s +- p/2`` for a shorter ``p`` (``p <= w``):
+  where the curve doubles back it slows to a halt instead of reversing in a step while
+  the heading turns; elsewhere it stays within ``p^2 / (24 R)`` of the curve (a turn of
+  radius ``R``), so the root follows the drawn path and keeps its speed round corners.
 
 The curve is continued straight past both ends along its chords over the first and
 the last window (where frames whose arc length is beyond the curve go), so windows
 never shorten at the ends, and a frame a window or more past an end runs exactly
 along that line.
 
-Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of a window of arc length
-from the start (an edit near the end leaves the samples before it bit for bit
-unchanged), and interpolated linearly per frame. Units: scene units; radians.
+Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of the shorter window from
+the start (an edit near the end leaves the samples before it bit for bit unchanged),
+and interpolated linearly per frame. Units: scene units; radians.
 """
 
 from __future__ import annotations
@@ -85,11 +85,15 @@ class WindowedPath:
     ends: np.ndarray
 
     @classmethod
-    def of(cls, curve, table: ArcLengthTable, window: float) -> WindowedPath:
-        """The frames of ``curve`` (with its arc-length ``table``) for ``window``."""
+    def of(cls, curve, table: ArcLengthTable, window: float,
+           point_window: float | None = None) -> WindowedPath:
+        """The frames of ``curve`` (with its arc-length ``table``): headings over
+        ``window``, origins over ``point_window`` (default and at most ``window``)."""
         length = table.length
-        spacing = max(window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
+        point_window = window if point_window is None else min(point_window, window)
+        spacing = max(point_window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
         half = max(1, int(round(0.5 * window / spacing)))
+        point_half = max(1, int(round(0.5 * point_window / spacing)))
         before = 4 * half + 1  # samples past each end: the outer frames lie on the lines
         count = int(np.ceil(length / spacing)) + 2 * before
         s = (np.arange(count + 1) - before) * spacing
@@ -110,7 +114,8 @@ class WindowedPath:
         slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
         level = np.sqrt(1.0 - slope * slope)
         samples = np.empty((len(heading), 6))
-        samples[:, :3] = _means(grid, half)[half:len(grid) - 3 * half]
+        first = 2 * half - point_half  # the point means start at sample point_half
+        samples[:, :3] = _means(grid, point_half)[first:first + len(heading)]
         samples[:, 3] = level * np.cos(heading)
         samples[:, 4] = level * np.sin(heading)
         samples[:, 5] = slope

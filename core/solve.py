@@ -49,6 +49,7 @@ class PathBinding:
     residual_rotation: np.ndarray
     original_length: float
     heading_window: float = 0.0
+    point_window: float | None = None  # the frame origins' window (None: heading_window)
 
 
 @dataclass(frozen=True)
@@ -62,18 +63,20 @@ class SolvedMotion:
     frame_rotations: np.ndarray | None = None  # (N, 4) path frames used
 
 
-def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float):
+def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float,
+                 point_window: float | None = None):
     """Frame origins, frame directions and parameters at arc lengths ``distance`` (N,).
 
-    With a ``window`` (scene units of path), the path seen at that scale
-    (``core.path_window``): where the path turns sharply or doubles back, the frame
-    turns over that length instead of flipping at a point. With ``window`` 0, the curve
-    point and its tangent. Past either end the path continues straight along the
-    direction at the end.
+    With a ``window`` (scene units of path), the path seen at that scale, its origins at
+    the scale ``point_window`` (``core.path_window``): where the path turns sharply or
+    doubles back, the frame turns over that length instead of flipping at a point. With
+    ``window`` 0, the curve point and its tangent. Past either end the path continues
+    straight along the direction at the end.
     """
     u = table.u_of_s(distance)
     if window > 0.0:
-        point, direction = WindowedPath.of(curve, table, window).at(distance)
+        path = WindowedPath.of(curve, table, window, point_window)
+        point, direction = path.at(distance)
         return point, direction, u
     point, direction = curve.evaluate(u, derivatives=1)
     beyond = distance - np.clip(distance, 0.0, table.length)
@@ -98,23 +101,31 @@ OFFSET_WINDOWS = 4.0  # the window is at least this x the root's usual distance 
 OFFSET_PERCENTILE = 90
 
 
+def default_point_window(height: float, table: ArcLengthTable, offset: float = 0.0) -> float:
+    """The frame origins' window (scene units): half the root's median height above the
+    path (``root_height``, about half a leg; a path that follows the height, the root on
+    it, falls back to 1% of its length), or ``OFFSET_WINDOWS`` x ``offset``, the root's
+    usual distance from the path (``root_offset``), whichever is longer.
+
+    The frame turns at most about half a turn per window (``core.path_window``), so a
+    root ``|r|`` from the path swings at most ``pi |r| / w`` times as far as the path
+    point moves: a poor fit, the root a leg from its path, would otherwise swing the
+    whole body round the path point wherever an edit turns the path under it.
+    """
+    base = 0.5 * height if height > 0.0 else 0.01 * table.length
+    return max(base, OFFSET_WINDOWS * offset)
+
+
 def default_heading_window(
     height: float, table: ArcLengthTable, speed: float = 0.0, offset: float = 0.0
 ) -> float:
-    """The path window (scene units), the longest of: half the root's median height
-    above the path (``root_height``, about half a leg); the path the root covers in
-    ``TURN_SECONDS`` at ``speed`` (scene units per second); ``OFFSET_WINDOWS`` x
-    ``offset``, the root's usual distance from the path (``root_offset``).
-
-    The frame turns at most about half a turn per window (``core.path_window``): an edit
-    that puts a reversal where the root runs turns the body over ``TURN_SECONDS`` at
-    least, and a root ``|r|`` from the path swings at most ``pi |r| / w`` times as far as
-    the path point moves (a poor fit, the root a leg from its path, would otherwise
-    swing the whole body round the path point wherever an edit turns it). A path that
-    follows the height (the root is on it) falls back to 1% of its length.
+    """The heading's window (scene units): ``default_point_window``, or the path the
+    root covers in ``TURN_SECONDS`` at ``speed`` (scene units per second), whichever is
+    longer: an edit that puts a reversal where the root runs turns the body over
+    ``TURN_SECONDS`` at least. (The origins keep the shorter window: they cut a turn of
+    radius ``R`` by about ``w^2 / (24 R)``.)
     """
-    base = 0.5 * height if height > 0.0 else 0.01 * table.length
-    return max(base, TURN_SECONDS * speed, OFFSET_WINDOWS * offset)
+    return max(default_point_window(height, table, offset), TURN_SECONDS * speed)
 
 
 def root_speed(track: RootTrack, fps: float, seconds: float = 0.25) -> float:
@@ -151,6 +162,7 @@ def bind(
 
     ``heading_window`` (scene units): the length of path the frame direction averages
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
+    The frame origins average over ``default_point_window`` (at most as long).
     ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
     smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
     runs (``progress.hold_standing``), and the default window grows with the root's
@@ -165,19 +177,20 @@ def bind(
         progress, curve, table, track.positions, u_time, backtrack_tolerance
     )
     height = root_height(track, curve)
+    offset = root_offset(track, curve, table, distance)
     if heading_window is None:
         speed = 0.0 if fps is None else root_speed(track, fps)
-        offset = root_offset(track, curve, table, distance)
         heading_window = default_heading_window(height, table, speed, offset)
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
+    point_window = min(float(heading_window), default_point_window(height, table, offset))
     if progress == TIME:
-        point, tangent = _time_points(curve, table, u_time, heading_window)
+        point, tangent = _time_points(curve, table, u_time, heading_window, point_window)
     else:
-        point, tangent, _ = _path_points(curve, table, distance, heading_window)
+        point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window)
     rotation, frame_rotation = path_frames(tangent, orientation)
     residual = np.einsum("nji,nj->ni", rotation, track.positions - point)
     residual_rotation = quat_multiply(quat_conjugate(frame_rotation), track.rotations)
@@ -191,14 +204,16 @@ def bind(
         residual_rotation=residual_rotation,
         original_length=table.length,
         heading_window=float(heading_window),
+        point_window=point_window,
     )
 
 
-def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float):
+def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
+                 point_window: float | None = None):
     """Points and frame directions at curve parameters ``u`` (TIME progress)."""
     if window <= 0.0:
         return curve.evaluate(u, derivatives=1)
-    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window)
+    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window, point_window)
     return point, direction
 
 
@@ -221,9 +236,10 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> Solv
     window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time
-        point, tangent = _time_points(curve, table, u, window)
+        point, tangent = _time_points(curve, table, u, window, binding.point_window)
     else:
-        point, tangent, u = _path_points(curve, table, binding.distance, window)
+        point, tangent, u = _path_points(curve, table, binding.distance, window,
+                                         binding.point_window)
     if binding.orientation == HEADING:
         positions, rotations, frames = _compose_heading(tangent, point, binding)
         return SolvedMotion(positions, rotations, u, table.length, frames)

@@ -142,27 +142,27 @@ def test_the_frame_turns_no_faster_than_the_swing_over_the_window():
 
 
 def test_the_window_grows_with_the_roots_distance_from_the_path(shared_clip):
-    """The long dance's cubic polynomial runs about a leg from the dancer. A 90 degree
-    bend at any control point turned the frame under her and swung her round a path
-    point a metre away (1.47x the source's largest move with a window of the speed
-    alone); the window is at least OFFSET_WINDOWS x her usual distance from the path."""
+    """The jump clip's cubic polynomial runs over half a leg from the jumper (90th
+    percentile). Bent 90 degrees, the frame turned under him and swung him round a path
+    point that far away (1.51x the source's largest move with windows of half a leg
+    and the speed alone); every window is at least OFFSET_WINDOWS x his usual distance
+    from the path."""
     from bench import clips as clip_io
     from bench import edits
     from core.fit import default_control_points
-    from core.solve import OFFSET_WINDOWS, root_offset
+    from core.solve import OFFSET_WINDOWS, default_point_window, root_height, root_offset
 
-    clip = clip_io.load(shared_clip("cmu_94_01_indian_dance_long"))
+    clip = clip_io.load(shared_clip("cmu_01_01_forward_jumps_turnaround"))
     points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
     curve = fit_path(clip.track, 3, points, 4).curve
     binding = bind(clip.track, curve, "PROJECTED", fps=clip.fps)
-    table = ArcLengthTable.for_curve(curve)
-    offset = root_offset(clip.track, curve, table, np.asarray(binding.distance))
-    assert offset > 0.5 * clip.leg_length  # a poor fit: the case in point
     body = edits.Body.of(clip)
-    for pivot in range(1, len(curve.points) - 2, 3):
-        for sign in (-1.0, 1.0):
-            bent = curve.points.copy()
-            bent[pivot + 1:] = edits._rotate(bent[pivot + 1:], bent[pivot], sign * np.pi / 2)
-            solved = solve(binding, NurbsCurve(bent, order=4))
-            assert edits.one_frame_ratio(body, solved.positions, solved.rotations).ratio < 1.3
-    assert binding.heading_window >= OFFSET_WINDOWS * 0.9 * offset
+    solved = solve(binding, NurbsCurve(edits.bend(curve.points, clip.leg_length), order=4))
+    assert edits.one_frame_ratio(body, solved.positions, solved.rotations).ratio < 1.3
+    table = ArcLengthTable.for_curve(curve)
+    raw = bind(clip.track, curve, "PROJECTED").distance  # the projection, before the hold
+    offset = root_offset(clip.track, curve, table, raw)
+    assert offset > 0.5 * clip.leg_length  # a poor fit: the case in point
+    height = root_height(clip.track, curve)
+    assert binding.point_window == pytest.approx(OFFSET_WINDOWS * offset)
+    assert default_point_window(height, table) == pytest.approx(0.5 * height)
