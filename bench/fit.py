@@ -23,7 +23,7 @@ import numpy as np
 
 from bench import clips as clip_io
 from bench.report import Section, Table
-from core import skeleton
+from core import bvh, skeleton
 from core.fit import default_control_points, fit_path
 from core.fit_quality import BOUNDS, FitQuality, mean_leg_length
 from core.sample_tracks import turned, walk_track, with_leading_jump
@@ -49,8 +49,8 @@ def shared(quick: bool) -> tuple[list[tuple[str, RootTrack, float, float]], str 
     rows = []
     for path in paths:
         clip = clip_io.load(path)
-        skel, basis = skeleton.from_bvh(clip.bvh_clip)
-        top = skeleton.bvh_object_matrix(clip.metres_per_unit)
+        skel, basis = bvh.from_bvh(clip.bvh_clip)
+        top = bvh.bvh_object_matrix(clip.metres_per_unit)
         world = skeleton.forward_kinematics(skel, basis[clip.dropped_tpose:: 50], top)
         leg = mean_leg_length(skel, clip.joint, skeleton.rest_pose(skel, top), world)
         rows.append((clip.short, clip.track, leg, clip.fps))

@@ -26,8 +26,8 @@ CM = 0.01  # the walk's BVH unit, metres
 def walk_track(seed: int = 0, fps: float = 30.0) -> tuple[RootTrack, float]:
     """The generated walk's root track (Z up, metres) and its mean leg length (m)."""
     clip = make_walk_clip(seed=seed, fps=fps)
-    skel, basis = skeleton.from_bvh(clip)
-    top = skeleton.bvh_object_matrix(CM)
+    skel, basis = bvh.from_bvh(clip)
+    top = bvh.bvh_object_matrix(CM)
     world = skeleton.forward_kinematics(skel, basis, top)
     motion = bvh.motion_joint(clip)
     track = RootTrack(np.arange(len(world), dtype=float), world[:, motion, :3, 3],

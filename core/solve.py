@@ -22,12 +22,15 @@ import numpy as np
 
 from .arc_length import ArcLengthTable
 from .frames import HEADING, heading_components, heading_halves, path_frames
+from .path_window import WindowedPath
 from .progress import (
     PROJECTED,
+    SMOOTH_SECONDS,
     TIME,
     check_progress_mode,
     hold_standing,
     progress_distances,
+    smoothed,
 )
 from .rotations import quat_conjugate, quat_make_continuous, quat_multiply
 from .track import RootTrack
@@ -46,6 +49,7 @@ class PathBinding:
     residual_rotation: np.ndarray
     original_length: float
     heading_window: float = 0.0
+    point_window: float | None = None  # the frame origins' window (None: heading_window)
 
 
 @dataclass(frozen=True)
@@ -59,54 +63,29 @@ class SolvedMotion:
     frame_rotations: np.ndarray | None = None  # (N, 4) path frames used
 
 
-def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float):
-    """Points, frame directions and parameters at arc lengths ``distance`` (N,).
+def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float,
+                 point_window: float | None = None):
+    """Frame origins, frame directions and parameters at arc lengths ``distance`` (N,).
 
-    The direction is the chord from ``s - window/2`` to ``s + window/2`` (the tangent
-    averaged over ``window`` scene units of path; the plain tangent when ``window`` is
-    0): where the path turns sharply or doubles back, the frame turns over that length
-    instead of flipping at a point. Past either end the path continues straight along
-    the direction at the end.
+    With a ``window`` (scene units of path), the path seen at that scale, its origins at
+    the scale ``point_window`` (``core.path_window``): where the path turns sharply or
+    doubles back, the frame turns over that length instead of flipping at a point. With
+    ``window`` 0, the curve point and its tangent. Past either end the path continues
+    straight along the direction at the end.
     """
-    length = table.length
     u = table.u_of_s(distance)
     if window > 0.0:
-        point = curve.evaluate(u, derivatives=0)[0]
-        direction = _chord_directions(curve, table, window)(distance)
-    else:
-        point, direction = curve.evaluate(u, derivatives=1)
-    beyond = distance - np.clip(distance, 0.0, length)
+        path = WindowedPath.of(curve, table, window, point_window)
+        point, direction = path.at(distance)
+        return point, direction, u
+    point, direction = curve.evaluate(u, derivatives=1)
+    beyond = distance - np.clip(distance, 0.0, table.length)
     outside = beyond != 0.0
     if outside.any():
         step = direction[outside]
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
     return point, direction, u
-
-
-def _chord_directions(curve, table: ArcLengthTable, window: float):
-    """Chord directions ``C(s + w/2) - C(s - w/2)`` as a function of arc length.
-
-    Sampled once per curve every quarter window of arc length from the start (so an edit
-    near the end leaves the samples before it bit for bit unchanged) and interpolated
-    linearly per frame: the cost per frame is a few multiply-adds, whatever the frame
-    count. Chords shorten one-sidedly at the ends.
-    """
-    length = table.length
-    spacing = max(0.25 * window, length / 65536)
-    count = max(1, int(np.ceil(length / spacing)))
-    grid = curve.evaluate(table.u_of_s(np.arange(count + 1) * spacing), derivatives=0)[0]
-    offset = max(1, int(round(0.5 * window / spacing)))
-    index = np.arange(count + 1)
-    chords = grid[np.minimum(index + offset, count)] - grid[np.maximum(index - offset, 0)]
-
-    def at(distance: np.ndarray) -> np.ndarray:
-        position = np.clip(distance, 0.0, length) / spacing
-        cell = np.minimum(position.astype(np.intp), count - 1)
-        fraction = (position - cell)[:, None]
-        return chords[cell] * (1.0 - fraction) + chords[cell + 1] * fraction
-
-    return at
 
 
 def root_height(track: RootTrack, curve) -> float:
@@ -116,11 +95,58 @@ def root_height(track: RootTrack, curve) -> float:
         track.positions[:, 2] - curve.evaluate(track.time_parameter, 0)[0][:, 2]))
 
 
-def default_heading_window(height: float, table: ArcLengthTable) -> float:
-    """Half the root's median height above the path (``root_height``, about half a leg),
-    scene units; a path that follows the height (the root is on it) falls back to 1% of
-    its length."""
-    return 0.5 * height if height > 0.0 else 0.01 * table.length
+TURN_SECONDS = 1.0  # the path frame takes at least about this long for a half turn
+SPEED_PERCENTILE = 99  # ... at this percentile of the root's speed
+OFFSET_WINDOWS = 4.0  # the window is at least this x the root's usual distance from the path
+OFFSET_PERCENTILE = 90
+
+
+def default_point_window(height: float, table: ArcLengthTable, offset: float = 0.0) -> float:
+    """The frame origins' window (scene units): half the root's median height above the
+    path (``root_height``, about half a leg; a path that follows the height, the root on
+    it, falls back to 1% of its length), or ``OFFSET_WINDOWS`` x ``offset``, the root's
+    usual distance from the path (``root_offset``), whichever is longer.
+
+    The frame turns at most about half a turn per window (``core.path_window``), so a
+    root ``|r|`` from the path swings at most ``pi |r| / w`` times as far as the path
+    point moves: a poor fit, the root a leg from its path, would otherwise swing the
+    whole body round the path point wherever an edit turns the path under it.
+    """
+    base = 0.5 * height if height > 0.0 else 0.01 * table.length
+    return max(base, OFFSET_WINDOWS * offset)
+
+
+def default_heading_window(
+    height: float, table: ArcLengthTable, speed: float = 0.0, offset: float = 0.0
+) -> float:
+    """The heading's window (scene units): ``default_point_window``, or the path the
+    root covers in ``TURN_SECONDS`` at ``speed`` (scene units per second), whichever is
+    longer: an edit that puts a reversal where the root runs turns the body over
+    ``TURN_SECONDS`` at least. (The origins keep the shorter window: they cut a turn of
+    radius ``R`` by about ``w^2 / (24 R)``.)
+    """
+    return max(default_point_window(height, table, offset), TURN_SECONDS * speed)
+
+
+def root_speed(track: RootTrack, fps: float, seconds: float = 0.25) -> float:
+    """The root's ``SPEED_PERCENTILE`` horizontal speed, scene units per second: net
+    displacement over ``seconds`` (sway and steps average out), over the clip."""
+    times = (track.frames - track.frames[0]) / fps
+    later = np.searchsorted(times, times + seconds)
+    inside = later < len(times)
+    if not inside.any():
+        return 0.0
+    start, stop = np.flatnonzero(inside), later[inside]
+    step = track.positions[stop, :2] - track.positions[start, :2]
+    speed = np.hypot(step[:, 0], step[:, 1]) / (times[stop] - times[start])
+    return float(np.percentile(speed, SPEED_PERCENTILE))
+
+
+def root_offset(track: RootTrack, curve, table: ArcLengthTable, distance: np.ndarray) -> float:
+    """The root's ``OFFSET_PERCENTILE`` horizontal distance from its point on the curve
+    at arc lengths ``distance``, scene units."""
+    offset = track.positions - curve.evaluate(table.u_of_s(distance), derivatives=0)[0]
+    return float(np.percentile(np.hypot(offset[:, 0], offset[:, 1]), OFFSET_PERCENTILE))
 
 
 def bind(
@@ -136,8 +162,11 @@ def bind(
 
     ``heading_window`` (scene units): the length of path the frame direction averages
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
-    ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress holds
-    still over the clip's standing runs (``progress.hold_standing``).
+    The frame origins average over ``default_point_window`` (at most as long).
+    ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
+    smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
+    runs (``progress.hold_standing``), and the default window grows with the root's
+    speed (``default_heading_window``).
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
@@ -148,16 +177,20 @@ def bind(
         progress, curve, table, track.positions, u_time, backtrack_tolerance
     )
     height = root_height(track, curve)
+    offset = root_offset(track, curve, table, distance)
+    if heading_window is None:
+        speed = 0.0 if fps is None else root_speed(track, fps)
+        heading_window = default_heading_window(height, table, speed, offset)
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
+        distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
-    if heading_window is None:
-        heading_window = default_heading_window(height, table)
+    point_window = min(float(heading_window), default_point_window(height, table, offset))
     if progress == TIME:
-        point, tangent = _time_points(curve, table, u_time, heading_window)
+        point, tangent = _time_points(curve, table, u_time, heading_window, point_window)
     else:
-        point, tangent, _ = _path_points(curve, table, distance, heading_window)
+        point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window)
     rotation, frame_rotation = path_frames(tangent, orientation)
     residual = np.einsum("nji,nj->ni", rotation, track.positions - point)
     residual_rotation = quat_multiply(quat_conjugate(frame_rotation), track.rotations)
@@ -171,14 +204,16 @@ def bind(
         residual_rotation=residual_rotation,
         original_length=table.length,
         heading_window=float(heading_window),
+        point_window=point_window,
     )
 
 
-def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float):
+def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
+                 point_window: float | None = None):
     """Points and frame directions at curve parameters ``u`` (TIME progress)."""
     if window <= 0.0:
         return curve.evaluate(u, derivatives=1)
-    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window)
+    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window, point_window)
     return point, direction
 
 
@@ -201,9 +236,10 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> Solv
     window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time
-        point, tangent = _time_points(curve, table, u, window)
+        point, tangent = _time_points(curve, table, u, window, binding.point_window)
     else:
-        point, tangent, u = _path_points(curve, table, binding.distance, window)
+        point, tangent, u = _path_points(curve, table, binding.distance, window,
+                                         binding.point_window)
     if binding.orientation == HEADING:
         positions, rotations, frames = _compose_heading(tangent, point, binding)
         return SolvedMotion(positions, rotations, u, table.length, frames)

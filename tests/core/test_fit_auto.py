@@ -260,9 +260,9 @@ def shared_track(name: str) -> tuple[RootTrack, float]:
     """A shared clip's motion joint (Z up, BVH units) without its leading T-pose frames
     (as the add-on and the bench read it), and its mean leg length in the same units."""
     clip = bvh.parse_bvh(SHARED / name)
-    skel, basis = skeleton.from_bvh(clip)
+    skel, basis = bvh.from_bvh(clip)
     drop = bvh.leading_tpose_frames(clip)
-    top = skeleton.bvh_object_matrix(1.0)
+    top = bvh.bvh_object_matrix(1.0)
     world = skeleton.forward_kinematics(skel, basis[drop:], top)
     motion = bvh.motion_joint(clip)
     track = RootTrack(np.arange(len(world), dtype=float), world[:, motion, :3, 3],

@@ -1,0 +1,140 @@
+"""The path seen at the scale of a window: the frame a motion rides on along it.
+
+A frame bound at arc length ``s`` rides on the path frame ``(P(s), heading(s))``. Taken
+at a point (``P = C(s)``, the heading the tangent's) the frame turns as fast as the
+curve does: at a cusp (a polynomial that doubles back) it flips half a turn in one
+step, and through a turn tighter than the root's offset from the path it spins. On
+the fitted curve the residuals undo all of that; on an edited curve that moves such
+a place to other frames (a scale shifts every feature along the arc length) they do
+not, and the whole body jumps. So the frame is the path at the scale of a window:
+
+* heading: the angle of the chord ``C(s + w/2) - C(s - w/2)`` (the path's direction
+  of travel at the scale ``w``; wiggles and loops smaller than the window cancel in
+  it), unwrapped along the path and averaged over ``s +- w/2``. Where the chord is
+  long this is its direction; where it shrinks through a reversal (its angle swings
+  half a turn in a short stretch, or flips at an exact cusp) the mean spreads the
+  swing over the window: the frame turns at most ``swing / w`` radians per unit of arc
+  length;
+* origin: the path's mean point over ``s +- p/2`` for a shorter ``p`` (``p <= w``):
+  where the curve doubles back it slows to a halt instead of reversing in a step while
+  the heading turns; elsewhere it stays within ``p^2 / (24 R)`` of the curve (a turn of
+  radius ``R``), so the root follows the drawn path and keeps its speed round corners.
+
+The curve is continued straight past both ends along its chords over the first and
+the last window (where frames whose arc length is beyond the curve go), so windows
+never shorten at the ends, and a frame a window or more past an end runs exactly
+along that line.
+
+Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of the shorter window from
+the start (an edit near the end leaves the samples before it bit for bit unchanged),
+and interpolated linearly per frame. Units: scene units; radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arc_length import ArcLengthTable
+
+SAMPLES_PER_WINDOW = 8
+_MAX_SAMPLES = 65536
+
+
+def _end_directions(curve, table: ArcLengthTable, window: float) -> np.ndarray:
+    """Unit directions (2, 3) of the curve's straight continuations before its start and
+    past its end: its chords over the first and the last window of arc length (the
+    direction of travel there at the window's scale; a hook at an end, smaller than
+    the window, does not turn them), the end tangent where a chord vanishes."""
+    length = table.length
+    reach = min(window, length)
+    near = curve.evaluate(table.u_of_s(np.array([0.0, reach, length - reach, length])), 0)[0]
+    tangents = curve.evaluate(np.array([0.0, 1.0]), derivatives=1)[1]
+    ends = np.empty((2, 3))
+    for end, chord in ((0, near[1] - near[0]), (1, near[3] - near[2])):
+        for candidate in (chord, tangents[end]):
+            norm = float(np.linalg.norm(candidate))
+            if norm > 1e-9 * reach:
+                ends[end] = candidate / norm
+                break
+        else:
+            ends[end] = (1.0, 0.0, 0.0)
+    return ends
+
+
+def _means(values: np.ndarray, half: int) -> np.ndarray:
+    """Trapezoid means of samples ``values`` (M, ...) over ``2 half`` cells centred on
+    each of the samples ``half .. M - 1 - half``."""
+    cells = 0.5 * (values[1:] + values[:-1])
+    total = np.concatenate((np.zeros((1,) + values.shape[1:]), np.cumsum(cells, axis=0)))
+    return (total[2 * half:] - total[: len(total) - 2 * half]) / (2 * half)
+
+
+@dataclass(frozen=True)
+class WindowedPath:
+    """Frames every ``spacing`` of arc length from ``origin``: ``samples`` (M, 6) hold
+    the frame origin (x, y, z) and the unit direction (the mean heading horizontally,
+    scaled by the cosine of the mean slope, which is z), ``steps`` (M - 1, 6) their
+    differences; past the samples the frame runs straight along ``ends`` (2, 3)."""
+
+    origin: float
+    spacing: float
+    samples: np.ndarray
+    steps: np.ndarray
+    ends: np.ndarray
+
+    @classmethod
+    def of(cls, curve, table: ArcLengthTable, window: float,
+           point_window: float | None = None) -> WindowedPath:
+        """The frames of ``curve`` (with its arc-length ``table``): headings over
+        ``window``, origins over ``point_window`` (default and at most ``window``)."""
+        length = table.length
+        point_window = window if point_window is None else min(point_window, window)
+        spacing = max(point_window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
+        half = max(1, int(round(0.5 * window / spacing)))
+        point_half = max(1, int(round(0.5 * point_window / spacing)))
+        before = 4 * half + 1  # samples past each end: the outer frames lie on the lines
+        count = int(np.ceil(length / spacing)) + 2 * before
+        s = (np.arange(count + 1) - before) * spacing
+        grid = curve.evaluate(table.u_of_s(np.clip(s, 0.0, length)), derivatives=0)[0]
+        ends = _end_directions(curve, table, window)
+        grid += (np.minimum(s, 0.0)[:, None] * ends[0]
+                 + np.maximum(s - length, 0.0)[:, None] * ends[1])
+        chord = grid[2 * half:] - grid[: len(grid) - 2 * half]  # at samples half..
+        angle = np.arctan2(chord[:, 1], chord[:, 0])
+        flat = np.hypot(chord[:, 0], chord[:, 1])
+        valid = flat > 1e-9 * window
+        if not valid.any():
+            angle = np.zeros(len(chord))
+        elif not valid.all():  # no horizontal travel: keep the heading before
+            index = np.maximum.accumulate(np.where(valid, np.arange(len(chord)), -1))
+            angle = angle[np.where(index < 0, int(np.argmax(valid)), index)]
+        heading = _means(np.unwrap(angle), half)  # at samples 2 half ..
+        slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
+        level = np.sqrt(1.0 - slope * slope)
+        samples = np.empty((len(heading), 6))
+        first = 2 * half - point_half  # the point means start at sample point_half
+        samples[:, :3] = _means(grid, point_half)[first:first + len(heading)]
+        samples[:, 3] = level * np.cos(heading)
+        samples[:, 4] = level * np.sin(heading)
+        samples[:, 5] = slope
+        return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends)
+
+    def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
+        interpolated linearly between the samples (the directions so nearly unit: a
+        sample's heading differs from the next by at most a turn over 8 samples)."""
+        distance = np.asarray(distance, dtype=float)
+        last = len(self.samples) - 1
+        position = (distance - self.origin) / self.spacing
+        clipped = np.clip(position, 0.0, last)
+        cell = np.minimum(clipped.astype(np.intp), last - 1)
+        values = self.samples[cell] + (clipped - cell)[:, None] * self.steps[cell]
+        points, directions = values[:, :3], values[:, 3:]
+        beyond = (position - clipped) * self.spacing
+        outside = beyond != 0.0
+        if outside.any():
+            ahead = beyond[outside, None]
+            points[outside] += ahead * np.where(ahead > 0.0, self.ends[1], self.ends[0])
+        return points, directions
