@@ -53,6 +53,7 @@ SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over 
 WARP_COST = 30.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
 
 Measure = Callable[[RootTrack], float]
+Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance along the path
 
 
 @dataclass(frozen=True)
@@ -105,13 +106,26 @@ def path_distances(track: RootTrack, fps: float, seconds: float = SMOOTH_SECONDS
     return np.concatenate(([0.0], np.cumsum(steps)))
 
 
+def fitted_distances(fit: Callable[[RootTrack], object], fps: float,
+                     progress: str = "PROJECTED") -> Distances:
+    """The pipeline's distances: ``bind(track, fit(track), progress).distance`` (N,),
+    every frame's progress along the motion's fitted path, scene units (``fit``
+    returns the curve)."""
+
+    def distances(track: RootTrack) -> np.ndarray:
+        return bind(track, fit(track), progress, fps=fps).distance
+
+    return distances
+
+
 def fitted_measure(fit: Callable[[RootTrack], object], fps: float,
                    progress: str = "PROJECTED") -> Measure:
     """The pipeline's measure: ``bind(track, fit(track), progress).distance[-1]``, the
     last frame's progress along the motion's fitted path (``fit`` returns the curve)."""
+    distances = fitted_distances(fit, fps, progress)
 
     def measure(track: RootTrack) -> float:
-        return float(bind(track, fit(track), progress, fps=fps).distance[-1])
+        return float(distances(track)[-1])
 
     return measure
 
@@ -143,24 +157,9 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
     to use (``--cycle A:B``; no other window is tried), else the clip's own
     (``LoopError`` when it has none); ``candidates``: ``loop_candidates(motion)`` when
     already found. ValueError when nothing fits within the warp."""
-    target = float(target)
-    if not (np.isfinite(target) and target > 0.0):
-        raise ValueError(f"the curve's length must be positive, got {target}")
-    measure = measure or _default_measure(motion.fps)
-    total = measure(motion.root_track())
-    given = loop is not None
-    if loop is None:
-        loop = find_loop(motion, max_error, candidates=candidates)
-    plans = [LengthPlan(loop, 1, target / total, total, target)]
-    count, estimate = _best_count(_parts(motion, loop, total), target)
-    plans.append(LengthPlan(loop, count, target / estimate, estimate, target))
-    plans = [plan for plan in plans if abs(plan.warp - 1.0) <= max_warp]
+    plans, loop, total = _plans(motion, target, loop, candidates, measure, max_warp, max_error)
     if plans:
-        return min(plans, key=_cost)
-    if not given and target < total:
-        drop = _drop(motion, target, total, max_warp)
-        if drop is not None:
-            return drop
+        return plans[0]
     lead_in, _, lead_out = _parts(motion, loop, total)
     if target < lead_in + lead_out:
         raise ValueError(
@@ -173,6 +172,57 @@ def plan_length(motion: Motion, target: float, loop: LoopWindow | None = None,
         f"no number of loops ({loop.describe()}) walks {target:.3g} units within the "
         f"{100 * max_warp:g}% time warp"
     )
+
+
+def length_plans(motion: Motion, target: float, loop: LoopWindow | None = None,
+                 candidates: list[LoopWindow] | None = None, measure: Measure | None = None,
+                 max_warp: float = MAX_WARP,
+                 max_error: float = MAX_SEAM_ERROR) -> list[LengthPlan]:
+    """Every plan for ``target`` within the warp, cheapest first (``plan_length``'s is the
+    first): the source once (``N = 1``), each count ``N >= 0`` of the loop whose
+    estimate ``D(N)`` is within the warp, else (none is, the loop not given and the
+    curve shorter than the clip) the window to drop. Empty when nothing fits
+    (``plan_length`` says why). For Timing, which may trade a loop for a playback rate."""
+    return _plans(motion, target, loop, candidates, measure, max_warp, max_error)[0]
+
+
+def _plans(motion: Motion, target: float, loop: LoopWindow | None,
+           candidates: list[LoopWindow] | None, measure: Measure | None, max_warp: float,
+           max_error: float) -> tuple[list[LengthPlan], LoopWindow, float]:
+    """(``length_plans``, the loop, the source's distance ``measure(source)``)."""
+    target = float(target)
+    if not (np.isfinite(target) and target > 0.0):
+        raise ValueError(f"the curve's length must be positive, got {target}")
+    measure = measure or _default_measure(motion.fps)
+    total = measure(motion.root_track())
+    given = loop is not None
+    if loop is None:
+        loop = find_loop(motion, max_error, candidates=candidates)
+    parts = _parts(motion, loop, total)
+    plans = [LengthPlan(loop, 1, target / total, total, target)]
+    count, estimate = _best_count(parts, target)
+    plans.append(LengthPlan(loop, count, target / estimate, estimate, target))
+    plans += [LengthPlan(loop, n, target / d, d, target) for n, d in _counts_within(
+        parts, target, max_warp) if n not in (1, count)]
+    plans = sorted((plan for plan in plans if abs(plan.warp - 1.0) <= max_warp), key=_cost)
+    if not plans and not given and target < total:
+        drop = _drop(motion, target, total, max_warp)
+        if drop is not None:
+            plans = [drop]
+    return plans, loop, total
+
+
+def _counts_within(parts: tuple[float, float, float], target: float,
+                   max_warp: float) -> list[tuple[int, float]]:
+    """Every count ``N >= 0`` whose ``D(N)`` is within the warp of ``target``, with
+    ``D(N)``."""
+    lead_in, loop, lead_out = parts
+    if loop <= 0.0:
+        return []
+    low = (target / (1.0 + max_warp) - lead_in - lead_out) / loop
+    high = (target / (1.0 - max_warp) - lead_in - lead_out) / loop
+    counts = range(max(0, int(np.ceil(low))), max(0, int(np.floor(high))) + 1)
+    return [(n, lead_in + n * loop + lead_out) for n in counts]
 
 
 def _cost(plan: LengthPlan) -> float:
@@ -215,7 +265,7 @@ def _default_measure(fps: float) -> Measure:
     return lambda track: float(path_distances(track, fps)[-1])
 
 
-def _source_times(source: np.ndarray, times: np.ndarray) -> np.ndarray:
+def source_times(source: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Source frames played at built-motion ``times``: interpolated between consecutive
     source frames, the nearer one across a seam."""
     low = np.minimum(np.floor(times).astype(np.int64), len(source) - 2)
@@ -266,7 +316,7 @@ def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
     result = scale_travel(warped, scale)
     return CurveLength(
         motion=result,
-        source_frames=_source_times(built.source_frames, times),
+        source_frames=source_times(built.source_frames, times),
         seams=np.searchsorted(times, built.seams),
         loop=plan.loop,
         count=count,

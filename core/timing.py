@@ -1,0 +1,513 @@
+"""Timing along the path: arrive at marks on given frames, at a speed the animator keys.
+
+A *mark* is a distance along the curve (scene units; ``END``: the curve's end) and a
+whole scene frame: on that frame the character's progress along its path (the
+pipeline's distance: ``core.solve.bind``'s on the motion's fitted path, which
+``core.solve.solve`` puts on the curve, so the root's closest point on the curve) is
+the mark's distance.
+
+The motion played: with Length: Curve, lead-in, ``N`` loops and lead-out (every plan of
+``core.length.length_plans``: the source once, each count within the stride stretch, a
+window dropped), its ground travel stretched by ``w = L / D(N)`` to walk the curve's
+length ``L``; with Length: Clip the clip as it is (its own distance ``D``). Its
+distances ``s(t)`` along its path (``distances``: the pipeline's,
+``core.length.fitted_distances``, or by default the smoothed ground path) give each
+mark's source time ``T_k``: the earliest that reaches ``d_k`` (in a stop: the time in it
+the source's pace comes to; the curve's end: the last frame, so a final stop plays out).
+
+The time warp (``core.warp``) through ``(f_k, T_k)`` plays, on output frame ``i``, at
+the rate ``v_i m_i`` (source frames per output frame): ``v`` the speed (the global
+factor times the per-frame speed curve, the last sample held), ``m`` the marks'
+multiplier, a level per segment between marks eased over ``EASE_SECONDS`` either side
+of each mark (no rate step) and ``1 / w`` after the last mark (the source's speed, as
+Length: Curve walks). Poses are resampled by slerp and contacts carried
+(``core.retime``). The warped motion's distances are measured again and the marks'
+aims corrected until every mark is met (``MEET_TOLERANCE`` of the curve's length).
+
+The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every mark's level
+must lie in that range (the speed curve is the animator's own and is not limited).
+Of the plans, the one whose levels fit and that costs least: its own cost
+(``core.length``: seam error and ``WARP_COST`` per unit ``|log w|``) plus ``RATE_COST``
+per unit ``|log m|`` over the marks' frames (a loop fewer and longer strides can save a
+faster playback). When no plan fits, ``TimingError`` names the mark and the speed it
+would need, and the frames where it could be.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from numbers import Integral, Real
+
+import numpy as np
+
+from .cycle import build_cycle
+from .length import (
+    MAX_WARP,
+    WARP_COST,
+    Distances,
+    length_plans,
+    path_distances,
+    plan_length,
+    source_times,
+)
+from .loop import MAX_SEAM_ERROR, LoopWindow
+from .motion import Motion
+from .retime import retime, scale_travel
+from .warp import Warp, segment_speeds, speed_samples, time_warp
+
+MIN_RATE = 0.75  # the clip plays at least this x its own rate between marks
+MAX_RATE = 1.0 / 0.75  # and at most this (1.33x)
+EASE_SECONDS = 0.5  # the rate eases from one level to the next over +- this at a mark
+RATE_COST = 15.0  # % of a leg of seam error worth a playback rate off the source's by e
+MAX_STRETCH = 20.0  # the output is at most this x the motion's frames (a tiny speed)
+MEET_ITERATIONS = 5  # measure-and-correct passes that meet the marks
+MEET_TOLERANCE = 1e-4  # of the curve's length: a mark met
+END = math.inf  # a mark's distance: the curve's end (Length: Clip: the clip's own end)
+CURVE, CLIP = "CURVE", "CLIP"  # Length
+
+
+class TimingError(ValueError):
+    """Marks or a speed that cannot be met. ``mark``: the mark at fault (a ``Mark``) or
+    None; ``rate``: the playback rate it would need (x the clip's), or None."""
+
+    def __init__(self, message: str, mark: Mark | None = None, rate: float | None = None):
+        super().__init__(message)
+        self.mark = mark
+        self.rate = rate
+
+
+@dataclass(frozen=True)
+class Mark:
+    """A distance along the curve (scene units, ``END`` for the curve's end) to be at on
+    a whole scene ``frame``."""
+
+    distance: float
+    frame: int
+
+    @classmethod
+    def end(cls, frame: int) -> Mark:
+        """The curve's end on ``frame`` (``--end-frame``)."""
+        return cls(END, frame)
+
+    @property
+    def is_end(self) -> bool:
+        return self.distance == END
+
+    def describe(self) -> str:
+        place = "the curve's end" if self.is_end else f"{self.distance:.3g} units"
+        return f"the mark at {place} on frame {self.frame}"
+
+
+@dataclass(frozen=True, eq=False)
+class TimedMotion:
+    """A motion made to meet marks at a speed.
+
+    ``motion``: the result (bases, contacts carried, world), its frame ``i`` the scene's
+    ``first_frame + i``; ``source_frames`` (M,): the source frame each output frame
+    plays (fractional; across a seam the nearer); ``times`` (M,): the time of the built
+    motion (lead-in, loops, lead-out) it plays; ``rates`` (M,): the playback rate, built
+    frames per output frame; ``marks``: the marks met, in frame order, distances
+    resolved (the end's is the curve's length, or the clip's with Length: Clip);
+    ``mark_times`` (K,) their built times; ``mark_distances`` (K,) the distances the
+    output reaches on their frames (the ``distances`` measure); ``levels`` (K,) the
+    marks' multiplier per segment; ``demanded`` (K,) the speed each segment asks of the
+    clip, x its own (its mean playback rate times the stride stretch); ``loop``, ``count``,
+    ``travel_scale``: the built motion (``loop`` None with Length: Clip); ``length``;
+    ``reached``: the motion plays to its end (False: the speed stopped it short)."""
+
+    motion: Motion
+    source_frames: np.ndarray
+    times: np.ndarray
+    rates: np.ndarray
+    marks: tuple[Mark, ...]
+    mark_times: np.ndarray
+    mark_distances: np.ndarray
+    levels: np.ndarray
+    demanded: np.ndarray
+    first_frame: int
+    loop: LoopWindow | None
+    count: int
+    travel_scale: float
+    length: str
+    reached: bool
+
+    @property
+    def end_frame(self) -> int:
+        """The scene frame of the output's last frame."""
+        return self.first_frame + len(self.motion) - 1
+
+
+@dataclass(frozen=True, eq=False)
+class _Build:
+    """A motion to warp: ``motion`` (unstretched), its ``source_frames``, ``distances``
+    (N,) along its path, the stretch ``scale`` that walks the length, its ``cost``."""
+
+    motion: Motion
+    source_frames: np.ndarray
+    distances: np.ndarray
+    scale: float
+    cost: float
+    loop: LoopWindow | None
+    count: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Choice:
+    """A build timed: its warp (None when refused), ``problem`` (a TimingError) and how
+    far out of range (``excess``, log units), ``cost``, the ease ``width`` used."""
+
+    build: _Build
+    warp: Warp | None
+    mark_times: np.ndarray
+    averages: np.ndarray
+    problem: TimingError | None
+    excess: float
+    cost: float
+    width: float
+
+
+def _is_whole(value) -> bool:
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, Integral):
+        return True
+    return isinstance(value, Real) and math.isfinite(value) and float(value).is_integer()
+
+
+def check_marks(marks, first_frame: int, curve_length: float) -> tuple[Mark, ...]:
+    """``marks`` (``Mark`` or ``(distance, frame)`` pairs, any order) checked and in frame
+    order, distances within ``tol`` of the curve's end made ``END``; a mark at distance
+    0 on the first frame (where the clip starts) dropped. TimingError for a frame that is
+    not whole or before the clip's first, two marks on one frame, a distance below 0 or
+    beyond the curve, or a later mark not further along the curve."""
+    if not _is_whole(first_frame):
+        raise TimingError(f"the clip's first frame must be a whole number, got {first_frame!r}")
+    first = int(first_frame)
+    tol = _end_tolerance(curve_length)
+    checked = []
+    for index, given in enumerate(marks, start=1):
+        mark = given if isinstance(given, Mark) else Mark(*given)
+        if not _is_whole(mark.frame):
+            raise TimingError(f"mark {index}: its frame must be a whole number, got "
+                              f"{mark.frame!r}")
+        distance = mark.distance
+        if isinstance(distance, bool) or not isinstance(distance, Real) or math.isnan(distance):
+            raise TimingError(f"mark {index}: its distance must be a number, got {distance!r}")
+        mark = Mark(float(distance), int(mark.frame))
+        if mark.frame < first:
+            raise TimingError(f"{mark.describe()} is before the clip's first frame ({first})",
+                              mark)
+        if mark.distance < 0.0:
+            raise TimingError(f"{mark.describe()}: a distance along the curve is 0 or more",
+                              mark)
+        if not mark.is_end and mark.distance > curve_length + tol:
+            raise TimingError(f"{mark.describe()} is beyond the curve's end "
+                              f"({curve_length:.3g} units)", mark)
+        if not mark.is_end and mark.distance >= curve_length - tol:
+            mark = Mark.end(mark.frame)
+        if mark.frame == first:
+            if mark.distance <= tol:
+                continue  # where the clip starts anyway
+            raise TimingError(f"{mark.describe()} is on the clip's first frame, where the "
+                              "character is at the curve's start", mark)
+        checked.append(mark)
+    checked.sort(key=lambda m: m.frame)
+    for before, after in zip(checked, checked[1:]):
+        if before.frame == after.frame:
+            raise TimingError(f"two marks on frame {after.frame}", after)
+        if after.distance <= before.distance:
+            raise TimingError(
+                f"{after.describe()} comes after {before.describe()} but is not further "
+                "along the curve: later marks lie further on (the character walks on)", after)
+    return tuple(checked)
+
+
+def _end_tolerance(length: float) -> float:
+    return 1e-6 * max(float(length), 1e-300)
+
+
+def check_speed(speed: float, speed_curve=None) -> np.ndarray:
+    """The speed per output frame: the global factor ``speed`` (> 0) times the
+    per-frame ``speed_curve`` samples (>= 0, not all 0; None: 1), as an array (a
+    scalar array without a curve). TimingError otherwise."""
+    if isinstance(speed, bool) or not isinstance(speed, Real) or not (
+            math.isfinite(speed) and speed > 0.0):
+        raise TimingError(f"the speed must be a number above 0, got {speed!r}")
+    if speed_curve is None:
+        return np.asarray(float(speed))
+    curve = np.asarray(speed_curve, dtype=float)
+    if curve.ndim != 1 or not len(curve):
+        raise TimingError("the speed curve must be one sample per output frame (a list)")
+    bad = np.flatnonzero(~np.isfinite(curve) | (curve < 0.0))
+    if len(bad):
+        raise TimingError(f"the speed curve must be 0 or more: frame {int(bad[0])} (from the "
+                          f"first) has {curve[bad[0]]!r}")
+    if not np.any(curve > 0.0):
+        raise TimingError("the speed curve is 0 everywhere: the clip would never play")
+    return float(speed) * curve
+
+
+def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
+            candidates, distances: Distances, max_warp: float,
+            max_error: float) -> list[_Build]:
+    """The motions to choose from (module docstring)."""
+    if length == CLIP:
+        s = distances(motion.root_track())
+        return [_Build(motion, np.arange(len(motion), dtype=float), s, 1.0, 0.0, None, 1)]
+
+    def measure(track) -> float:
+        return float(distances(track)[-1])
+
+    plans = length_plans(motion, target, loop, candidates, measure, max_warp, max_error)
+    if not plans:
+        plan_length(motion, target, loop, candidates, measure, max_warp, max_error)  # raises
+    builds = []
+    for plan in plans:
+        built = build_cycle(motion, plan.loop, plan.count)
+        s = distances(built.motion.root_track())
+        scale = target / s[-1]
+        if abs(scale - 1.0) > max_warp:
+            continue  # the estimate was off by a loop: another count is tried
+        seam = 0.0 if plan.count == 1 else plan.loop.error_pct
+        builds.append(_Build(built.motion, built.source_frames, s, float(scale),
+                             seam + WARP_COST * abs(math.log(scale)), plan.loop, plan.count))
+    if not builds:
+        raise ValueError(f"no loop count of the plans ({plans[0].loop.describe()}) walks "
+                         f"{target:.3g} units within the {100 * max_warp:g}% stride stretch")
+    return builds
+
+
+def mark_times(distances: np.ndarray, aims: np.ndarray, frames: np.ndarray,
+               speed: np.ndarray, base: float, ends_on_last: bool) -> np.ndarray:
+    """(K,) the source times of the marks: the earliest time the running maximum of
+    ``distances`` (N,) reaches each aim (linear between frames); in a stop (the
+    distance held), the time the source's pace (``base`` times the speed) comes to from
+    the mark before, within the stop; the end mark at the last frame."""
+    running = np.maximum.accumulate(np.asarray(distances, dtype=float))
+    last = len(running) - 1
+    aims = np.asarray(aims, dtype=float)
+    after = np.clip(np.searchsorted(running, aims, side="left"), 1, last)
+    rise = running[after] - running[after - 1]
+    arrive = np.where(rise > 0.0, after - 1 + (aims - running[after - 1])
+                      / np.where(rise > 0.0, rise, 1.0), after)
+    arrive = np.clip(np.where(aims <= running[0], 0.0, arrive), 0.0, last)
+    below = np.clip(np.searchsorted(running, aims, side="right") - 1, 0, last - 1)
+    climb = running[below + 1] - running[below]
+    leave = np.where(climb > 0.0, below + np.clip((aims - running[below])
+                                                  / np.where(climb > 0.0, climb, 1.0), 0, 1),
+                     below)
+    leave = np.clip(np.maximum(leave, arrive), 0.0, last)
+    paced = base * segment_speeds(frames, speed) if len(frames) else np.zeros(0)
+    times = np.empty(len(aims))
+    previous = 0.0
+    for k in range(len(aims)):  # one per mark (a stop's choice depends on the one before)
+        previous = times[k] = min(max(previous + paced[k], arrive[k]), leave[k])
+    if ends_on_last and len(times):
+        times[-1] = float(last)
+    return times
+
+
+def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: int,
+              speed: np.ndarray, fps: float, rate_range: tuple[float, float],
+              ease_seconds: float, scale: float | None = None) -> _Choice:
+    """The warp of ``build`` through the marks aimed at ``aims`` (built distances), or
+    the problem (module docstring)."""
+    scale = build.scale if scale is None else scale
+    frames = np.array([m.frame - first for m in marks], dtype=np.int64)
+    ends_on_last = bool(marks) and marks[-1].is_end
+    end_time = float(len(build.motion) - 1)
+    samples = speed_samples(speed, max(speed.size, int(frames[-1]) + 1 if len(frames) else 1))
+    times = mark_times(build.distances * scale, aims, frames, samples, 1.0 / scale,
+                       ends_on_last)
+    low, high = rate_range
+    if len(frames):
+        pushed = segment_speeds(frames, samples)
+        spans = np.diff(np.concatenate(([0.0], times)))
+        averages = np.where(pushed > 0.0, spans / np.where(pushed > 0.0, pushed, 1.0), np.inf)
+    else:
+        averages = np.zeros(0)
+    excess = _excess(averages, low, high)
+    if np.any(excess > 0.0):
+        at = int(np.argmax(excess > 0.0))  # the first mark out of range
+        problem = _refusal(marks, at, averages[at], times, frames, samples, first, scale,
+                           build.distances * scale, fps, rate_range)
+        return _Choice(build, None, times, averages, problem, float(excess.max()), np.inf,
+                       0.0)
+    width = ease_seconds * fps
+    for _ in range(4):  # a narrower ease when the eased levels leave the range
+        try:
+            warp = time_warp(frames, times, speed, end_time, 1.0 / scale, ends_on_last,
+                             width, _max_frames(build, speed))
+        except ValueError as error:
+            raise TimingError(f"the speed cannot be met: {error}") from None
+        spill = _excess(warp.levels, low, high)
+        if not len(spill) or spill.max() <= 0.0:
+            break
+        width *= 0.5
+    else:
+        at = int(np.argmax(spill > 0.0))
+        problem = _refusal(marks, at, warp.levels[at], times, frames, samples, first, scale,
+                           build.distances * scale, fps, rate_range)
+        return _Choice(build, None, times, averages, problem, float(spill.max()), np.inf,
+                       width)
+    weights = np.diff(np.concatenate(([0.0], frames.astype(float))))
+    rate_cost = (RATE_COST * float(np.sum(weights * np.abs(np.log(warp.levels))) / weights.sum())
+                 if len(frames) else 0.0)
+    return _Choice(build, warp, times, averages, None, 0.0, build.cost + rate_cost, width)
+
+
+def _excess(rates: np.ndarray, low: float, high: float) -> np.ndarray:
+    """How far (log units) each rate lies outside ``[low, high]`` (0 inside)."""
+    rates = np.asarray(rates, dtype=float)
+    with np.errstate(divide="ignore"):
+        logs = np.log(np.maximum(rates, 0.0))
+    return np.maximum(np.maximum(math.log(low) - logs, logs - math.log(high)), 0.0)
+
+
+def _max_frames(build: _Build, speed: np.ndarray) -> int:
+    return int(MAX_STRETCH * len(build.motion)) + speed.size
+
+
+def _refusal(marks, index, rate, times, frames, samples, first, scale, distances, fps,
+             rate_range) -> TimingError:
+    """The TimingError of mark ``index``, which needs the playback ``rate``."""
+    mark = marks[index]
+    low, high = rate_range
+    start = 0 if index == 0 else int(frames[index - 1])
+    before = (f"the start (frame {first})" if index == 0 else marks[index - 1].describe())
+    span = times[index] - (0.0 if index == 0 else times[index - 1])
+    reached = np.interp([times[index - 1] if index else 0.0, times[index]],
+                        np.arange(len(distances)), np.maximum.accumulate(distances))
+    walked = float(reached[1] - reached[0])
+    seconds = (frames[index] - start) / fps
+    mean = float(np.mean(samples[start:frames[index] + 1]))
+    if mean > 0.0 and span > 0.0:
+        soonest = start + first + int(math.ceil(span / (high * mean)))
+        latest = start + first + int(math.floor(span / (low * mean)))
+        where = (f"; at this speed the mark could be on frames {soonest}-{latest}"
+                 if soonest <= latest else "")
+    else:
+        where = ""
+    message = (
+        f"{mark.describe()} cannot be met: from {before} it is {walked:.3g} units in "
+        f"{seconds:.2f} s ({walked / max(seconds, 1e-300):.3g} units/s): the clip would play "
+        f"at {rate:.2f}x its rate ({rate * scale:.2f}x its speed), beyond "
+        f"{low:.2f}-{high:.2f}x{where}"
+    )
+    return TimingError(message, mark, float(rate))
+
+
+def _resolved(marks: tuple[Mark, ...], end_distance: float) -> np.ndarray:
+    """(K,) the marks' distances, the end's ``end_distance``."""
+    return np.array([end_distance if m.is_end else m.distance for m in marks], dtype=float)
+
+
+def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: int = 0,
+               speed: float = 1.0, speed_curve=None, length: str = CURVE,
+               loop: LoopWindow | None = None, candidates: list[LoopWindow] | None = None,
+               distances: Distances | None = None, max_warp: float = MAX_WARP,
+               max_error: float = MAX_SEAM_ERROR,
+               rate_range: tuple[float, float] = (MIN_RATE, MAX_RATE),
+               ease_seconds: float = EASE_SECONDS) -> TimedMotion:
+    """``motion`` timed to meet ``marks`` along a curve of arc length ``curve_length``
+    (scene units), its first frame the scene's ``first_frame`` (see the module
+    docstring). ``speed``: the global factor; ``speed_curve``: samples per output frame
+    (a keyed Speed property evaluated from ``first_frame`` on; the last one held);
+    ``length``: ``CURVE`` (walk the curve to its end, loops added or dropped) or
+    ``CLIP`` (the clip's own distance); ``loop``, ``candidates``: as
+    ``core.length.plan_length``; ``distances``: the pipeline's measure
+    (``core.length.fitted_distances``), else the smoothed ground path.
+    TimingError for bad marks or speeds, and marks the rate range cannot meet;
+    ValueError (``core.length``) when the curve cannot be walked at all."""
+    if length not in (CURVE, CLIP):
+        raise ValueError(f"unknown length {length!r}: use {CURVE} or {CLIP}")
+    if isinstance(curve_length, bool) or not isinstance(curve_length, Real) or not (
+            math.isfinite(curve_length) and curve_length > 0.0):
+        raise ValueError(f"the curve's length must be positive, got {curve_length!r}")
+    curve_length = float(curve_length)
+    v = check_speed(speed, speed_curve)
+    marks = check_marks(marks, first_frame, curve_length)
+    first = int(first_frame)
+    distances = distances or _ground_distances(motion.fps)
+    builds = _builds(motion, curve_length, length, loop, candidates, distances, max_warp,
+                     max_error)
+    if length == CLIP:
+        walked = float(builds[0].distances[-1])
+        tol = _end_tolerance(walked)
+        for mark in marks:
+            if not mark.is_end and mark.distance > walked + tol:
+                raise TimingError(
+                    f"{mark.describe()} is beyond the {walked:.3g} units the clip walks "
+                    "(Length: Clip): use Length: Curve to walk the curve to its end", mark)
+        end_distance = walked
+    else:
+        end_distance = curve_length
+    targets = _resolved(marks, end_distance)
+    choices = [_schedule(b, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
+               for b in builds]
+    fitting = [c for c in choices if c.problem is None]
+    if not fitting:
+        raise min(choices, key=lambda c: c.excess).problem
+    choice = min(fitting, key=lambda c: c.cost)
+    return _meet(choice, marks, targets, first, v, distances, curve_length, length,
+                 rate_range, motion.fps)
+
+
+def _ground_distances(fps: float) -> Distances:
+    return lambda track: path_distances(track, fps)
+
+
+def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: int,
+          speed: np.ndarray, distances: Distances, curve_length: float, length: str,
+          rate_range: tuple[float, float], fps: float) -> TimedMotion:
+    """The chosen warp, measured and corrected until the marks are met."""
+    build = choice.build
+    frames = np.array([m.frame - first for m in marks], dtype=np.int64)
+    aims, scale = targets.copy(), build.scale
+    tolerance = MEET_TOLERANCE * curve_length
+    ends = np.array([m.is_end for m in marks], dtype=bool)
+    for _ in range(MEET_ITERATIONS):
+        timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
+                          choice.width / fps, scale)
+        if timed.problem is not None:
+            raise timed.problem
+        warp, times = timed.warp, timed.mark_times
+        result = _play(build.motion, warp.times, scale)
+        got = distances(result.root_track())
+        reached = got[np.minimum(frames, len(got) - 1)]
+        errors = np.where(ends, 0.0, targets - reached)
+        end_error = curve_length - got[-1] if length == CURVE else 0.0
+        if max(np.abs(errors).max(initial=0.0), abs(end_error)) <= tolerance:
+            break
+        aims = aims + errors
+        if length == CURVE:
+            scale *= curve_length / got[-1]
+    spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
+    demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
+    return TimedMotion(
+        motion=result,
+        source_frames=source_times(build.source_frames, warp.times),
+        times=warp.times,
+        rates=warp.rates,
+        marks=tuple(Mark(float(d), m.frame) for d, m in zip(targets, marks)),
+        mark_times=times,
+        mark_distances=got[frames] if len(frames) else np.zeros(0),
+        levels=warp.levels,
+        demanded=demanded,
+        first_frame=first,
+        loop=build.loop,
+        count=build.count,
+        travel_scale=scale,
+        length=length,
+        reached=warp.reached,
+    )
+
+
+def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
+    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+    if len(times) < 3:
+        raise TimingError(f"the timing leaves {len(times)} frame(s): at least 3 are needed "
+                          "(a later end frame)")
+    played = retime(motion, times)
+    return played if scale == 1.0 else scale_travel(played, scale)
