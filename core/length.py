@@ -106,11 +106,12 @@ def path_distances(track: RootTrack, fps: float, seconds: float = SMOOTH_SECONDS
     return np.concatenate(([0.0], np.cumsum(steps)))
 
 
-def fitted_distances(fit: Callable[[RootTrack], object], fps: float,
+def fitted_distances(fit: Callable[[RootTrack], object], fps: float | None,
                      progress: str = "PROJECTED") -> Distances:
-    """The pipeline's distances: ``bind(track, fit(track), progress).distance`` (N,),
-    every frame's progress along the motion's fitted path, scene units (``fit``
-    returns the curve)."""
+    """The pipeline's distances: ``bind(track, fit(track), progress, fps=fps).distance``
+    (N,), every frame's progress along the motion's fitted path, scene units (``fit``
+    returns the curve; ``fps`` None: PROJECTED without the standing hold, the root's
+    own closest point)."""
 
     def distances(track: RootTrack) -> np.ndarray:
         return bind(track, fit(track), progress, fps=fps).distance

@@ -10,8 +10,8 @@ The motion played: with Length: Curve, lead-in, ``N`` loops and lead-out (every 
 ``core.length.length_plans``: the source once, each count within the stride stretch, a
 window dropped), its ground travel stretched by ``w = L / D(N)`` to walk the curve's
 length ``L``; with Length: Clip the clip as it is (its own distance ``D``). Its
-distances ``s(t)`` along its path (``distances``: the pipeline's,
-``core.length.fitted_distances``, or by default the smoothed ground path) give each
+distances ``s(t)`` along its path (``distances``: the pipeline's, ``closest_distances``,
+or by default the smoothed ground path) give each
 mark's source time ``T_k``: the earliest that reaches ``d_k`` (in a stop: the time in it
 the source's pace comes to; the curve's end: the last frame, so a final stop plays out).
 
@@ -36,6 +36,7 @@ would need, and the frames where it could be.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from numbers import Integral, Real
 
@@ -46,6 +47,7 @@ from .length import (
     MAX_WARP,
     WARP_COST,
     Distances,
+    fitted_distances,
     length_plans,
     path_distances,
     plan_length,
@@ -53,7 +55,9 @@ from .length import (
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
+from .progress import PROJECTED
 from .retime import retime, scale_travel
+from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
 MIN_RATE = 0.75  # the clip plays at least this x its own rate between marks
@@ -417,7 +421,7 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     ``length``: ``CURVE`` (walk the curve to its end, loops added or dropped) or
     ``CLIP`` (the clip's own distance); ``loop``, ``candidates``: as
     ``core.length.plan_length``; ``distances``: the pipeline's measure
-    (``core.length.fitted_distances``), else the smoothed ground path.
+    (``closest_distances``), else the smoothed ground path.
     TimingError for bad marks or speeds, and marks the rate range cannot meet;
     ValueError (``core.length``) when the curve cannot be walked at all."""
     if length not in (CURVE, CLIP):
@@ -454,6 +458,16 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
                  rate_range, motion.fps)
 
 
+def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
+    """The pipeline's distances to meet marks by: per frame, the arc length of the
+    root's closest point on the motion's fitted path (``fit(track)`` returns it;
+    ``core.length.fitted_distances`` with PROJECTED progress and no standing hold,
+    which holds the path point while the root sways about it). ``core.solve`` puts that
+    point on the curve's point at the same arc length, so the root's closest point on
+    the curve is there (to the path frame's turn over the root's sideways offset)."""
+    return fitted_distances(fit, None, PROJECTED)
+
+
 def _ground_distances(fps: float) -> Distances:
     return lambda track: path_distances(track, fps)
 
@@ -467,22 +481,26 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     aims, scale = targets.copy(), build.scale
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
+    best = None
     for _ in range(MEET_ITERATIONS):
         timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
                           choice.width / fps, scale)
         if timed.problem is not None:
             raise timed.problem
-        warp, times = timed.warp, timed.mark_times
-        result = _play(build.motion, warp.times, scale)
+        result = _play(build.motion, timed.warp.times, scale)
         got = distances(result.root_track())
-        reached = got[np.minimum(frames, len(got) - 1)]
-        errors = np.where(ends, 0.0, targets - reached)
+        errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
-        if max(np.abs(errors).max(initial=0.0), abs(end_error)) <= tolerance:
+        worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
+        if best is None or worst < best[0]:
+            best = (worst, timed, result, got, scale)
+        if worst <= tolerance:
             break
         aims = aims + errors
         if length == CURVE:
             scale *= curve_length / got[-1]
+    _, timed, result, got, scale = best  # the pass nearest the marks
+    warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
     return TimedMotion(

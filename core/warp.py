@@ -76,7 +76,7 @@ def level_basis(frames: np.ndarray, widths: np.ndarray, count: int) -> np.ndarra
     x = np.arange(count, dtype=float)
     steps = np.empty((len(frames), count))
     for k, (frame, half) in enumerate(zip(frames, widths)):
-        if half > 0.0:
+        if half > 1e-6:  # frames; narrower is a step
             steps[k] = smoothstep(((x - frame) / half + 1.0) / 2.0)
         else:
             steps[k] = (x > frame).astype(float)

@@ -1,0 +1,344 @@
+"""core.timing: marks (distance, frame) met by a time warp within 0.75-1.33x the clip's
+rate, the rate easing across marks, loops traded for a rate, refusals that say the
+speed needed, and a speed curve that eases the character into a stop."""
+
+from __future__ import annotations
+
+import re
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core import bvh
+from core.arc_length import ArcLengthTable
+from core.contacts import mask_of
+from core.curves import NurbsCurve
+from core.fit import fit_path
+from core.length import path_distances
+from core.loop import loop_candidates
+from core.motion import Motion
+from core.sample_clip import make_walk
+from core.solve import bind, solve
+from core.timing import (
+    CLIP,
+    EASE_SECONDS,
+    MAX_RATE,
+    MEET_TOLERANCE,
+    MIN_RATE,
+    Mark,
+    TimingError,
+    closest_distances,
+    fit_timing,
+)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """The generated walk (6 s of walking around a 1.2 s stop), its loop candidates and
+    its length along its (smoothed ground) path."""
+    motion = Motion.from_bvh(make_walk(walk_seconds=6.0).clip, 0.01)
+    return motion, loop_candidates(motion), ground_length(motion)
+
+
+def ground_length(motion: Motion) -> np.ndarray:
+    return float(path_distances(motion.root_track(), motion.fps)[-1])
+
+
+def ground(motion: Motion) -> np.ndarray:
+    return path_distances(motion.root_track(), motion.fps)
+
+
+def source_time(motion: Motion, distance: float) -> float:
+    """When the source first reaches ``distance`` along its path (frames)."""
+    s = np.maximum.accumulate(ground(motion))
+    return float(np.interp(distance, s, np.arange(len(s)))) if distance < s[-1] else len(s) - 1
+
+
+def fit(track):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fit_path(track, control_points=16, method="BSPLINE").curve
+
+
+def closest_distance(curve, point: np.ndarray, near: float) -> float:
+    """Arc length of the curve's point closest (horizontally) to ``point``, searched
+    within a metre of ``near``."""
+    table = ArcLengthTable.for_curve(curve)
+    s = np.linspace(max(near - 1.0, 0.0), min(near + 1.0, table.length), 4001)
+    points = curve.evaluate(table.u_of_s(s), 0)[0]
+    return float(s[np.argmin(np.linalg.norm(points[:, :2] - point[:2], axis=1))])
+
+
+@pytest.mark.parametrize("length", ["CURVE", "CLIP"])
+def test_marks_are_met_on_their_frames(walk, length) -> None:
+    motion, candidates, total = walk
+    n = len(motion)
+    marks = [Mark(0.3 * total, 80), Mark(0.7 * total, 220), Mark.end(300)]
+    timed = fit_timing(motion, total, marks, first_frame=1, length=length,
+                       candidates=candidates)
+    assert timed.end_frame == 300 and len(timed.motion) == 300  # frames 1..300
+    reached = ground(timed.motion)
+    for mark, got in zip(timed.marks, reached[[79, 219, 299]]):
+        assert got == pytest.approx(mark.distance, abs=2 * MEET_TOLERANCE * total)
+    np.testing.assert_allclose(timed.mark_distances, reached[[79, 219, 299]])
+    assert timed.marks[-1].distance == pytest.approx(total, rel=1e-3)
+    # the whole clip plays: its last frame on the end frame
+    assert timed.source_frames[-1] == pytest.approx(n - 1)
+    steps = np.diff(timed.times)
+    assert steps.min() >= MIN_RATE - 1e-9 and steps.max() <= MAX_RATE + 1e-9
+    if length == CLIP:
+        assert timed.count == 1 and timed.travel_scale == 1.0 and timed.loop is None
+
+
+def test_the_rate_eases_across_a_mark(walk) -> None:
+    """From 1.25x to 0.85x at a mark: the playback rate changes by at most smoothstep's
+    steepest slope over the ease (a step would change it by 0.2 in one frame)."""
+    motion, candidates, total = walk
+    fps = motion.fps
+    at = source_time(motion, 0.4 * total)
+    frame = int(round(at / 1.25))
+    end = frame + int(round((len(motion) - 1 - at) / 0.85))
+    timed = fit_timing(motion, total, [Mark(0.4 * total, frame), Mark.end(end)], length=CLIP)
+    low, high = sorted(timed.levels)
+    assert high - low > 0.3
+    rate = np.diff(timed.times)
+    assert np.abs(np.diff(rate)).max() <= 0.75 * (high - low) / (EASE_SECONDS * fps) + 1e-9
+    # and the ease is there: half a second before the mark it is still the first level
+    before = int(frame - EASE_SECONDS * fps) - 2
+    assert rate[before] == pytest.approx(timed.levels[0], abs=1e-9)
+    assert rate[frame] == pytest.approx(0.5 * (low + high), abs=0.02)
+
+
+def test_the_pipeline_puts_the_root_on_the_mark(walk) -> None:
+    """Timed with the pipeline's distances (the fitted path, PROJECTED), fitted again,
+    bound and solved onto a bent curve: on each mark's frame the root's closest point on
+    the curve is at the mark's distance; on the end frame, at the curve's end."""
+    motion, candidates, total = walk
+    own = fit(motion.root_track())
+    length = ArcLengthTable.for_curve(own).length
+    start, end = own.evaluate(np.array([0.0, 1.0]), 0)[0]
+    chord = end - start
+    side = np.array([-chord[1], chord[0], 0.0]) * 0.25
+    points = np.array([start, start + 0.33 * chord + side, start + 0.66 * chord - side, end])
+    shape = NurbsCurve(points, order=4)
+    curve = NurbsCurve(start + (points - start) * length / ArcLengthTable.for_curve(
+        shape).length, order=4)  # an S as long as the clip's own path
+    target = ArcLengthTable.for_curve(curve).length
+    marks = [Mark(0.5 * target, 200), Mark.end(340)]
+    timed = fit_timing(motion, target, marks, candidates=candidates,
+                       distances=closest_distances(fit))
+    track = timed.motion.root_track()
+    path = fit(track)
+    # on the mark's frame the root's closest point on its own path is at the distance
+    closest = bind(track, path, "PROJECTED").distance
+    assert closest[200] == pytest.approx(0.5 * target, abs=2 * MEET_TOLERANCE * target)
+    solved = solve(bind(track, path, "PROJECTED", fps=motion.fps), curve)
+    leg = motion.leg_length
+    # and on the curve (off by the path frame's turn over the root's sideways sway)
+    on_mark = closest_distance(curve, solved.positions[200], 0.5 * target)
+    assert abs(on_mark - 0.5 * target) <= 0.05 * leg
+    assert len(timed.motion) == 341
+    curve_end = curve.evaluate(np.ones(1), 0)[0][0]
+    offset = np.linalg.norm(motion.root_track().positions[-1, :2] - end[:2])
+    assert np.linalg.norm(solved.positions[-1, :2] - curve_end[:2]) <= offset + 0.05 * leg
+
+
+def test_loops_are_traded_for_a_playback_rate_in_range(walk) -> None:
+    """Half the walk in 5 s: played as it is, the clip would need 1.44x its rate (refused
+    with Length: Clip); with Length: Curve a plan of other strides meets it in range."""
+    motion, candidates, total = walk
+    marks = [Mark(0.5 * total, 150)]
+    with pytest.raises(TimingError, match=r"1\.4\dx its rate"):
+        fit_timing(motion, total, marks, length=CLIP)
+    timed = fit_timing(motion, total, marks, candidates=candidates)
+    assert timed.count != 1 or timed.travel_scale != pytest.approx(1.0)
+    assert MIN_RATE <= timed.levels.min() and timed.levels.max() <= MAX_RATE
+    assert ground(timed.motion)[150] == pytest.approx(0.5 * total, abs=2e-4 * total)
+
+
+def frames_suggested(message: str) -> tuple[int, int]:
+    found = re.search(r"on frames (\d+)-(\d+)", message)
+    assert found, message
+    return int(found.group(1)), int(found.group(2))
+
+
+def test_a_mark_out_of_range_is_refused_with_the_speed_it_needs(walk) -> None:
+    motion, _, total = walk
+    n = len(motion)
+    end = (n - 1) // 2  # the whole walk in half its time: 2x
+    with pytest.raises(TimingError) as refused:
+        fit_timing(motion, total, [Mark.end(end)], length=CLIP)
+    error = refused.value
+    assert error.mark == Mark.end(end) and error.rate == pytest.approx((n - 1) / end)
+    assert "the curve's end on frame" in str(error) and "beyond 0.75-1.33x" in str(error)
+    assert f"{(n - 1) / end:.2f}x its rate" in str(error)
+    soonest, latest = frames_suggested(str(error))
+    assert soonest == int(np.ceil((n - 1) / MAX_RATE))
+    for frame in (soonest, latest):  # the frames it suggests are met
+        fit_timing(motion, total, [Mark.end(frame)], length=CLIP)
+    with pytest.raises(TimingError, match=f"{(n - 1) / 700:.2f}x its rate"):  # too slow
+        fit_timing(motion, total, [Mark.end(700)], length=CLIP)
+
+
+@pytest.mark.parametrize("marks, message", [
+    ([Mark(1.0, 100), Mark(0.5, 200)], "not further along the curve"),
+    ([Mark(1.0, 100), Mark(2.0, 100)], "two marks on frame 100"),
+    ([Mark(99.0, 100)], "beyond the curve's end"),
+    ([Mark(-0.5, 100)], "0 or more"),
+    ([Mark(1.0, 0)], "before the clip's first frame"),
+    ([Mark(1.0, 1)], "on the clip's first frame"),
+    ([Mark(1.0, 10.5)], "whole number"),
+    ([Mark(float("nan"), 10)], "must be a number"),
+    ([(True, 10)], "must be a number"),
+])
+def test_bad_marks_are_refused(walk, marks, message) -> None:
+    motion, candidates, total = walk
+    with pytest.raises(TimingError, match=message):
+        fit_timing(motion, total, marks, first_frame=1, candidates=candidates)
+
+
+def test_marks_are_taken_in_frame_order_and_one_at_the_start_is_dropped(walk) -> None:
+    motion, candidates, total = walk
+    given = [Mark.end(360), (0.0, 1), (0.5 * total, 200)]
+    timed = fit_timing(motion, total, given, first_frame=1, length=CLIP)
+    assert [m.frame for m in timed.marks] == [200, 360]
+
+
+def test_a_mark_beyond_the_clips_walk_needs_length_curve(walk) -> None:
+    motion, candidates, total = walk
+    with pytest.raises(TimingError, match="Length: Curve"):
+        fit_timing(motion, 2.0 * total, [Mark(1.5 * total, 300)], length=CLIP)
+    longer = fit_timing(motion, 2.0 * total, [Mark(1.5 * total, 560)], candidates=candidates)
+    assert longer.count > 1
+    assert ground(longer.motion)[560] == pytest.approx(1.5 * total, abs=4e-4 * total)
+
+
+@pytest.mark.parametrize("speed, curve, message", [
+    (0.0, None, "above 0"), (float("inf"), None, "above 0"), (True, None, "above 0"),
+    (1.0, [1.0, -0.5], "0 or more"), (1.0, [0.0, 0.0], "0 everywhere"),
+    (1.0, [[1.0]], "one sample per output frame"),
+])
+def test_bad_speeds_are_refused(walk, speed, curve, message) -> None:
+    motion, _, total = walk
+    with pytest.raises(TimingError, match=message):
+        fit_timing(motion, total, speed=speed, speed_curve=curve, length=CLIP)
+
+
+def test_a_global_speed_plays_the_clip_faster(walk) -> None:
+    motion, _, total = walk
+    timed = fit_timing(motion, total, speed=1.25, length=CLIP)
+    assert len(timed.motion) == round((len(motion) - 1) / 1.25) + 1
+    assert timed.source_frames[-1] == len(motion) - 1
+
+    def median_speed(m: Motion) -> float:
+        root = m.world[:, m.motion_joint, :2, 3]
+        step = np.linalg.norm(np.diff(root, axis=0), axis=1)
+        return float(np.median(step[step > 0.2 * step.max()]))
+
+    assert median_speed(timed.motion) == pytest.approx(1.25 * median_speed(motion), rel=0.02)
+
+
+def test_a_speed_curve_eases_the_character_into_a_stop(walk) -> None:
+    """A keyed Speed: 1 for 100 frames, eased to 0 over 40, then 0: the root slows down
+    without a jolt and stands still on the last frames; the output is the keyed frames."""
+    motion, _, total = walk
+    x = np.linspace(0.0, 1.0, 41)[1:]
+    speed = np.concatenate((np.ones(100), 1.0 - x * x * (3.0 - 2.0 * x), np.zeros(30)))
+    timed = fit_timing(motion, total, speed_curve=speed, length=CLIP)
+    assert not timed.reached and len(timed.motion) == len(speed)
+    body = timed.motion.body_positions
+    moves = np.linalg.norm(np.diff(body, axis=0), axis=2).max(axis=1)
+    assert np.all(moves[-30:] == 0.0)  # the stop: one pose, held
+    root = timed.motion.world[:, motion.motion_joint, :2, 3]
+    step = np.linalg.norm(np.diff(root, axis=0), axis=1)
+    source = motion.world[:, motion.motion_joint, :2, 3]
+    source_step = np.linalg.norm(np.diff(source, axis=0), axis=1)
+    # the root's step is the source's times the speed (the easing), to the resampling
+    played = np.clip(np.rint(timed.times[:-1]).astype(int), 0, len(source_step) - 1)
+    np.testing.assert_allclose(step[:140], (speed[:140] + speed[1:141]) / 2
+                               * source_step[played[:140]], atol=0.15 * source_step.max())
+    assert np.diff(timed.times)[99:140].max() <= 1.0 and np.all(np.diff(timed.times[99:]) <= 1.0)
+    assert np.all(np.diff(np.diff(timed.times)[99:140]) <= 1e-12)  # slowing, never faster
+
+
+def test_marks_are_met_at_a_keyed_speed(walk) -> None:
+    """The speed curve shapes the rate between marks; the marks are still met."""
+    motion, _, total = walk
+    speed = np.concatenate((np.linspace(0.8, 1.2, 150), np.full(200, 1.2)))
+    timed = fit_timing(motion, total, [Mark(0.5 * total, 160), Mark.end(320)], length=CLIP,
+                       speed_curve=speed)
+    reached = ground(timed.motion)
+    assert reached[160] == pytest.approx(0.5 * total, abs=2e-4 * total)
+    assert len(timed.motion) == 321
+    rate = np.diff(timed.times)
+    ratio = rate[:140] / speed[:140]  # the marks' level, on top of the speed
+    assert ratio.max() - ratio.min() < 0.02
+
+
+def test_contacts_are_carried_along(walk) -> None:
+    motion, _, total = walk
+    timed = fit_timing(motion, total, [Mark(0.5 * total, 170), Mark.end(330)], length=CLIP)
+    nearest = np.clip(np.rint(timed.source_frames).astype(int), 0, len(motion) - 1)
+    for mine, theirs in zip(timed.motion.contacts, motion.contacts):
+        np.testing.assert_array_equal(mask_of(mine, len(timed.motion)),
+                                      mask_of(theirs, len(motion))[nearest])
+
+
+@settings(max_examples=12, deadline=None)
+@given(fractions=st.lists(st.floats(0.08, 0.92), min_size=1, max_size=3, unique=True),
+       rates=st.lists(st.floats(0.82, 1.22), min_size=4, max_size=4), end=st.booleans())
+def test_any_marks_within_the_range_are_met(walk, fractions, rates, end) -> None:
+    """Marks placed where the clip arrives at a playback rate in 0.82-1.22x: all met, the
+    rate within 0.75-1.33x."""
+    motion, _, total = walk
+    distances = sorted(fractions)
+    times = [source_time(motion, d * total) for d in distances]
+    if np.any(np.diff(np.concatenate(([0.0], times))) < 20.0):
+        return  # marks closer than 20 source frames round to a rate off the range
+    if end:
+        distances.append(None)
+        times.append(len(motion) - 1.0)
+    spans = np.diff(np.concatenate(([0.0], times)))
+    frames = np.cumsum(np.round(spans / np.array(rates[:len(spans)])).astype(int))
+    marks = [Mark.end(int(f)) if d is None else Mark(d * total, int(f))
+             for d, f in zip(distances, frames)]
+    timed = fit_timing(motion, total, marks, length=CLIP)
+    reached = ground(timed.motion)
+    for mark in timed.marks:
+        assert reached[mark.frame] == pytest.approx(mark.distance, abs=3e-4 * total)
+    steps = np.diff(timed.times)
+    assert steps.min() >= MIN_RATE - 1e-9 and steps.max() <= MAX_RATE + 1e-9
+
+
+SHARED_WALKS = ("cmu_02_01_walk_straight", "bandai2_walk_normal_001_straight",
+                "cmu_131_02_start_walk_stop")
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("name", SHARED_WALKS)
+def test_shared_walks_arrive_on_their_marks(shared_clip, name) -> None:
+    """Issue 15's set-up: the fitted curve, a mark at half of it at 42% of the frames and
+    its end at 85%: the root's closest point on the curve is within 0.15 leg of the mark,
+    and the last frame is the end frame, at the curve's end."""
+    clip = bvh.parse_bvh(shared_clip(name))
+    motion = Motion.from_bvh(clip, 0.056444 if name.startswith("cmu") else 0.01)
+    track = motion.root_track()
+    curve = fit(track)
+    length = ArcLengthTable.for_curve(curve).length
+    n = len(motion)
+    mark, end = round(0.42 * (n - 1)), round(0.85 * (n - 1))
+    timed = fit_timing(motion, length, [Mark(0.5 * length, mark), Mark.end(end)],
+                       distances=closest_distances(fit))
+    assert timed.end_frame == end
+    built = timed.motion.root_track()
+    solved = solve(bind(built, fit(built), "PROJECTED", fps=motion.fps), curve)
+    leg = motion.leg_length
+    assert abs(closest_distance(curve, solved.positions[mark], 0.5 * length)
+               - 0.5 * length) <= 0.15 * leg
+    curve_end = curve.evaluate(np.ones(1), 0)[0][0]
+    offset = np.linalg.norm(track.positions[-1, :2] - curve_end[:2])
+    assert np.linalg.norm(solved.positions[-1, :2] - curve_end[:2]) <= offset + 0.25 * leg
+    assert MIN_RATE <= timed.levels.min() and timed.levels.max() <= MAX_RATE
