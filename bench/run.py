@@ -11,6 +11,9 @@ because something is slow: targets are reported as met / not met.
 Length: Curve (issue 14, ``bench/cycle.py``): loops and a time warp on the shared walks
 and runs along an S-curve and the fitted path scaled; ``--quick`` measures two clips.
 
+Timing (issue 15, ``bench/timing.py``): a mark at half the fitted curve and its end on
+given frames, Length: Curve and Clip, with Lock Feet; ``--quick``: two clips, Curve.
+
 Plug-in sections: if ``bench/blender_latency.py`` exists, its ``run(quick: bool)`` is
 called. It may return a ``bench.report.Section``, a ``Table``, a list of Tables, or a
 list of rows as dicts (column name -> value), rendered as one table; ``None`` or ``[]``
@@ -115,6 +118,22 @@ def _cycle(quick: bool, errors: list[str]) -> Section | None:
         return Section(CYCLE_TITLE, text=["**ERROR** (see stderr)."])
 
 
+TIMING_TITLE = "Timing along the path (marks and speed)"
+
+
+def _timing(quick: bool, errors: list[str]) -> Section | None:
+    """Marks met on the shared walks (issue 15): ``bench/timing.py``."""
+    try:
+        from bench import timing
+    except ImportError as exc:
+        return Section(TIMING_TITLE, text=[f"Not measured: {exc}."])
+    try:
+        return timing.run(quick)
+    except Exception:
+        errors.append(f"bench/timing.py:\n{traceback.format_exc()}")
+        return Section(TIMING_TITLE, text=["**ERROR** (see stderr)."])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="small sizes and 3 clips (CI)")
@@ -189,6 +208,11 @@ def main(argv: list[str] | None = None) -> int:
     if cycle_section is not None:
         sections.append(cycle_section)
         print(cycle_section.markdown(), flush=True)
+
+    timing_section = attempt("Timing", lambda: _timing(args.quick, errors))
+    if timing_section is not None:
+        sections.append(timing_section)
+        print(timing_section.markdown(), flush=True)
 
     for section in attempt("Plug-ins", lambda: _plugins(args.quick, errors)) or []:
         sections.append(section)
