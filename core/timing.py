@@ -24,8 +24,9 @@ Length: Curve walks). Poses are resampled by slerp and contacts carried
 (``core.retime``). The warped motion's distances are measured again and the marks'
 aims corrected until every mark is met (``MEET_TOLERANCE`` of the curve's length).
 
-The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every mark's level
-must lie in that range (the speed curve is the animator's own and is not limited).
+The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every segment's mean
+playback rate (speed and level; eased, each level at its segment's mean speed) must lie
+in that range; a speed curve shapes the rate within a segment as the animator keyed it.
 Of the plans, the one whose levels fit and that costs least: its own cost
 (``core.length``: seam error and ``WARP_COST`` per unit ``|log w|``) plus ``RATE_COST``
 per unit ``|log m|`` over the marks' frames (a loop fewer and longer strides can save a
@@ -272,7 +273,7 @@ def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
         s = distances(built.motion.root_track())
         scale = target / s[-1]
         if abs(scale - 1.0) > max_warp:
-            continue  # the estimate was off by a loop: another count is tried
+            continue  # the estimate was off: this count walks beyond the stretch
         seam = 0.0 if plan.count == 1 else plan.loop.error_pct
         builds.append(_Build(built.motion, built.source_frames, s, float(scale),
                              seam + WARP_COST * abs(math.log(scale)), plan.loop, plan.count))
@@ -316,7 +317,8 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
               speed: np.ndarray, fps: float, rate_range: tuple[float, float],
               ease_seconds: float, scale: float | None = None) -> _Choice:
     """The warp of ``build`` through the marks aimed at ``aims`` (built distances), or
-    the problem (module docstring)."""
+    the problem (module docstring). A segment's rate is its mean playback rate (the
+    speed included): the speed curve shapes the rate within it, the marks set its mean."""
     scale = build.scale if scale is None else scale
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     ends_on_last = bool(marks) and marks[-1].is_end
@@ -324,39 +326,37 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
     samples = speed_samples(speed, max(speed.size, int(frames[-1]) + 1 if len(frames) else 1))
     times = mark_times(build.distances * scale, aims, frames, samples, 1.0 / scale,
                        ends_on_last)
+    spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
+    averages = np.diff(np.concatenate(([0.0], times))) / spans
     low, high = rate_range
-    if len(frames):
-        pushed = segment_speeds(frames, samples)
-        spans = np.diff(np.concatenate(([0.0], times)))
-        averages = np.where(pushed > 0.0, spans / np.where(pushed > 0.0, pushed, 1.0), np.inf)
-    else:
-        averages = np.zeros(0)
     excess = _excess(averages, low, high)
     if np.any(excess > 0.0):
         at = int(np.argmax(excess > 0.0))  # the first mark out of range
-        problem = _refusal(marks, at, averages[at], times, frames, samples, first, scale,
+        problem = _refusal(marks, at, averages[at], times, frames, first, scale,
                            build.distances * scale, fps, rate_range)
         return _Choice(build, None, times, averages, problem, float(excess.max()), np.inf,
                        0.0)
     width = ease_seconds * fps
-    for _ in range(4):  # a narrower ease when the eased levels leave the range
-        try:
-            warp = time_warp(frames, times, speed, end_time, 1.0 / scale, ends_on_last,
-                             width, _max_frames(build, speed))
-        except ValueError as error:
-            raise TimingError(f"the speed cannot be met: {error}") from None
-        spill = _excess(warp.levels, low, high)
+    mean_speed = segment_speeds(frames, samples) / spans if len(frames) else np.zeros(0)
+    if np.any(mean_speed <= 0.0):
+        at = int(np.argmax(mean_speed <= 0.0))
+        raise TimingError(f"{marks[at].describe()} cannot be met: the speed is 0 all the way "
+                          "to it", marks[at])
+    for _ in range(4):  # a narrower ease when the eased rate leaves the range
+        warp = time_warp(frames, times, speed, end_time, 1.0 / scale, ends_on_last, width,
+                         _max_frames(build, speed))
+        rates = warp.levels * mean_speed  # each segment's level at its mean speed
+        spill = _excess(rates, low, high)
         if not len(spill) or spill.max() <= 0.0:
             break
         width *= 0.5
     else:
         at = int(np.argmax(spill > 0.0))
-        problem = _refusal(marks, at, warp.levels[at], times, frames, samples, first, scale,
+        problem = _refusal(marks, at, rates[at], times, frames, first, scale,
                            build.distances * scale, fps, rate_range)
         return _Choice(build, None, times, averages, problem, float(spill.max()), np.inf,
                        width)
-    weights = np.diff(np.concatenate(([0.0], frames.astype(float))))
-    rate_cost = (RATE_COST * float(np.sum(weights * np.abs(np.log(warp.levels))) / weights.sum())
+    rate_cost = (RATE_COST * float(np.sum(spans * np.abs(np.log(rates))) / spans.sum())
                  if len(frames) else 0.0)
     return _Choice(build, warp, times, averages, None, 0.0, build.cost + rate_cost, width)
 
@@ -373,9 +373,10 @@ def _max_frames(build: _Build, speed: np.ndarray) -> int:
     return int(MAX_STRETCH * len(build.motion)) + speed.size
 
 
-def _refusal(marks, index, rate, times, frames, samples, first, scale, distances, fps,
-             rate_range) -> TimingError:
-    """The TimingError of mark ``index``, which needs the playback ``rate``."""
+def _refusal(marks: tuple[Mark, ...], index: int, rate: float, times: np.ndarray,
+             frames: np.ndarray, first: int, scale: float, distances: np.ndarray, fps: float,
+             rate_range: tuple[float, float]) -> TimingError:
+    """The TimingError of mark ``index``, which needs the mean playback ``rate``."""
     mark = marks[index]
     low, high = rate_range
     start = 0 if index == 0 else int(frames[index - 1])
@@ -385,14 +386,10 @@ def _refusal(marks, index, rate, times, frames, samples, first, scale, distances
                         np.arange(len(distances)), np.maximum.accumulate(distances))
     walked = float(reached[1] - reached[0])
     seconds = (frames[index] - start) / fps
-    mean = float(np.mean(samples[start:frames[index] + 1]))
-    if mean > 0.0 and span > 0.0:
-        soonest = start + first + int(math.ceil(span / (high * mean)))
-        latest = start + first + int(math.floor(span / (low * mean)))
-        where = (f"; at this speed the mark could be on frames {soonest}-{latest}"
-                 if soonest <= latest else "")
-    else:
-        where = ""
+    soonest = start + first + int(math.ceil(span / high))
+    latest = start + first + int(math.floor(span / low))
+    where = (f"; the mark could be on frames {soonest}-{latest}"
+             if span > 0.0 and soonest <= latest else "")
     message = (
         f"{mark.describe()} cannot be met: from {before} it is {walked:.3g} units in "
         f"{seconds:.2f} s ({walked / max(seconds, 1e-300):.3g} units/s): the clip would play "
@@ -485,8 +482,10 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     for _ in range(MEET_ITERATIONS):
         timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
                           choice.width / fps, scale)
-        if timed.problem is not None:
-            raise timed.problem
+        if timed.problem is not None:  # a correction pushed a rate out of the range
+            if best is None:
+                raise timed.problem
+            break  # the marks are met as closely as the passes within it did
         result = _play(build.motion, timed.warp.times, scale)
         got = distances(result.root_track())
         errors = np.where(ends, 0.0, targets - got[frames])

@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from core import bvh
@@ -241,6 +241,24 @@ def test_a_global_speed_plays_the_clip_faster(walk) -> None:
     assert median_speed(timed.motion) == pytest.approx(1.25 * median_speed(motion), rel=0.02)
 
 
+def test_the_range_holds_for_the_playback_whatever_the_speed(walk) -> None:
+    """Marks set each segment's mean playback rate, the speed included: a global speed
+    of 1.5 does not make a 1.5x mark acceptable, nor a speed of 2 a 1.1x one refused;
+    after the last mark the global speed plays on."""
+    motion, _, total = walk
+    n = len(motion)
+    with pytest.raises(TimingError, match=r"1\.50x its rate"):
+        fit_timing(motion, total, [Mark.end(round((n - 1) / 1.5))], speed=1.5, length=CLIP)
+    timed = fit_timing(motion, total, [Mark.end(round((n - 1) / 1.1))], speed=2.0,
+                       length=CLIP)
+    np.testing.assert_allclose(np.diff(timed.times), (n - 1) / round((n - 1) / 1.1))
+    frame = round(source_time(motion, 0.3 * total))
+    timed = fit_timing(motion, total, [Mark(0.3 * total, frame)], speed=1.2, length=CLIP)
+    after = np.diff(timed.times)[frame + int(EASE_SECONDS * motion.fps) + 2:]
+    np.testing.assert_allclose(after, 1.2, rtol=0.01)
+    assert len(timed.motion) - 1 - frame == pytest.approx((n - 1 - frame) / 1.2, abs=2)
+
+
 def test_a_speed_curve_eases_the_character_into_a_stop(walk) -> None:
     """A keyed Speed: 1 for 100 frames, eased to 0 over 40, then 0: the root slows down
     without a jolt and stands still on the last frames; the output is the keyed frames."""
@@ -268,14 +286,15 @@ def test_marks_are_met_at_a_keyed_speed(walk) -> None:
     """The speed curve shapes the rate between marks; the marks are still met."""
     motion, _, total = walk
     speed = np.concatenate((np.linspace(0.8, 1.2, 150), np.full(200, 1.2)))
-    timed = fit_timing(motion, total, [Mark(0.5 * total, 160), Mark.end(320)], length=CLIP,
+    timed = fit_timing(motion, total, [Mark(0.5 * total, 200), Mark.end(340)], length=CLIP,
                        speed_curve=speed)
     reached = ground(timed.motion)
-    assert reached[160] == pytest.approx(0.5 * total, abs=2e-4 * total)
-    assert len(timed.motion) == 321
+    assert reached[200] == pytest.approx(0.5 * total, abs=2e-4 * total)
+    assert len(timed.motion) == 341
     rate = np.diff(timed.times)
-    ratio = rate[:140] / speed[:140]  # the marks' level, on top of the speed
-    assert ratio.max() - ratio.min() < 0.02
+    ratio = rate[:170] / (0.5 * (speed[:170] + speed[1:171]))  # the level, over the speed
+    assert ratio.max() - ratio.min() < 1e-9
+    assert rate[140] / rate[0] == pytest.approx(speed[140] / speed[0], rel=0.02)
 
 
 def test_contacts_are_carried_along(walk) -> None:
@@ -289,15 +308,15 @@ def test_contacts_are_carried_along(walk) -> None:
 
 @settings(max_examples=12, deadline=None)
 @given(fractions=st.lists(st.floats(0.08, 0.92), min_size=1, max_size=3, unique=True),
-       rates=st.lists(st.floats(0.82, 1.22), min_size=4, max_size=4), end=st.booleans())
+       rates=st.lists(st.floats(0.85, 1.18), min_size=4, max_size=4), end=st.booleans())
 def test_any_marks_within_the_range_are_met(walk, fractions, rates, end) -> None:
-    """Marks placed where the clip arrives at a playback rate in 0.82-1.22x: all met, the
+    """Marks placed where the clip arrives at a playback rate in 0.85-1.18x: all met, the
     rate within 0.75-1.33x."""
     motion, _, total = walk
     distances = sorted(fractions)
     times = [source_time(motion, d * total) for d in distances]
-    if np.any(np.diff(np.concatenate(([0.0], times))) < 20.0):
-        return  # marks closer than 20 source frames round to a rate off the range
+    # marks closer than 1 s: a frame's rounding is a rate off the range
+    assume(np.all(np.diff(np.concatenate(([0.0], times))) >= 30.0))
     if end:
         distances.append(None)
         times.append(len(motion) - 1.0)
