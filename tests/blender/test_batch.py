@@ -16,6 +16,7 @@ Foot_L).
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import re
@@ -275,6 +276,7 @@ def test_report_json(work, bent):
     fit = bent["document"]["fit"]
     assert report["frames"] == clip.num_frames
     assert report["fps"] == pytest.approx(clip.fps, rel=1e-5)
+    assert report["format"] == "mocap-path-report/1"
     assert report["motion_bone"] == fit["bone"]
     assert report["fit"]["rms"] == pytest.approx(fit["rms"], abs=1e-4)
     assert report["fit"]["max"] == pytest.approx(fit["max"], abs=1e-4)
@@ -285,6 +287,58 @@ def test_report_json(work, bent):
     assert {"import", "fit", "solve", "write", "preview", "total"} <= set(timings)
     assert all(value >= 0.0 for value in timings.values())
     assert timings["total"] >= max(value for name, value in timings.items() if name != "total")
+
+
+def test_report_json_states_its_frame_rate_and_units(work, bent):
+    """The frame rate as people name it (30, not 30.00003) beside the exact one; the units
+    of the lengths, times and slides written in the document."""
+    report = json.loads(bent["report"].read_text())
+    clip = bvh.parse_bvh(work / "walk.bvh")
+    assert report["fps"] == 30 and isinstance(report["fps"], int)
+    assert report["frame_time_s"] == pytest.approx(clip.frame_time, rel=1e-12)
+    assert report["fps_exact"] == pytest.approx(1.0 / clip.frame_time, rel=1e-12)
+    units = report["units"]
+    assert units["length"] == "m" and units["time"] == "s"
+    assert any("per second" in text for text in units.values())
+
+
+@pytest.mark.parametrize(("frame_time", "expected"), [
+    (0.0333333, 30), (0.033333, 30), (0.0083333, 120), (0.008333, 120), (0.04, 25),
+    (0.004167, 240), (0.01667, 60), (1001 / 30000, 29.97), (0.0333667, 29.97),
+    (1001 / 60000, 59.94), (0.0123, 81.301), (0.0083, 120.482),
+])
+def test_report_frame_rate_is_the_rate_people_name(clean_scene, addon, frame_time, expected):
+    """A frame time written to 5-7 digits stands for a whole-number or NTSC rate; one that
+    stands for none is given as it is, to 3 decimals."""
+    report = importlib.import_module(f"{addon.module_name}.blender.report")
+    rate = report.nominal_fps(frame_time)
+    assert rate == expected and isinstance(rate, int) == isinstance(expected, int)
+
+
+def test_report_json_lists_contacts_once_and_slides_per_second(work, tmp_path, walk_fit):
+    """With --feet lock: the contact intervals once per foot (not in each of source,
+    unlocked and locked), and every slide per frame and per second, with its max drift."""
+    (tmp_path / "bent.json").write_text(json.dumps(bend_nurbs(json.loads(walk_fit.read_text()))))
+    check_ok(run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "bent.json", "--out",
+                     "o.bvh", "--feet", "lock", "--report", "r.json"))
+    report = json.loads((tmp_path / "r.json").read_text())
+    contacts, feet = report["contacts"], report["feet"]
+    assert set(feet) == {"source", "unlocked", "locked"}
+    assert len(contacts) == 2 and all(set(feet[kind]) == set(contacts) for kind in feet)
+    text = json.dumps(report)
+    for foot, listed in contacts.items():
+        assert listed["frame_count"] == sum(b - a + 1 for a, b in listed["intervals"]) > 0
+        assert text.count(json.dumps(listed["intervals"])) == 1  # the list appears once
+        assert listed["leg_length"] > 0.0
+        for kind in feet:
+            slide = feet[kind][foot]["slide"]
+            assert set(feet[kind][foot]) == {"slide"}
+            assert slide["mean_per_s"] == pytest.approx(slide["mean"] * report["fps"], rel=1e-4)
+            assert slide["max_per_s"] == pytest.approx(slide["max"] * report["fps"], rel=1e-4)
+            assert slide["max_drift"] >= 0.0
+            assert slide["max_drift_pct"] == pytest.approx(
+                100 * slide["max_drift"] / listed["leg_length"], rel=1e-9)
+        assert feet["locked"][foot]["slide"]["mean"] <= feet["unlocked"][foot]["slide"]["mean"]
 
 
 LEG_TERMS = re.compile(r"ends (?P<start>\d+\.\d+) / (?P<end>\d+\.\d+) m \(RMS (?P<rms>\d+\.\d)%, "

@@ -619,13 +619,15 @@ def bend_document(path: Path, degrees: float = 90.0) -> dict:
 
 
 def batch_feet(source: Path, folder: Path, *options) -> dict:
-    """fit, bend 90 degrees, ``apply --feet lock --report``: the report's feet section."""
+    """fit, bend 90 degrees, ``apply --feet lock --report``: the report's contacts and
+    feet sections."""
     folder.mkdir()
     run_cli(folder, "fit", source, "--out", "path.json")
     (folder / "bent.json").write_text(json.dumps(bend_document(folder / "path.json")))
     run_cli(folder, "apply", source, "--path", "bent.json", "--out", "out.bvh",
             "--feet", "lock", "--report", "r.json", *options)
-    return json.loads((folder / "r.json").read_text())["feet"]
+    report = json.loads((folder / "r.json").read_text())
+    return {"contacts": report["contacts"], "feet": report["feet"]}
 
 
 NAMED = "sample, --foot-bones"
@@ -655,12 +657,13 @@ def test_batch_foot_bones_by_name(batch_reports):
 def test_batch_apply_feet_lock_report(batch_reports, shared_clip, name):
     if name != SAMPLE:
         shared_clip(name)  # skips without the shared clips
-    feet = batch_reports[name]
+    feet, contacts = batch_reports[name]["feet"], batch_reports[name]["contacts"]
     assert set(feet) == {"source", "unlocked", "locked"}
     assert set(feet["source"]) == set(feet["locked"]) and len(feet["locked"]) == 2
     for foot, locked in feet["locked"].items():
         source, unlocked = feet["source"][foot], feet["unlocked"][foot]
-        assert locked["contacts"] == source["contacts"] and locked["contact_frames"] > 0
+        # the contacts are listed once, for all three: source, unlocked and locked
+        assert contacts[foot]["intervals"] and contacts[foot]["frame_count"] > 0
         mean = {key: report["slide"]["mean_pct"] for key, report in
                 (("source", source), ("unlocked", unlocked), ("locked", locked))}
         print(f"\n{name} {foot}: slide % of leg per frame {mean}")
