@@ -75,7 +75,7 @@ def clip_report(ob, clip, scene, source_bag, output_bag, timings: dict[str, floa
     }
 
 
-def _legs(ob, bag):
+def bound_legs(ob, bag):
     """The bound motion's key frames, world matrices (N, B, 4, 4) in ``bag`` and legs."""
     settings = ob.mocap_path
     frames = io.bone_key_frames(bag, settings.fitted_bone)
@@ -90,10 +90,17 @@ def _rows(settings, foot: str) -> list[tuple[float, float]]:
     return [(c.frame_start, c.frame_end) for c in settings.contacts if c.foot == foot]
 
 
+def contact_intervals(settings, foot: str, frames: np.ndarray) -> list[tuple[int, int]]:
+    """The foot's contacts as (first, last) indices into the key ``frames``."""
+    return [(int(np.searchsorted(frames, a - 1e-4)),
+             int(np.searchsorted(frames, b + 1e-4, side="right")) - 1)
+            for a, b in _rows(settings, foot)]
+
+
 def contacts(ob, bag) -> dict:
     """Per foot (ankle bone): its contact intervals, their frame count and its leg length."""
     settings = ob.mocap_path
-    _frames, skeleton, _world, legs = _legs(ob, bag)
+    _frames, skeleton, _world, legs = bound_legs(ob, bag)
     result = {}
     for leg in legs:
         rows = _rows(settings, skeleton.names[leg.ankle])
@@ -109,12 +116,10 @@ def feet_metrics(ob, bag, fps: float) -> dict:
     """Per foot: the foot slide during its contacts in ``bag`` (``core.contacts.foot_slide``),
     per frame and per second (``fps``: the scene's frame rate)."""
     settings = ob.mocap_path
-    frames, skeleton, world, legs = _legs(ob, bag)
+    frames, skeleton, world, legs = bound_legs(ob, bag)
     result = {}
     for leg in legs:
-        rows = _rows(settings, skeleton.names[leg.ankle])
-        intervals = [(int(np.searchsorted(frames, a - 1e-4)),
-                      int(np.searchsorted(frames, b + 1e-4, side="right")) - 1) for a, b in rows]
+        intervals = contact_intervals(settings, skeleton.names[leg.ankle], frames)
         slide = feet_io.slide(world, leg, intervals, fps)
         kept = {key: slide[key] for key in _SLIDE_KEYS if key in slide}
         kept["mean_per_s"] = slide["mean"] * fps
