@@ -204,7 +204,8 @@ def draw(scene, ob, source_bag, output_bag, figures: int = 6, resolution=(1280, 
         })
     points = np.vstack([line for group in groups for role in ("path", "track", "figures")
                         for line in group[role]])[:, :2]
-    low, high = points.min(axis=0), points.max(axis=0)
+    # room for the frame numbers beside the figures (0.3 size out, plus the text)
+    low, high = points.min(axis=0) - 0.45 * size, points.max(axis=0) + 0.45 * size
     width, height = resolution
     aspect = width / height
     span = max(high[0] - low[0], (high[1] - low[1]) * aspect, size)
