@@ -1081,7 +1081,8 @@ def with_motion(clip: BvhClip, motion: np.ndarray) -> BvhClip:
 
 
 def set_joint_rotations(
-    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool = False
+    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool = False,
+    frames: np.ndarray | None = None,
 ) -> BvhClip:
     """New clip with a joint's rotation channels set from (N, 3, 3) local rotations.
 
@@ -1091,7 +1092,23 @@ def set_joint_rotations(
     instead takes, of the equivalent angle triples, the one nearest that frame's
     existing values (so unmodified rotations give back the file's own numbers, wraps at
     +-180 degrees included).  The joint must have all three rotation channels.
+    ``frames`` (K,) frame indices: ``matrices`` (K, 3, 3) are those frames' rotations
+    and the other frames keep their values (continuity then runs over those frames).
     """
+    rows = np.arange(clip.num_frames) if frames is None else np.asarray(frames, dtype=np.intp)
+    columns, values = rotation_channel_values(clip, joint, matrices, nearest_existing, rows)
+    motion = clip.motion.copy()
+    motion[np.ix_(rows, columns)] = values
+    return replace(clip, motion=motion)
+
+
+def rotation_channel_values(
+    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool,
+    rows: np.ndarray,
+) -> tuple[list[int], np.ndarray]:
+    """The motion columns of a joint's rotation channels and their values (K, 3),
+    degrees, for rotations ``matrices`` (K, 3, 3) on frames ``rows`` (see
+    ``set_joint_rotations``)."""
     from .rotations import matrix_to_euler
 
     skel = clip.skeleton
@@ -1104,18 +1121,18 @@ def set_joint_rotations(
             "need all three axes to set an arbitrary rotation"
         )
     m = np.asarray(matrices, dtype=np.float64)
-    if m.shape != (clip.num_frames, 3, 3):
-        raise ValueError(f"matrices must have shape ({clip.num_frames}, 3, 3), got {m.shape}")
-    motion = clip.motion.copy()
-    if clip.num_frames:
-        cols = [c for _, c in rc]
-        ref = np.zeros(3)
-        ref[axes] = np.radians(clip.motion[0, cols])
-        eul = np.asarray(matrix_to_euler(m, skel.blender_rotation_order(j), ref))
-        if nearest_existing:
-            eul = _nearest_equivalent_euler(eul, np.radians(clip.motion[:, cols]), axes)
-        motion[:, cols] = np.degrees(eul[:, axes])
-    return replace(clip, motion=motion)
+    if m.shape != (len(rows), 3, 3):
+        raise ValueError(f"matrices must have shape ({len(rows)}, 3, 3), got {m.shape}")
+    cols = [c for _, c in rc]
+    if not len(rows):
+        return cols, np.zeros((0, 3))
+    old = clip.motion[rows][:, cols]
+    ref = np.zeros(3)
+    ref[axes] = np.radians(old[0])
+    eul = np.asarray(matrix_to_euler(m, skel.blender_rotation_order(j), ref))
+    if nearest_existing:
+        eul = _nearest_equivalent_euler(eul, np.radians(old), axes)
+    return cols, np.degrees(eul[:, axes])
 
 
 def _nearest_equivalent_euler(
@@ -1137,22 +1154,26 @@ def _nearest_equivalent_euler(
     return np.where((dist[1] < dist[0])[:, None], cands[1], cands[0])
 
 
-def set_joint_positions(clip: BvhClip, joint: int | str, positions: np.ndarray) -> BvhClip:
+def set_joint_positions(clip: BvhClip, joint: int | str, positions: np.ndarray,
+                        frames: np.ndarray | None = None) -> BvhClip:
     """New clip with a joint's position channels set from (N, 3) local positions.
 
     Only the axes that have a position channel are written; the joint must have one.
+    ``frames`` (K,) frame indices: ``positions`` (K, 3) are those frames' and the other
+    frames keep their values.
     """
     skel = clip.skeleton
     j = skel.index(joint)
     pc = skel.position_columns(j)
     if not pc:
         raise ValueError(f"joint {skel.names[j]!r} has no position channels")
+    rows = np.arange(clip.num_frames) if frames is None else np.asarray(frames, dtype=np.intp)
     p = np.asarray(positions, dtype=np.float64)
-    if p.shape != (clip.num_frames, 3):
-        raise ValueError(f"positions must have shape ({clip.num_frames}, 3), got {p.shape}")
+    if p.shape != (len(rows), 3):
+        raise ValueError(f"positions must have shape ({len(rows)}, 3), got {p.shape}")
     motion = clip.motion.copy()
     for axis, col in pc:
-        motion[:, col] = p[:, axis]
+        motion[rows, col] = p[:, axis]
     return replace(clip, motion=motion)
 
 

@@ -246,61 +246,65 @@ def _format_block(values: np.ndarray, formats: list[str], ending: bytes,
     rows, columns = values.shape
     specs = [_fixed(fmt) for fmt in formats]
     python_column = np.array([spec is None for spec in specs])
-    places = np.array([spec[0] if spec else 0 for spec in specs])
+    column_places = np.array([spec[0] if spec else 0 for spec in specs])
     trimmed = np.array([bool(spec and spec[1]) for spec in specs])
-    keep = np.where(trimmed, np.minimum(places, 1), places)
-    fallback_keep = np.where(trimmed | python_column, 1, np.minimum(places, 6))
+    keep = np.tile(np.where(trimmed, np.minimum(column_places, 1), column_places), rows)
+    fallback_keep = np.tile(np.where(trimmed | python_column, 1,
+                                     np.minimum(column_places, 6)), rows)
     flat = values.ravel()
     count = len(flat)
-    places = np.tile(places, rows)
-    keep, fallback_keep = np.tile(keep, rows), np.tile(fallback_keep, rows)
+    places = np.tile(column_places, rows)
     python = np.tile(python_column, rows) | ~np.isfinite(flat)
     size = np.abs(np.where(python, 0.0, flat))
     negative = np.signbit(flat)
-    scaled = size * _POW10[places]
+    power = np.tile(_POW10[column_places], rows)
+    scaled = size * power
     digits = np.rint(scaled)
-    exact = (digits / _POW10[places] == size) & (scaled < _EXACT_LIMIT)
+    exact = (digits / power == size) & (scaled < _EXACT_LIMIT)
     six = size * 1e6
     tie = np.abs(six - np.floor(six) - 0.5) < 1e-9 + six * 4.5e-16
     python |= ~exact & (tie | (six >= _EXACT_LIMIT))
     digits = np.where(python, 0.0, np.where(exact, digits, np.rint(six))).astype(np.int64)
     places = np.where(exact, places, 6)
     keep = np.where(exact, keep, fallback_keep)
-    whole, fraction = np.divmod(digits, _POW10_INT[places])
-    width = 1 + int(np.searchsorted(_POW10_INT[1:], whole.max(), side="right"))
     most = int(places.max())
+    whole, fraction = np.divmod(digits, _POW10_INT[places])
+    fraction *= _POW10_INT[most - places]  # every fraction at ``most`` decimals
+    width = 1 + int(np.searchsorted(_POW10_INT[1:], whole.max(), side="right"))
+    small = np.int32 if (whole.max() < 2**31 and most <= 9) else np.int64
+    whole, fraction = whole.astype(small), fraction.astype(small)
     texts = {int(i): format_one(float(flat[i]), formats[int(i) % columns]).encode("ascii")
              for i in np.flatnonzero(python)}
     text_width = max([1 + width + 1 + most, *map(len, texts.values())])
+    # one column of characters at a time (scalar divisors), rows in text order
     chars = np.zeros((count, text_width + len(ending)), np.uint8)
     shown = np.zeros(chars.shape, bool)
     chars[:, 0] = 45
     shown[:, 0] = negative
-    whole_digits = 1 + np.searchsorted(_POW10_INT[1:], whole, side="right")
     for column in range(width):
         place = width - 1 - column
-        chars[:, 1 + column] = 48 + (whole // _POW10_INT[place]) % 10
-        shown[:, 1 + column] = place < whole_digits
+        chars[:, 1 + column] = (whole // small(_POW10_INT[place])) % 10 + 48
+        shown[:, 1 + column] = whole >= _POW10_INT[place] if place else True
     dot = 1 + width
-    kept = keep.copy()
     for column in range(most):
-        power = _POW10_INT[np.maximum(places - 1 - column, 0)]
-        digit = (fraction // power) % 10
-        chars[:, dot + 1 + column] = 48 + digit
-        kept = np.where((column < places) & (digit != 0), np.maximum(kept, column + 1), kept)
+        digit = (fraction // small(_POW10_INT[most - 1 - column])) % 10
+        chars[:, dot + 1 + column] = digit + 48
+    last = np.full(count, most, np.int8)  # decimals up to the last non-zero one
+    for zeros in range(1, most + 1):
+        last -= fraction % small(_POW10_INT[zeros]) == 0
+    kept = np.maximum(last, keep)
     chars[:, dot] = 46
     shown[:, dot] = kept > 0
     for column in range(most):
-        shown[:, dot + 1 + column] = column < kept
+        shown[:, dot + 1 + column] = kept > column
     for index, text in texts.items():
         chars[index, :len(text)] = np.frombuffer(text, np.uint8)
         shown[index, :text_width] = False
         shown[index, :len(text)] = True
-    line_end = np.arange(count) % columns == columns - 1
-    chars[~line_end, text_width] = 32
-    shown[~line_end, text_width] = True
-    chars[line_end, text_width:] = np.frombuffer(ending, np.uint8)
-    shown[line_end, text_width:] = True
+    chars[:, text_width] = 32  # a space after each value, the line end after a row's last
+    shown[:, text_width] = True
+    chars[columns - 1::columns, text_width:] = np.frombuffer(ending, np.uint8)
+    shown[columns - 1::columns, text_width:] = True
     if last_ending != ending:
         shown[-1, text_width + len(last_ending):] = False
-    return chars[shown].tobytes()
+    return np.compress(shown.ravel(), chars.ravel()).tobytes()
