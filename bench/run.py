@@ -8,10 +8,10 @@ chooses another file, also for ``--quick``). The exit status is non-zero only wh
 section raises or a correctness check (baseline reproduction, identity) fails, never
 because something is slow: targets are reported as met / not met.
 
-Plug-in sections: if ``bench/blender_latency.py`` exists, its ``run(quick: bool)`` is
-called. It may return a ``bench.report.Section``, a ``Table``, a list of Tables, or a
-list of rows as dicts (column name -> value), rendered as one table; ``None`` or ``[]``
-adds nothing.
+Plug-in sections: if ``bench/blender_latency.py`` or ``bench/batch_route.py`` exists, its
+``run(quick: bool)`` is called. It may return a ``bench.report.Section``, a ``Table``, a
+list of Tables, or a list of rows as dicts (column name -> value), rendered as one table;
+``None`` or ``[]`` adds nothing.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ if str(REPO) not in sys.path:
 
 from bench.report import Section, Table, machine  # noqa: E402
 
-PLUGINS = ("blender_latency",)
+PLUGINS = ("blender_latency", "batch_route")
 
 
 def _as_section(name: str, value: object) -> Section | None:

@@ -18,8 +18,9 @@ import time
 
 @contextlib.contextmanager
 def quiet(enabled: bool = True):
-    """Inside: whatever this process writes to stdout and stderr (Python or C) is kept
-    out of the terminal. Yields a function that returns what was written."""
+    """Inside: whatever this process writes to stdout and stderr (Python's streams, or C
+    on file descriptors 1 and 2) is kept out of the terminal. Yields a function that
+    returns what was written."""
     if not enabled:
         yield lambda: ""
         return
@@ -27,20 +28,21 @@ def quiet(enabled: bool = True):
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
     with tempfile.TemporaryFile() as sink:
+        text = open(sink.fileno(), "w", encoding="utf-8", errors="replace", closefd=False)
         os.dup2(sink.fileno(), 1)
         os.dup2(sink.fileno(), 2)
 
         def captured() -> str:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            text.flush()
             sink.seek(0)
             return sink.read().decode("utf-8", errors="replace")
 
         try:
-            yield captured
+            with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+                yield captured
         finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            text.flush()
+            text.close()
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             for descriptor in saved:
