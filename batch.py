@@ -38,7 +38,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 OUTPUT_FORMATS = (".bvh", ".blend", ".fbx", ".glb", ".json")
 VIA_CHOICES = ("auto", "core", "blender")
-FLAGS = ("--follow-height", "--verbose")  # options without a value
+FLAGS = ("--follow-height", "--verbose", "--root-motion", "--in-place")  # no value
 # Deepest joint chain Blender's glTF exporter writes (it recurses per joint; with bpy
 # 5.0.1 a 300-joint chain exports and a 400-joint one raises RecursionError)
 GLB_MAX_DEPTH = 300
@@ -182,6 +182,14 @@ def build_parser() -> argparse.ArgumentParser:
                        "folder, one <clip>.report.json each) (default: none)")
     apply.add_argument("--preview", help="render a top-view PNG here (with many clips: a "
                        "folder, one <clip>.png each) (default: none)")
+    root = apply.add_mutually_exclusive_group()
+    root.add_argument("--root-motion", action="store_true",
+                      help="BVH out: a new floor-level ROOT joint carries the path's frame "
+                      "(position and heading), the file's ROOT moves relative to it, for "
+                      "engines' root motion (default: off)")
+    root.add_argument("--in-place", action="store_true",
+                      help="BVH out: the path's travel and turns taken out of the ROOT "
+                      "joint, the clip stays at the origin (default: off)")
     _common_options(apply)
 
     demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo",
@@ -736,9 +744,13 @@ def uses_core(command: str, input_path: Path, target: Path, args) -> bool:
     from mocap_path.cli import core_route
 
     via = getattr(args, "via", "auto")
+    reason = core_route.blender_needed(command, input_path, target, args)
+    root = core_route.root_option(args)
+    if root and (via == "blender" or reason is not None):
+        raise CliError(f"{input_path}: {root} is written on the core route, for a .bvh "
+                       f"clip written as .bvh without --preview (not {reason or '--via blender'})")
     if via == "blender":
         return False
-    reason = core_route.blender_needed(command, input_path, target, args)
     if reason is not None and via == "core":
         raise CliError(f"{input_path}: --via core: {reason} needs Blender (use --via auto "
                        "or blender)")

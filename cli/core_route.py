@@ -17,7 +17,7 @@ from ..core import bvh, path_json
 from ..core.path_json import FIT_RANGES
 from ..core.progress import PROGRESS_MODES, cli_progress_name
 from ..core.take import Take
-from ..core.take_apply import ApplySettings, apply_take
+from ..core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
 from ..core.take_fit import FitSettings, fit_section, fit_take
 from ..core.take_report import feet_report, take_report
 
@@ -36,6 +36,14 @@ def blender_needed(command: str, input_path: Path, target: Path, args) -> str | 
         return f"{target.suffix or 'extensionless'} output"
     if command == "apply" and getattr(args, "preview", None):
         return "--preview (it renders)"
+    return None
+
+
+def root_option(args) -> str | None:
+    """``--root-motion`` or ``--in-place`` when given (the core route writes them)."""
+    for option in ("root_motion", "in_place"):
+        if getattr(args, option, False):
+            return "--" + option.replace("_", "-")
     return None
 
 
@@ -111,8 +119,9 @@ def apply(input_path: Path, path_file: Path, args):
     missing = [name for name in foot_bones if name not in take.names]
     if missing:
         raise InputError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
+    root = ROOT_MOTION if args.root_motion else IN_PLACE if args.in_place else ""
     settings = ApplySettings(progress_mode(args.progress), args.orientation.upper(),
-                             args.feet == "lock", foot_bones)
+                             args.feet == "lock", foot_bones, root)
     try:
         result = apply_take(take, FitSettings.of_section(fit), curve, settings,
                             feet=bool(args.report), timings=timings)

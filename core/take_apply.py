@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import bvh, take_feet
+from . import bvh, take_feet, take_root
 from .foot_lock import path_rotations
 from .frames import HEADING
 from .progress import PROJECTED
@@ -27,15 +27,19 @@ from .solve import PathBinding, SolvedMotion, bind, solve
 from .take import Take, stored_curve
 from .take_fit import FitSettings, TakeFit, fit_take
 
+ROOT_MOTION, IN_PLACE = "ROOT_MOTION", "IN_PLACE"
+
 
 @dataclass(frozen=True)
 class ApplySettings:
-    """How to apply: progress and orientation modes, Lock Feet and its ankle bones."""
+    """How to apply: progress and orientation modes, Lock Feet and its ankle bones, and
+    ``root``: "" (the clip as bent), ``ROOT_MOTION`` or ``IN_PLACE`` (``core.take_root``)."""
 
     progress: str = PROJECTED
     orientation: str = HEADING
     lock_feet: bool = False
     foot_bones: tuple[str, ...] = ()
+    root: str = ""
 
 
 @dataclass
@@ -122,6 +126,10 @@ def apply_take(take: Take, fit_settings: FitSettings, curve,
     if settings.lock_feet or feet:
         timings["feet"] = time.perf_counter() - mark
     result.clip = bent_clip(take, result)
+    if settings.root == ROOT_MOTION:
+        result.clip = take_root.with_root_joint(take, result)
+    elif settings.root == IN_PLACE:
+        result.clip = take_root.in_place(take, result)
     return result
 
 

@@ -189,3 +189,24 @@ def test_flamenco_job_type_makes_one_blender_task_per_shard(tmp_path):
             ("/paths", "/out", "lock", f"{index}/3")
     keys = {setting["key"] for setting in compiled["settings"]}
     assert {"batch_script", "input", "path", "out", "shards", "format", "feet"} <= keys
+
+
+def test_root_motion_writes_a_floor_root_and_is_refused_where_blender_writes(library,
+                                                                            tmp_path):
+    clip, path = library / "clips" / "walk_00.bvh", library / "paths" / "walk_00.json"
+    check_ok(run_cli(tmp_path, "apply", clip, "--path", path, "--out", "root.bvh",
+                     "--root-motion", "--feet", "lock"))
+    written = bvh.parse_bvh(tmp_path / "root.bvh")
+    assert written.skeleton.names[0] == "root"
+    assert written.skeleton.names[1:] == bvh.parse_bvh(clip).skeleton.names
+    for extra in (["--out", "root.fbx"], ["--out", "root2.bvh", "--via", "blender"],
+                  ["--out", "root3.bvh", "--preview", "root.png"]):
+        for option in ("--root-motion", "--in-place"):
+            result = run_cli(tmp_path, "apply", clip, "--path", path, option, *extra)
+            assert result.returncode == 2, result.stderr
+            errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+            assert len(errors) == 1 and option in errors[0]
+    result = run_cli(tmp_path, "apply", clip, "--path", path, "--out", "x.bvh",
+                     "--root-motion", "--in-place")
+    assert result.returncode == 2 and "not allowed with" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["root.bvh"]
