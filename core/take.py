@@ -21,6 +21,7 @@ import numpy as np
 
 from . import bvh
 from .curves import BezierCurve, NurbsCurve
+from .rotations import quat_multiply, quat_to_matrix
 from .skeleton import Skeleton, closure
 from .units import guess_scale, scene_fps
 
@@ -90,15 +91,27 @@ class Take:
 
     def rotations(self, joint: int, rows=slice(None)) -> np.ndarray:
         """Local rotations (M, 3, 3) of ``joint`` on frames ``rows``: the product of its
-        rotation channels in listed order (made once per joint for every frame)."""
-        if joint not in self._rotations:
-            motion = self.clip.motion
-            result = np.broadcast_to(np.eye(3), (len(motion), 3, 3))
-            for axis, column in self.clip.skeleton.rotation_columns(joint):
-                result = result @ bvh.axis_rotation_matrices(axis,
-                                                             np.radians(motion[:, column]))
-            self._rotations[joint] = np.ascontiguousarray(result)
-        return self._rotations[joint][rows]
+        rotation channels in listed order (kept per joint when asked for most frames)."""
+        if joint in self._rotations:
+            return self._rotations[joint][rows]
+        motion = self.clip.motion[rows]
+        result = self._channel_rotations(joint, motion)
+        if 2 * len(motion) >= self.frame_count:
+            self._rotations[joint] = result
+        return result
+
+    def _channel_rotations(self, joint: int, motion: np.ndarray) -> np.ndarray:
+        """The product of the channels' half-angle quaternions, then one matrix a frame
+        (elementwise: cheaper than chained batched 3x3 products)."""
+        turn = np.zeros((len(motion), 4))
+        turn[:, 0] = 1.0
+        for axis, column in self.clip.skeleton.rotation_columns(joint):
+            half = np.radians(motion[:, column]) * 0.5
+            factor = np.zeros((len(motion), 4))
+            factor[:, 0] = np.cos(half)
+            factor[:, 1 + axis] = np.sin(half)
+            turn = quat_multiply(turn, factor)
+        return quat_to_matrix(turn)
 
     def basis(self, joint: int, rows=slice(None)) -> np.ndarray:
         """Bases (M, 4, 4) of ``joint`` on frames ``rows``: ``T(position channels -

@@ -21,7 +21,6 @@ from .skeleton import (
     find_feet,
     inverse_similarity,
     rest_pose,
-    world_transforms,
 )
 from .take import Take
 
@@ -65,15 +64,29 @@ def find_legs(take: Take, motion: int, rows: slice, foot_names=None) -> TakeLegs
     part_legs = [replace(leg, hip=index[leg.hip], knee=index[leg.knee], ankle=index[leg.ankle],
                          toe=None if leg.toe is None else index[leg.toe]) for leg in legs]
     # joint-major storage: each joint's (M, 4, 4) block is contiguous, so FK reads it as is
-    basis = np.stack([take.basis(joint, rows) for joint in joints]).transpose(1, 0, 2, 3)
+    count = len(take.frames[rows])
+    basis = np.empty((len(joints), count, 4, 4))
+    for k, joint in enumerate(joints):
+        basis[k] = take.basis(joint, rows)
+    basis = basis.transpose(1, 0, 2, 3)
     source = joint_major_fk(skeleton, basis, take.object_matrix)
     return TakeLegs(skeleton, joints, index[motion], part_legs, rows, basis, source)
 
 
 def joint_major_fk(skeleton: Skeleton, basis: np.ndarray, object_matrix) -> np.ndarray:
-    """``forward_kinematics`` (M, J, 4, 4), stored joint-major like ``basis``."""
-    world = world_transforms(skeleton, basis, object_matrix)
-    return np.stack([world[j] for j in range(skeleton.joint_count)]).transpose(1, 0, 2, 3)
+    """``forward_kinematics`` (M, J, 4, 4) of ``basis`` (M, J, 4, 4), stored joint-major
+    (each joint's (M, 4, 4) block contiguous) and written in place, joint by joint."""
+    count = len(basis)
+    world = np.empty((skeleton.joint_count, count, 4, 4))
+    for joint in range(skeleton.joint_count):
+        parent = int(skeleton.parents[joint])
+        if parent < 0:
+            frame = np.asarray(object_matrix) @ skeleton.rest_local[joint]
+        else:
+            frame = (world[parent].reshape(-1, 4) @ skeleton.rest_local[joint]).reshape(
+                count, 4, 4)
+        np.matmul(frame, basis[:, joint], out=world[joint])
+    return world.transpose(1, 0, 2, 3)
 
 
 def detect(legs: TakeLegs, fps: float) -> list[np.ndarray]:
