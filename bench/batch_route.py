@@ -11,7 +11,8 @@ peak memory is the child's maximum resident set (``wait4``). Side by side in one
 * ``batch.py fit TAKE.bvh --out PATH.json`` and ``batch.py apply TAKE.bvh --path BENT.json
   --out OUT.bvh --feet lock``, on the core route (``--via auto`` picks it), best of the
   rounds;
-* the same ``fit`` through Blender (``--via blender``), once, for the before-and-after.
+* the same ``fit`` through Blender (``--via blender``), once, for the before-and-after
+  (not with ``--quick``).
 
 Targets (issue 16): ``fit`` at most 0.1x and ``apply --feet lock`` at most 0.2x the
 import; peak memory at most 1.2 GB and 1.5 GB.
@@ -109,7 +110,7 @@ def _bent_path(folder: Path) -> Path:
 def run(quick: bool) -> Section:
     section = Section("Batch BVH to BVH on a long take (core route against Blender's import)")
     frames = QUICK_FRAMES if quick else FULL_FRAMES
-    rounds = 3 if quick else 2
+    rounds = 2
     python = sys.executable
     with tempfile.TemporaryDirectory(prefix="mocap_bench_take_") as name:
         folder = Path(name)
@@ -133,9 +134,9 @@ def run(quick: bool) -> Section:
             if not (folder / "bent.json").exists():
                 _bent_path(folder)
             results["apply"].append(run_child(apply, folder)[:2])
-        blender_fit = run_child([python, str(BATCH), "fit", "take.bvh", "--out",
-                                 "path_blender.json", "--via", "blender", "--jobs", "1"],
-                                folder)[:2]
+        blender_fit = None if quick else run_child(
+            [python, str(BATCH), "fit", "take.bvh", "--out", "path_blender.json", "--via",
+             "blender", "--jobs", "1"], folder)[:2]
     best = {key: (min(t for t, _m in values), max(m for _t, m in values))
             for key, values in results.items()}
     base = best["import"][0]
@@ -153,8 +154,9 @@ def run(quick: bool) -> Section:
         table.add(label, seconds, seconds / base, f"<= {ratio}x", memory / 1e9,
                   f"<= {limit / 1e9:.1f}", verdict(met) if frames == FULL_FRAMES else
                   "(targets: 100k frames)")
-    table.add("batch.py fit --via blender (the route before), once", blender_fit[0],
-              blender_fit[0] / base, None, blender_fit[1] / 1e9, None, None)
+    if blender_fit is not None:  # (left out of --quick: it takes longer than the import)
+        table.add("batch.py fit --via blender (the route before), once", blender_fit[0],
+                  blender_fit[0] / base, None, blender_fit[1] / 1e9, None, None)
     table.notes = [
         f"Core-route times are the best of {rounds} rounds, each a whole process run "
         "(Python start-up, reading, fitting or solving and locking, writing); the import "

@@ -21,7 +21,7 @@ from ..core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
 from ..core.take_fit import FitSettings, fit_section, fit_take
 from ..core.take_report import feet_report, take_report
 
-CORE_OUTPUTS = {"fit": (".json",), "apply": (".bvh",)}
+CORE_OUTPUTS = {"apply": (".bvh",)}  # fit writes path JSON whatever the name
 
 
 class InputError(ValueError):
@@ -32,8 +32,8 @@ def blender_needed(command: str, input_path: Path, target: Path, args) -> str | 
     """Why this clip's job needs Blender, or None when the core alone does it."""
     if input_path.suffix.lower() != ".bvh":
         return f"{input_path.suffix or 'a file without an extension'} input"
-    if target.suffix.lower() not in CORE_OUTPUTS.get(command, ()):
-        return f"{target.suffix or 'extensionless'} output"
+    if command == "apply" and target.suffix.lower() not in CORE_OUTPUTS["apply"]:
+        return f"{target.suffix or 'extensionless'} output"  # fit writes JSON, any name
     if command == "apply" and getattr(args, "preview", None):
         return "--preview (it renders)"
     return None
