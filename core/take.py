@@ -92,13 +92,12 @@ class Take:
     def rotations(self, joint: int, rows=slice(None)) -> np.ndarray:
         """Local rotations (M, 3, 3) of ``joint`` on frames ``rows``: the product of its
         rotation channels in listed order (kept per joint when asked for most frames)."""
-        if joint in self._rotations:
-            return self._rotations[joint][rows]
-        motion = self.clip.motion[rows]
-        result = self._channel_rotations(joint, motion)
-        if 2 * len(motion) >= self.frame_count:
-            self._rotations[joint] = result
-        return result
+        if joint not in self._rotations:
+            motion = self.clip.motion[rows]
+            if 2 * len(motion) < self.frame_count:  # a few frames: those alone
+                return self._channel_rotations(joint, motion)
+            self._rotations[joint] = self._channel_rotations(joint, self.clip.motion)
+        return self._rotations[joint][rows]
 
     def _channel_rotations(self, joint: int, motion: np.ndarray) -> np.ndarray:
         """The product of the channels' half-angle quaternions, then one matrix a frame
@@ -145,7 +144,12 @@ class Take:
 
     def motion_joint(self) -> int | None:
         """The topmost joint (breadth first) whose position channels move by more than
-        ``MOTION_THRESHOLD`` of the skeleton's size, or None (``io.find_motion_bone``)."""
+        ``MOTION_THRESHOLD`` of the skeleton's size, or None (``io.find_motion_bone``).
+
+        Blender measures the spread per bone-space location channel against the
+        armature's dimensions; here it is per file axis against the rest pose's extent,
+        so the two can differ only for a joint that moves less than a millimetre or so.
+        """
         skeleton = self.clip.skeleton
         threshold = MOTION_THRESHOLD * (self.size() or 1.0)
         if self.frame_count < 2:

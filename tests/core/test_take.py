@@ -193,3 +193,19 @@ def test_root_motion_needs_the_root_to_have_six_channels():
     for root in (ROOT_MOTION, IN_PLACE):
         with pytest.raises(ValueError, match="position and rotation channels"):
             apply_take(take, FitSettings(), fitted.curve, ApplySettings(root=root))
+
+
+def test_rotations_asked_for_part_of_the_clip_then_all_of_it():
+    """Most frames first (the fitted range after a T-pose), then every frame: each call
+    gets its own frames (a cache of the first call's frames gave the second too few)."""
+    clip = make_walk_clip()
+    take = Take.of(clip)
+    joint = 1
+    first = take.rotations(joint, slice(1, None))
+    every = take.rotations(joint)
+    few = Take.of(clip).rotations(joint, np.arange(0, clip.num_frames, 16))
+    reference = bvh.joint_rotation_matrices(clip, joint)
+    assert first.shape == (clip.num_frames - 1, 3, 3) and every.shape == (clip.num_frames, 3, 3)
+    assert np.allclose(every, reference, atol=1e-12)
+    assert np.allclose(first, reference[1:], atol=1e-12)
+    assert np.allclose(few, reference[::16], atol=1e-12)
