@@ -1,21 +1,28 @@
 """Latency inside Blender (the bpy module), measured side by side in one process.
 
-* Drag: one control-point move -> ``view_layer.update()`` -> the handler re-solves and
-  rewrites the motion bone's F-curves; then Blender re-evaluates the changed action on
-  the next update. Three comparisons, each like for like:
-  - the handler alone (re-solve + write) against Blender's bulk write of the same keys
-    as the issue spells it: ``keyframe_points.add`` + ``foreach_set('co')`` +
-    ``update()`` into emptied F-curves (of a scratch action, same counts and values);
+* Drag against take length: the 3,602-frame dance (or the sample walk without the shared
+  clips) and the same clip tiled to 10,000, 36,020 and 100,000 frames. A drag step is one
+  control-point move -> ``view_layer.update()`` (the handler runs, then Blender
+  evaluates what it wrote); median of the steps, the scene on the fitted range's middle
+  frame. As in the UI (``solver.LIVE_DRAGS = True``): a drag shows the frame on screen,
+  and once it stops the settle timer writes the whole clip (``handlers.complete_pending``
+  then ``view_layer.update()``, timed on its own: the completion). With and without
+  Lock Feet; for reference, the whole re-solve on every step (what headless re-solves
+  do). Target (issue 17): a drag on 36,020 frames at most 1.5x one on the 3,602 it is
+  tiled from.
+* The whole-clip write (headless re-solves, and the completion), like for like:
+  - the handler (re-solve + write) against Blender's bulk write of the same keys as the
+    issue spells it: ``keyframe_points.add`` + ``foreach_set('co')`` + ``update()`` into
+    emptied F-curves (of a scratch action, same counts and values);
   - the handler against the strictest floor: a rewrite in place of the existing keys
     (``foreach_set('co')`` + ``update()`` on the same F-curves, no ``add``);
-  - the whole drag, Blender's re-evaluation included, against that rewrite followed
+  - the whole step, Blender's re-evaluation included, against that rewrite followed
     by ``view_layer.update()`` (what any key write costs before it is seen).
-  With Lock Feet on, as in the UI (``solver.LIVE_DRAGS = True``), the scene on the
-  clip's middle frame: a drag locks and writes the frame on screen; the settle timer then
-  locks and measures the whole clip once (timed on its own). For reference, a drag that
-  locks and measures the whole clip on every step (what headless re-solves do).
-* Playback: ``scene.frame_set`` on a bound armature against the same armature unbound.
+* Playback: ``scene.frame_set`` on a bound armature just after a drag and its completion,
+  against the same armature unbound.
 * Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
+
+Run alone: ``python -m bench.blender_latency [--quick] [--frames 3602,36020]``.
 """
 
 from __future__ import annotations
@@ -52,48 +59,75 @@ def _setup():
     batch.load_addon()
 
 
-def _clips(quick: bool, folder: Path) -> list[tuple[str, Path]]:
+TILED = (10_000, 36_020, 100_000)  # lengths the clip is tiled to (full mode)
+SLOW_REPEATS = 9  # whole-clip steps (completion, whole re-solve): they cost 0.1-1 s at 100k
+
+
+def _clips(quick: bool, folder: Path, lengths=None) -> list[tuple[str, Path]]:
+    """The base clip and (full mode) the same tiled to ``lengths`` frames (``TILED``)."""
     from core import bvh, sample_clip
 
-    clips = []
     long_clip = SHARED / LONG_CLIP
     if long_clip.is_file():
-        clips.append((f"{LONG_CLIP} (3,602 frames)", long_clip))
+        base = (f"{LONG_CLIP} (3,602 frames)", long_clip)
         source = bvh.parse_bvh(long_clip)
     else:
         source = sample_clip.make_walk_clip()
         path = folder / "sample.bvh"
         bvh.write_bvh(path, source)
-        clips.append((f"sample walk ({source.num_frames} frames)", path))
-    if not quick:
-        import numpy as np
+        base = (f"sample walk ({source.num_frames} frames)", path)
+    if lengths is None:
+        lengths = (source.num_frames,) + (() if quick else TILED)
+    clips = [base] if source.num_frames in lengths else []
+    import numpy as np
 
-        repeats = -(-10_000 // source.num_frames)
-        motion = np.tile(source.motion, (repeats, 1))[:10_000]
-        path = folder / "long_10k.bvh"
+    for count in lengths:
+        if count == source.num_frames:
+            continue
+        repeats = -(-count // source.num_frames)
+        motion = np.tile(source.motion, (repeats, 1))[:count]
+        path = folder / f"tiled_{count}.bvh"
         bvh.write_bvh(path, bvh.with_motion(source, motion))
-        clips.append(("the same clip tiled to 10,000 frames", path))
+        clips.append((f"the same clip tiled to {count:,} frames", path))
     return clips
 
 
-def _drag_row(name: str, path: Path, repeats: int) -> dict:
+def _drag_rows(name: str, path: Path, repeats: int) -> tuple[dict, dict]:
+    """One clip's drag measures (as in the UI, and the whole re-solve each step) and its
+    whole-write comparisons."""
     import bpy
-    import numpy as np
 
     from bench import allocator
-    from mocap_path.blender import bind, bvh_import, handlers, io, lifecycle, solver
+    from mocap_path.blender import bind, bvh_import, handlers, lifecycle, solver
 
     ob, clip, _ = bvh_import.import_clip(str(path), 0.0, bpy.context.scene)
     bind.fit(ob, bpy.context.scene)
     settings = ob.mocap_path
+    scene = bpy.context.scene
     points = settings.curve.data.splines[0].points
     index = len(points) // 2
+    fitted = range(round(settings.fitted_frame_start), round(settings.fitted_frame_end) + 1)
+    scene.frame_set(fitted[len(fitted) // 2])  # the frame on screen while dragging
+    slow = min(repeats, SLOW_REPEATS)
 
     def drag(step: int) -> None:
         co = list(points[index].co)
         co[0] += 0.01 if step % 2 else -0.01
         points[index].co = co
         bpy.context.view_layer.update()
+
+    def complete(_step: int) -> None:
+        handlers.complete_pending()  # what the settle timer runs
+        bpy.context.view_layer.update()  # and Blender's evaluation of the whole write
+
+    def dragged_then(then, count: int) -> float:
+        seconds = []
+        for step in range(count):
+            drag(step)
+            started = time.perf_counter()
+            then(step)
+            seconds.append(time.perf_counter() - started)
+        return 1e3 * statistics.median(seconds)
 
     handler_seconds = []
     resolve_changed = handlers.resolve_changed
@@ -105,16 +139,78 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
         finally:
             handler_seconds.append(time.perf_counter() - started)
 
-    handlers.resolve_changed = timed_resolve  # the handler looks it up on each call
-    try:
+    def timed_drags(count: int) -> tuple[float, float, float]:
+        """Median drag and handler (ms) and page faults a drag."""
         drag(0)
         handler_seconds.clear()
         faults = allocator.minor_faults()
-        edit_ms = _median_ms(drag, repeats)
-        faults = (allocator.minor_faults() - faults) / repeats
-        handler_ms = 1e3 * statistics.median(handler_seconds)
+        drag_ms = _median_ms(drag, count)
+        faults = (allocator.minor_faults() - faults) / count
+        return drag_ms, 1e3 * statistics.median(handler_seconds), faults
+
+    live, whole = {}, {}
+    handlers.resolve_changed = timed_resolve  # the handler looks it up on each call
+    try:
+        for locked in (False, True):
+            if locked and not settings.contacts:
+                continue
+            settings.lock_feet = locked
+            solver.LIVE_DRAGS = True  # as in the UI: the frame on screen, the rest later
+            live[locked] = timed_drags(repeats)
+            live[locked] += (dragged_then(complete, slow),)
+            complete(0)
+            solver.LIVE_DRAGS = False  # headless: the whole clip every step
+            whole[locked] = timed_drags(repeats if not locked else slow)
+        settings.lock_feet = False
     finally:
+        solver.LIVE_DRAGS = None
         handlers.resolve_changed = resolve_changed
+    comparison = _whole_write_row(name, clip.num_frames, settings, whole[False], repeats)
+    drag(0)  # a drag as in the UI, completed; then the timer drops the frame watch
+    solver.LIVE_DRAGS = True
+    try:
+        drag(1)
+        complete(0)
+        handlers._unwatch_frames()
+    finally:
+        solver.LIVE_DRAGS = None
+    frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
+
+    def playback(_step: int) -> None:
+        for frame in frames:
+            scene.frame_set(frame)
+
+    bound_ms = _median_ms(playback, 3) / len(frames)
+    lifecycle.remove(ob)
+    unbound_ms = _median_ms(playback, 3) / len(frames)
+    bpy.data.objects.remove(ob)
+    unlocked, feet = live[False], live.get(True)
+    row = {
+        "clip": name,
+        "frames": clip.num_frames,
+        "drag (ms)": round(unlocked[0], 2),
+        "handler (ms)": round(unlocked[1], 2),
+        "completion after the drag (ms)": round(unlocked[3], 1),
+        "drag, feet locked (ms)": _ms(feet and feet[0]),
+        "handler, feet locked (ms)": _ms(feet and feet[1]),
+        "completion, feet locked (ms)": _ms(feet and feet[3], 1),
+        "whole re-solve each step (ms)": round(whole[False][0], 1),
+        "whole, feet locked, each step (ms)": _ms(True in whole and whole[True][0], 1),
+        "page faults a drag (unlocked / feet)":
+            f"{unlocked[2]:.0f} / {'-' if feet is None else f'{feet[2]:.0f}'}",
+        "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
+    }
+    return row, comparison
+
+
+def _whole_write_row(name: str, frames: int, settings, whole: tuple, repeats: int) -> dict:
+    """The whole re-solve's write against Blender's own writes of the same keys."""
+    import bpy
+    import numpy as np
+
+    from mocap_path.blender import io
+
+    step_ms, handler_ms, _faults = whole
     bag = io.channelbag(
         settings.output_action, settings.output_action.slots.get(settings.source_slot)
     )
@@ -141,78 +237,47 @@ def _drag_row(name: str, path: Path, repeats: int) -> dict:
 
     floor_seen_ms = _median_ms(floor_seen, repeats)
     recipe_ms = _recipe_write_ms(curves, keys, repeats)
-    locked_ms = settle_ms = whole_ms = live_faults = None
-    if settings.contacts:
-        scene = bpy.context.scene
-        settings.lock_feet = True
-        fitted = range(round(settings.fitted_frame_start), round(settings.fitted_frame_end) + 1)
-        scene.frame_set(fitted[len(fitted) // 2])  # the frame on screen while dragging
-        solver.LIVE_DRAGS = True  # as in the UI: that frame live, the clip once it stops
-        try:
-            drag(0)
-            live_faults = allocator.minor_faults()
-            locked_ms = _median_ms(drag, repeats)
-            live_faults = (allocator.minor_faults() - live_faults) / repeats
-            settle_seconds = []
-            for step in range(repeats):
-                drag(step)
-                started = time.perf_counter()
-                handlers.complete_pending()  # what the settle timer runs
-                settle_seconds.append(time.perf_counter() - started)
-            settle_ms = 1e3 * statistics.median(settle_seconds)
-            solver.LIVE_DRAGS = False  # headless: the whole clip locked and measured
-            drag(0)
-            whole_ms = _median_ms(drag, repeats)
-        finally:
-            solver.LIVE_DRAGS = None
-        settings.lock_feet = False
-    scene = bpy.context.scene
-    frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
-
-    def playback(_step: int) -> None:
-        for frame in frames:
-            scene.frame_set(frame)
-
-    bound_ms = _median_ms(playback, 3) / len(frames)
-    lifecycle.remove(ob)
-    unbound_ms = _median_ms(playback, 3) / len(frames)
-    bpy.data.objects.remove(ob)
     return {
         "clip": name,
-        "frames": clip.num_frames,
-        "drag, end to end (ms)": round(edit_ms, 2),
+        "frames": frames,
+        "whole step, end to end (ms)": round(step_ms, 2),
         "handler: re-solve + write (ms)": round(handler_ms, 2),
         "bulk write: add + set + update (ms)": round(recipe_ms, 2),
         "handler / bulk write": round(handler_ms / recipe_ms, 2),
         "rewrite in place: set + update (ms)": round(floor_ms, 2),
         "handler / rewrite": round(handler_ms / floor_ms, 2),
         "rewrite + view-layer update (ms)": round(floor_seen_ms, 2),
-        "drag / (rewrite + update)": round(edit_ms / floor_seen_ms, 2),
-        "drag, feet locked: live (ms)": _ms(locked_ms),
-        "settle: whole lock + measure (ms)": _ms(settle_ms),
-        "drag, feet locked: whole clip each step (ms)": _ms(whole_ms),
-        "page faults a drag (unlocked / live feet)":
-            f"{faults:.0f} / {'-' if live_faults is None else f'{live_faults:.0f}'}",
-        "targets": _verdicts(clip.num_frames, edit_ms, handler_ms / recipe_ms, locked_ms),
-        "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
+        "step / (rewrite + update)": round(step_ms / floor_seen_ms, 2),
     }
 
 
-def _ms(value: float | None):
-    return "-" if value is None else round(value, 2)
+def _ms(value, digits: int = 2):
+    return "-" if value is None or value is False else round(value, digits)
 
 
-def _verdicts(frames: int, drag_ms: float, ratio: float, locked_ms: float | None) -> str:
-    """The issues' targets: <= 10 ms at 3.6k frames, <= 25 ms at 10k, <= 2x the bulk
-    write; the same time limits with Lock Feet on."""
+def _targets(rows: list[dict]) -> None:
+    """The issues' targets, in a column: issue 17, a drag on 36,020 frames at most 1.5x
+    one on the 3,602 it is tiled from (with and without Lock Feet: the ratio to the base
+    row goes in its own columns); issues 3 and 5, at most 10 ms at 3.6k frames and 25 ms
+    at 10k, with Lock Feet too."""
     from bench.report import verdict
 
-    limit = 10.0 if frames <= 4000 else 25.0
-    text = (f"≤ {limit:g} ms: {verdict(drag_ms <= limit)}; "
-            f"≤ 2× bulk write: {verdict(ratio <= 2.0)}")
-    if locked_ms is not None:
-        text += f"; feet locked ≤ {limit:g} ms: {verdict(locked_ms <= limit)}"
-    return text
+    base = rows[0]
+    for row in rows:
+        texts = []
+        for column, label in (("drag (ms)", ""), ("drag, feet locked (ms)", "feet locked ")):
+            value = row[column]
+            if value == "-":
+                row[f"{column.split(' (')[0]} / first row"] = "-"
+                continue
+            ratio = value / base[column] if base[column] != "-" else None
+            row[f"{column.split(' (')[0]} / first row"] = "-" if ratio is None else round(ratio, 2)
+            if row["frames"] <= 10_000:
+                limit = 10.0 if row["frames"] <= 4000 else 25.0
+                texts.append(f"{label}≤ {limit:g} ms: {verdict(value <= limit)}")
+            elif row["frames"] == 10 * base["frames"] and ratio is not None:
+                texts.append(f"{label}≤ 1.5× first row: {verdict(ratio <= 1.5)}")
+        row["targets"] = "; ".join(texts) or "-"
 
 
 def _recipe_write_ms(curves, keys, repeats: int) -> float:
@@ -278,16 +343,22 @@ def _batch_row(name: str, path: Path, folder: Path) -> dict:
     }
 
 
-def run(quick: bool = False):
-    """The drag/playback table and the batch table."""
+def run(quick: bool = False, lengths=None):
+    """The drag table, the whole-write table and the batch table."""
     _setup()
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
-        clips = _clips(quick, folder)
-        drag_rows = [_drag_row(title, path, 7 if quick else 25) for title, path in clips]
+        clips = _clips(quick, folder, lengths)
+        drag_rows, write_rows = [], []
+        for title, path in clips:
+            row, comparison = _drag_rows(title, path, 7 if quick else 25)
+            drag_rows.append(row)
+            write_rows.append(comparison)
+        _targets(drag_rows)
         batch_rows = [_batch_row(*clips[0], folder)]
     return [
-        _table("Drag latency in Blender (median)", drag_rows),
+        _table("Drag latency against take length (median, as in the UI)", drag_rows),
+        _table("The whole-clip write (headless re-solves, the completion), median", write_rows),
         _table("Batch apply per clip", batch_rows),
     ]
 
@@ -299,3 +370,20 @@ def _table(title: str, rows: list[dict]):
     for row in rows:
         table.add(*row.values())
     return table
+
+
+def main(argv=None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(description="Drag latency inside Blender")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--frames", help="comma-separated clip lengths (the base clip's "
+                        "own length for it), e.g. 3602,36020")
+    args = parser.parse_args(argv)
+    lengths = None if args.frames is None else tuple(int(n) for n in args.frames.split(","))
+    for table in run(args.quick, lengths):
+        print(table.markdown(), flush=True)
+
+
+if __name__ == "__main__":
+    main()
