@@ -124,7 +124,9 @@ def sharers(ob, pointer: str, datablock) -> list:
 
 
 def mark_pending(ob, pending: bool) -> None:
-    """Record whether a drag left the whole clip's lock to do: the stored flag that undo
-    and save keep, and that the handlers' settle timer and frame watch finish."""
+    """Record whether a drag left the whole clip's keys to write (it showed the frame on
+    screen only): the stored flag that undo and save keep, and that the handlers' settle
+    timer, frame watch and save finish. (Stored as ``feet_pending``, its name from when
+    only Lock Feet had a live mode: files keep it.)"""
     if ob.mocap_path.feet_pending != pending:
         ob.mocap_path.feet_pending = pending

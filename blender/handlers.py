@@ -1,14 +1,15 @@
 """The live re-solve: a persistent ``depsgraph_update_post`` handler.
 
 When a bound curve's geometry or transform, the armature's transform or the source
-action changes, the motion bone is re-solved in core and its F-curves rewritten in bulk.
-Playback then reads ordinary keys: nothing runs per frame. The handler is re-entry
-guarded, looks everything up on each call and never raises into Blender.
-
-With Lock Feet on, a drag in the viewport locks the feet on the current frame only (all
-it shows); a one-shot timer locks the whole clip and measures the foot slide once the drag
-has stopped for a moment, and so does a frame change (on the main thread) or a save
-that comes first.
+action changes, the motion bone is re-solved in core. Headless (batch, scripts) its
+F-curves are rewritten in bulk at once. In the UI a drag shows one frame, so a drag step
+solves that frame alone (with Lock Feet on, locked) and puts it on the pose bones, no
+key written: Blender copies a whole action for evaluation after any key change, which
+would make a drag cost the take's length. The whole clip's keys (and the feet's figures)
+are written once, whichever comes first: a one-shot timer once the drag has stopped for
+a moment, a frame change (on the main thread), or a save. Playback then reads ordinary
+keys: nothing runs per frame. The handler is re-entry guarded, looks everything up on
+each call and never raises into Blender.
 """
 
 from __future__ import annotations
@@ -43,22 +44,21 @@ _guarded.running = False
 
 
 def has_pending() -> bool:
-    """Whether a drag left some binding locked on one frame only (its stored flag)."""
+    """Whether a drag left some binding's whole clip to write (its stored flag)."""
     return any(ob.mocap_path.feet_pending for ob in binding.bound_armatures())
 
 
 def complete_pending() -> None:
-    """Lock the whole clip, and measure the feet, of every armature a drag left pending.
+    """Write the whole clip (with Lock Feet on, locked and measured) of every armature a
+    drag left pending.
 
-    A lock that fails marks its binding broken (the panel says why) and is not pending
+    A write that fails marks its binding broken (the panel says why) and is not pending
     any more: the next re-solve writes the whole clip.
     """
     for ob in binding.bound_armatures():
-        settings = ob.mocap_path
-        if not settings.feet_pending:
+        if not ob.mocap_path.feet_pending:
             continue
-        if settings.lock_feet:
-            solver.request_resolve(ob)
+        solver.request_resolve(ob, complete=True)
         binding.mark_pending(ob, False)
 
 
@@ -129,11 +129,11 @@ def resolve_changed(depsgraph) -> int:
     return rewritten
 
 
-SETTLE_SECONDS = 0.3  # the whole clip is locked this long after the last drag step
+SETTLE_SECONDS = 0.3  # the whole clip is written this long after the last drag step
 
 
 def complete_when_settled() -> None:
-    """Run the settle timer (again) from now: one whole lock after a drag, not per step."""
+    """Run the settle timer (again) from now: one whole write after a drag, not per step."""
     if bpy.app.timers.is_registered(_on_settled):
         bpy.app.timers.unregister(_on_settled)
     bpy.app.timers.register(_on_settled, first_interval=SETTLE_SECONDS)
@@ -154,7 +154,7 @@ def _complete_pending() -> bool:
     try:
         complete_pending()
     except Exception as error:  # noqa: BLE001 - never raise into Blender
-        print(f"Mocap Path: locking the feet: {error}")
+        print(f"Mocap Path: writing the whole clip: {error}")
     return True
 
 
@@ -178,7 +178,7 @@ def on_depsgraph_update(scene, depsgraph) -> None:
 
 
 def _watch_frames(watch: bool) -> None:
-    """A frame change handler only while a drag's lock is pending: playback otherwise
+    """A frame change handler only while a drag's whole write is pending: playback otherwise
     runs no add-on code. Removed by timers only, never from inside a handler: a
     frame-change handler that updates the view layer runs the depsgraph handler inside
     that list, and a removal there makes Blender skip the handler after ours."""
@@ -197,8 +197,8 @@ def _unwatch_frames() -> None:
 
 @persistent
 def on_frame_change_or_save(*_args) -> None:
-    """Another frame is about to show, or the file to be written: finish a drag's lock
-    now rather than show or store the legs locked on one frame only."""
+    """Another frame is about to show, or the file to be written: finish a drag's whole
+    write now rather than show or store the keys from before it."""
     if not has_pending():
         return
     if threading.current_thread() is not threading.main_thread():
@@ -217,7 +217,7 @@ def _stop_timers() -> None:
 
 @persistent
 def on_load_pre(*_args) -> None:
-    """Another file replaces this one: its drags' locks are moot. The timers go first
+    """Another file replaces this one: its drags' whole writes are moot. The timers go first
     (Blender 4.5 headless hangs at exit after a load that drops a pending timer)."""
     _stop_timers()
 
@@ -225,7 +225,7 @@ def on_load_pre(*_args) -> None:
 @persistent
 def on_load_or_undo(*_args) -> None:
     """Cached bindings describe the old file state: drop them. A state a drag left
-    half locked (kept by undo, or saved) is locked whole shortly."""
+    pending (kept by undo, or saved without ``save_pre``) is written whole shortly."""
     solver.clear_cache()
     if has_pending():
         complete_when_settled()
@@ -234,7 +234,7 @@ def on_load_or_undo(*_args) -> None:
 
 @persistent
 def on_load_failed(*_args) -> None:
-    """The file stays: the locks ``on_load_pre`` stopped waiting for are pending still."""
+    """The file stays: the writes ``on_load_pre`` stopped waiting for are pending still."""
     if has_pending():
         complete_when_settled()
 

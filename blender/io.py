@@ -307,72 +307,115 @@ def write_bone_motion(
         writer.write(bag, bone_path(bone_name, prop), index, group, frames, values[:, index])
 
 
-def write_bone_motion_at(ob, bag, bone_name: str, key_count: int, indices: np.ndarray,
-                         locations: np.ndarray, quaternions: np.ndarray,
-                         writer: KeyWriter | None = None, eased_ok: bool = True) -> bool:
-    """``write_bone_motion`` on the keys at ``indices`` (K,) only, one key at a time
-    (``locations`` (K, 3), ``quaternions`` (K, 4) there), for a channel set of
-    ``key_count`` keys.
+# --- the pose a drag shows: pose bones, not keys -----------------------------------------
+#
+# After any key change Blender copies the whole changed action for evaluation (about 12 ms
+# at 10,000 frames), so a drag step that touched one key would still cost the take's
+# length. A drag shows one frame: its pose goes on the pose bones, which Blender keeps
+# until it evaluates the animation again (a frame change, an edit of the action), and the
+# keys are written whole once the drag stops.
 
-    A rotation takes the Euler triple (or quaternion sign) nearest the key it replaces:
-    the pose is a whole write's, its angles may differ by a turn or take the other
-    Euler solution until the next whole write. Returns False, writing nothing, when a
-    channel is missing or holds another number of keys, or (unless ``eased_ok``) when
-    the segment after the first key eases: its handles would stay stale.
-    """
-    mode = ob.pose.bones[bone_name].rotation_mode
+
+def bone_channels(ob, bag, bone_name: str, key_count: int, location: bool = True):
+    """The bone's location (if ``location``) and rotation F-curves, in its rotation mode:
+    ``[(property, axis, fcurve)]``; None when one is missing, holds another number of
+    keys than ``key_count``, is muted or has modifiers (its keys are not what shows)."""
     prop = _rotation_property(ob, bone_name)
-    channels = [("location", axis) for axis in range(3)]
-    channels += [(prop, axis) for axis in range(4 if mode == "QUATERNION" else 3)]
-    indices = np.asarray(indices, dtype=np.int64)
-    found = _keyed_channels(bag, bone_name, channels, key_count)
-    if found is None or not (eased_ok or _linear_at(found, int(indices[0]))):
-        return False
-    rotation_points = [points for (name, _axis), points in zip(channels, found)
-                       if name == prop]
-    current = np.array([[points[index].co[1] for points in rotation_points]
-                        for index in indices.tolist()])
+    axes = 4 if prop == "rotation_quaternion" else 3
+    channels = [("location", axis) for axis in range(3 if location else 0)]
+    channels += [(prop, axis) for axis in range(axes)]
+    found = []
+    for name, axis in channels:
+        fcurve = bag.fcurves.find(bone_path(bone_name, name), index=axis)
+        if (fcurve is None or len(fcurve.keyframe_points) != key_count or fcurve.mute
+                or len(fcurve.modifiers)):
+            return None
+        found.append((name, axis, fcurve))
+    return found
+
+
+def key_values(channels, indices: np.ndarray) -> np.ndarray:
+    """Values (K, C) of the keys at ``indices`` (K,) on ``channels`` (``bone_channels``)."""
+    points = [fcurve.keyframe_points for _name, _axis, fcurve in channels]
+    return np.array([[channel[index].co[1] for channel in points]
+                     for index in np.asarray(indices).tolist()])
+
+
+def motion_values(ob, bone_name: str, channels, indices: np.ndarray, locations: np.ndarray,
+                  quaternions: np.ndarray) -> np.ndarray:
+    """Channel values (K, 3 + 3|4) of a location (K, 3) and rotation (K, 4) per key, the
+    rotation in the bone's mode nearest the key it stands for (the Euler triple, or the
+    quaternion sign: the pose is the whole write's, its angles may differ by a turn)."""
+    current = key_values(channels, indices)[:, 3:]
+    mode = ob.pose.bones[bone_name].rotation_mode
     if mode == "QUATERNION":
         values = np.where((np.sum(quaternions * current, axis=1) < 0)[:, None],
                           -quaternions, quaternions)
     else:
         values = rotations.quat_to_euler_near(quaternions, mode, current)
-    columns = np.concatenate((locations, values), axis=1)
-    for column, ((name, axis), points) in enumerate(zip(channels, found)):
-        _set_key_values(points, indices, columns[:, column])
-        _forget_channel(writer, bag, bone_path(bone_name, name), axis)
+    return np.concatenate((locations, values), axis=1)
+
+
+def rotation_values(ob, bones: dict, source_keys: dict[str, list[np.ndarray]],
+                    indices: np.ndarray) -> dict[str, np.ndarray]:
+    """Rotation channel values (K, 3|4) of leg bones on the keys at ``indices`` (K,): the
+    source's, or the new rotation where ``bones`` (``{name: (key indices, bases)}``, the
+    indices within ``indices``) has one, nearest the source key it replaces."""
+    indices = np.asarray(indices, dtype=np.int64)
+    keys = {name: [co.reshape(-1, 2)[indices].ravel() for co in source_keys[name]]
+            for name in bones}
+    local = {name: (np.searchsorted(indices, at), new) for name, (at, new) in bones.items()}
+    _replace_rotations(ob, local, keys)
+    return {name: np.stack([co[1::2] for co in channel_keys], axis=1).astype(float)
+            for name, channel_keys in keys.items()}
+
+
+def show_pose(ob, shown: list[tuple[str, list, np.ndarray]], indices: np.ndarray,
+              frame: float) -> bool:
+    """Put on the pose bones what their F-curves will show at ``frame`` once they hold
+    ``values`` on the keys at ``indices``: ``shown`` lists ``(bone, channels, values
+    (K, C))`` (``bone_channels``). One key: its values; two around ``frame``: their
+    segment, linear ``v0 + t (v1 - v0)`` with ``t = (frame - f0) / (f1 - f0)`` or constant
+    (``v0``). No key is touched.
+
+    Returns False, writing nothing, when that cannot be known here: a key is not on the
+    frame it should be, or a segment eases (its handles come with the whole write).
+    """
+    indices = np.asarray(indices, dtype=np.int64).tolist()
+    poses = []
+    for bone_name, channels, values in shown:
+        blended = np.empty(len(channels))
+        for column, (_name, _axis, fcurve) in enumerate(channels):
+            points = fcurve.keyframe_points
+            first = points[indices[0]]
+            if len(indices) == 1:
+                if abs(first.co[0] - frame) > 1e-4:
+                    return False
+                blended[column] = values[0, column]
+                continue
+            start, end = first.co[0], points[indices[1]].co[0]
+            if not start < frame < end:
+                return False
+            if first.interpolation == "CONSTANT":
+                blended[column] = values[0, column]
+            elif first.interpolation == "LINEAR":
+                share = (frame - start) / (end - start)
+                blended[column] = values[0, column] + share * (values[1, column]
+                                                               - values[0, column])
+            else:
+                return False
+        poses.append((bone_name, channels, blended))
+    for bone_name, channels, blended in poses:
+        pose_bone = ob.pose.bones[bone_name]
+        by_property: dict[str, list[tuple[int, float]]] = {}
+        for (name, axis, _fcurve), value in zip(channels, blended.tolist(), strict=True):
+            by_property.setdefault(name, []).append((axis, value))
+        for name, pairs in by_property.items():
+            vector = list(getattr(pose_bone, name))
+            for axis, value in pairs:
+                vector[axis] = value
+            setattr(pose_bone, name, vector)
     return True
-
-
-def _keyed_channels(bag, bone_name: str, channels, key_count: int):
-    """The keyframe collections of a bone's ``(property, axis)`` channels, or None when
-    one is missing or does not hold ``key_count`` keys."""
-    found = []
-    for name, axis in channels:
-        fcurve = bag.fcurves.find(bone_path(bone_name, name), index=axis)
-        if fcurve is None or len(fcurve.keyframe_points) != key_count:
-            return None
-        found.append(fcurve.keyframe_points)
-    return found
-
-
-def _linear_at(channels, index: int) -> bool:
-    """Whether key ``index`` starts a straight (or constant) segment on every channel."""
-    return all(points[index].interpolation in {"LINEAR", "CONSTANT"} for points in channels)
-
-
-def _set_key_values(points, indices: np.ndarray, values: np.ndarray) -> None:
-    """Key ``indices[i]`` gets the value ``values[i]``, on its own frame. The keys keep
-    their frames, so no ``update()`` is needed: order and linear segments stay; an eased
-    key's handles wait for the next whole write."""
-    for index, value in zip(indices.tolist(), values.tolist()):
-        point = points[index]
-        point.co = (point.co[0], value)
-
-
-def _forget_channel(writer: KeyWriter | None, bag, data_path: str, axis: int) -> None:
-    if writer is not None:  # the curve no longer holds what it last wrote
-        writer.written.pop((bag.id_data.session_uid, data_path, axis), None)
 
 
 def first_euler(bag, bone_name: str):
@@ -543,36 +586,6 @@ def write_rotation_frames(ob, bag, bones: dict, source_keys: dict[str, list[np.n
         for axis, co in enumerate(channel_keys):
             writer.write(bag, bone_path(name, _rotation_property(ob, name)), axis, name,
                          co[0::2], co[1::2])
-
-
-def write_rotation_keys_at(ob, bag, bones: dict, source_keys: dict[str, list[np.ndarray]],
-                           indices: np.ndarray, writer: KeyWriter | None = None,
-                           eased_ok: bool = True) -> bool:
-    """``write_rotation_frames`` on the keys at ``indices`` (K,) only, one key at a time.
-
-    Each of those keys gets the source's value, or the new rotation where ``bones`` has
-    one (their indices must lie in ``indices``). Returns False, writing nothing, when an
-    F-curve is missing or holds another number of keys (a whole write is needed then),
-    or (unless ``eased_ok``) when the segment after the first key eases.
-    """
-    indices = np.asarray(indices, dtype=np.int64)
-    found = {}
-    for name in bones:
-        prop = _rotation_property(ob, name)
-        channels = [(prop, axis) for axis in range(len(source_keys[name]))]
-        found[name] = _keyed_channels(bag, name, channels, len(source_keys[name][0]) // 2)
-        if found[name] is None or not (eased_ok or _linear_at(found[name], int(indices[0]))):
-            return False
-    keys = {name: [co.reshape(-1, 2)[indices].ravel() for co in source_keys[name]]
-            for name in bones}
-    local = {name: (np.searchsorted(indices, at), new) for name, (at, new) in bones.items()}
-    _replace_rotations(ob, local, keys)
-    for name, channel_points in found.items():
-        path = bone_path(name, _rotation_property(ob, name))
-        for axis, points in enumerate(channel_points):
-            _set_key_values(points, indices, keys[name][axis][1::2])
-            _forget_channel(writer, bag, path, axis)
-    return True
 
 
 def _rotation_property(ob, name: str) -> str:

@@ -48,6 +48,9 @@ def remove(ob) -> list[str]:
     take, stays as the armature's action. Returns notes for the user.
     """
     settings = ob.mocap_path
+    if settings.feet_pending and binding.missing_part(settings) is None:
+        # a drag's whole write first: the output may outlive the binding (an NLA strip)
+        solver.request_resolve(ob, complete=True)
     notes = []
     source = settings.source_action
     slot_identifier = settings.source_slot

@@ -135,8 +135,9 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                  description="Leg bones whose keys Lock Feet wrote, comma "
                                  "separated (restored when they are no longer locked)")
     feet_pending: BoolProperty(name="Feet Pending",
-                               description="A drag locked the feet on the current frame only; "
-                               "the whole clip is locked once the drag stops",
+                               description="A drag showed the current frame only (on the "
+                               "pose bones); the whole clip's keys are written once the drag "
+                               "stops",
                                options={"HIDDEN"})
 
     # fit settings

@@ -58,8 +58,9 @@ class CachedBinding:
 _cache: dict[int, CachedBinding] = {}
 
 
-# Drags lock the current frame only: None means in the UI only (headless runs have no
-# timers to finish the lock, so every re-solve there locks the whole clip).
+# Drags show the current frame only, on the pose bones (with Lock Feet, locked), the keys
+# written whole once they stop: None means in the UI only (headless runs have no timers
+# to finish them, so every re-solve there writes the whole clip).
 LIVE_DRAGS: bool | None = None
 
 
@@ -135,8 +136,8 @@ def _fitted_world(entry: CachedBinding, solved, frames: slice) -> np.ndarray:
 
 
 def _world_of(entry: CachedBinding, rotations: np.ndarray, positions: np.ndarray,
-              frames: slice) -> np.ndarray:
-    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice) from their
+              frames: slice | np.ndarray) -> np.ndarray:
+    """World matrices (M, 4, 4) of the fitted frames ``frames`` (a slice or indices) from their
     solved ``rotations`` (M, 4) and ``positions`` (M, 3).
 
     Each frame's matrix turns as a whole, from the rotation it was bound with to the
@@ -261,62 +262,109 @@ def _resolve_whole(ob, entry: CachedBinding, output_bag, motion: _Solved, curve,
 
 
 def _resolve_live(ob, entry: CachedBinding, output_bag, curve) -> float | None:
-    """A drag's re-solve with Lock Feet on: solve, lock and write the frame on screen only
-    (the motion bone is solved on the window's span of frames alone). Returns the edited
-    path's length.
+    """A drag's re-solve as the viewport shows it: the frame on screen solved (with Lock
+    Feet on, locked: the motion bone solved on the window's span of frames alone) and put
+    on the pose bones, not a key written (Blender would copy the whole output action for
+    evaluation: the cost would grow with the take). Returns the edited path's length.
 
-    None, writing nothing that a whole write would not replace, when that cannot be
-    done exactly: the frame is outside the fitted range (the lock does not reach there),
-    the output's leg channels are not the binding's, or the frame lies between two keys
-    whose segment eases (stale handles would bend it).
+    None, writing nothing, when that cannot be shown exactly (a whole write then): the
+    take does not play straight from the output action (NLA, tweak mode), the frame lies
+    outside the keys or (with Lock Feet on) outside the fitted range, the output's
+    channels are not the ones the whole write made (another key count, leg channels not
+    the binding's, muted or modified), or the frame lies between two keys whose segment
+    eases (its handles are not known until the whole write).
     """
-    frames = _current_window(entry)
-    settings = ob.mocap_path
-    if frames is None or (_locked_bones(settings) != set(entry.feet.leg_names.values())
-                          or not _plays_directly(ob)):
+    keys = _shown_keys(entry)
+    if keys is None or not _plays_directly(ob):
         return None
-    window = feet_io.window(entry.feet, *frames)
+    frame = bpy.context.scene.frame_current_final
+    key_count = len(entry.frames)
+    channels = io.bone_channels(ob, output_bag, entry.bone, key_count)
+    if channels is None:
+        return None
+    if entry.feet is None:
+        basis, path_length = _motion_at(ob, entry, curve, keys)
+        legs = {}
+    else:
+        locked = _lock_live(ob, entry, curve, keys)
+        if locked is None:
+            return None
+        basis, legs, path_length = locked
+    locations, quaternions = io.pose_of_basis(basis)
+    shown = [(entry.bone, channels,
+              io.motion_values(ob, entry.bone, channels, keys, locations, quaternions))]
+    if legs:
+        values = io.rotation_values(ob, legs, entry.feet.leg_keys, keys)
+        for name, leg_values in values.items():
+            leg_channels = io.bone_channels(ob, output_bag, name, key_count, location=False)
+            if leg_channels is None:
+                return None
+            shown.append((name, leg_channels, leg_values))
+    return path_length if io.show_pose(ob, shown, keys, frame) else None
+
+
+def _motion_at(ob, entry: CachedBinding, curve, keys: np.ndarray) -> tuple[np.ndarray, float]:
+    """The motion bone's basis matrices (K, 4, 4) on the keys ``keys`` (K,) alone, and the
+    edited path's length: the fitted frames among them solved on their own, the others
+    the nearest end moved rigidly (as ``_outside_world``)."""
+    start, stop = entry.fitted.start, entry.fitted.stop
+    fitted = np.clip(keys, start, stop - 1) - start
+    solved = solve(entry.path_binding, curve, fitted)
+    world = _world_of(entry, solved.rotations, solved.positions, fitted)
+    for row, key in enumerate(keys.tolist()):
+        if not start <= key < stop:
+            world[row] = (world[row] @ entry.end_inverses[0 if key < start else 1]
+                          @ entry.source_world[key])
+    basis = entry.basis_from_armature[keys] @ (np.array(ob.matrix_world.inverted()) @ world)
+    return basis, solved.path_length
+
+
+def _lock_live(ob, entry: CachedBinding, curve, keys: np.ndarray):
+    """Lock Feet's share of a live re-solve: the motion bone's bases (K, 4, 4) on ``keys``
+    with the lock's root moves, the leg bones' ``{name: (key indices, bases)}`` and the
+    edited path's length; None outside the fitted range or when the output's leg channels
+    are not the binding's."""
+    start, stop = entry.fitted.start, entry.fitted.stop
+    feet = entry.feet
+    if (keys[0] < start or keys[-1] >= stop
+            or _locked_bones(ob.mocap_path) != set(feet.leg_names.values())):
+        return None
+    window = feet_io.window(feet, int(keys[0]) - start, int(keys[-1]) - start)
     span = slice(window.start, window.start + window.plan.frame_count)
     solved = solve(entry.path_binding, curve, np.arange(span.start, span.stop))
     world = _world_of(entry, solved.rotations, solved.positions, span)
-    first_key = entry.fitted.start + span.start
+    first_key = start + span.start
     motion_span = entry.basis_from_armature[first_key:first_key + len(world)] @ (
         np.array(ob.matrix_world.inverted()) @ world)
-    leg_bases, moved = feet_io.lock_live(entry.feet, entry, window, motion_span,
-                                         solved.frame_rotations, np.array(ob.matrix_world))
-    shown = entry.fitted.start + np.arange(frames[0], frames[1] + 1)
-    basis = motion_span[shown - first_key]
+    legs, moved = feet_io.lock_live(feet, entry, window, motion_span,
+                                    solved.frame_rotations, np.array(ob.matrix_world))
+    basis = motion_span[keys - first_key]
     if moved is not None:
-        basis[np.searchsorted(shown, moved[0])] = moved[1]
-    locations, quaternions = io.pose_of_basis(basis)
-    eased_ok = len(shown) == 1  # on a key, its value alone is what shows
-    # legs first: they check their channels before the motion bone is written
-    written = (io.write_rotation_keys_at(ob, output_bag, leg_bases, entry.feet.leg_keys,
-                                         shown, entry.writer, eased_ok)
-               and io.write_bone_motion_at(ob, output_bag, entry.bone, len(entry.frames),
-                                           shown, locations, quaternions, entry.writer,
-                                           eased_ok))
-    return solved.path_length if written else None
+        basis[np.searchsorted(keys, moved[0])] = moved[1]
+    return basis, legs, solved.path_length
 
 
 def _plays_directly(ob) -> bool:
-    """Whether the output action is the armature's active action, read at scene time
-    (an NLA strip or tweak mode would show other frames than the scene's)."""
+    """Whether the scene's frame shows the output action's keys as they are: it is the
+    armature's active action, out of tweak mode, and replaces whatever NLA strips lie
+    under it (a strip or a blend would show other frames or values)."""
     data = ob.animation_data
-    return (data is not None and data.action == ob.mocap_path.output_action
-            and not data.use_tweak_mode)
+    if data is None or data.action != ob.mocap_path.output_action or data.use_tweak_mode:
+        return False
+    return (not data.use_nla or not len(data.nla_tracks)
+            or (data.action_blend_type == "REPLACE" and data.action_influence == 1.0))
 
 
-def _current_window(entry: CachedBinding) -> tuple[int, int] | None:
-    """The fitted frames (indices) the scene's current frame shows (subframe included):
-    its key, or the two keys around it; None outside the fitted range."""
-    fitted = entry.frames[entry.fitted]
+def _shown_keys(entry: CachedBinding) -> np.ndarray | None:
+    """The key indices (into ``entry.frames``) the scene's current frame shows, subframe
+    included: its key, or the two keys around it; None outside the keys."""
+    frames = entry.frames
     frame = bpy.context.scene.frame_current_final
-    if not fitted[0] - 1e-4 <= frame <= fitted[-1] + 1e-4:
+    if not frames[0] - 1e-4 <= frame <= frames[-1] + 1e-4:
         return None
-    after = int(np.searchsorted(fitted, frame - 1e-4))
-    before = after if abs(fitted[after] - frame) <= 1e-4 else after - 1
-    return before, after
+    after = int(np.searchsorted(frames, frame - 1e-4))
+    before = after if abs(frames[after] - frame) <= 1e-4 else after - 1
+    return np.unique([before, after])
 
 
 def curve_fingerprint(ob) -> tuple[str, object]:
@@ -337,10 +385,15 @@ def _set_status(settings, status: str, message: str = "") -> None:
         settings.status_message = message
 
 
-def resolve(ob, force: bool = True) -> bool:
+def resolve(ob, force: bool = True, complete: bool = False) -> bool:
     """Re-solve the motion bone onto the current curve and rewrite the output action.
 
-    Returns True when keys were written. Errors mark the binding broken and re-raise.
+    Not ``force``d (a drag step): nothing when the curve is as the last re-solve left it;
+    in the UI (``live_drags``) only the frame on screen, on the pose bones, the whole clip
+    left pending (``binding.mark_pending``). ``complete``: a drag's pending whole write,
+    whatever the last re-solve was (the keys the writer remembers stand: live steps write
+    none). Returns True when the motion was re-solved. Errors mark the binding broken and
+    re-raise.
     """
     settings = ob.mocap_path
     if not settings.is_bound:
@@ -356,19 +409,21 @@ def resolve(ob, force: bool = True) -> bool:
         if entry.feet is not None:
             feet_io.check_scale(ob)  # the object may have been scaled since the cache
         fingerprint, curve = curve_fingerprint(ob)
-        if not force and fingerprint == entry.last_solved:
+        if not (force or complete) and fingerprint == entry.last_solved:
             return False
-        live = entry.feet is not None and not force and live_drags()
+        live = not (force or complete) and live_drags()
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         if force:
             entry.writer.forget()  # the output's keys may have changed since the last write
         path_length = _resolve_live(ob, entry, output_bag, curve) if live else None
-        if path_length is None:
+        shown = path_length is not None
+        if not shown:
             motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None)
             path_length = motion.solved.path_length
             _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
-        binding.mark_pending(ob, live)
+        # pending: the keys wait (shown), or the feet's figures do (a live whole lock)
+        binding.mark_pending(ob, live and (shown or entry.feet is not None))
         entry.last_solved = fingerprint
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))
@@ -458,11 +513,15 @@ def _restore_unlocked(settings, output_bag, locked: set[str], writer: io.KeyWrit
         settings.locked_bones = ",".join(sorted(locked))
 
 
-def request_resolve(ob) -> None:
-    """Re-solve after a settings change; errors only mark the binding broken."""
+def request_resolve(ob, complete: bool = False) -> None:
+    """Re-solve after a settings change (or, ``complete``, finish a drag: ``resolve``);
+    errors only mark the binding broken."""
     if ob is None or not ob.mocap_path.is_bound:
         return
     try:
-        resolve(ob)
+        if complete:
+            resolve(ob, force=False, complete=True)
+        else:
+            resolve(ob)
     except Exception as error:  # noqa: BLE001 - shown in the panel, never raised into UI
         print(f"Mocap Path: {ob.name}: {error}")

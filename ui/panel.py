@@ -61,6 +61,9 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
         box.label(text=f"Fit RMS {length(settings.fit_rms)}, max {length(settings.fit_max)}")
         box.label(text=f"Path {length(settings.original_length)} -> "
                   f"{length(settings.edited_length)}")
+        pending = pending_text(settings)
+        if pending and not settings.lock_feet:  # the Feet panel says it with Lock Feet on
+            box.label(text=pending, icon="TIME")
         row = layout.row(align=True)
         row.operator("mocap_path.reset_path", text="Reset", icon="LOOP_BACK")
         row.operator("mocap_path.bake", text="Bake", icon="ACTION")
@@ -99,10 +102,12 @@ def slide_rows(scene, settings) -> tuple[tuple[str, str, str], ...]:
 
 
 def pending_text(settings) -> str | None:
-    """What the Feet panel says while a drag's whole lock is still to come."""
-    if settings.feet_pending:
+    """What the panel says while a drag's whole write is still to come."""
+    if not settings.feet_pending:
+        return None
+    if settings.lock_feet:
         return "Dragged: the frame on screen is locked, the whole clip when you stop"
-    return None
+    return "Dragged: the frame on screen is shown, the whole clip's keys when you stop"
 
 
 def _slide_table(box, scene, settings) -> None:

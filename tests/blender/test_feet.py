@@ -733,6 +733,7 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     assert not settings.feet_pending
     measured = settings.slide_after
     frame = int(frames[len(frames) // 2])
+    before = output_keys(settings, handles=False)
     drag_live(ob, frame, 0.3)
     assert settings.status == "LIVE", settings.status_message
     assert settings.feet_pending and handlers.has_pending()
@@ -745,13 +746,11 @@ def test_a_drag_locks_the_current_frame_live_and_the_rest_when_it_settles(
     whole, whole_pose = whole_lock(mp, ob)
     # on the frame shown the live lock is the whole lock's, to float32 keys
     np.testing.assert_allclose(live_pose, whole_pose, atol=1e-4)
-    index = int(np.searchsorted(frames, frame))
     differs = [key for key in whole if not np.allclose(live[key], whole[key], atol=1e-5)]
     assert differs, "the drag moved nothing"
-    for key in differs:
-        at = np.flatnonzero(np.abs(live[key][1:2 * len(frames):2]
-                                   - whole[key][1:2 * len(frames):2]) > 1e-5)
-        assert index not in at
+    # it is shown on the pose bones: no key was written (issue 17: a key write costs the
+    # whole action's copy), the frame on screen is exact in the pose above
+    assert_keys_equal(live, before)
     # elsewhere the legs wait: the settle timer locks the whole clip, as a forced re-solve
     drag_live(ob, frame, -0.3)
     assert settings.feet_pending
