@@ -3,8 +3,9 @@
 * Drag against take length: the 3,602-frame dance (or the sample walk without the shared
   clips) and the same clip tiled to 10,000, 36,020 and 100,000 frames. A drag step is one
   control-point move -> ``view_layer.update()`` (the handler runs, then Blender
-  evaluates what it wrote); median of the steps, the scene on the fitted range's middle
-  frame. As in the UI (``solver.LIVE_DRAGS = True``): a drag shows the frame on screen,
+  evaluates what it wrote); median of the steps, the scene on the base clip's middle
+  frame (in a tiled clip, that frame of its middle copy: the same motion on screen at
+  every length). As in the UI (``solver.LIVE_DRAGS = True``): a drag shows the frame on screen,
   and once it stops the settle timer writes the whole clip (``handlers.complete_pending``
   then ``view_layer.update()``, timed on its own: the completion). With and without
   Lock Feet; for reference, the whole re-solve on every step (what headless re-solves
@@ -32,6 +33,7 @@ import statistics
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -63,8 +65,9 @@ TILED = (10_000, 36_020, 100_000)  # lengths the clip is tiled to (full mode)
 SLOW_REPEATS = 9  # whole-clip steps (completion, whole re-solve): they cost 0.1-1 s at 100k
 
 
-def _clips(quick: bool, folder: Path, lengths=None) -> list[tuple[str, Path]]:
-    """The base clip and (full mode) the same tiled to ``lengths`` frames (``TILED``)."""
+def _clips(quick: bool, folder: Path, lengths=None) -> tuple[list[tuple[str, Path]], int]:
+    """The base clip and (full mode) the same tiled to ``lengths`` frames (``TILED``), and
+    the base clip's length."""
     from core import bvh, sample_clip
 
     long_clip = SHARED / LONG_CLIP
@@ -89,47 +92,66 @@ def _clips(quick: bool, folder: Path, lengths=None) -> list[tuple[str, Path]]:
         path = folder / f"tiled_{count}.bvh"
         bvh.write_bvh(path, bvh.with_motion(source, motion))
         clips.append((f"the same clip tiled to {count:,} frames", path))
-    return clips
+    return clips, source.num_frames
 
 
-def _drag_rows(name: str, path: Path, repeats: int) -> tuple[dict, dict]:
-    """One clip's drag measures (as in the UI, and the whole re-solve each step) and its
-    whole-write comparisons."""
+@dataclass
+class _Take:
+    """One clip imported and bound, its path's middle control point the one dragged."""
+
+    name: str
+    frames: int
+    ob: object
+    points: object
+    index: int
+
+    def drag(self, step: int) -> None:
+        """A drag step: the control point moved 1 cm and back, then the view layer."""
+        import bpy
+
+        co = list(self.points[self.index].co)
+        co[0] += 0.01 if step % 2 else -0.01
+        self.points[self.index].co = co
+        bpy.context.view_layer.update()
+
+
+def _bind(name: str, path: Path) -> _Take:
     import bpy
 
-    from bench import allocator
-    from mocap_path.blender import bind, bvh_import, handlers, lifecycle, solver
+    from mocap_path.blender import bind, bvh_import
 
     ob, clip, _ = bvh_import.import_clip(str(path), 0.0, bpy.context.scene)
     bind.fit(ob, bpy.context.scene)
-    settings = ob.mocap_path
+    points = ob.mocap_path.curve.data.splines[0].points
+    return _Take(name, clip.num_frames, ob, points, len(points) // 2)
+
+
+def _interleaved(takes: list[_Take], step, count: int) -> list[list[float]]:
+    """``step(take, round)`` timed for every take, round by round (machine load hits
+    every length alike): seconds, per take."""
+    seconds = [[] for _ in takes]
+    for round_ in range(count):
+        for take, samples in zip(takes, seconds, strict=True):
+            samples.append(step(take, round_))
+    return seconds
+
+
+def _drag_rows(clips: list[tuple[str, Path]], repeats: int, base_frames: int):
+    """The drag measures of every clip, bound side by side in one scene and dragged in
+    turn on one frame on screen (the base clip's middle: the same motion, contacts and
+    lock window at every length, only the length differs); then each clip's whole-write
+    comparisons and playback."""
+    import bpy
+
+    from bench import allocator
+    from mocap_path.blender import handlers, solver
+
     scene = bpy.context.scene
-    points = settings.curve.data.splines[0].points
-    index = len(points) // 2
-    fitted = range(round(settings.fitted_frame_start), round(settings.fitted_frame_end) + 1)
-    scene.frame_set(fitted[len(fitted) // 2])  # the frame on screen while dragging
+    takes = [_bind(name, path) for name, path in clips]
+    scene.frame_start = 1
+    scene.frame_set(1 + base_frames // 2)  # the frame on screen while dragging
     slow = min(repeats, SLOW_REPEATS)
-
-    def drag(step: int) -> None:
-        co = list(points[index].co)
-        co[0] += 0.01 if step % 2 else -0.01
-        points[index].co = co
-        bpy.context.view_layer.update()
-
-    def complete(_step: int) -> None:
-        handlers.complete_pending()  # what the settle timer runs
-        bpy.context.view_layer.update()  # and Blender's evaluation of the whole write
-
-    def dragged_then(then, count: int) -> float:
-        seconds = []
-        for step in range(count):
-            drag(step)
-            started = time.perf_counter()
-            then(step)
-            seconds.append(time.perf_counter() - started)
-        return 1e3 * statistics.median(seconds)
-
-    handler_seconds = []
+    handler_seconds: list[float] = []
     resolve_changed = handlers.resolve_changed
 
     def timed_resolve(depsgraph):
@@ -139,68 +161,113 @@ def _drag_rows(name: str, path: Path, repeats: int) -> tuple[dict, dict]:
         finally:
             handler_seconds.append(time.perf_counter() - started)
 
-    def timed_drags(count: int) -> tuple[float, float, float]:
-        """Median drag and handler (ms) and page faults a drag."""
-        drag(0)
+    def drag(take: _Take, round_: int) -> tuple[float, float, int]:
+        """A drag step: seconds, the handler's seconds, page faults."""
         handler_seconds.clear()
         faults = allocator.minor_faults()
-        drag_ms = _median_ms(drag, count)
-        faults = (allocator.minor_faults() - faults) / count
-        return drag_ms, 1e3 * statistics.median(handler_seconds), faults
+        started = time.perf_counter()
+        take.drag(round_)
+        elapsed = time.perf_counter() - started
+        return elapsed, sum(handler_seconds), allocator.minor_faults() - faults
 
-    live, whole = {}, {}
+    def completion(take: _Take, round_: int) -> tuple[float, float, int]:
+        """A drag step, then (timed) what the settle timer runs and Blender's
+        evaluation of the whole write."""
+        take.drag(round_)
+        started = time.perf_counter()
+        handlers.complete_pending()
+        bpy.context.view_layer.update()
+        return time.perf_counter() - started, 0.0, 0
+
+    def medians(samples: list[list[tuple]]) -> list[tuple[float, float, float]]:
+        return [tuple(1e3 * statistics.median(column) if axis < 2 else statistics.mean(column)
+                      for axis, column in enumerate(zip(*per_take)))
+                for per_take in samples]
+
+    measured: dict[str, list] = {}
     handlers.resolve_changed = timed_resolve  # the handler looks it up on each call
     try:
         for locked in (False, True):
-            if locked and not settings.contacts:
-                continue
-            settings.lock_feet = locked
+            for take in takes:
+                take.ob.mocap_path.lock_feet = locked and bool(take.ob.mocap_path.contacts)
             solver.LIVE_DRAGS = True  # as in the UI: the frame on screen, the rest later
-            live[locked] = timed_drags(repeats)
-            live[locked] += (dragged_then(complete, slow),)
-            complete(0)
+            for take in takes:
+                take.drag(0)
+            measured[f"live {locked}"] = medians(_interleaved(takes, drag, repeats))
+            measured[f"completion {locked}"] = medians(_interleaved(takes, completion, slow))
+            handlers.complete_pending()
             solver.LIVE_DRAGS = False  # headless: the whole clip every step
-            whole[locked] = timed_drags(repeats if not locked else slow)
-        settings.lock_feet = False
+            measured[f"whole {locked}"] = medians(
+                _interleaved(takes, drag, slow if locked else repeats))
     finally:
         solver.LIVE_DRAGS = None
         handlers.resolve_changed = resolve_changed
-    comparison = _whole_write_row(name, clip.num_frames, settings, whole[False], repeats)
-    drag(0)  # a drag as in the UI, completed; then the timer drops the frame watch
+    rows, comparisons = [], []
+    for number, take in enumerate(takes):
+        settings = take.ob.mocap_path
+        settings.lock_feet = False
+        comparisons.append(_whole_write_row(take.name, take.frames, settings,
+                                            measured["whole False"][number], repeats))
+        rows.append(_drag_row(take, {key: values[number] for key, values in measured.items()},
+                              bool(settings.contacts)))
+    for number, (take, row) in enumerate(zip(takes, rows, strict=True)):
+        others = [(other.ob, list(other.ob.users_collection)) for other in takes[number + 1:]]
+        for ob, collections in others:  # out of the scene: only this take plays
+            for collection in collections:
+                collection.objects.unlink(ob)
+        row["frame_set bound / unbound"] = _playback_ratio(take)
+        for ob, collections in others:
+            for collection in collections:
+                collection.objects.link(ob)
+        bpy.data.objects.remove(take.ob)
+    return rows, comparisons
+
+
+def _drag_row(take: _Take, measured: dict, has_feet: bool) -> dict:
+    def ms(key: str, axis: int = 0, digits: int = 2):
+        return round(measured[key][axis], digits) if has_feet or "False" in key else "-"
+
+    unlocked, feet = measured["live False"], measured["live True"]
+    return {
+        "clip": take.name,
+        "frames": take.frames,
+        "drag (ms)": ms("live False"),
+        "handler (ms)": ms("live False", 1),
+        "completion after the drag (ms)": ms("completion False", 0, 1),
+        "drag, feet locked (ms)": ms("live True"),
+        "handler, feet locked (ms)": ms("live True", 1),
+        "completion, feet locked (ms)": ms("completion True", 0, 1),
+        "whole re-solve each step (ms)": ms("whole False", 0, 1),
+        "whole, feet locked, each step (ms)": ms("whole True", 0, 1),
+        "page faults a drag (unlocked / feet)":
+            f"{unlocked[2]:.0f} / {f'{feet[2]:.0f}' if has_feet else '-'}",
+    }
+
+
+def _playback_ratio(take: _Take) -> float:
+    """``frame_set`` on the armature just after a drag and its completion (the timer
+    then drops the frame watch), against the same armature unbound."""
+    import bpy
+
+    from mocap_path.blender import handlers, lifecycle, solver
+
+    scene = bpy.context.scene
     solver.LIVE_DRAGS = True
     try:
-        drag(1)
-        complete(0)
+        take.drag(1)
+        handlers.complete_pending()
         handlers._unwatch_frames()
     finally:
         solver.LIVE_DRAGS = None
-    frames = list(range(scene.frame_start, min(scene.frame_end, scene.frame_start + 200)))
+    frames = list(range(scene.frame_start, min(take.frames, scene.frame_start + 200)))
 
     def playback(_step: int) -> None:
         for frame in frames:
             scene.frame_set(frame)
 
-    bound_ms = _median_ms(playback, 3) / len(frames)
-    lifecycle.remove(ob)
-    unbound_ms = _median_ms(playback, 3) / len(frames)
-    bpy.data.objects.remove(ob)
-    unlocked, feet = live[False], live.get(True)
-    row = {
-        "clip": name,
-        "frames": clip.num_frames,
-        "drag (ms)": round(unlocked[0], 2),
-        "handler (ms)": round(unlocked[1], 2),
-        "completion after the drag (ms)": round(unlocked[3], 1),
-        "drag, feet locked (ms)": _ms(feet and feet[0]),
-        "handler, feet locked (ms)": _ms(feet and feet[1]),
-        "completion, feet locked (ms)": _ms(feet and feet[3], 1),
-        "whole re-solve each step (ms)": round(whole[False][0], 1),
-        "whole, feet locked, each step (ms)": _ms(True in whole and whole[True][0], 1),
-        "page faults a drag (unlocked / feet)":
-            f"{unlocked[2]:.0f} / {'-' if feet is None else f'{feet[2]:.0f}'}",
-        "frame_set bound / unbound": round(bound_ms / unbound_ms, 3),
-    }
-    return row, comparison
+    bound_ms = _median_ms(playback, 3)
+    lifecycle.remove(take.ob)
+    return round(bound_ms / _median_ms(playback, 3), 3)
 
 
 def _whole_write_row(name: str, frames: int, settings, whole: tuple, repeats: int) -> dict:
@@ -210,7 +277,7 @@ def _whole_write_row(name: str, frames: int, settings, whole: tuple, repeats: in
 
     from mocap_path.blender import io
 
-    step_ms, handler_ms, _faults = whole
+    step_ms, handler_ms = whole[0], whole[1]
     bag = io.channelbag(
         settings.output_action, settings.output_action.slots.get(settings.source_slot)
     )
@@ -348,12 +415,8 @@ def run(quick: bool = False, lengths=None):
     _setup()
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
-        clips = _clips(quick, folder, lengths)
-        drag_rows, write_rows = [], []
-        for title, path in clips:
-            row, comparison = _drag_rows(title, path, 7 if quick else 25)
-            drag_rows.append(row)
-            write_rows.append(comparison)
+        clips, base_frames = _clips(quick, folder, lengths)
+        drag_rows, write_rows = _drag_rows(clips, 7 if quick else 25, base_frames)
         _targets(drag_rows)
         batch_rows = [_batch_row(*clips[0], folder)]
     return [

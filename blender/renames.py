@@ -50,13 +50,17 @@ def needed_names(settings) -> set[str]:
     return names
 
 
-def names_missing(ob) -> bool:
-    """Whether a bone the binding solves with is not in the armature (cheap: names only)."""
+def names_missing(ob, contact_feet=None) -> bool:
+    """Whether a bone the binding solves with is not in the armature (cheap: names only;
+    ``contact_feet``, the contact rows' foot names when the caller knows them: the rows
+    are then not read)."""
     settings = ob.mocap_path
     bones = ob.data.bones
+    if contact_feet is None:
+        contact_feet = {row.foot for row in settings.contacts}
     return (settings.fitted_bone not in bones
             or any(name not in bones for name in _listed(settings.locked_bones))
-            or any(row.foot not in bones for row in settings.contacts))
+            or any(foot not in bones for foot in contact_feet))
 
 
 def _played(ob):

@@ -38,6 +38,8 @@ class CachedBinding:
     end_inverses: np.ndarray | None = None  # (2, 4, 4) inverses of the first, last fitted
     basis_constant: bool = False  # basis_from_armature is one matrix on every frame
     writer: io.KeyWriter | None = None  # remembers the keys last written to the output
+    stamp: str = ""  # _stamp of the settings it was last found current for
+    contact_feet: frozenset[str] = frozenset()  # the contact rows' foot names
 
     def __post_init__(self) -> None:
         source = self.source_world[self.fitted]
@@ -78,20 +80,36 @@ def forget(ob) -> None:
     _cache.pop(ob.session_uid, None)
 
 
-def _fingerprint(ob) -> str:
+def _stamp(ob) -> str:
+    """A hash of what the cached binding is built from, but for the contact rows' feet:
+    their frames are read in bulk, their foot names only row by row (O(rows): a take's
+    length), which ``_fingerprint`` adds."""
     settings = ob.mocap_path
     action = settings.source_action
     bag = io.channelbag(action, action.slots.get(settings.source_slot))
     key_count = sum(len(fc.keyframe_points) for fc in bag.fcurves) if bag else 0
+    rows = settings.contacts
+    starts, ends = np.empty(len(rows), np.int32), np.empty(len(rows), np.int32)
+    rows.foreach_get("frame_start", starts)
+    rows.foreach_get("frame_end", ends)
     parts = (
         action.name, settings.fitted_bone, settings.progress, settings.orientation,
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
         settings.lock_feet, settings.foot_bones, binding.binding_fps(settings),
-        tuple((c.foot, c.frame_start, c.frame_end) for c in settings.contacts),
+        starts.tobytes(), ends.tobytes(),
     )
     return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def _contact_feet(settings) -> tuple[str, ...]:
+    return tuple(row.foot for row in settings.contacts)
+
+
+def _fingerprint(ob, stamp: str) -> str:
+    """``stamp`` with the contact rows' feet: the whole of what the cache is built from."""
+    return hashlib.sha1(repr((stamp, _contact_feet(ob.mocap_path))).encode()).hexdigest()
 
 
 def _build_cache(ob, fingerprint: str) -> CachedBinding:
@@ -113,7 +131,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
     )
     entry = CachedBinding(
         fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),
-        io.first_euler(bag, bone), path_binding,
+        io.first_euler(bag, bone), path_binding, contact_feet=frozenset(_contact_feet(settings)),
     )
     if settings.lock_feet:
         entry.feet = feet_io.build(ob, bag, entry, settings, binding.original_curve(settings),
@@ -121,12 +139,23 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
     return entry
 
 
-def cached_binding(ob) -> CachedBinding:
-    fingerprint = _fingerprint(ob)
+def cached_binding(ob, stamp: str | None = None) -> CachedBinding:
+    """The cached binding of ``ob``, rebuilt when what it is built from changed.
+
+    ``stamp``: a drag step's ``_stamp(ob)``. While it matches the cache's, the contact
+    rows' feet are taken as the cache's (every change to a row's foot goes through its
+    update callback, a forced re-solve, which reads them): a drag step then reads no
+    row, at any take length. The completion after the drag reads them all again.
+    """
     entry = _cache.get(ob.session_uid)
+    if stamp is not None and entry is not None and entry.stamp == stamp:
+        return entry
+    stamp = stamp or _stamp(ob)
+    fingerprint = _fingerprint(ob, stamp)
     if entry is None or entry.fingerprint != fingerprint:
         entry = _build_cache(ob, fingerprint)
         _cache[ob.session_uid] = entry
+    entry.stamp = stamp
     return entry
 
 
@@ -402,16 +431,19 @@ def resolve(ob, force: bool = True, complete: bool = False) -> bool:
         problem = binding.missing_part(settings)
         if problem is not None:
             raise io.MotionError(problem)
-        if renames.names_missing(ob) and follow_renames(ob):
-            force = True  # the output's channels were renamed too: its keys are new to us
+        drag = not (force or complete)
+        stamp = _stamp(ob) if drag else None
+        if _names_missing(ob, stamp) and follow_renames(ob):
+            # the output's channels were renamed too: its keys are new to us
+            force, drag, stamp = True, False, None
         _check_owner(ob)
-        entry = cached_binding(ob)
+        entry = cached_binding(ob, stamp)
         if entry.feet is not None:
             feet_io.check_scale(ob)  # the object may have been scaled since the cache
         fingerprint, curve = curve_fingerprint(ob)
-        if not (force or complete) and fingerprint == entry.last_solved:
+        if drag and fingerprint == entry.last_solved:
             return False
-        live = not (force or complete) and live_drags()
+        live = drag and live_drags()
         output = settings.output_action
         output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
         if force:
@@ -432,6 +464,15 @@ def resolve(ob, force: bool = True, complete: bool = False) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+def _names_missing(ob, stamp: str | None) -> bool:
+    """``renames.names_missing``; on a drag step (``stamp``) whose settings the cache
+    still matches, with the cache's contact feet instead of reading every row."""
+    entry = _cache.get(ob.session_uid)
+    if stamp is not None and entry is not None and entry.stamp == stamp:
+        return renames.names_missing(ob, entry.contact_feet)
+    return renames.names_missing(ob)
 
 
 def follow_renames(ob) -> bool:
