@@ -387,3 +387,30 @@ def test_bake_while_pending_bakes_the_whole_clip(sample_walk_bvh, live_drags, lo
     whole = whole_solve(mp, ob)[0]
     assert_drag_changed(before, whole)
     assert_same_keys(baked_keys, whole)
+
+
+@pytest.mark.parametrize("influence", [1.0, 0.5])
+def test_a_drag_over_nla_strips_shows_the_blend_the_keys_give(sample_walk_bvh, live_drags,
+                                                              influence):
+    """The output played over an NLA strip of the source: replacing it whole, a drag is
+    shown live; blended at half influence, the frame on screen is the keys' blend, so
+    each drag step writes the whole clip."""
+    mp = live_drags
+    ob = bound_walk(sample_walk_bvh, lock_feet=False)
+    settings = ob.mocap_path
+    data = ob.animation_data
+    strip = data.nla_tracks.new().strips.new("source", 1, settings.source_action)
+    strip.action_slot = settings.source_action.slots[settings.source_slot]
+    data.action_influence = influence
+    frame = middle_frame(settings)
+    for step, share in enumerate((0.3, -0.2)):
+        keys = output_keys(ob)
+        drag(ob, frame, share)
+        if influence == 1.0:
+            assert settings.feet_pending
+            assert_same_keys(output_keys(ob), keys)  # shown, not written
+        else:
+            assert not settings.feet_pending
+            assert_drag_changed(keys, output_keys(ob))
+        np.testing.assert_allclose(pose_now(ob), whole_solve(mp, ob)[1], atol=1e-4,
+                                   err_msg=f"step {step}")
