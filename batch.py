@@ -339,7 +339,8 @@ class Staging:
         if not target.parent.is_dir():
             raise CliError(f"{target.parent}: output folder does not exist")
         with _signals_held():
-            folder = Path(tempfile.mkdtemp(dir=target.parent, prefix=STAGING_PREFIX))
+            # absolute: Blender 4.5's savers resolve a relative path elsewhere than the cwd
+            folder = Path(tempfile.mkdtemp(dir=target.parent.absolute(), prefix=STAGING_PREFIX))
             self.folders.append(folder)
         temporary = folder / target.name
         self.moves.append((temporary, target))
