@@ -37,6 +37,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 OUTPUT_FORMATS = (".bvh", ".blend", ".fbx", ".glb", ".json")
+VIA_CHOICES = ("auto", "core", "blender")
+FLAGS = ("--follow-height", "--verbose", "--root-motion", "--in-place")  # no value
 # Deepest joint chain Blender's glTF exporter writes (it recurses per joint; with bpy
 # 5.0.1 a 300-joint chain exports and a 400-joint one raises RecursionError)
 GLB_MAX_DEPTH = 300
@@ -98,6 +100,25 @@ def parse_frames(text: str | None):
     return first, last
 
 
+def _common_options(command: argparse.ArgumentParser) -> None:
+    """Options of fit and apply alike: parallel jobs, route, shard, verbosity."""
+    cores = os.cpu_count() or 1
+    command.add_argument("--jobs", type=int, default=cores,
+                         help=f"clips run in parallel worker processes (default: the core "
+                         f"count, {cores})")
+    command.add_argument("--via", choices=VIA_CHOICES, default="auto",
+                         help="auto: the core alone for a .bvh clip written as .json or .bvh "
+                         "(with --report, without --preview), Blender for the rest; core: "
+                         "never Blender (refused where it is needed); blender: Blender's "
+                         "importer and the add-on, as the sidebar runs (default: auto)")
+    command.add_argument("--shard", help="K/N: only the K-th of N disjoint parts of the "
+                         "clips, by file name (stable when clips are added), for render "
+                         "farms and job arrays (default: every clip)")
+    command.add_argument("--verbose", action="store_true",
+                         help="show Blender's own messages (importer, exporters) "
+                         "(default: off)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     _package()
     from mocap_path.core.progress import PROGRESS_CHOICES, PROJECTED, cli_progress_name
@@ -111,49 +132,71 @@ def build_parser() -> argparse.ArgumentParser:
     fit = commands.add_parser("fit", help="fit a path to clips and write path JSON",
                               allow_abbrev=False)
     fit.add_argument("input", help="a .bvh file, a folder of them or a glob")
-    fit.add_argument("--out", required=True, help="path JSON file, or a folder for many")
-    fit.add_argument("--degree", type=int, default=3, help="polynomial degree (1-12)")
+    fit.add_argument("--out", required=True,
+                     help="path JSON file, or a folder for many clips (required)")
+    fit.add_argument("--degree", type=int, default=3, help="polynomial degree, 1-12 "
+                     "(default: 3)")
     fit.add_argument("--control-points", type=int, default=0,
-                     help="curve control points (0: auto, the fewest that follow the root; "
-                     "polynomial, about one per metre or second; bspline, 16)")
-    fit.add_argument("--order", type=int, default=4, help="B-spline order (2-6)")
-    fit.add_argument("--curve", choices=("nurbs", "bezier"), default="nurbs")
+                     help="curve control points, 0-64; 0: auto, the fewest that follow the "
+                     "root; polynomial, about one per metre or second; bspline, 16 (default: 0)")
+    fit.add_argument("--order", type=int, default=4, help="B-spline order, 2-6; a Bezier "
+                     "path is 4 (default: 4)")
+    fit.add_argument("--curve", choices=("nurbs", "bezier"), default="nurbs",
+                     help="the path's curve type (default: nurbs)")
     fit.add_argument("--method", choices=("auto", "polynomial", "bspline"), default="auto",
                      help="auto: the fewest B-spline points that follow the root, through "
-                     "where it starts and stops (default); polynomial in time (Gleicher); or "
-                     "a direct B-spline fit")
-    fit.add_argument("--frames", help="FIRST:LAST frames to fit (default: all but a T-pose)")
-    fit.add_argument("--bone", help="motion bone (default: found from the data)")
-    fit.add_argument("--follow-height", action="store_true", help="fit the vertical axis too")
+                     "where it starts and stops; polynomial in time (Gleicher); or a direct "
+                     "B-spline fit (default: auto)")
+    fit.add_argument("--frames", help="FIRST:LAST key frames to fit (default: all but a "
+                     "leading T-pose)")
+    fit.add_argument("--bone", help="motion bone (default: the topmost bone that moves)")
+    fit.add_argument("--follow-height", action="store_true",
+                     help="fit the vertical axis too, for stairs and slopes (default: off, "
+                     "the path lies on the floor)")
     fit.add_argument("--scale", type=float, default=0.0,
-                     help="metres per BVH unit (default: guessed from the skeleton)")
-    fit.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+                     help="metres per BVH unit (default: 0, guessed from the skeleton)")
+    _common_options(fit)
 
     apply = commands.add_parser("apply", help="bend clips onto a path and write the result",
                                 allow_abbrev=False)
     apply.add_argument("input", help="a .bvh file, a folder of them or a glob")
     apply.add_argument("--path", required=True,
-                       help="path JSON, or a folder holding <clip>.json for each clip")
+                       help="path JSON, or a folder holding <clip>.json for each clip "
+                       "(required)")
     apply.add_argument("--out", required=True,
-                       help="output file (.bvh .blend .fbx .glb), or a folder for many")
+                       help="output file (.bvh .blend .fbx .glb), or a folder for many clips "
+                       "(required)")
     apply.add_argument("--format", choices=("bvh", "blend", "fbx", "glb"), default="bvh",
-                       help="output format when --out is a folder")
+                       help="output format when --out is a folder (default: bvh)")
     apply.add_argument("--progress", choices=[cli_progress_name(m) for m in PROGRESS_CHOICES],
-                       default=cli_progress_name(PROJECTED))
-    apply.add_argument("--orientation", choices=("heading", "tangent"), default="heading")
+                       default=cli_progress_name(PROJECTED),
+                       help="how far along the path each frame is (default: "
+                       f"{cli_progress_name(PROJECTED)})")
+    apply.add_argument("--orientation", choices=("heading", "tangent"), default="heading",
+                       help="turn about the up axis only, or follow the 3D tangent "
+                       "(default: heading)")
     apply.add_argument("--feet", choices=("off", "lock"), default="off",
                        help="lock planted feet with leg IK (default: off)")
     apply.add_argument("--foot-bones", default="",
                        help="ankle bones, comma separated (default: found from the skeleton)")
     apply.add_argument("--report", help="write a report JSON here (with many clips: a "
-                       "folder, one <clip>.report.json each)")
+                       "folder, one <clip>.report.json each) (default: none)")
     apply.add_argument("--preview", help="render a top-view PNG here (with many clips: a "
-                       "folder, one <clip>.png each)")
-    apply.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+                       "folder, one <clip>.png each) (default: none)")
+    root = apply.add_mutually_exclusive_group()
+    root.add_argument("--root-motion", action="store_true",
+                      help="BVH out: a new floor-level ROOT joint carries the path's frame "
+                      "(position and heading), the file's ROOT moves relative to it, for "
+                      "engines' root motion (default: off)")
+    root.add_argument("--in-place", action="store_true",
+                      help="BVH out: the path's travel and turns taken out of the ROOT "
+                      "joint, the clip stays at the origin (default: off)")
+    _common_options(apply)
 
     demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo",
                                allow_abbrev=False)
-    demo.add_argument("--out", default=str(HERE / "out" / "demo"))
+    demo.add_argument("--out", default=str(HERE / "out" / "demo"),
+                      help="folder to write (default: out/demo beside batch.py)")
     return parser
 
 
@@ -422,14 +465,13 @@ def _import(input_path: Path, scale: float):
 
 
 def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
-    from mocap_path.core.path_json import FIT_RANGES
+    from mocap_path.cli import core_route
 
     settings = ob.mocap_path
-    for name, (low, high) in FIT_RANGES.items():  # the panel's ranges, never clamped
-        value = fit.get(name)
-        if value is not None and not low <= int(value) <= high:
-            raise CliError(f"{where}: {name.replace('_', ' ')} {value} is out of range: "
-                           f"use {low} to {high}")
+    try:  # the panel's ranges (never clamped), the bone and the frames in the clip
+        core_route.check_fit(fit, ob.data.bones.keys(), clip_frames, where)
+    except core_route.InputError as error:
+        raise CliError(str(error)) from error
     settings.degree = int(fit.get("degree", 3))
     settings.control_points = int(fit.get("control_points", 0))
     settings.order = int(fit.get("order", 4))
@@ -438,16 +480,10 @@ def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
     settings.follow_height = bool(fit.get("follow_height", False))
     bone = fit.get("bone")
     if bone:
-        if bone not in ob.data.bones:
-            raise CliError(f"{where}: bone {bone!r} is not in the clip's skeleton")
         settings.bone = bone
     frames = fit.get("frames")
     if frames:
-        first, last = int(frames[0]), int(frames[1])
-        if not (1 <= first < last <= clip_frames):
-            raise CliError(f"{where}: frames {first}:{last} lie outside the clip's "
-                           f"1:{clip_frames}")
-        settings.frame_start, settings.frame_end = first, last
+        settings.frame_start, settings.frame_end = int(frames[0]), int(frames[1])
 
 
 def _fit_quality(ob):
@@ -544,12 +580,8 @@ def _set_curve(ob, curve) -> None:
         bpy.data.curves.remove(old)
 
 
-def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
-    from mocap_path.blender import bind, binding, io, report, solver
-    from mocap_path.core import path_json
-
-    timings: dict[str, float] = {}
-    started = time.perf_counter()
+def _check_apply_outputs(out: Path, args) -> None:
+    """A known output format, and existing folders for the output, report and preview."""
     if out.suffix.lower() not in OUTPUT_FORMATS[:-1]:
         raise CliError(f"{out}: unknown output format (use .bvh, .blend, .fbx or .glb)")
     if not out.parent.is_dir():
@@ -559,6 +591,15 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             raise CliError(f"{option} {value}: is a folder; with one clip name a file")
         if value and not Path(value).parent.is_dir():
             raise CliError(f"{Path(value).parent}: {option} folder does not exist")
+
+
+def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
+    from mocap_path.blender import bind, binding, io, report, solver
+    from mocap_path.core import path_json
+
+    timings: dict[str, float] = {}
+    started = time.perf_counter()
+    _check_apply_outputs(out, args)
     try:
         curve, fit = path_json.read_path_file(path_file)
     except path_json.PathFileError as error:
@@ -732,17 +773,82 @@ def _per_clip_files(args, input_path: Path) -> dict[str, Path]:
             for option, suffix in PER_CLIP_SUFFIX.items() if getattr(args, option, None)}
 
 
+def uses_core(command: str, input_path: Path, target: Path, args) -> bool:
+    """Whether this clip runs on the core alone (``--via``, and what it writes)."""
+    _package()
+    from mocap_path.cli import core_route
+
+    via = getattr(args, "via", "auto")
+    reason = core_route.blender_needed(command, input_path, target, args)
+    root = core_route.root_option(args)
+    if root and (via == "blender" or reason is not None):
+        raise CliError(f"{input_path}: {root} is written on the core route, for a .bvh "
+                       f"clip written as .bvh without --preview (not {reason or '--via blender'})")
+    if via == "blender":
+        return False
+    if reason is not None and via == "core":
+        raise CliError(f"{input_path}: --via core: {reason} needs Blender (use --via auto "
+                       "or blender)")
+    return reason is None
+
+
 def run_one(command: str, input_path: Path, target: Path, path_file, args) -> str:
-    load_addon()
-    if command == "fit":
-        return fit_clip(input_path, target, args)
-    return apply_clip(input_path, path_file, target, args)
+    if uses_core(command, input_path, target, args):
+        if command == "fit":
+            return fit_clip_core(input_path, target, args)
+        return apply_clip_core(input_path, path_file, target, args)
+    _package()
+    from mocap_path.cli.console import quiet
+
+    with quiet(not getattr(args, "verbose", False)):
+        load_addon()
+        if command == "fit":
+            return fit_clip(input_path, target, args)
+        return apply_clip(input_path, path_file, target, args)
+
+
+def fit_clip_core(input_path: Path, out: Path, args) -> str:
+    """``fit_clip`` on the core alone (``mocap_path.cli.core_route``)."""
+    from mocap_path.cli import core_route
+    from mocap_path.core import path_json
+
+    frames = parse_frames(args.frames)
+    try:
+        document, message = core_route.fit(input_path, args, frames)
+    except core_route.InputError as error:
+        raise CliError(str(error)) from error
+    with Staging() as staging:
+        _write(out, lambda path: path_json.write_json_atomic(path, document), staging)
+        staging.commit()
+    return message
+
+
+def apply_clip_core(input_path: Path, path_file: Path, out: Path, args) -> str:
+    """``apply_clip`` on the core alone, for a .bvh output (and the report)."""
+    from mocap_path.cli import core_route
+    from mocap_path.core import bvh, path_json
+
+    started = time.perf_counter()
+    _check_apply_outputs(out, args)
+    try:
+        clip, report, message, timings = core_route.apply(input_path, path_file, args)
+    except core_route.InputError as error:
+        raise CliError(str(error)) from error
+    with Staging() as staging:  # all or nothing: the files move into place together
+        mark = time.perf_counter()
+        _write(out, lambda path: bvh.write_bvh(path, clip), staging)
+        timings["write"] = time.perf_counter() - mark
+        timings["total"] = time.perf_counter() - started
+        if report is not None:
+            report["timings_s"] = {name: round(value, 4) for name, value in timings.items()}
+            _write(Path(args.report), lambda path: path_json.write_json_atomic(path, report),
+                   staging)
+        staging.commit()
+    return message
 
 
 def _worker_command(command: str, input_path: Path, target: Path, path_file, argv,
                     input_text: str, args) -> list[str]:
-    import bpy
-
     options = _without_input(argv[1:], input_text) if argv else []
     clip_args = [command, str(input_path), "--out", str(target), "--jobs", "1"]
     if path_file is not None:
@@ -750,6 +856,10 @@ def _worker_command(command: str, input_path: Path, target: Path, path_file, arg
     clip_args += _passthrough(options)
     for option, path in _per_clip_files(args, input_path).items():
         clip_args += [f"--{option}", str(path)]
+    if uses_core(command, input_path, target, args):  # this Python, Blender never loaded
+        return [sys.executable, __file__, *clip_args]
+    import bpy
+
     if bpy.app.binary_path and not bpy.app.binary_path.endswith(("python", "python3")) \
             and Path(bpy.app.binary_path).name.startswith("blender"):
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python", __file__, "--",
@@ -764,11 +874,14 @@ def _without_input(options: list[str], input_text: str) -> list[str]:
         if value_next:
             value_next = False
         elif option.startswith("-") and len(option) > 1:
-            value_next = "=" not in option and option != "--follow-height"
+            value_next = "=" not in option and option not in FLAGS
         elif option == input_text:
             del result[index]
             break
     return result
+
+
+PER_CLIP_OPTIONS = ("--out", "--path", "--jobs", "--report", "--preview", "--shard")
 
 
 def _passthrough(options: list[str]) -> list[str]:
@@ -778,17 +891,21 @@ def _passthrough(options: list[str]) -> list[str]:
         if skip:
             skip = False
             continue
-        if option in ("--out", "--path", "--jobs", "--report", "--preview"):
+        if option in PER_CLIP_OPTIONS:
             skip = True
             continue
-        if option.startswith(("--out=", "--path=", "--jobs=", "--report=", "--preview=")):
+        if option.startswith(tuple(f"{name}=" for name in PER_CLIP_OPTIONS)):
             continue
         result.append(option)
     return result
 
 
 def run_many(command: str, jobs, args, argv) -> int:
+    from mocap_path.cli.console import Progress
+
     failures = 0
+    progress = Progress(len(jobs))
+    progress.show()
     if args.jobs <= 1:
         for input_path, target, path_file in jobs:
             started = time.perf_counter()
@@ -798,12 +915,11 @@ def run_many(command: str, jobs, args, argv) -> int:
             try:
                 message = run_one(command, input_path, target, path_file, clip_args)
                 elapsed = time.perf_counter() - started
-                print(f"ok   {input_path.name} -> {target.name} ({elapsed:.2f} s) {message}",
-                      flush=True)
+                line = f"ok   {input_path.name} -> {target.name} ({elapsed:.2f} s) {message}"
             except Exception as error:  # noqa: BLE001 - a failed clip must not stop the rest
                 failures += 1
-                print(f"FAIL {input_path.name} ({time.perf_counter() - started:.2f} s): {error}",
-                      flush=True)
+                line = f"FAIL {input_path.name} ({time.perf_counter() - started:.2f} s): {error}"
+            progress.step(line)
         return failures
 
     # built here, in the main thread: importing bpy first in a pool thread makes the
@@ -817,16 +933,20 @@ def run_many(command: str, jobs, args, argv) -> int:
         elapsed = time.perf_counter() - started
         lines = [line for line in result.stdout.splitlines() if line.startswith(("ok ", "FAIL"))]
         errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+        chatter = "" if not args.verbose else "".join(
+            line + "\n" for line in result.stdout.splitlines() + result.stderr.splitlines()
+            if not line.startswith(("ok ", "FAIL", "error:")))
         if result.returncode == 0:
             detail = lines[-1].split(")", 1)[-1].strip() if lines else ""
-            return True, f"ok   {input_path.name} -> {target.name} ({elapsed:.2f} s) {detail}"
+            return True, chatter + \
+                f"ok   {input_path.name} -> {target.name} ({elapsed:.2f} s) {detail}"
         reason = errors[-1][len("error: "):] if errors else f"exit code {result.returncode}"
-        return False, f"FAIL {input_path.name} ({elapsed:.2f} s): {reason}"
+        return False, chatter + f"FAIL {input_path.name} ({elapsed:.2f} s): {reason}"
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         for ok, line in pool.map(work, zip(jobs, commands, strict=True)):
             failures += not ok
-            print(line, flush=True)
+            progress.step(line)
     return failures
 
 
@@ -939,8 +1059,15 @@ def main(argv: list[str] | None = None) -> int:
         if not inputs:
             raise CliError(f"{args.input}: no .bvh files found")
         jobs, many = _jobs_for(args.command, args, inputs)
+        if args.shard:
+            jobs = _shard(jobs, args.shard)
+            if not jobs:
+                print(f"shard {args.shard}: no clips in this part of {len(inputs)}")
+                return 0
         if many:
             _check_folders(args, len(jobs))
+        for input_path, target, _path_file in jobs:  # --via core refused before any work
+            uses_core(args.command, input_path, target, args)
         check_run_outputs(args.command, jobs, args, many)
         if not many:
             input_path, target, path_file = jobs[0]
@@ -959,6 +1086,17 @@ def main(argv: list[str] | None = None) -> int:
     except (WriteError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
+
+
+def _shard(jobs, text: str):
+    """The jobs of shard K/N (``mocap_path.cli.shards``: by the clip's file name)."""
+    from mocap_path.cli import shards
+
+    try:
+        index, count = shards.parse_shard(text)
+    except ValueError as error:
+        raise CliError(str(error)) from error
+    return [job for job in jobs if shards.shard_of(job[0], count) == index]
 
 
 def _check_folders(args, clip_count: int) -> None:

@@ -17,10 +17,10 @@ and runs along an S-curve and the fitted path scaled; ``--quick`` measures two c
 Timing (issue 15, ``bench/timing.py``): a mark at half the fitted curve and its end on
 given frames, Length: Curve and Clip, with Lock Feet; ``--quick``: two clips, Curve.
 
-Plug-in sections: if ``bench/blender_latency.py`` exists, its ``run(quick: bool)`` is
-called. It may return a ``bench.report.Section``, a ``Table``, a list of Tables, or a
-list of rows as dicts (column name -> value), rendered as one table; ``None`` or ``[]``
-adds nothing.
+Plug-in sections: if ``bench/blender_latency.py`` or ``bench/batch_route.py`` exists, its
+``run(quick: bool)`` is called. It may return a ``bench.report.Section``, a ``Table``, a
+list of Tables, or a list of rows as dicts (column name -> value), rendered as one table;
+``None`` or ``[]`` adds nothing.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ if str(REPO) not in sys.path:
 
 from bench.report import Section, Table, machine  # noqa: E402
 
-PLUGINS = ("blender_latency",)
+PLUGINS = ("blender_latency", "batch_route")
 
 
 def _as_section(name: str, value: object) -> Section | None:

@@ -13,27 +13,9 @@ import tempfile
 from pathlib import Path
 
 import bpy
-import numpy as np
 
 from ..core import bvh
-
-KNOWN_UNITS = {"metres": 1.0, "centimetres": 0.01, "inches": 0.0254, "CMU units": 0.056444}
-STANDING_HEIGHT = 1.7  # metres, a typical adult
-
-
-def guess_scale(skeleton: bvh.BvhSkeleton) -> tuple[float, str]:
-    """Metres per file unit: the known unit that makes the rest pose about 1.7 m across.
-
-    The largest extent of the rest pose is the height, or the arm span in a T-pose;
-    both are about a person's height.
-    """
-    rest = skeleton.rest_positions()
-    ends = [rest[j] + offset for j, offset in skeleton.end_sites.items()]
-    points = np.vstack([rest] + [np.asarray(ends).reshape(-1, 3)])
-    height = float(np.ptp(points, axis=0).max()) or 1.0
-    name = min(KNOWN_UNITS, key=lambda unit: abs(np.log(height * KNOWN_UNITS[unit] /
-                                                         STANDING_HEIGHT)))
-    return KNOWN_UNITS[name], name
+from ..core.units import KNOWN_UNITS, STANDING_HEIGHT, guess_scale, scene_rate  # noqa: F401
 
 
 def import_clip(filepath: str, scale: float = 0.0, scene=None, frame_start: int = 1):
@@ -61,12 +43,7 @@ def import_clip(filepath: str, scale: float = 0.0, scene=None, frame_start: int 
     if "FINISHED" not in result or not created:
         raise bvh.BvhError(f"{Path(filepath).name}: Blender's BVH importer failed")
     _use_bone_names(created[0], clip)
-    fps = 1.0 / clip.frame_time
-    rounded = round(fps)
-    if abs(fps - rounded) < 1e-3 * fps:
-        scene.render.fps, scene.render.fps_base = rounded, 1.0
-    else:
-        scene.render.fps, scene.render.fps_base = max(1, round(fps)), round(fps) / fps
+    scene.render.fps, scene.render.fps_base = scene_rate(clip.frame_time)
     scene.frame_start = frame_start
     scene.frame_end = frame_start + len(clip.motion) - 1
     return created[0], clip, scale

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import bvh_numbers
 from .rotations import matrix_to_euler
 from .skeleton import Skeleton, ancestors, children, joint_index
 
@@ -334,16 +335,70 @@ def parse_bvh(path: str | os.PathLike) -> BvhClip:
 
 
 def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
-    """Parse BVH text (any mix of LF / CRLF line endings, tabs or spaces)."""
+    """Parse BVH text (any mix of LF / CRLF line endings, tabs or spaces).
+
+    The frame lines of a well-formed file are read in bulk (``core.bvh_numbers``); any
+    other file goes through the line-by-line reader, which names the line of a problem.
+    Both give the same clip, bit for bit.
+    """
     if text.startswith("\ufeff"):
         text = text[1:]
-    if not text.strip():
+    if not text or text.isspace():
         raise BvhError("empty file", source, 1)
+    clip = _parse_fast(text, source)
+    return clip if clip is not None else _parse_exact(text, source)
+
+
+@dataclass(frozen=True)
+class _Header:
+    """What the lines up to ``Frame Time`` say; ``i_time`` is that line's index."""
+
+    skeleton: BvhSkeleton
+    hierarchy_text: str
+    motion_header_text: str
+    n_frames: int
+    frame_time: float
+    frame_time_text: str
+    i_time: int
+
+
+def _split_lines(text: str) -> tuple[list[str], list[str], list[int]]:
+    """Lines (without their ends), their ends ("" for the last) and start offsets."""
     parts = _NEWLINE_SPLIT.split(text)
     lines = parts[0::2]
     ends = parts[1::2] + [""]
     line_starts = [0, *itertools.accumulate(len(a) + len(b) for a, b in zip(lines, ends))]
+    return lines, ends, line_starts
 
+
+def _clip(header: _Header, motion, newline, line_suffix, number_format, column_formats,
+          final_newline, source) -> BvhClip:
+    return BvhClip(
+        skeleton=header.skeleton,
+        frame_time=header.frame_time,
+        frame_time_text=header.frame_time_text,
+        motion=motion,
+        hierarchy_text=header.hierarchy_text,
+        newline=newline,
+        motion_header_text=header.motion_header_text,
+        line_suffix=line_suffix,
+        number_format=number_format,
+        column_formats=column_formats,
+        final_newline=final_newline,
+        source=source,
+    )
+
+
+def _parse_exact(text: str, source: str) -> BvhClip:
+    """The line-by-line reader: every problem raised with its line."""
+    lines, ends, line_starts = _split_lines(text)
+    header = _parse_header(text, lines, ends, line_starts, source)
+    return _parse_frame_lines(header, lines, ends, source)
+
+
+def _parse_header(text: str, lines: list[str], ends: list[str], line_starts: list[int],
+                  source: str) -> _Header:
+    """HIERARCHY, MOTION, Frames and Frame Time of ``lines`` (``_split_lines(text)``)."""
     # ---- HIERARCHY keyword ----------------------------------------------------------
     first = next(i for i, ln in enumerate(lines) if ln.strip())
     first_tokens = lines[first].split()
@@ -427,8 +482,16 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
             i_time + 1,
         )
     motion_header_text = text[motion_pos : line_starts[i_time + 1]]
+    return _Header(skeleton, hierarchy_text, motion_header_text, n_frames, frame_time,
+                   frame_time_text, i_time)
 
+
+
+def _parse_frame_lines(header: _Header, lines: list[str], ends: list[str],
+                       source: str) -> BvhClip:
+    """The clip, its frame lines (after ``header.i_time``) read one by one."""
     # ---- frame lines ------------------------------------------------------------------
+    skeleton, n_frames, i_time = header.skeleton, header.n_frames, header.i_time
     n_cols = skeleton.num_channels
     data_idx = [i for i in range(i_time + 1, len(lines)) if lines[i] and not lines[i].isspace()]
     if len(data_idx) < n_frames:
@@ -482,10 +545,7 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
         probe = lines[data_idx[min(1, n_frames - 1)]]
         line_suffix = probe[len(probe.rstrip()) :]
         final_newline = bool(ends[data_idx[-1]])
-        # frame 0 is often special (a T-pose written in whole degrees): sample after it
-        lo = 1 if n_frames > 2 else 0
-        rows = sorted({*range(lo, lo + 8), *np.linspace(lo, n_frames - 1, 40).astype(int).tolist()})
-        sample = [split_lines[r] for r in rows if r < n_frames]
+        sample = [split_lines[r] for r in _format_sample_rows(n_frames)]
         number_format, column_formats = _detect_number_format(sample)
     else:
         newline = ends[i_time] or "\n"
@@ -493,20 +553,81 @@ def parse_bvh_text(text: str, source: str = "<string>") -> BvhClip:
         final_newline = True
         number_format = _FALLBACK_FORMAT
 
-    return BvhClip(
-        skeleton=skeleton,
-        frame_time=frame_time,
-        frame_time_text=frame_time_text,
-        motion=motion,
-        hierarchy_text=hierarchy_text,
-        newline=newline,
-        motion_header_text=motion_header_text,
-        line_suffix=line_suffix,
-        number_format=number_format,
-        column_formats=column_formats,
-        final_newline=final_newline,
-        source=source,
-    )
+    return _clip(header, motion, newline, line_suffix, number_format, column_formats,
+                 final_newline, source)
+
+
+
+
+_LINE_WITH_END = re.compile(r"[^\r\n]*(?:\r\n|\r|\n)")
+
+
+def _header_end(text: str) -> int | None:
+    """Offset just after the ``Frame Time`` line's end: the lines the exact reader takes
+    for HIERARCHY, MOTION, Frames and Frame Time (None when they are not all there)."""
+    stage = 0  # 0: the HIERARCHY line, 1: MOTION, 2: Frames, 3: Frame Time
+    for line in _LINE_WITH_END.finditer(text):
+        tokens = line.group().split(None, 1)
+        if not tokens:
+            continue
+        if stage == 3:
+            return line.end()
+        if stage != 1 or tokens[0].upper() == "MOTION":
+            stage += 1
+    return None
+
+
+def _parse_fast(text: str, source: str) -> BvhClip | None:
+    """The clip of a well-formed file, its frame lines read in bulk; None for anything
+    else (then ``_parse_exact`` reads it and raises what is wrong)."""
+    head_end = _header_end(text)
+    if head_end is None:
+        return None
+    head = text[:head_end]
+    lines, ends, line_starts = _split_lines(head)
+    try:
+        header = _parse_header(head, lines, ends, line_starts, source)
+    except BvhError:
+        return None
+    try:
+        data = text[head_end:].encode("ascii")
+    except UnicodeEncodeError:
+        return None
+    numbers = bvh_numbers.read_lines(data)
+    if numbers is None:
+        return None
+    n_frames, n_cols = header.n_frames, header.skeleton.num_channels
+    filled = np.flatnonzero(numbers.counts)
+    values = numbers.values
+    if len(filled) != n_frames or np.any(numbers.counts[filled] != n_cols) or not np.all(
+            np.abs(values) <= MAX_ABS_VALUE):  # NaN and infinity too
+        return None
+    motion = values.reshape(n_frames, n_cols)
+
+    def line(k: int) -> str:
+        index = filled[k]
+        return data[numbers.starts[index]:numbers.stops[index]].decode("ascii")
+
+    if n_frames > 1:
+        crlf = int(np.count_nonzero(numbers.crlf[filled[:-1]]))
+        newline = "\r\n" if crlf > n_frames - 1 - crlf else "\n"
+    else:
+        newline = ends[header.i_time] or "\n"
+    probe = line(min(1, n_frames - 1))
+    line_suffix = probe[len(probe.rstrip()) :]
+    final_newline = bool(filled[-1] < len(numbers.counts) - 1)
+    number_format, column_formats = _detect_number_format(
+        [line(r).split() for r in _format_sample_rows(n_frames)])
+    return _clip(header, motion, newline, line_suffix, number_format, column_formats,
+                 final_newline, source)
+
+
+def _format_sample_rows(n_frames: int) -> list[int]:
+    """Frame lines sampled for the number style: frame 0 is often special (a T-pose
+    written in whole degrees), so eight after it and 40 spread over the clip."""
+    lo = 1 if n_frames > 2 else 0
+    rows = {*range(lo, lo + 8), *np.linspace(lo, n_frames - 1, 40).astype(int).tolist()}
+    return sorted(row for row in rows if row < n_frames)
 
 
 def _snippet(text: str, limit: int = 40) -> str:
@@ -711,14 +832,7 @@ def _parse_hierarchy(
 
 def _apply_format(fmt: str, v: float) -> str:
     """printf ``fmt`` applied to v; a trailing "~" trims trailing zeros (keeps one decimal)."""
-    if fmt.endswith("~"):
-        s = fmt[:-1] % v
-        if "." in s and "e" not in s:
-            s = s.rstrip("0")
-            if s.endswith("."):
-                s += "0"
-        return s
-    return fmt % v
+    return bvh_numbers.apply_format(fmt, v)
 
 
 def _format_candidates(toks: list[str]) -> list[str]:
@@ -818,46 +932,6 @@ def make_clip(
     )
 
 
-def _fallback_text(v: float, fmt: str) -> str:
-    """Text of v in "%.6f", trimmed of trailing zeros down to the decimals ``fmt`` uses."""
-    s = _FALLBACK_FORMAT % v
-    m = re.fullmatch(r"%\.(\d+)f(~?)", fmt)
-    min_dec = 1 if (m is None or m.group(2)) else int(m.group(1))
-    if min_dec < 6:
-        head, tail = s.split(".")
-        tail = tail.rstrip("0")
-        tail = tail + "0" * max(min_dec - len(tail), 0)
-        s = f"{head}.{tail}" if tail else head
-    return s
-
-
-def _format_column(values: np.ndarray, fmt: str) -> list[str]:
-    """Texts of a 1-D array in ``fmt``; values it would not reproduce exactly fall back
-    to "%.6f" (trailing zeros trimmed to the decimals of ``fmt``)."""
-    as_list = values.tolist()
-    if fmt.endswith("~"):
-        strs = [_apply_format(fmt, v) for v in as_list]
-    else:
-        strs = [fmt % v for v in as_list]
-    if not strs:
-        return strs
-    back = np.array(strs, dtype=np.float64)
-    for k in np.flatnonzero(back != values).tolist():
-        strs[k] = _fallback_text(as_list[k], fmt)
-    return strs
-
-
-def _format_values(clip: BvhClip) -> list[str]:
-    """Row-major texts of every motion value, in the clip's number style."""
-    motion = clip.motion
-    n, c = motion.shape
-    fmts = clip.column_formats
-    if fmts is None or len(fmts) != c:
-        return _format_column(motion.ravel(), clip.number_format)
-    cols = [_format_column(motion[:, k], fmts[k]) for k in range(c)]
-    return list(itertools.chain.from_iterable(zip(*cols)))
-
-
 def format_bvh(clip: BvhClip) -> str:
     """Whole file text: verbatim hierarchy, MOTION header, formatted motion lines."""
     n, c = clip.motion.shape
@@ -871,12 +945,11 @@ def format_bvh(clip: BvhClip) -> str:
         header = f"MOTION{nl}Frames: {n}{nl}Frame Time: {ftt}{nl}"
     if n == 0 or c == 0:
         return hier + header + (nl * n)
-    strs = _format_values(clip)
-    seps = [" "] * (n * c)
-    seps[c - 1 :: c] = [clip.line_suffix + nl] * n
-    if not clip.final_newline:
-        seps[-1] = clip.line_suffix
-    body = "".join(itertools.chain.from_iterable(zip(strs, seps)))
+    formats = clip.column_formats
+    if formats is None or len(formats) != c:
+        formats = [clip.number_format] * c
+    body = bvh_numbers.format_rows(clip.motion, formats, clip.line_suffix, nl,
+                                   clip.final_newline).decode("utf-8")
     return hier + header + body
 
 
@@ -1009,7 +1082,8 @@ def with_motion(clip: BvhClip, motion: np.ndarray) -> BvhClip:
 
 
 def set_joint_rotations(
-    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool = False
+    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool = False,
+    frames: np.ndarray | None = None,
 ) -> BvhClip:
     """New clip with a joint's rotation channels set from (N, 3, 3) local rotations.
 
@@ -1019,7 +1093,23 @@ def set_joint_rotations(
     instead takes, of the equivalent angle triples, the one nearest that frame's
     existing values (so unmodified rotations give back the file's own numbers, wraps at
     +-180 degrees included).  The joint must have all three rotation channels.
+    ``frames`` (K,) frame indices: ``matrices`` (K, 3, 3) are those frames' rotations
+    and the other frames keep their values (continuity then runs over those frames).
     """
+    rows = np.arange(clip.num_frames) if frames is None else np.asarray(frames, dtype=np.intp)
+    columns, values = rotation_channel_values(clip, joint, matrices, nearest_existing, rows)
+    motion = clip.motion.copy()
+    motion[np.ix_(rows, columns)] = values
+    return replace(clip, motion=motion)
+
+
+def rotation_channel_values(
+    clip: BvhClip, joint: int | str, matrices: np.ndarray, nearest_existing: bool,
+    rows: np.ndarray,
+) -> tuple[list[int], np.ndarray]:
+    """The motion columns of a joint's rotation channels and their values (K, 3),
+    degrees, for rotations ``matrices`` (K, 3, 3) on frames ``rows`` (see
+    ``set_joint_rotations``)."""
 
     skel = clip.skeleton
     j = skel.index(joint)
@@ -1031,18 +1121,18 @@ def set_joint_rotations(
             "need all three axes to set an arbitrary rotation"
         )
     m = np.asarray(matrices, dtype=np.float64)
-    if m.shape != (clip.num_frames, 3, 3):
-        raise ValueError(f"matrices must have shape ({clip.num_frames}, 3, 3), got {m.shape}")
-    motion = clip.motion.copy()
-    if clip.num_frames:
-        cols = [c for _, c in rc]
-        ref = np.zeros(3)
-        ref[axes] = np.radians(clip.motion[0, cols])
-        eul = np.asarray(matrix_to_euler(m, skel.blender_rotation_order(j), ref))
-        if nearest_existing:
-            eul = _nearest_equivalent_euler(eul, np.radians(clip.motion[:, cols]), axes)
-        motion[:, cols] = np.degrees(eul[:, axes])
-    return replace(clip, motion=motion)
+    if m.shape != (len(rows), 3, 3):
+        raise ValueError(f"matrices must have shape ({len(rows)}, 3, 3), got {m.shape}")
+    cols = [c for _, c in rc]
+    if not len(rows):
+        return cols, np.zeros((0, 3))
+    old = clip.motion[rows][:, cols]
+    ref = np.zeros(3)
+    ref[axes] = np.radians(old[0])
+    eul = np.asarray(matrix_to_euler(m, skel.blender_rotation_order(j), ref))
+    if nearest_existing:
+        eul = _nearest_equivalent_euler(eul, np.radians(old), axes)
+    return cols, np.degrees(eul[:, axes])
 
 
 def _nearest_equivalent_euler(
@@ -1064,22 +1154,26 @@ def _nearest_equivalent_euler(
     return np.where((dist[1] < dist[0])[:, None], cands[1], cands[0])
 
 
-def set_joint_positions(clip: BvhClip, joint: int | str, positions: np.ndarray) -> BvhClip:
+def set_joint_positions(clip: BvhClip, joint: int | str, positions: np.ndarray,
+                        frames: np.ndarray | None = None) -> BvhClip:
     """New clip with a joint's position channels set from (N, 3) local positions.
 
     Only the axes that have a position channel are written; the joint must have one.
+    ``frames`` (K,) frame indices: ``positions`` (K, 3) are those frames' and the other
+    frames keep their values.
     """
     skel = clip.skeleton
     j = skel.index(joint)
     pc = skel.position_columns(j)
     if not pc:
         raise ValueError(f"joint {skel.names[j]!r} has no position channels")
+    rows = np.arange(clip.num_frames) if frames is None else np.asarray(frames, dtype=np.intp)
     p = np.asarray(positions, dtype=np.float64)
-    if p.shape != (clip.num_frames, 3):
-        raise ValueError(f"positions must have shape ({clip.num_frames}, 3), got {p.shape}")
+    if p.shape != (len(rows), 3):
+        raise ValueError(f"positions must have shape ({len(rows)}, 3), got {p.shape}")
     motion = clip.motion.copy()
     for axis, col in pc:
-        motion[:, col] = p[:, axis]
+        motion[rows, col] = p[:, axis]
     return replace(clip, motion=motion)
 
 

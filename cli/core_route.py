@@ -1,0 +1,140 @@
+"""``fit`` and ``apply`` of a BVH clip on the core alone: no Blender imported.
+
+``fit CLIP.bvh --out PATH.json`` and ``apply CLIP.bvh --out OUT.bvh`` (with ``--report``,
+without ``--preview``) read the file with ``core.bvh``, fit and solve with ``core.take_fit``
+and ``core.take_apply`` (Lock Feet with ``core.take_feet``) and write with ``core.bvh``:
+the same numbers the add-on's Blender route gives (``tests/blender/test_batch_core.py``
+says how close), in a fraction of the time and memory of Blender's importer. The checks
+and messages are the Blender route's.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..core import bvh, path_json
+from ..core.path_json import FIT_RANGES
+from ..core.progress import PROGRESS_MODES, cli_progress_name
+from ..core.take import Take
+from ..core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
+from ..core.take_fit import FitSettings, fit_section, fit_take
+from ..core.take_report import feet_report, take_report
+
+CORE_OUTPUTS = {"apply": (".bvh",)}  # fit writes path JSON whatever the name
+
+
+class InputError(ValueError):
+    """Bad input: one ``error:`` line, exit code 2 (batch's CliError)."""
+
+
+def blender_needed(command: str, input_path: Path, target: Path, args) -> str | None:
+    """Why this clip's job needs Blender, or None when the core alone does it."""
+    if input_path.suffix.lower() != ".bvh":
+        return f"{input_path.suffix or 'a file without an extension'} input"
+    if command == "apply" and target.suffix.lower() not in CORE_OUTPUTS["apply"]:
+        return f"{target.suffix or 'extensionless'} output"  # fit writes JSON, any name
+    if command == "apply" and getattr(args, "preview", None):
+        return "--preview (it renders)"
+    return None
+
+
+def root_option(args) -> str | None:
+    """``--root-motion`` or ``--in-place`` when given (the core route writes them)."""
+    for option in ("root_motion", "in_place"):
+        if getattr(args, option, False):
+            return "--" + option.replace("_", "-")
+    return None
+
+
+def read_take(input_path: Path, scale: float) -> Take:
+    """The clip as a ``core.take.Take`` at ``scale`` metres per unit (0: guessed)."""
+    if not input_path.is_file():
+        raise InputError(f"{input_path}: no such BVH file")
+    try:
+        clip = bvh.parse_bvh(input_path)
+        return Take.of(clip, scale)
+    except bvh.BvhError as error:
+        raise InputError(str(error)) from error
+    except ValueError as error:
+        raise InputError(f"{input_path}: {error}") from error
+
+
+def check_fit(fit: dict, names, clip_frames: int, where: str) -> None:
+    """The fit section's whole numbers in the panel's ranges (never clamped), its bone in
+    the clip and its frames inside it."""
+    for name, (low, high) in FIT_RANGES.items():
+        value = fit.get(name)
+        if value is not None and not low <= int(value) <= high:
+            raise InputError(f"{where}: {name.replace('_', ' ')} {value} is out of range: "
+                             f"use {low} to {high}")
+    bone = fit.get("bone")
+    if bone and bone not in names:
+        raise InputError(f"{where}: bone {bone!r} is not in the clip's skeleton")
+    frames = fit.get("frames")
+    if frames:
+        first, last = int(frames[0]), int(frames[1])
+        if not (1 <= first < last <= clip_frames):
+            raise InputError(f"{where}: frames {first}:{last} lie outside the clip's "
+                             f"1:{clip_frames}")
+
+
+def progress_mode(text: str) -> str:
+    """The core's progress mode of a ``--progress`` choice."""
+    return next(mode for mode in PROGRESS_MODES if cli_progress_name(mode) == text)
+
+
+def fit(input_path: Path, args, frames) -> tuple[dict, str]:
+    """The path document of ``input_path`` fitted with the command line's settings, and
+    the clip's line."""
+    take = read_take(input_path, args.scale)
+    section = {"degree": args.degree, "control_points": args.control_points,
+               "order": args.order, "bone": args.bone, "frames": frames}
+    check_fit(section, take.names, take.frame_count, str(input_path))
+    settings = FitSettings(args.degree, args.control_points, args.order, args.method.upper(),
+                           args.curve.upper(), args.follow_height, args.bone or None,
+                           tuple(frames) if frames else None)
+    try:
+        fitted = fit_take(take, settings)
+    except ValueError as error:
+        raise InputError(f"{input_path}: {error}") from error
+    document = path_json.make_document(fitted.curve, fit_section(take, fitted, settings))
+    return document, (f"fit RMS {fitted.path.rms:.4f} m, max {fitted.path.max:.4f} m, "
+                      f"{fitted.path.control_points} control points")
+
+
+def apply(input_path: Path, path_file: Path, args):
+    """``input_path`` bent onto the path file's curve: ``(clip, report or None, message,
+    timings)``; the report (``--report``) holds the timings up to the write."""
+    timings: dict[str, float] = {}
+    started = time.perf_counter()
+    try:
+        curve, fit = path_json.read_path_file(path_file)
+    except path_json.PathFileError as error:
+        raise InputError(str(error)) from error
+    take = read_take(input_path, float(fit.get("scale", 0.0) or 0.0))
+    timings["import"] = time.perf_counter() - started
+    check_fit(fit, take.names, take.frame_count, f"{path_file} (fit section, for {input_path})")
+    foot_bones = tuple(name.strip() for name in args.foot_bones.split(",") if name.strip())
+    missing = [name for name in foot_bones if name not in take.names]
+    if missing:
+        raise InputError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
+    root = ROOT_MOTION if args.root_motion else IN_PLACE if args.in_place else ""
+    settings = ApplySettings(progress_mode(args.progress), args.orientation.upper(),
+                             args.feet == "lock", foot_bones, root)
+    try:
+        result = apply_take(take, FitSettings.of_section(fit), curve, settings,
+                            feet=bool(args.report), timings=timings)
+    except ValueError as error:
+        raise InputError(f"{input_path}: {error}") from error
+    report = None
+    if args.report:
+        try:
+            feet = feet_report(take, result, list(foot_bones) or None, settings.lock_feet)
+        except ValueError as error:
+            raise InputError(f"{input_path}: --report: {error} (--foot-bones)") from error
+        report = take_report(take, result, settings, timings)
+        report["feet"] = feet
+    message = (f"path {result.binding.original_length:.2f} m -> "
+               f"{result.solved.path_length:.2f} m, {take.frame_count} frames")
+    return result.clip, report, message, timings

@@ -1,0 +1,187 @@
+"""The BVH-to-BVH route on the core alone (``--via core``, what ``auto`` picks for a .bvh
+clip written as .json or .bvh) against Blender's importer and the add-on (``--via
+blender``), run as a user runs them: ``batch.py`` in subprocesses.
+
+Tolerances, and why they are not zero: Blender keeps F-curve keys and curve points in
+float32 (the core reads the file's numbers exactly), so
+
+* path JSON: control points within 1e-6 m (a float32 step at 10 m: both routes write the
+  curve as Blender stores it), the same fit section, fit error within 1e-6 m;
+* bent BVH: the same hierarchy and header, the same channels changed (Blender's float32
+  keys also move a few others by a float32 step, which the core keeps); every joint's world
+  position within 1 mm and world rotation within 0.25 degrees, the motion joint's own
+  rotation within 0.01 degrees. On the real clips the routes agree to 0.03 mm and
+  0.002 degrees (the 0.002 is Blender's: its float32 Euler keys near gimbal lock, Y at
+  89.96 degrees on cmu_02_01 frame 330); the millimetre and the 0.25 degrees are the
+  generated walk locked, whose knees are nearly straight at a few frames: there a 1e-7
+  change of the input moves the locked knee 0.16 degrees in either route;
+* report: the same contacts; slides within 1e-4 % of a leg per frame.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from core import bvh
+from tests.blender.test_batch import BATCH, bend_nurbs, check_ok, run_cli
+
+CLIPS = ["generated", "cmu_02_01_walk_straight.bvh", "bandai2_walk_turn_left_normal_007.bvh"]
+POINT_TOLERANCE = 1e-6  # metres
+POSITION_TOLERANCE = 1e-3  # metres, any joint
+ROTATION_TOLERANCE = 0.25  # degrees, any joint's world rotation
+MOTION_ROTATION_TOLERANCE = 0.01  # degrees, the motion joint's local rotation
+SLIDE_TOLERANCE = 1e-4  # % of a leg per frame (a micrometre on a metre-long leg)
+
+BLOCK_BPY = textwrap.dedent("""
+    import runpy, sys
+
+    class _Refuse:
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in {"bpy", "mathutils", "bpy_extras", "bmesh"}:
+                raise ImportError(f"{name} may not load on the core route")
+            return None
+
+    sys.meta_path.insert(0, _Refuse())
+    batch, *arguments = sys.argv[1:]
+    sys.argv = [batch, *arguments]
+    runpy.run_path(batch, run_name="__main__")
+""")
+
+
+def clip_file(name: str, work: Path, request) -> Path:
+    if name == "generated":
+        return work / "walk.bvh"
+    return request.getfixturevalue("shared_clip")(name)
+
+
+def geodesic_degrees(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cosine = (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+
+
+def changed_columns(clip: bvh.BvhClip, source: bvh.BvhClip) -> set[int]:
+    return set(np.flatnonzero(np.abs(clip.motion - source.motion).max(axis=0) > 1e-9).tolist())
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    from core.sample_clip import make_walk_clip
+
+    folder = tmp_path_factory.mktemp("core_route")
+    bvh.write_bvh(folder / "walk.bvh", make_walk_clip())
+    return folder
+
+
+@pytest.mark.parametrize("name", CLIPS)
+def test_core_fit_equals_blender_fit(name, work, tmp_path, request):
+    source = clip_file(name, work, request)
+    check_ok(run_cli(tmp_path, "fit", source, "--out", "blender.json", "--via", "blender"))
+    check_ok(run_cli(tmp_path, "fit", source, "--out", "core.json", "--via", "core"))
+    blender, core = (json.loads((tmp_path / f"{via}.json").read_text())
+                     for via in ("blender", "core"))
+    for key in ("format", "space", "up"):
+        assert core[key] == blender[key]
+    assert {k: v for k, v in core["curve"].items() if k != "points"} == \
+        {k: v for k, v in blender["curve"].items() if k != "points"}
+    gap = np.abs(np.array(core["curve"]["points"]) - np.array(blender["curve"]["points"]))
+    assert gap.max() <= POINT_TOLERANCE, gap.max()
+    for key in ("rms", "max"):
+        assert core["fit"].pop(key) == pytest.approx(blender["fit"].pop(key),
+                                                     abs=POINT_TOLERANCE)
+    assert core["fit"] == blender["fit"]
+
+
+@pytest.mark.parametrize("feet", ["off", "lock"])
+@pytest.mark.parametrize("name", CLIPS)
+def test_core_apply_equals_blender_apply(name, feet, work, tmp_path, request):
+    source = clip_file(name, work, request)
+    check_ok(run_cli(tmp_path, "fit", source, "--out", "path.json", "--via", "blender"))
+    bent = bend_nurbs(json.loads((tmp_path / "path.json").read_text()))
+    (tmp_path / "bent.json").write_text(json.dumps(bent))
+    for via in ("blender", "core"):
+        check_ok(run_cli(tmp_path, "apply", source, "--path", "bent.json", "--out",
+                         f"{via}.bvh", "--report", f"{via}.report.json", "--feet", feet,
+                         "--via", via))
+    original = bvh.parse_bvh(source)
+    blender, core = (bvh.parse_bvh(tmp_path / f"{via}.bvh") for via in ("blender", "core"))
+    head = [(tmp_path / f"{via}.bvh").read_text().split("MOTION")[0]
+            for via in ("blender", "core")]
+    assert head[0] == head[1] == original.hierarchy_text
+    assert core.frame_time_text == blender.frame_time_text == original.frame_time_text
+    # Blender's float32 keys move channels the solve leaves alone by float32 rounding (the
+    # generated walk's height by up to 1.2e-6 m: bone-space keys mix in the root's travel);
+    # the core keeps them exactly
+    moved, rounded = changed_columns(core, original), changed_columns(blender, original)
+    assert moved <= rounded
+    kinds = [name for channels in original.skeleton.channels for name in channels]
+    scale = json.loads((tmp_path / "path.json").read_text())["fit"]["scale"]
+    for column in rounded - moved:
+        step = np.abs(blender.motion[:, column] - original.motion[:, column]).max()
+        limit = 1e-5 / scale if kinds[column].endswith("position") else 1e-3  # m, degrees
+        assert step <= limit, (kinds[column], step)
+
+    world = [bvh.forward_kinematics(clip) for clip in (blender, core)]
+    position = np.abs(world[0][..., :3, 3] - world[1][..., :3, 3]).max() * scale
+    rotation = geodesic_degrees(world[0][..., :3, :3], world[1][..., :3, :3]).max()
+    motion = original.skeleton.index(bent["fit"]["bone"])
+    own = geodesic_degrees(bvh.joint_rotation_matrices(blender, motion),
+                           bvh.joint_rotation_matrices(core, motion)).max()
+    assert position <= POSITION_TOLERANCE, f"{position * 1e3:.3f} mm"
+    assert rotation <= ROTATION_TOLERANCE, f"{rotation:.4f} degrees"
+    assert own <= MOTION_ROTATION_TOLERANCE, f"{own:.5f} degrees"
+
+    reports = [json.loads((tmp_path / f"{via}.report.json").read_text())
+               for via in ("blender", "core")]
+    for key in ("frames", "fps", "motion_bone", "fitted_frames", "progress", "orientation"):
+        assert reports[1][key] == reports[0][key], key
+    for key in ("original", "new"):
+        assert reports[1]["path_length"][key] == pytest.approx(
+            reports[0]["path_length"][key], abs=1e-5)
+    assert reports[1]["feet"].keys() == reports[0]["feet"].keys()
+    for stage, feet_report in reports[0]["feet"].items():
+        assert reports[1]["feet"][stage].keys() == feet_report.keys()
+        for foot, figures in feet_report.items():
+            other = reports[1]["feet"][stage][foot]
+            assert other["contacts"] == figures["contacts"]
+            for key in ("mean_pct", "max_pct"):
+                assert other["slide"][key] == pytest.approx(figures["slide"][key],
+                                                            abs=SLIDE_TOLERANCE), (stage, foot)
+
+
+def test_core_route_never_loads_blender(work, tmp_path):
+    """fit, and apply with Lock Feet and a report, in a Python where bpy cannot load."""
+    def run(*arguments) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", BLOCK_BPY, str(BATCH), *map(str, arguments)],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=120)
+
+    result = run("fit", work / "walk.bvh", "--out", "path.json")
+    assert result.returncode == 0, result.stderr
+    bent = bend_nurbs(json.loads((tmp_path / "path.json").read_text()))
+    (tmp_path / "bent.json").write_text(json.dumps(bent))
+    result = run("apply", work / "walk.bvh", "--path", "bent.json", "--out", "bent.bvh",
+                 "--feet", "lock", "--report", "report.json")
+    assert result.returncode == 0, result.stderr
+    assert bvh.parse_bvh(tmp_path / "bent.bvh").num_frames == bvh.parse_bvh(
+        work / "walk.bvh").num_frames
+    assert "locked" in json.loads((tmp_path / "report.json").read_text())["feet"]
+    result = run("apply", work / "walk.bvh", "--path", "bent.json", "--out", "bent.fbx")
+    assert result.returncode != 0 and "may not load on the core route" in result.stderr
+
+
+def test_via_core_refuses_what_needs_blender(work, tmp_path):
+    check_ok(run_cli(tmp_path, "fit", work / "walk.bvh", "--out", "path.json"))
+    for output, extra in (("walk.fbx", []), ("walk.blend", []),
+                          ("walk.bvh", ["--preview", "walk.png"])):
+        result = run_cli(tmp_path, "apply", work / "walk.bvh", "--path", "path.json",
+                         "--out", output, "--via", "core", *extra)
+        assert result.returncode == 2, result.stderr
+        errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+        assert len(errors) == 1 and "--via core" in errors[0] and "needs Blender" in errors[0]
+        assert not (tmp_path / output).exists()
