@@ -506,40 +506,25 @@ def _fit_quality(ob):
                         float(matrix[2, 3]), settings.fitted_order)
 
 
-def _fit_message(settings, quality) -> str:
-    """``fit RMS .. m, max .. m, ends .. / .. m (in % of a leg), N control points (method)``
-    and, on the same line (parallel runs pass one line on), the verdict when the path is not
-    a fair abstraction of the motion."""
-    message = (f"fit RMS {quality.rms:.4f} m, max {quality.max:.4f} m, ends "
-               f"{quality.start_gap:.4f} / {quality.end_gap:.4f} m ({quality.figures}), "
-               f"{settings.fitted_control_points} control points ({settings.method.lower()})")
-    return message if quality.good else f"{message}. {quality.verdict}"
-
-
 def _fit_section(ob, scale: float, explicit_frames, quality) -> dict:
+    """The path file's ``fit`` section of the bound armature (``core.fit_section``)."""
+    from mocap_path.core.fit_section import fit_section
+
     settings = ob.mocap_path
-    return {
-        "degree": settings.degree,
-        "control_points": settings.fitted_control_points,
-        "order": settings.order if settings.curve_type == "NURBS" else 4,
-        "method": settings.method,
-        "curve": settings.curve_type,
-        "frames": list(explicit_frames) if explicit_frames else
-        [int(settings.fitted_frame_start), int(settings.fitted_frame_end)],
-        "bone": settings.fitted_bone,
-        "follow_height": settings.follow_height,
-        "scale": scale,
-        "progress": settings.progress,
-        "rms": settings.fit_rms,
-        "max": settings.fit_max,
-        "quality": quality.as_dict(),
-    }
+    return fit_section(
+        degree=settings.degree, control_points=settings.fitted_control_points,
+        order=settings.order, method=settings.method, curve=settings.curve_type,
+        frames=explicit_frames or (settings.fitted_frame_start, settings.fitted_frame_end),
+        bone=settings.fitted_bone, follow_height=settings.follow_height, scale=scale,
+        progress=settings.progress, rms=settings.fit_rms, max_error=settings.fit_max,
+        quality=quality)
 
 
 def fit_clip(input_path: Path, out: Path, args) -> str:
     from mocap_path.blender import bind
     from mocap_path.blender.io import read_curve
     from mocap_path.core import path_json
+    from mocap_path.core.fit_section import fit_line
 
     frames = parse_frames(args.frames)
     scene, ob, clip, scale = _import(input_path, args.scale)
@@ -557,7 +542,7 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
     with Staging() as staging:
         _write(out, lambda path: path_json.write_json_atomic(path, document), staging)
         staging.commit()
-    return _fit_message(ob.mocap_path, quality)
+    return fit_line(quality)
 
 
 def _progress_mode(text: str) -> str:
@@ -596,6 +581,7 @@ def _check_apply_outputs(out: Path, args) -> None:
 def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     from mocap_path.blender import bind, binding, io, report, solver
     from mocap_path.core import path_json
+    from mocap_path.core.fit_section import apply_line
 
     timings: dict[str, float] = {}
     started = time.perf_counter()
@@ -643,12 +629,12 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
                                settings.source_action.slots.get(settings.source_slot))
     output_bag = io.channelbag(settings.output_action,
                                settings.output_action.slots.get(settings.source_slot))
-    feet_report = {}
+    fps = binding.scene_fps(scene)
+    slides = {}
     if args.report:
-        fps = binding.scene_fps(scene)
         try:
-            feet_report = {"source": report.feet_metrics(ob, source_bag, fps),
-                           "unlocked": report.feet_metrics(ob, output_bag, fps)}
+            slides = {"source": report.foot_slides(ob, source_bag, fps),
+                      "unlocked": report.foot_slides(ob, output_bag, fps)}
         except ValueError as error:  # e.g. no legs: the report measures the feet
             raise CliError(f"{input_path}: --report: {error} (--foot-bones)") from error
     if args.feet == "lock":
@@ -660,7 +646,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         _resolve(solver, ob, input_path)
         timings["feet"] = time.perf_counter() - mark
         if args.report:
-            feet_report["locked"] = report.feet_metrics(ob, output_bag, binding.scene_fps(scene))
+            slides["locked"] = report.foot_slides(ob, output_bag, fps)
     with Staging() as staging:  # all or nothing: the files move into place together
         mark = time.perf_counter()
         _write(out, lambda path: _write_output(path, clip, ob, source_bag, output_bag, scale),
@@ -677,15 +663,13 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             timings["preview"] = time.perf_counter() - mark
         timings["total"] = time.perf_counter() - started
         if args.report:
-            document = report.clip_report(ob, clip, scene, source_bag, output_bag, timings)
-            document["feet"] = feet_report
-            document["fit"]["quality"] = quality.as_dict()
+            document = report.clip_report(ob, clip, source_bag, output_bag, timings,
+                                          quality, slides, fps)
             _write(Path(args.report), lambda path: path_json.write_json_atomic(path, document),
                    staging)
         staging.commit()
-    message = (f"path {settings.original_length:.2f} m -> {settings.edited_length:.2f} m, "
-               f"{clip.num_frames} frames, fit {quality.figures}")
-    return message if quality.good else f"{message}. {quality.verdict}"
+    return apply_line(settings.original_length, settings.edited_length, clip.num_frames,
+                      quality)
 
 
 def _write(target: Path, write, staging: Staging) -> Path:
@@ -840,8 +824,8 @@ def apply_clip_core(input_path: Path, path_file: Path, out: Path, args) -> str:
         timings["write"] = time.perf_counter() - mark
         timings["total"] = time.perf_counter() - started
         if report is not None:
-            report["timings_s"] = {name: round(value, 4) for name, value in timings.items()}
-            _write(Path(args.report), lambda path: path_json.write_json_atomic(path, report),
+            document = report(timings)
+            _write(Path(args.report), lambda path: path_json.write_json_atomic(path, document),
                    staging)
         staging.commit()
     return message

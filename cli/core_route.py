@@ -14,12 +14,14 @@ import time
 from pathlib import Path
 
 from ..core import bvh, path_json
+from ..core.fit_section import apply_line, fit_line
 from ..core.path_json import FIT_RANGES
 from ..core.progress import PROGRESS_MODES, cli_progress_name
+from ..core.report_document import timings_seconds
 from ..core.take import Take
 from ..core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
 from ..core.take_fit import FitSettings, fit_section, fit_take
-from ..core.take_report import feet_report, take_report
+from ..core.take_report import take_report
 
 CORE_OUTPUTS = {"apply": (".bvh",)}  # fit writes path JSON whatever the name
 
@@ -99,13 +101,14 @@ def fit(input_path: Path, args, frames) -> tuple[dict, str]:
     except ValueError as error:
         raise InputError(f"{input_path}: {error}") from error
     document = path_json.make_document(fitted.curve, fit_section(take, fitted, settings))
-    return document, (f"fit RMS {fitted.path.rms:.4f} m, max {fitted.path.max:.4f} m, "
-                      f"{fitted.path.control_points} control points")
+    return document, fit_line(fitted.quality)
 
 
 def apply(input_path: Path, path_file: Path, args):
-    """``input_path`` bent onto the path file's curve: ``(clip, report or None, message,
-    timings)``; the report (``--report``) holds the timings up to the write."""
+    """``input_path`` bent onto the path file's curve: ``(clip, report, message,
+    timings)``; ``report(timings)`` (None without ``--report``) is the report document
+    with the timings up to the write, ``core.report_document``'s as the Blender route
+    writes it."""
     timings: dict[str, float] = {}
     started = time.perf_counter()
     try:
@@ -129,12 +132,13 @@ def apply(input_path: Path, path_file: Path, args):
         raise InputError(f"{input_path}: {error}") from error
     report = None
     if args.report:
-        try:
-            feet = feet_report(take, result, list(foot_bones) or None, settings.lock_feet)
+        try:  # measured now, written with the timings up to the write
+            document = take_report(take, result, settings, timings, list(foot_bones) or None)
         except ValueError as error:
             raise InputError(f"{input_path}: --report: {error} (--foot-bones)") from error
-        report = take_report(take, result, settings, timings)
-        report["feet"] = feet
-    message = (f"path {result.binding.original_length:.2f} m -> "
-               f"{result.solved.path_length:.2f} m, {take.frame_count} frames")
+
+        def report(final: dict[str, float]) -> dict:
+            return {**document, "timings_s": timings_seconds(final)}
+    message = apply_line(result.binding.original_length, result.solved.path_length,
+                         take.frame_count, result.fit.quality)
     return result.clip, report, message, timings

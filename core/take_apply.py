@@ -85,8 +85,9 @@ def apply_take(take: Take, fit_settings: FitSettings, curve,
                timings: dict[str, float] | None = None) -> TakeResult:
     """``take`` bent onto ``curve`` (world metres; bound and solved as Blender stores
     curves, ``stored_curve``). ``feet``: find the legs and their contacts even without
-    the lock (a report measures them). ``timings`` gets the seconds of the ``fit``, the
-    ``solve`` and the ``feet``. ValueError with the reason when the take cannot be
+    the lock (a report measures them). ``timings`` gets the seconds of the ``fit`` (with
+    finding the contacts, as Fit Path does), the ``solve`` and, with Lock Feet, the
+    ``feet`` (the lock). ValueError with the reason when the take cannot be
     fitted, solved or locked."""
     timings = {} if timings is None else timings
     mark = time.perf_counter()
@@ -114,6 +115,9 @@ def apply_take(take: Take, fit_settings: FitSettings, curve,
             result.unlocked = legs.basis
             result.unlocked[:, legs.motion] = take_feet.motion_basis(
                 legs, world[fit.fitted], take.object_matrix)
+        # Fit Path finds the contacts: counted in the fit, as the Blender route counts them
+        timings["fit"] += time.perf_counter() - mark
+        mark = time.perf_counter()
     if settings.lock_feet:
         if not any(len(intervals) for intervals in result.contacts or []):
             raise ValueError("no foot contacts found: --feet lock needs planted feet (try "
@@ -123,7 +127,6 @@ def apply_take(take: Take, fit_settings: FitSettings, curve,
             path_rotations(binding, fit.curve), solved.frame_rotations, take.fps,
             take.object_matrix)
         _move_motion_joint(take, result)
-    if settings.lock_feet or feet:
         timings["feet"] = time.perf_counter() - mark
     result.clip = bent_clip(take, result)
     if settings.root == ROOT_MOTION:

@@ -13,21 +13,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fit import BEZIER, NURBS, POLYNOMIAL, PathFit, default_control_points, fit_path
+from . import fit_section as section
+from .fit import (
+    AUTO,
+    BEZIER,
+    NURBS,
+    POLYNOMIAL,
+    PathFit,
+    default_control_points,
+    fit_path,
+    path_quality,
+)
+from .fit_quality import FitQuality, mean_leg_length
 from .progress import PROJECTED
 from .rotations import quat_from_linear
+from .skeleton import rest_pose
 from .take import Take, stored_curve
 from .track import RootTrack
 
 
 @dataclass(frozen=True)
 class FitSettings:
-    """What a fit asks for (the panel's settings; 0 control points: the default)."""
+    """What a fit asks for (the panel's settings; 0 control points: the default, Auto's
+    the fewest that hug the root)."""
 
     degree: int = 3
     control_points: int = 0
     order: int = 4
-    method: str = POLYNOMIAL
+    method: str = AUTO
     curve: str = NURBS
     follow_height: bool = False
     bone: str | None = None
@@ -35,7 +48,8 @@ class FitSettings:
 
     @classmethod
     def of_section(cls, fit: dict) -> FitSettings:
-        """The settings of a path file's ``fit`` section (checked by ``core.path_json``)."""
+        """The settings of a path file's ``fit`` section (checked by ``core.path_json``; a
+        file without a method was fitted by the polynomial, the default before Auto)."""
         frames = fit.get("frames")
         return cls(int(fit.get("degree", 3)), int(fit.get("control_points", 0)),
                    int(fit.get("order", 4)), str(fit.get("method", POLYNOMIAL)).upper(),
@@ -49,7 +63,9 @@ class TakeFit:
     """A fitted take: the motion ``joint``, the ``fitted`` key frame indices, its world
     transforms (N, 4, 4) on every frame, the ``track`` of the fitted frames, the fitted
     ``path`` and its ``curve`` as Blender stores it (float32, ``stored_curve``: the
-    curve written and bound); ``notes`` are the fit's warnings."""
+    curve written and bound); ``quality`` that curve's (``core.fit.path_quality``, judged
+    by the skeleton's leg as ``blender.bind`` judges it); ``notes`` are the fit's
+    warnings."""
 
     joint: int
     fitted: slice
@@ -57,6 +73,7 @@ class TakeFit:
     track: RootTrack
     path: PathFit
     curve: object
+    quality: FitQuality
     notes: tuple[str, ...]
 
     @property
@@ -97,34 +114,42 @@ def fit_take(take: Take, settings: FitSettings) -> TakeFit:
     track = RootTrack(take.frames[fitted], world[fitted, :3, 3],
                       quat_from_linear(world[fitted, :3, :3]))
     order = 4 if settings.curve == BEZIER else settings.order
-    control_points = settings.control_points or default_control_points(
-        track, settings.order, 1.0, take.fps, settings.method)
+    control_points = settings.control_points or (
+        None if settings.method == AUTO  # Auto picks the fewest that hug the root
+        else default_control_points(track, settings.order, 1.0, take.fps, settings.method))
+    leg = leg_length(take, joint)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         path = fit_path(track, degree=settings.degree, control_points=control_points,
                         order=order, method=settings.method, curve_type=settings.curve,
-                        follow_height=settings.follow_height, floor_height=0.0)
+                        follow_height=settings.follow_height, floor_height=0.0,
+                        leg_length=leg)
     notes = [str(warning.message) for warning in caught]
     if skip and not settings.frames:
         notes.append("the first frame is a T-pose: left out of the fitted range")
-    return TakeFit(joint, fitted, world, track, path, stored_curve(path.curve), tuple(notes))
+    curve = stored_curve(path.curve)
+    quality = path_quality(track, curve, settings.method, path.control_points, leg,
+                           settings.follow_height, 0.0, order)
+    return TakeFit(joint, fitted, world, track, path, curve, quality, tuple(notes))
+
+
+def leg_length(take: Take, joint: int) -> float | None:
+    """Mean thigh + shin (metres) of the legs below ``joint`` in the rest pose, the leg a
+    fit is judged by (``blender.bind.leg_length``); None without legs."""
+    try:
+        return mean_leg_length(take.skeleton, joint, rest_pose(take.skeleton,
+                                                               take.object_matrix))
+    except ValueError:
+        return None
 
 
 def fit_section(take: Take, fit: TakeFit, settings: FitSettings,
                 progress: str = PROJECTED) -> dict:
-    """The path file's ``fit`` section of a fitted take (``batch.py fit`` writes it)."""
-    return {
-        "degree": settings.degree,
-        "control_points": fit.path.control_points,
-        "order": settings.order if settings.curve == NURBS else 4,
-        "method": settings.method,
-        "curve": settings.curve,
-        "frames": list(settings.frames) if settings.frames else
-        [fit.first_frame, fit.last_frame],
-        "bone": take.names[fit.joint],
-        "follow_height": settings.follow_height,
-        "scale": take.scale,
-        "progress": progress,
-        "rms": fit.path.rms,
-        "max": fit.path.max,
-    }
+    """The path file's ``fit`` section of a fitted take (``core.fit_section``: the one
+    the Blender route writes)."""
+    return section.fit_section(
+        degree=settings.degree, control_points=fit.path.control_points,
+        order=settings.order, method=settings.method, curve=settings.curve,
+        frames=settings.frames or (fit.first_frame, fit.last_frame),
+        bone=take.names[fit.joint], follow_height=settings.follow_height, scale=take.scale,
+        progress=progress, rms=fit.path.rms, max_error=fit.path.max, quality=fit.quality)

@@ -1,11 +1,11 @@
-"""The report of an applied take (``batch.py apply --report``) on the core alone: the same
-document ``blender.report`` measures on the armature's actions.
+"""The report of an applied take (``batch.py apply --report``) on the core alone: what
+``blender.report`` measures on the armature's actions, in ``core.report_document``'s
+document (the one the Blender route writes).
 
-Frames, frame rate, motion bone, fitted range, modes, fit error (metres), path lengths,
-the motion joint's horizontal travel before and after (metres), timings; and per foot its
-contacts (key frames) and the slide during them in the source, re-solved (``unlocked``)
-and, with Lock Feet, ``locked`` (``core.contacts.foot_slide``: per frame, metres and % of
-the leg). The feet are measured on every frame, the legs found there as the add-on does.
+The motion joint's horizontal travel before and after (metres); per foot its contacts
+(key frames, found at the fit) and the slide during them in the source, re-solved
+(``unlocked``) and, with Lock Feet, ``locked`` (``core.contacts.foot_slide``). The feet
+are measured on every frame, the legs found there as the add-on does.
 """
 
 from __future__ import annotations
@@ -13,40 +13,37 @@ from __future__ import annotations
 import numpy as np
 
 from . import take_feet
+from .report_document import foot_contacts, horizontal_travel, report_document
 from .take import Take
 from .take_apply import solved_world
 
-SLIDE_KEYS = ("mean", "max", "mean_pct", "max_pct", "skating_ratio")
 
-
-def _travel(positions: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1).sum())
-
-
-def take_report(take: Take, result, settings, timings: dict[str, float]) -> dict:
-    """The report's main part; ``result`` a ``core.take_apply.TakeResult`` applied with
-    ``settings`` (``ApplySettings``)."""
+def take_report(take: Take, result, settings, timings: dict[str, float],
+                foot_names=None) -> dict:
+    """The report of ``result`` (a ``core.take_apply.TakeResult``) applied with
+    ``settings`` (``ApplySettings``; the lock's slides with Lock Feet). ValueError when
+    the take has no legs."""
     fit = result.fit
-    return {
-        "frames": int(take.frame_count),
-        "fps": round(1.0 / take.clip.frame_time, 6),
-        "motion_bone": take.names[fit.joint],
-        "fitted_frames": [float(fit.first_frame), float(fit.last_frame)],
-        "progress": settings.progress,
-        "orientation": settings.orientation,
-        "fit": {"rms": fit.path.rms, "max": fit.path.max, "units": "m"},
-        "path_length": {"original": result.binding.original_length,
-                        "new": result.solved.path_length},
-        "root_travel": {"original": _travel(fit.world[:, :3, 3]),
-                        "new": _travel(result.world[:, :3, 3])},
-        "timings_s": {name: round(value, 4) for name, value in timings.items()},
-    }
+    legs, slides = foot_slides(take, result, foot_names, settings.lock_feet)
+    rows = _contact_rows(result)
+    contacts = {legs.ankle_name(leg): foot_contacts(rows.get(legs.ankle_name(leg), []),
+                                                    leg.leg_length) for leg in legs.legs}
+    return report_document(
+        frames=take.frame_count, frame_time=take.clip.frame_time,
+        motion_bone=take.names[fit.joint],
+        fitted_frames=(fit.first_frame, fit.last_frame), progress=settings.progress,
+        orientation=settings.orientation, fit_rms=fit.path.rms, fit_max=fit.path.max,
+        quality=fit.quality.as_dict(),
+        path_length=(result.binding.original_length, result.solved.path_length),
+        root_travel=(horizontal_travel(fit.world[:, :3, 3]),
+                     horizontal_travel(result.world[:, :3, 3])),
+        timings=timings, contacts=contacts, slides=slides, fps=take.fps)
 
 
-def feet_report(take: Take, result, foot_names=None, locked: bool = False) -> dict:
-    """``{"source": ..., "unlocked": ..., "locked": ...}`` (``locked`` with Lock Feet):
-    per foot (ankle bone) its contacts, contact frames, leg length and slide. ValueError
-    when the take has no legs."""
+def foot_slides(take: Take, result, foot_names=None, locked: bool = False):
+    """The legs found on every frame, and ``{"source": ..., "unlocked": ..., "locked":
+    ...}`` (``locked`` with Lock Feet): per foot (ankle bone) ``core.contacts.foot_slide``
+    during its contacts. ValueError when the take has no legs."""
     fit = result.fit
     every = slice(0, take.frame_count)
     legs = take_feet.find_legs(take, fit.joint, every, foot_names)
@@ -56,8 +53,8 @@ def feet_report(take: Take, result, foot_names=None, locked: bool = False) -> di
     bases = {"source": legs.basis, "unlocked": bent}
     if locked:
         bases["locked"] = _locked_basis(take, result, legs)
-    rows = _contact_rows(take, result)
-    return {name: _feet(take, legs, basis, rows) for name, basis in bases.items()}
+    rows = _contact_rows(result)
+    return legs, {name: _slides(take, legs, basis, rows) for name, basis in bases.items()}
 
 
 def _locked_basis(take: Take, result, legs) -> np.ndarray:
@@ -70,7 +67,7 @@ def _locked_basis(take: Take, result, legs) -> np.ndarray:
     return basis
 
 
-def _contact_rows(take: Take, result) -> dict[str, list[tuple[int, int]]]:
+def _contact_rows(result) -> dict[str, list[tuple[int, int]]]:
     """The contacts found at the fit, as key frames per ankle bone name."""
     rows: dict[str, list[tuple[int, int]]] = {}
     if result.legs is None:
@@ -82,18 +79,8 @@ def _contact_rows(take: Take, result) -> dict[str, list[tuple[int, int]]]:
     return rows
 
 
-def _feet(take: Take, legs, basis: np.ndarray, rows: dict) -> dict:
+def _slides(take: Take, legs, basis: np.ndarray, rows: dict) -> dict:
     world = take_feet.joint_major_fk(legs.skeleton, basis, take.object_matrix)
-    report = {}
-    for leg in legs.legs:
-        name = legs.ankle_name(leg)
-        contacts = rows.get(name, [])
-        intervals = [(a - 1, b - 1) for a, b in contacts]
-        slide = take_feet.slide(world, leg, intervals, take.fps)
-        report[name] = {
-            "contacts": [list(row) for row in contacts],
-            "contact_frames": int(sum(b - a + 1 for a, b in contacts)),
-            "leg_length": leg.leg_length,
-            "slide": {key: slide[key] for key in SLIDE_KEYS if key in slide},
-        }
-    return report
+    return {legs.ankle_name(leg): take_feet.slide(
+        world, leg, [(a - 1, b - 1) for a, b in rows.get(legs.ankle_name(leg), [])], take.fps)
+        for leg in legs.legs}

@@ -16,7 +16,6 @@ Foot_L).
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import re
@@ -300,19 +299,6 @@ def test_report_json_states_its_frame_rate_and_units(work, bent):
     units = report["units"]
     assert units["length"] == "m" and units["time"] == "s"
     assert any("per second" in text for text in units.values())
-
-
-@pytest.mark.parametrize(("frame_time", "expected"), [
-    (0.0333333, 30), (0.033333, 30), (0.0083333, 120), (0.008333, 120), (0.04, 25),
-    (0.004167, 240), (0.01667, 60), (1001 / 30000, 29.97), (0.0333667, 29.97),
-    (1001 / 60000, 59.94), (0.0123, 81.301), (0.0083, 120.482),
-])
-def test_report_frame_rate_is_the_rate_people_name(clean_scene, addon, frame_time, expected):
-    """A frame time written to 5-7 digits stands for a whole-number or NTSC rate; one that
-    stands for none is given as it is, to 3 decimals."""
-    report = importlib.import_module(f"{addon.module_name}.blender.report")
-    rate = report.nominal_fps(frame_time)
-    assert rate == expected and isinstance(rate, int) == isinstance(expected, int)
 
 
 def test_report_json_lists_contacts_once_and_slides_per_second(work, tmp_path, walk_fit):

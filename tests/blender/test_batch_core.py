@@ -15,7 +15,12 @@ float32 (the core reads the file's numbers exactly), so
   89.96 degrees on cmu_02_01 frame 330); the millimetre and the 0.25 degrees are the
   generated walk locked, whose knees are nearly straight at a few frames: there a 1e-7
   change of the input moves the locked knee 0.16 degrees in either route;
-* report: the same contacts; slides within 1e-4 % of a leg per frame.
+* the path file's fit section and the report: the same documents key by key
+  (``same_document``: every key at every level, strings, flags and whole numbers equal,
+  the verdicts word for word), their real numbers to ``tolerance``: 1e-5 in metres,
+  seconds and frames, 1e-4 m/s, slides and skating ratios 1e-4 % of a leg (a micrometre
+  on a metre-long leg), the fit's % of a leg 1e-3 (written to 3 decimals: a float32 step
+  may carry it over the rounding); the timings' stages the same, not their seconds.
 """
 
 from __future__ import annotations
@@ -38,6 +43,43 @@ POSITION_TOLERANCE = 1e-3  # metres, any joint
 ROTATION_TOLERANCE = 0.25  # degrees, any joint's world rotation
 MOTION_ROTATION_TOLERANCE = 0.01  # degrees, the motion joint's local rotation
 SLIDE_TOLERANCE = 1e-4  # % of a leg per frame (a micrometre on a metre-long leg)
+
+
+def tolerance(key: str) -> float:
+    """How far a real number of the fit section or the report may differ, by its key."""
+    if key.endswith("_pct_leg"):
+        return 1e-3 + 1e-9
+    if key.endswith(("_pct", "skating_ratio")):
+        return SLIDE_TOLERANCE
+    if key.endswith("_per_s"):
+        return 1e-4  # m/s
+    return 1e-5  # m, s, frames
+
+
+def same_document(core, blender, where: str = "") -> list[str]:
+    """Where the core's document differs from Blender's: a key missing on either side,
+    another type (1 is not 1.0), text or whole number, or a real number off by more than
+    ``tolerance`` (``timings_s``: the stages alone)."""
+    if isinstance(blender, dict):
+        if not isinstance(core, dict) or core.keys() != blender.keys():
+            return [f"{where}: keys {sorted(core) if isinstance(core, dict) else core} != "
+                    f"{sorted(blender)}"]
+        if where.endswith("timings_s"):
+            return []
+        return [gap for key in blender for gap in same_document(core[key], blender[key],
+                                                                f"{where}.{key}")]
+    if isinstance(blender, list):
+        if not isinstance(core, list) or len(core) != len(blender):
+            return [f"{where}: {core} != {blender}"]
+        return [gap for k, (a, b) in enumerate(zip(core, blender, strict=True))
+                for gap in same_document(a, b, f"{where}[{k}]")]
+    if type(core) is float and type(blender) is float:
+        if abs(core - blender) > tolerance(where.rsplit(".", 1)[-1]):
+            return [f"{where}: {core!r} != {blender!r}"]
+        return []
+    if type(core) is not type(blender) or core != blender:
+        return [f"{where}: {core!r} != {blender!r}"]
+    return []
 
 BLOCK_BPY = textwrap.dedent("""
     import runpy, sys
@@ -92,10 +134,8 @@ def test_core_fit_equals_blender_fit(name, work, tmp_path, request):
         {k: v for k, v in blender["curve"].items() if k != "points"}
     gap = np.abs(np.array(core["curve"]["points"]) - np.array(blender["curve"]["points"]))
     assert gap.max() <= POINT_TOLERANCE, gap.max()
-    for key in ("rms", "max"):
-        assert core["fit"].pop(key) == pytest.approx(blender["fit"].pop(key),
-                                                     abs=POINT_TOLERANCE)
-    assert core["fit"] == blender["fit"]
+    assert core["fit"]["method"] == "AUTO"  # the default, on both routes
+    assert same_document(core["fit"], blender["fit"]) == []
 
 
 @pytest.mark.parametrize("feet", ["off", "lock"])
@@ -139,20 +179,9 @@ def test_core_apply_equals_blender_apply(name, feet, work, tmp_path, request):
 
     reports = [json.loads((tmp_path / f"{via}.report.json").read_text())
                for via in ("blender", "core")]
-    for key in ("frames", "fps", "motion_bone", "fitted_frames", "progress", "orientation"):
-        assert reports[1][key] == reports[0][key], key
-    for key in ("original", "new"):
-        assert reports[1]["path_length"][key] == pytest.approx(
-            reports[0]["path_length"][key], abs=1e-5)
-    assert reports[1]["feet"].keys() == reports[0]["feet"].keys()
-    for stage, feet_report in reports[0]["feet"].items():
-        assert reports[1]["feet"][stage].keys() == feet_report.keys()
-        for foot, figures in feet_report.items():
-            other = reports[1]["feet"][stage][foot]
-            assert other["contacts"] == figures["contacts"]
-            for key in ("mean_pct", "max_pct"):
-                assert other["slide"][key] == pytest.approx(figures["slide"][key],
-                                                            abs=SLIDE_TOLERANCE), (stage, foot)
+    assert reports[0]["format"] == "mocap-path-report/1"
+    assert ("locked" in reports[0]["feet"]) == (feet == "lock")
+    assert same_document(reports[1], reports[0]) == []
 
 
 def test_core_route_never_loads_blender(work, tmp_path):
@@ -185,3 +214,15 @@ def test_via_core_refuses_what_needs_blender(work, tmp_path):
         errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
         assert len(errors) == 1 and "--via core" in errors[0] and "needs Blender" in errors[0]
         assert not (tmp_path / output).exists()
+
+
+def test_same_document_names_every_difference():
+    blender = {"fit": {"rms": 0.01, "verdict": "Good fit", "quality": {"rms_pct_leg": 1.25}},
+               "timings_s": {"fit": 1.0}, "frames": [1, 2]}
+    assert same_document(json.loads(json.dumps(blender)), blender) == []
+    changed = {"fit": {"rms": 0.0102, "verdict": "Poor", "quality": {"rms_pct_leg": 1.2505}},
+               "timings_s": {"fit": 9.0}, "frames": [1.0, 2]}
+    gaps = same_document(changed, blender)
+    assert [gap.split(":")[0] for gap in gaps] == [".fit.rms", ".fit.verdict", ".frames[0]"]
+    assert same_document({"fit": {}}, {"fit": {"rms": 0.01}}) == [
+        ".fit: keys [] != ['rms']"]
