@@ -5,7 +5,9 @@ without ``--preview``) read the file with ``core.bvh``, fit and solve with ``cor
 and ``core.take_apply`` (Lock Feet with ``core.take_feet``) and write with ``core.bvh``:
 the same numbers the add-on's Blender route gives (``tests/blender/test_batch_core.py``
 says how close), in a fraction of the time and memory of Blender's importer. The checks
-and messages are the Blender route's.
+and messages are the Blender route's; the path file's fit section, the report and the
+clip's line are built by the functions that build the Blender route's
+(``core.fit_section``, ``core.report_document``), so the documents are the same.
 """
 
 from __future__ import annotations

@@ -17,10 +17,11 @@ float32 (the core reads the file's numbers exactly), so
   change of the input moves the locked knee 0.16 degrees in either route;
 * the path file's fit section and the report: the same documents key by key
   (``same_document``: every key at every level, strings, flags and whole numbers equal,
-  the verdicts word for word), their real numbers to ``tolerance``: 1e-5 in metres,
-  seconds and frames, 1e-4 m/s, slides and skating ratios 1e-4 % of a leg (a micrometre
-  on a metre-long leg), the fit's % of a leg 1e-3 (written to 3 decimals: a float32 step
-  may carry it over the rounding); the timings' stages the same, not their seconds.
+  the verdicts word for word), their real numbers to ``tolerance``: lengths, seconds
+  and frames to 1e-6 in the fit section (as the points) and 1e-5 in the report, speeds
+  1e-4 m/s, slides and skating ratios 1e-4 % of a leg (a micrometre on a metre-long
+  leg), the fit's % of a leg 1e-3 (written to 3 decimals: a float32 step may carry it
+  over the rounding); the timings' stages the same, not their seconds.
 """
 
 from __future__ import annotations
@@ -45,18 +46,19 @@ MOTION_ROTATION_TOLERANCE = 0.01  # degrees, the motion joint's local rotation
 SLIDE_TOLERANCE = 1e-4  # % of a leg per frame (a micrometre on a metre-long leg)
 
 
-def tolerance(key: str) -> float:
-    """How far a real number of the fit section or the report may differ, by its key."""
+def tolerance(key: str, metres: float) -> float:
+    """How far a real number of the fit section or the report may differ, by its key
+    (``metres``: for lengths, seconds and frames)."""
     if key.endswith("_pct_leg"):
         return 1e-3 + 1e-9
     if key.endswith(("_pct", "skating_ratio")):
         return SLIDE_TOLERANCE
     if key.endswith("_per_s"):
         return 1e-4  # m/s
-    return 1e-5  # m, s, frames
+    return metres
 
 
-def same_document(core, blender, where: str = "") -> list[str]:
+def same_document(core, blender, metres: float = 1e-5, where: str = "") -> list[str]:
     """Where the core's document differs from Blender's: a key missing on either side,
     another type (1 is not 1.0), text or whole number, or a real number off by more than
     ``tolerance`` (``timings_s``: the stages alone)."""
@@ -66,15 +68,15 @@ def same_document(core, blender, where: str = "") -> list[str]:
                     f"{sorted(blender)}"]
         if where.endswith("timings_s"):
             return []
-        return [gap for key in blender for gap in same_document(core[key], blender[key],
-                                                                f"{where}.{key}")]
+        return [gap for key in blender
+                for gap in same_document(core[key], blender[key], metres, f"{where}.{key}")]
     if isinstance(blender, list):
         if not isinstance(core, list) or len(core) != len(blender):
             return [f"{where}: {core} != {blender}"]
         return [gap for k, (a, b) in enumerate(zip(core, blender, strict=True))
-                for gap in same_document(a, b, f"{where}[{k}]")]
+                for gap in same_document(a, b, metres, f"{where}[{k}]")]
     if type(core) is float and type(blender) is float:
-        if abs(core - blender) > tolerance(where.rsplit(".", 1)[-1]):
+        if abs(core - blender) > tolerance(where.rsplit(".", 1)[-1], metres):
             return [f"{where}: {core!r} != {blender!r}"]
         return []
     if type(core) is not type(blender) or core != blender:
@@ -135,7 +137,7 @@ def test_core_fit_equals_blender_fit(name, work, tmp_path, request):
     gap = np.abs(np.array(core["curve"]["points"]) - np.array(blender["curve"]["points"]))
     assert gap.max() <= POINT_TOLERANCE, gap.max()
     assert core["fit"]["method"] == "AUTO"  # the default, on both routes
-    assert same_document(core["fit"], blender["fit"]) == []
+    assert same_document(core["fit"], blender["fit"], POINT_TOLERANCE) == []
 
 
 @pytest.mark.parametrize("feet", ["off", "lock"])

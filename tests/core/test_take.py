@@ -11,7 +11,7 @@ from core.curves import NurbsCurve
 from core.sample_clip import make_walk_clip
 from core.take import Take, blender_name, stored_curve
 from core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
-from core.take_fit import FitSettings, fit_range, fit_take
+from core.take_fit import FitSettings, fit_range, fit_section, fit_take
 
 
 def bent(curve: NurbsCurve, degrees: float = 90.0) -> NurbsCurve:
@@ -97,6 +97,25 @@ def test_a_leading_t_pose_is_left_out_of_the_fit(walk):
     assert fitted.fitted.start == 1 and fitted.first_frame == 2
     assert any("T-pose" in note for note in fitted.notes)
     assert fit_take(walk, FitSettings()).fitted.start == 0
+
+
+def test_the_default_fit_is_auto_judged_by_the_skeletons_leg(walk, walk_fit):
+    """As Fit Path: Auto picks the count (the fewest that hug the root), and the fit is
+    judged in % of the skeleton's thigh + shin (not the root's height), on the curve as
+    Blender stores it; the path file's fit section carries that judgement."""
+    skeleton = walk.clip.skeleton
+    shin = skeleton.offsets[skeleton.index("LeftFoot")]
+    thigh = skeleton.offsets[skeleton.index("LeftLeg")]
+    leg = (np.linalg.norm(shin) + np.linalg.norm(thigh)) * walk.scale
+    quality = walk_fit.quality
+    assert walk_fit.path.method == "AUTO" and quality.method == "AUTO"
+    assert not quality.leg_estimated and quality.leg_length == pytest.approx(leg, rel=1e-9)
+    assert quality.hugs and quality.control_points == walk_fit.path.control_points
+    assert walk_fit.path.control_points <= quality.point_cap
+    section = fit_section(walk, walk_fit, FitSettings())
+    assert section["method"] == "AUTO" and section["quality"] == quality.as_dict()
+    polynomial = fit_take(walk, FitSettings(method="POLYNOMIAL"))
+    assert polynomial.quality.method == "POLYNOMIAL" and not polynomial.quality.good
 
 
 @pytest.mark.parametrize(("wanted", "message"), [((5, 2), "swap them"), ((3, 4), "widen it")])
