@@ -53,7 +53,7 @@ import numpy as np
 
 from bench import clips as clip_io
 from bench.metrics import distance_to_path, horizontal_speed, run_drift, runs, standing_mask
-from bench.report import Section, Table
+from bench.report import Section, Table, targets_summary
 from core import skeleton
 from core.arc_length import ArcLengthTable
 from core.curves import BezierCurve, NurbsCurve
@@ -393,13 +393,7 @@ def run(quick: bool) -> Section:
     for path in paths:
         clip_rows(clip_io.load(path), tables, misses)
     if misses:
-        counts = {name: sum(name in row for row in misses) for row in misses for name in row}
-        section.text = [
-            f"{sum(not row for row in misses)} of {len(misses)} clip × curve rows meet every "
-            "target of issue 14" + (": missed " + ", ".join(
-                f"{name} ({count})" for name, count in sorted(counts.items())) if counts else "")
-            + ".",
-        ]
+        section.text = [targets_summary(misses, "clip × curve", 14)]
     tables["loops"].notes = [
         "Lock Feet alone: the skating share of the source locked on its own fitted path "
         "minus the source's (what `core.foot_lock` adds with no edit at all)."]

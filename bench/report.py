@@ -85,6 +85,16 @@ def fmt(value: Cell) -> str:
     return str(value)
 
 
+def targets_summary(misses: Sequence[Sequence[str]], rows: str, issue: int) -> str:
+    """One sentence: how many of the rows (``misses``: per row, the targets it missed)
+    meet every target of ``issue``, and which targets were missed how often."""
+    counts = {name: sum(name in row for row in misses) for row in misses for name in row}
+    missed = ": missed " + ", ".join(
+        f"{name} ({count})" for name, count in sorted(counts.items())) if counts else ""
+    return (f"{sum(not row for row in misses)} of {len(misses)} {rows} rows meet every "
+            f"target of issue {issue}{missed}.")
+
+
 def verdict(met: bool) -> str:
     return "met" if met else "NOT met"
 

@@ -43,7 +43,7 @@ import numpy as np
 from bench import clips as clip_io
 from bench.cycle import PROGRESS, WALKS, fit_curve, follow, load_motion, skating_share
 from bench.metrics import horizontal_speed, standing_mask
-from bench.report import Section, Table
+from bench.report import Section, Table, targets_summary
 from core import skeleton
 from core.arc_length import ArcLengthTable
 from core.foot_lock import with_root_motion
@@ -222,13 +222,7 @@ def run(quick: bool) -> Section:
     misses: list[list[str]] = []
     for path in paths:
         clip_rows(clip_io.load(path), lengths, tables, misses)
-    counts = {name: sum(name in row for row in misses) for row in misses for name in row}
-    section.text = [
-        f"{sum(not row for row in misses)} of {len(misses)} clip × length rows meet every "
-        "target of issue 15" + (": missed " + ", ".join(
-            f"{name} ({count})" for name, count in sorted(counts.items())) if counts else "")
-        + ".",
-    ]
+    section.text = [targets_summary(misses, "clip × length", 15)]
     tables["timing"].notes = [
         "Speed: the root's median moving speed over the speed the timing demands (the "
         "source's over the frames it walks that stretch in, times those frames over the "

@@ -17,37 +17,7 @@ from hypothesis import strategies as st
 
 from core import bvh
 from core.bvh import BvhError
-
-SMALL = """HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0 0 0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
-\tJOINT Leg
-\t{
-\t\tOFFSET 0 -10 0
-\t\tCHANNELS 3 Zrotation Xrotation Yrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0 -10 0
-\t\t}
-\t}
-}
-MOTION
-Frames: 3
-Frame Time: .0333333
-0 10 0 0 0 0 0 0 0
-1 10 0 0 0 0 10 0 0
-2 10 0 0 0 0 20 0 0
-"""
-
-
-def with_line(number: int, text: str) -> str:
-    """SMALL with 1-based line ``number`` replaced."""
-    lines = SMALL.split("\n")
-    lines[number - 1] = text
-    return "\n".join(lines)
-
+from tests.core.bvh_texts import SMALL, with_line
 
 ZERO_FRAMES = "\n".join(SMALL.split("\n")[:16] + ["Frames: 0", "Frame Time: .0333333", ""])
 TWO_LEGS = SMALL.replace("\t}\n}\n", "\t}\n\tJOINT Leg\n\t{\n\t\tOFFSET 0 -10 0\n"
