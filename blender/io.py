@@ -78,6 +78,11 @@ def _channel_values(bag, bone_name, prop, count, frames, default):
     return values
 
 
+def scale_values(ob, bag, bone_name: str, frames: np.ndarray) -> np.ndarray:
+    """The bone's scale (N, 3) at ``frames`` from the action (its pose value unkeyed)."""
+    return _channel_values(bag, bone_name, "scale", 3, frames, ob.pose.bones[bone_name].scale)
+
+
 def bone_key_frames(bag, bone_name: str) -> np.ndarray:
     """Sorted frames keyed on any location or rotation channel of the bone."""
     frames = []

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from . import binding, io, solver
+from . import binding, io, solver, timing
 
 
 def reset(ob) -> None:
@@ -87,6 +87,10 @@ def remove(ob) -> list[str]:
         notes.append(_keep_output(ob, output, slot_identifier))
     settings.source_action = None
     settings.contacts.clear()
+    timing.remove_markers(ob)
+    settings.marks.clear()
+    settings.marks_length = 0.0
+    settings.timed_keys = False
     settings.locked_bones = ""
     binding.mark_pending(ob, False)  # nothing is left to lock
     settings.original_points.clear()

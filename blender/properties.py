@@ -20,7 +20,7 @@ from bpy.props import (
 )
 
 from ..core.progress import PROGRESS_CHOICES, PROJECTED
-from . import bind, solver
+from . import bind, solver, timing
 
 PROGRESS_ITEMS = tuple((mode, label, description)
                        for mode, (label, description) in PROGRESS_CHOICES.items())
@@ -66,6 +66,22 @@ class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):
     handle_right: FloatVectorProperty(name="Right Handle", size=3, subtype="TRANSLATION",
                                       unit="LENGTH")
     weight: FloatProperty(name="Weight", default=1.0, min=1e-6)
+
+
+def _marks_changed(self, context):
+    """A mark's frame or distance edited: its timeline marker follows, then a re-solve."""
+    timing.sync_markers(self.id_data)
+    solver.request_resolve(self.id_data)
+
+
+class MOCAP_PATH_PG_mark(bpy.types.PropertyGroup):
+    """A mark: the character is this far along the curve on this frame (issue 15)."""
+
+    distance: FloatProperty(name="Distance", unit="LENGTH", min=0.0, update=_marks_changed,
+                            description="Distance along the curve from its start, scene "
+                            "units (a drag stretches it with the curve)")
+    frame: IntProperty(name="Frame", update=_marks_changed,
+                       description="The scene frame the character is there on")
 
 
 class MOCAP_PATH_PG_contact(bpy.types.PropertyGroup):
@@ -178,6 +194,26 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
                                description="Ankle bones of the feet, comma separated (empty: "
                                "the lowest leg chains below the motion bone)")
     contacts: CollectionProperty(type=MOCAP_PATH_PG_contact)
+    length: EnumProperty(name="Length", items=timing.LENGTH_ITEMS, default=timing.CLIP,
+                         update=_resolve_now,
+                         description="How far the character walks: the clip's own distance, "
+                         "or the curve to its end (loops added or dropped)")
+    speed: FloatProperty(name="Speed", default=1.0, min=0.0, soft_max=2.0,
+                         update=_resolve_now,
+                         description="Playback speed, x the clip's (key it to ease the "
+                         "character into a stop; between marks it shapes the rate, the "
+                         "marks set its mean)")
+    marks: CollectionProperty(type=MOCAP_PATH_PG_mark)
+    mark_index: IntProperty(name="Active Mark", description="The mark selected in the list")
+    marks_length: FloatProperty(name="Marks Length", unit="LENGTH", options={"HIDDEN"},
+                                description="The curve's length the marks' distances were "
+                                "measured on (a drag stretches them to the new length)")
+    set_scene_end: BoolProperty(name="Set Scene End", default=False, update=_resolve_now,
+                                description="Set the scene's end frame to the output's last "
+                                "frame whenever the whole clip is written")
+    timed_keys: BoolProperty(name="Timed Keys", default=False, options={"HIDDEN"},
+                             description="The output holds a timed solve's keys on every "
+                             "bone (restored from the source when the timing goes)")
     contact_index: IntProperty(name="Active Contact",
                                description="The contact selected in the list")
 
@@ -226,7 +262,8 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
         return self.source_action is not None or self.status != "NONE"
 
 
-classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_contact, MOCAP_PATH_PG_binding)
+classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_mark, MOCAP_PATH_PG_contact,
+           MOCAP_PATH_PG_binding)
 
 
 def register() -> None:

@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 
 from ..core.solve import PathBinding, bind, solve
-from . import binding, io, renames
+from . import binding, io, renames, timing
 from . import feet as feet_io
 
 
@@ -40,6 +40,8 @@ class CachedBinding:
     writer: io.KeyWriter | None = None  # remembers the keys last written to the output
     stamp: str = ""  # _stamp of the settings it was last found current for
     contact_feet: frozenset[str] = frozenset()  # the contact rows' foot names
+    timing: object = None  # timing.TimingSource when the binding is timed
+    timed: object = None  # timing.TimedEntry: the last timed solve
 
     def __post_init__(self) -> None:
         source = self.source_world[self.fitted]
@@ -441,22 +443,28 @@ def resolve(ob, force: bool = True, complete: bool = False) -> bool:
         if entry.feet is not None:
             feet_io.check_scale(ob)  # the object may have been scaled since the cache
         fingerprint, curve = curve_fingerprint(ob)
-        if drag and fingerprint == entry.last_solved:
-            return False
         live = drag and live_drags()
         output = settings.output_action
-        output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
-        if force:
-            entry.writer.forget()  # the output's keys may have changed since the last write
-        path_length = _resolve_live(ob, entry, output_bag, curve) if live else None
-        shown = path_length is not None
-        if not shown:
-            motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None)
-            path_length = motion.solved.path_length
-            _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
-        # pending: the keys wait (shown), or the feet's figures do (a live whole lock)
-        binding.mark_pending(ob, live and (shown or entry.feet is not None))
-        entry.last_solved = fingerprint
+        if timing.active(ob):
+            output_bag = io.channelbag(output, output.slots.get(settings.source_slot),
+                                       ensure=True)
+            if force:
+                entry.writer.forget()
+            done = timing.resolve(ob, entry, curve, fingerprint, drag, live, output_bag)
+            if done is None:
+                return False
+            fingerprint, path_length, shown = done
+            binding.mark_pending(ob, shown)
+            entry.last_solved = fingerprint
+        else:
+            if settings.timed_keys:  # timed before: the source's keys back first
+                output_bag = io.channelbag(output, output.slots.get(settings.source_slot),
+                                           ensure=True)
+                timing.restore_source(ob, output_bag, entry.writer)
+                force, drag, live = True, False, False
+            path_length = _resolve_clip(ob, entry, curve, fingerprint, drag, live, force)
+            if path_length is None:
+                return False
     except Exception as error:
         _set_status(settings, "BROKEN", str(error))
         raise
@@ -464,6 +472,29 @@ def resolve(ob, force: bool = True, complete: bool = False) -> bool:
         settings.edited_length = path_length
     _set_status(settings, "LIVE")
     return True
+
+
+def _resolve_clip(ob, entry: CachedBinding, curve, fingerprint: str, drag: bool, live: bool,
+                  force: bool) -> float | None:
+    """``resolve``'s re-solve of an untimed binding (the source's keys, the motion bone
+    bent): the edited path's length, None on a drag step that changed nothing."""
+    settings = ob.mocap_path
+    if drag and fingerprint == entry.last_solved:
+        return None
+    output = settings.output_action
+    output_bag = io.channelbag(output, output.slots.get(settings.source_slot), ensure=True)
+    if force:
+        entry.writer.forget()  # the output's keys may have changed since the last write
+    path_length = _resolve_live(ob, entry, output_bag, curve) if live else None
+    shown = path_length is not None
+    if not shown:
+        motion = _solve_motion(ob, entry, curve, channels_only=entry.feet is None)
+        path_length = motion.solved.path_length
+        _resolve_whole(ob, entry, output_bag, motion, curve, measure=not live)
+    # pending: the keys wait (shown), or the feet's figures do (a live whole lock)
+    binding.mark_pending(ob, live and (shown or entry.feet is not None))
+    entry.last_solved = fingerprint
+    return path_length
 
 
 def _names_missing(ob, stamp: str | None) -> bool:

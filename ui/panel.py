@@ -160,6 +160,49 @@ class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
         column.operator("mocap_path.contacts_to_markers", icon="MARKER_HLT", text="")
 
 
+class MOCAP_PATH_UL_marks(bpy.types.UIList):
+    """Marks: how far along the curve the character is on which frame."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property,
+                  index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.prop(item, "distance", text="")
+        row.prop(item, "frame", text="")
+
+
+def timing_problem(settings) -> list[str]:
+    """The panel's warning lines when the binding is Broken (a mark it cannot meet says
+    the speed it would need), else none."""
+    if settings.status != "BROKEN":
+        return []
+    return textwrap.wrap(settings.status_message, 60)
+
+
+class MOCAP_PATH_PT_timing(SidebarPanel, bpy.types.Panel):
+    bl_label = "Length and Timing"
+    bl_parent_id = "MOCAP_PATH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        ob = active_armature(context)
+        return ob is not None and ob.mocap_path.is_bound
+
+    def draw(self, context):
+        layout = _split_layout(self)
+        settings = context.active_object.mocap_path
+        layout.prop(settings, "length")
+        layout.prop(settings, "speed")
+        layout.prop(settings, "set_scene_end")
+        for number, line in enumerate(timing_problem(settings)):
+            layout.label(text=line, icon="ERROR" if number == 0 else "BLANK1")
+        row = layout.row()
+        row.template_list("MOCAP_PATH_UL_marks", "", settings, "marks", settings,
+                          "mark_index", rows=3)
+        column = row.column(align=True)
+        column.operator("mocap_path.mark_add", icon="ADD", text="")
+        column.operator("mocap_path.mark_remove", icon="REMOVE", text="")
+
+
 class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
     bl_label = "Advanced"
     bl_parent_id = "MOCAP_PATH_PT_main"
@@ -188,4 +231,4 @@ class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
 
 
 classes = (MOCAP_PATH_PT_main, MOCAP_PATH_UL_contacts, MOCAP_PATH_PT_feet,
-           MOCAP_PATH_PT_advanced)
+           MOCAP_PATH_UL_marks, MOCAP_PATH_PT_timing, MOCAP_PATH_PT_advanced)

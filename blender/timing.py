@@ -1,0 +1,421 @@
+"""Length: Curve, Speed and Marks on a binding: the Blender side of ``core.timing``.
+
+A binding is *timed* when its Length is Curve, it has marks, or its Speed is not 1 or
+keyed. Its output is then not the source with the motion bone bent: the source's fitted
+frames become a ``core.motion.Motion`` (every bone's bases, at the fit-time object
+matrix; cached with the binding, it does not change during a drag), ``fit_timing``
+plays it to the curve's length, the marks and the speed (loops added or dropped, a time
+warp), the result's root is bound to its own fitted path (``core.timing_path``) and
+solved onto the curve, and every bone's keys are written on the scene frames
+``first, first + 1, ...`` (the output's frame range grows and shrinks with the curve).
+
+Marks are stored in scene units on the curve as it was last solved (``marks_length``):
+a drag stretches them with the curve (the same share of it, on the same frame). A
+keyed Speed is read from its F-curve on the armature's action (the output), one sample
+a frame from the first frame to its last key (then held).
+
+A failure (a clip with nothing to loop, a mark the rate range cannot meet) raises before
+any key is written: the output keeps its last good solve and the binding is Broken with
+the message.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..core import rotations
+from ..core.arc_length import ArcLengthTable
+from ..core.fit_quality import mean_leg_length
+from ..core.loop import LoopError, loop_candidates
+from ..core.motion import Motion
+from ..core.skeleton import rest_pose
+from ..core.solve import bind, solve
+from ..core.timing import CLIP, CURVE, Mark, closest_distances, fit_timing
+from ..core.timing_path import motion_joint_arrays, stretched_distances, timing_fit
+from ..core.track import RootTrack
+from . import binding, io
+
+SPEED_PATH = "mocap_path.speed"
+MARKER_PREFIX = "mocap_path: "
+LENGTH_ITEMS = (
+    (CLIP, "Clip", "The clip walks its own distance along the curve, as captured"),
+    (CURVE, "Curve", "Loops are added or dropped (and the strides stretched up to 10%) so "
+     "the character walks the curve to its end"),
+)
+
+
+@dataclass
+class BoneChannels:
+    """Which of a bone's channels the source keys: those are the ones written."""
+
+    location: bool
+    scale: bool
+    euler_reference: np.ndarray | None
+
+
+@dataclass
+class TimingSource:
+    """What a timed solve needs from the source (it does not change during a drag)."""
+
+    motion: Motion
+    first_frame: int
+    candidates: list | None
+    loop_error: LoopError | None
+    fit: object  # core.timing_path.timing_fit closure
+    names: tuple[str, ...]
+    channels: dict[str, BoneChannels]
+    scales: dict[str, np.ndarray]  # bone -> (N, 3) source scale keys on the fitted frames
+
+
+@dataclass
+class TimedEntry:
+    """One timed solve: ``key`` what it was built from, ``timed`` (``TimedMotion``),
+    ``cached`` the timed root as a ``solver.CachedBinding`` (its frames the output's)."""
+
+    key: str
+    timed: object
+    cached: object
+    marks: np.ndarray  # (K,) the marks' distances on the curve as solved
+
+
+def speed_fcurve(ob):
+    """The F-curve keying the binding's Speed (on the armature's action), or None."""
+    data = ob.animation_data
+    if data is None or data.action is None:
+        return None
+    bag = io.channelbag(data.action, data.action_slot)
+    return bag.fcurves.find(SPEED_PATH) if bag is not None else None
+
+
+def active(ob) -> bool:
+    """Whether the binding is timed (module docstring)."""
+    settings = ob.mocap_path
+    return (settings.length == CURVE or len(settings.marks) > 0 or settings.speed != 1.0
+            or speed_fcurve(ob) is not None)
+
+
+def speed_of(ob, first_frame: int) -> tuple[float, np.ndarray | None]:
+    """``(speed, speed_curve)`` for ``fit_timing``: the Speed's value and no curve, or
+    when keyed 1 and its samples on the frames ``first_frame`` to its last key."""
+    fcurve = speed_fcurve(ob)
+    if fcurve is None or not len(fcurve.keyframe_points):
+        return float(ob.mocap_path.speed), None
+    last = max(int(math.ceil(io.read_keys(fcurve)[0].max())), first_frame)
+    return 1.0, np.array([fcurve.evaluate(frame) for frame in range(first_frame, last + 1)])
+
+
+def build_source(ob, entry) -> TimingSource:
+    """The source's fitted frames as a Motion, its loop candidates and the timing fit."""
+    settings = ob.mocap_path
+    _action, _slot, bag = binding.source(ob)
+    frames = entry.frames[entry.fitted]
+    steps = np.diff(frames)
+    if not np.allclose(steps, 1.0, atol=1e-4):
+        raise io.MotionError(
+            f"Length: Curve, marks and Speed need the clip keyed on every frame; "
+            f"{settings.fitted_bone!r} is keyed {float(np.median(steps)):g} frames apart "
+            "(set Length to Clip, remove the marks and set Speed to 1)")
+    skeleton = io.armature_skeleton(ob)
+    basis = io.read_all_basis(ob, bag, frames)
+    top = np.array(settings.fit_matrix).reshape(4, 4)
+    fps = binding.binding_fps(settings)
+    bone = settings.fitted_bone
+    try:
+        motion = Motion.from_basis(skeleton, basis, top, bone, fps)
+    except ValueError:  # no legs to find: no contacts (a loop will be refused)
+        motion = Motion.from_basis(skeleton, basis, top, bone, fps, legs=(), contacts=())
+    try:
+        candidates, loop_error = loop_candidates(motion), None
+    except LoopError as error:
+        candidates, loop_error = None, error
+    except ValueError as error:  # no legs
+        candidates, loop_error = None, LoopError(f"the clip has nothing to loop: {error}")
+    try:
+        leg = mean_leg_length(skeleton, bone, rest_pose(skeleton, top))
+    except ValueError:
+        leg = None
+    channels, scales = {}, {}
+    for name in skeleton.names:
+        keyed = {fcurve.data_path.rsplit(".", 1)[-1] for fcurve in bag.fcurves
+                 if fcurve.data_path.startswith(io.bone_path(name, ""))}
+        if not keyed:
+            continue
+        channels[name] = BoneChannels("location" in keyed, "scale" in keyed,
+                                      io.first_euler(bag, name))
+        if "scale" in keyed:
+            scales[name] = io.scale_values(ob, bag, name, frames)
+    return TimingSource(
+        motion, int(round(frames[0])), candidates, loop_error,
+        timing_fit(leg, float(top[2, 3]), settings.follow_height), skeleton.names,
+        channels, scales)
+
+
+def marks_now(settings, curve_length: float) -> np.ndarray:
+    """(K, 2) the marks' distances on the curve ``curve_length`` long (stretched from the
+    length they were set on) and frames."""
+    distances = np.array([mark.distance for mark in settings.marks], dtype=float)
+    frames = np.array([mark.frame for mark in settings.marks], dtype=float)
+    return np.stack((stretched_distances(distances, settings.marks_length, curve_length),
+                     frames), axis=1).reshape(-1, 2)
+
+
+def _timing_key(ob, curve_length: float, marks: np.ndarray, speed, samples) -> str:
+    settings = ob.mocap_path
+    shares = marks[:, 0] / curve_length if curve_length > 0 else marks[:, 0]
+    parts = (round(curve_length, 9), np.round(shares, 9).tobytes(), marks[:, 1].tobytes(),
+             speed, None if samples is None else np.asarray(samples).tobytes(),
+             settings.length, settings.set_scene_end)
+    return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def timed_entry(ob, entry, curve) -> TimedEntry:
+    """The timed solve for ``curve`` (the cached one while nothing it depends on changed).
+    Raises ``TimingError`` / ``ValueError`` (nothing written)."""
+    from . import solver  # solver imports this module
+
+    settings = ob.mocap_path
+    if settings.lock_feet:
+        raise io.MotionError("Lock Feet does not work with Length: Curve, marks or a Speed "
+                             "yet: turn Lock Feet off, or set Length to Clip, remove the "
+                             "marks and set Speed to 1")
+    if entry.timing is None:
+        entry.timing = build_source(ob, entry)
+    source = entry.timing
+    length = ArcLengthTable.for_curve(curve).length
+    marks = marks_now(settings, length)
+    speed, samples = speed_of(ob, source.first_frame)
+    key = _timing_key(ob, length, marks, speed, samples)
+    if entry.timed is not None and entry.timed.key == key:
+        return entry.timed
+    if settings.length == CURVE and source.loop_error is not None:
+        raise source.loop_error
+    timed = fit_timing(
+        source.motion, length, [Mark(float(d), int(f)) for d, f in marks],
+        first_frame=source.first_frame, speed=speed, speed_curve=samples,
+        length=settings.length, candidates=source.candidates,
+        distances=closest_distances(source.fit))
+    world, from_object = motion_joint_arrays(timed.motion)
+    frames = source.first_frame + np.arange(len(timed.motion), dtype=float)
+    track = RootTrack(frames, world[:, :3, 3], rotations.quat_from_linear(world[:, :3, :3]))
+    path_binding = bind(track, source.fit(track), settings.progress, settings.orientation,
+                        fps=source.motion.fps)
+    bone = settings.fitted_bone
+    cached = solver.CachedBinding(
+        key, bone, frames, slice(0, len(frames)), world, from_object,
+        source.channels[bone].euler_reference if bone in source.channels else None,
+        path_binding)
+    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy())
+    return entry.timed
+
+
+def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None) -> np.ndarray:
+    """Every bone's bases (K, J, 4, 4) on the output keys ``keys`` (all by default), the
+    motion bone's solved on ``curve``."""
+    from . import solver
+
+    cached = te.cached
+    motion = te.timed.motion
+    keys = np.arange(len(cached.frames)) if keys is None else keys
+    solved = solve(cached.path_binding, curve, keys)
+    world = solver._world_of(cached, solved.rotations, solved.positions, keys)
+    basis = motion.basis[keys].copy()
+    basis[:, motion.motion_joint] = cached.basis_from_armature[keys] @ (
+        np.array(ob.matrix_world.inverted()) @ world)
+    return basis
+
+
+def write_whole(ob, entry, te: TimedEntry, output_bag, curve) -> None:
+    """Every bone's keys of the timed solve, on the output's frames."""
+    source = entry.timing
+    basis = _bases(ob, te, curve)
+    frames = te.cached.frames
+    played = te.timed.source_frames
+    writer = entry.writer
+    for index, name in enumerate(source.names):
+        channels = source.channels.get(name)
+        if channels is None:
+            continue
+        locations, quaternions = io.pose_of_basis(basis[:, index])
+        io.write_bone_motion(ob, output_bag, name, frames, locations, quaternions,
+                             channels.euler_reference, write_location=channels.location,
+                             writer=writer)
+        if channels.scale:
+            scale = source.scales[name]
+            at = np.arange(len(scale))
+            for axis in range(3):
+                writer.write(output_bag, io.bone_path(name, "scale"), axis, name, frames,
+                             np.interp(played, at, scale[:, axis]))
+    settings = ob.mocap_path
+    if not settings.timed_keys:
+        settings.timed_keys = True
+    if settings.set_scene_end:
+        scene = bpy.context.scene
+        if scene.frame_end != int(frames[-1]):
+            scene.frame_end = int(frames[-1])
+
+
+def show_live(ob, entry, te: TimedEntry, curve) -> bool:
+    """A drag step: the frame on screen of the timed solve put on the pose bones, no key
+    written. False (nothing shown) on a subframe or a frame outside the output."""
+    frame = bpy.context.scene.frame_current_final
+    frames = te.cached.frames
+    key = frame - frames[0]
+    if abs(key - round(key)) > 1e-4 or not 0 <= round(key) < len(frames):
+        return False
+    basis = _bases(ob, te, curve, np.array([int(round(key))]))[0]
+    source = entry.timing
+    for index, name in enumerate(source.names):
+        channels = source.channels.get(name)
+        if channels is None:
+            continue
+        pose_bone = ob.pose.bones[name]
+        location, quaternion = io.pose_of_basis(basis[index][None])
+        if channels.location:
+            pose_bone.location = location[0]
+        if pose_bone.rotation_mode == "QUATERNION":
+            current = np.array(pose_bone.rotation_quaternion)
+            q = quaternion[0] if np.dot(quaternion[0], current) >= 0 else -quaternion[0]
+            pose_bone.rotation_quaternion = q
+        else:
+            pose_bone.rotation_euler = rotations.quat_to_euler_near(
+                quaternion, pose_bone.rotation_mode,
+                np.array(pose_bone.rotation_euler)[None])[0]
+        if channels.scale:
+            scale = source.scales[name]
+            at = te.timed.source_frames[int(round(key))]
+            pose_bone.scale = [float(np.interp(at, np.arange(len(scale)), scale[:, axis]))
+                               for axis in range(3)]
+    return True
+
+
+def store_marks(ob, te: TimedEntry, curve_length: float) -> None:
+    """The marks' distances as solved (stretched with the curve), for the panel; item
+    assignment: no update callback (no re-solve)."""
+    settings = ob.mocap_path
+    for mark, distance in zip(settings.marks, te.marks.tolist(), strict=True):
+        if abs(mark.distance - distance) > 1e-7 * max(1.0, distance):
+            mark["distance"] = distance
+    if len(settings.marks) and abs(settings.marks_length - curve_length) > 1e-9:
+        settings["marks_length"] = curve_length
+
+
+def resolve(ob, entry, curve, fingerprint: str, drag: bool, live: bool,
+            output_bag) -> tuple[str, float, bool] | None:
+    """The timed re-solve (``solver.resolve``'s share): ``(fingerprint, path length,
+    shown)``, ``shown`` when a drag step put the frame on screen on the pose bones only;
+    None on a drag step that changed nothing. Raises before writing anything."""
+    te = timed_entry(ob, entry, curve)
+    fingerprint = hashlib.sha1((fingerprint + te.key).encode()).hexdigest()
+    if drag and fingerprint == entry.last_solved:
+        return None
+    path_length = ArcLengthTable.for_curve(curve).length
+    shown = live and show_live(ob, entry, te, curve)
+    if not shown:
+        write_whole(ob, entry, te, output_bag, curve)
+    store_marks(ob, te, path_length)
+    return fingerprint, path_length, shown
+
+
+def restore_source(ob, output_bag, writer) -> None:
+    """The output's bone channels back to the source's keys (the binding is no longer
+    timed): the bones' F-curves the source lacks are removed, the others copied."""
+    settings = ob.mocap_path
+    source = settings.source_action
+    source_bag = io.channelbag(source, source.slots.get(settings.source_slot))
+    for fcurve in list(output_bag.fcurves):
+        if (fcurve.data_path.startswith("pose.bones[")
+                and source_bag.fcurves.find(fcurve.data_path, index=fcurve.array_index) is None):
+            output_bag.fcurves.remove(fcurve)
+    for bone in ob.data.bones:
+        io.copy_bone_keys(source_bag, output_bag, bone.name)
+    writer.forget()
+    settings.timed_keys = False
+
+
+# --- marks ----------------------------------------------------------------------------
+
+
+def distance_now(ob) -> float:
+    """The character's distance along the curve on the scene's current frame (scene units):
+    the arc length of its path point (the solve's parameter), the nearest key's."""
+    from . import solver
+
+    solver.resolve(ob)
+    entry = solver.cached_binding(ob)
+    if active(ob) and entry.timed is not None:
+        cached = entry.timed.cached
+        path_binding, frames = cached.path_binding, cached.frames
+    else:
+        path_binding, frames = entry.path_binding, entry.frames[entry.fitted]
+    frame = bpy.context.scene.frame_current
+    key = int(np.clip(np.searchsorted(frames, frame - 0.5), 0, len(frames) - 1))
+    curve = io.read_curve(ob.mocap_path.curve)
+    solved = solve(path_binding, curve, np.array([key]))
+    table = ArcLengthTable.for_curve(curve)
+    return float(np.clip(table.s_of_u(solved.parameters)[0], 0.0, table.length))
+
+
+def add_mark(ob) -> None:
+    """A mark on the current frame at the character's current distance; re-solved."""
+    from . import solver
+
+    settings = ob.mocap_path
+    distance = distance_now(ob)
+    length = settings.edited_length
+    if len(settings.marks) and settings.marks_length > 0.0:
+        distance = float(stretched_distances([distance], length, settings.marks_length)[0])
+    else:
+        settings["marks_length"] = length
+    mark = settings.marks.add()
+    mark["distance"], mark["frame"] = distance, bpy.context.scene.frame_current
+    settings.mark_index = len(settings.marks) - 1
+    sync_markers(ob)
+    solver.resolve(ob)
+
+
+def remove_mark(ob, index: int) -> None:
+    from . import solver
+
+    settings = ob.mocap_path
+    settings.marks.remove(index)
+    settings.mark_index = min(settings.mark_index, len(settings.marks) - 1)
+    sync_markers(ob)
+    solver.resolve(ob)
+
+
+def _marker_prefix(ob) -> str:
+    return f"{MARKER_PREFIX}{ob.name} #"
+
+
+def sync_markers(ob, scene=None) -> None:
+    """The scene's timeline markers of the binding's marks (``mocap_path: ARMATURE #N``),
+    one per mark on its frame; others of this armature removed."""
+    scene = scene or bpy.context.scene
+    prefix = _marker_prefix(ob)
+    wanted = {f"{prefix}{number}": mark.frame
+              for number, mark in enumerate(ob.mocap_path.marks, start=1)}
+    markers = scene.timeline_markers
+    for marker in [m for m in markers if m.name.startswith(prefix)]:
+        if marker.name not in wanted:
+            markers.remove(marker)
+    have = {m.name: m for m in markers if m.name.startswith(prefix)}
+    for name, frame in wanted.items():
+        marker = have.get(name)
+        if marker is None:
+            markers.new(name, frame=frame)
+        elif marker.frame != frame:
+            marker.frame = frame
+
+
+def remove_markers(ob) -> None:
+    """Every timeline marker of the binding's marks, in every scene."""
+    prefix = _marker_prefix(ob)
+    for scene in bpy.data.scenes:
+        for marker in [m for m in scene.timeline_markers if m.name.startswith(prefix)]:
+            scene.timeline_markers.remove(marker)
+

@@ -1,0 +1,356 @@
+"""Length: Curve, Speed and Marks in the add-on (issues 14 and 15): the output's keys and
+frame range follow the curve, marks are met, a keyed Speed retimes, failures are Broken
+with the message and write nothing; live drags, undo, save and reload, Bake and Remove
+as for any binding.
+
+The clip is the generated walk (``sample_walk_bvh``: 2.5 s of walking, then a 1.2 s
+stop), imported and fitted with Mocap Path's importer.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+from bpy_extras import anim_utils
+
+from core.arc_length import ArcLengthTable
+
+ADDON_MODULE = "bl_ext.mocap_dev.mocap_path"
+
+
+@pytest.fixture
+def mp(clean_scene, addon):
+    """The add-on package; re-solves write the whole clip at once (headless)."""
+    return addon.module()
+
+
+def bound_walk(path: Path):
+    """The walk imported and fitted: the armature."""
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(path)) == {"FINISHED"}
+    ob = bpy.context.active_object
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    return ob
+
+
+def channelbag(action, slot_identifier: str):
+    return anim_utils.action_get_channelbag_for_slot(action, action.slots[slot_identifier])
+
+
+def action_keys(action, slot_identifier: str) -> dict:
+    """(data_path, index) -> every key's co, handles and interpolation."""
+    keys = {}
+    for fcurve in channelbag(action, slot_identifier).fcurves:
+        points = fcurve.keyframe_points
+        parts = []
+        for attribute in ("co", "handle_left", "handle_right"):
+            values = np.empty(2 * len(points), dtype=np.float32)
+            points.foreach_get(attribute, values)
+            parts.append(values)
+        interpolation = np.empty(len(points), dtype=np.int32)
+        points.foreach_get("interpolation", interpolation)
+        keys[fcurve.data_path, fcurve.array_index] = np.concatenate(
+            parts + [interpolation.astype(np.float32)])
+    return keys
+
+
+def output_keys(ob) -> dict:
+    return action_keys(ob.mocap_path.output_action, ob.mocap_path.source_slot)
+
+
+def key_range(keys: dict) -> tuple[float, float]:
+    """First and last key frame over the bones' channels."""
+    frames = [co[0:len(co) // 7 * 2:2] for (path, _), co in keys.items()
+              if path.startswith("pose.bones[")]
+    return min(f.min() for f in frames), max(f.max() for f in frames)
+
+
+def bone_frames(keys: dict) -> set[tuple[float, float]]:
+    """The key frame range of every bone channel (first, last)."""
+    ranges = set()
+    for (path, _), co in keys.items():
+        if path.startswith("pose.bones["):
+            frames = co[0:len(co) // 7 * 2:2]
+            ranges.add((float(frames[0]), float(frames[-1])))
+    return ranges
+
+
+def scale_curve(ob, factor: float) -> None:
+    """The path's control points scaled ``factor`` about its first one, on the ground."""
+    points = ob.mocap_path.curve.data.splines[0].points
+    x0, y0 = points[0].co[0], points[0].co[1]
+    for point in points:
+        x, y, z, w = point.co
+        point.co = (x0 + factor * (x - x0), y0 + factor * (y - y0), z, w)
+    bpy.context.view_layer.update()
+
+
+def curve_samples(ob, count: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Points (count, 3) along the path curve, world, and their arc lengths (count,)."""
+    curve = sys.modules[ADDON_MODULE].blender.io.read_curve(ob.mocap_path.curve)
+    table = ArcLengthTable.for_curve(curve)
+    s = np.linspace(0.0, table.length, count)
+    points = np.asarray(curve.evaluate(table.u_of_s(s), 0)[0], dtype=float)
+    return points, s
+
+
+def root_on(ob, frame: int) -> np.ndarray:
+    """The motion bone's world head position on ``frame``."""
+    bpy.context.scene.frame_set(frame)
+    bone = ob.pose.bones[ob.mocap_path.fitted_bone]
+    return np.array(ob.matrix_world @ bone.matrix)[:3, 3]
+
+
+def distance_along(ob, position: np.ndarray) -> float:
+    """Arc length of the curve point horizontally closest to ``position``."""
+    points, s = curve_samples(ob)
+    return float(s[np.argmin(np.linalg.norm(points[:, :2] - position[:2], axis=1))])
+
+
+def curve_end(ob) -> np.ndarray:
+    points, _ = curve_samples(ob, 2)
+    return points[-1]
+
+
+def last_frame(ob) -> int:
+    return int(round(key_range(output_keys(ob))[1]))
+
+
+# ---------------------------------------------------------------------------------------
+# Length
+# ---------------------------------------------------------------------------------------
+
+
+def test_length_curve_walks_a_curve_twice_as_long_to_its_end(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    source = settings.source_action
+    source_keys = action_keys(source, settings.source_slot)
+    clip_last = last_frame(ob)
+    scale_curve(ob, 2.0)
+    assert last_frame(ob) == clip_last  # Length: Clip, the default: the clip's own frames
+    settings.length = "CURVE"
+    assert settings.status == "LIVE", settings.status_message
+    keys = output_keys(ob)
+    first, last = key_range(keys)
+    assert last > clip_last + 0.5 * (clip_last - first)  # loops added: far longer
+    assert len(bone_frames(keys)) == 1  # every bone keyed over the same, new range
+    leg = settings.fit_leg_length
+    gap = np.linalg.norm(root_on(ob, int(last))[:2] - curve_end(ob)[:2])
+    assert gap <= settings.fit_end_gap + 0.25 * leg
+    assert not any(not np.array_equal(source_keys[k], v)
+                   for k, v in action_keys(source, settings.source_slot).items())
+    assert action_keys(source, settings.source_slot).keys() == source_keys.keys()
+
+
+def test_length_curve_shrinks_with_the_curve_and_clip_is_todays(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    clip_keys = output_keys(ob)
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    longer = last_frame(ob)
+    scale_curve(ob, 0.5)  # back to the fitted length
+    assert last_frame(ob) < longer
+    settings.length = "CLIP"  # the source's keys again, bent as before
+    assert settings.status == "LIVE", settings.status_message
+    got = output_keys(ob)
+    assert got.keys() == clip_keys.keys()
+    worst = max(np.abs(got[k] - clip_keys[k]).max() for k in got)
+    assert worst < 1e-4
+
+
+def test_scene_end_follows_the_output(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    settings.set_scene_end = True
+    scale_curve(ob, 2.0)
+    assert bpy.context.scene.frame_end == last_frame(ob)
+
+
+def test_a_clip_with_nothing_to_loop_is_broken_and_writes_nothing(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    # the walk cut to its stop: nothing to loop (Frames Start/End, refit)
+    settings.frame_start = int(settings.fitted_frame_end) - 30
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    before = output_keys(ob)
+    settings.length = "CURVE"
+    assert settings.status == "BROKEN"
+    assert "loop" in settings.status_message
+    assert set(output_keys(ob)) == set(before)
+    assert all(np.array_equal(output_keys(ob)[k], before[k]) for k in before)
+
+
+# ---------------------------------------------------------------------------------------
+# Marks and Speed
+# ---------------------------------------------------------------------------------------
+
+
+def test_add_mark_then_move_it_is_met_and_shown_on_the_timeline(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    scene = bpy.context.scene
+    scene.frame_set(40)
+    assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
+    assert settings.status == "LIVE", settings.status_message
+    assert len(settings.marks) == 1 and settings.marks[0].frame == 40
+    markers = [m for m in scene.timeline_markers if m.name.startswith("mocap_path")]
+    assert [(m.frame) for m in markers] == [40]
+    # the character is there on frame 40 already: the mark is met as it is
+    leg = settings.fit_leg_length
+    assert abs(distance_along(ob, root_on(ob, 40)) - settings.marks[0].distance) < 0.15 * leg
+    settings.marks[0].frame = 50  # later: the clip slows down to be there then
+    assert settings.status == "LIVE", settings.status_message
+    assert [m.frame for m in scene.timeline_markers if m.name.startswith("mocap_path")] == [50]
+    assert abs(distance_along(ob, root_on(ob, 50)) - settings.marks[0].distance) < 0.15 * leg
+    assert bpy.ops.mocap_path.mark_remove() == {"FINISHED"}
+    assert not [m for m in scene.timeline_markers if m.name.startswith("mocap_path")]
+
+
+def test_a_mark_the_rate_cannot_meet_is_broken_with_the_speed(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    before = output_keys(ob)
+    mark = settings.marks.add()
+    mark["distance"], mark["frame"] = 0.5 * settings.edited_length, 20  # far too soon
+    settings.marks_length = settings.edited_length
+    mark.frame = 20  # the update: a re-solve
+    assert settings.status == "BROKEN"
+    assert "cannot be met" in settings.status_message
+    assert "x its rate" in settings.status_message
+    got = output_keys(ob)
+    assert got.keys() == before.keys()
+    assert all(np.array_equal(got[k], before[k]) for k in before)
+    panel = mp.ui.panel
+    assert any("x its rate" in line for line in [" ".join(panel.timing_problem(settings))])
+
+
+def test_dragging_keeps_the_marks_frames_and_stretches_their_distance(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    bpy.context.scene.frame_set(60)
+    assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
+    distance = settings.marks[0].distance
+    length = settings.edited_length
+    scale_curve(ob, 1.15)  # the mark 15% further on the same frame: 15% faster
+    assert settings.status == "LIVE", settings.status_message
+    assert settings.marks[0].frame == 60
+    assert settings.marks[0].distance == pytest.approx(
+        distance * settings.edited_length / length, rel=1e-4)
+    leg = settings.fit_leg_length
+    assert abs(distance_along(ob, root_on(ob, 60)) - settings.marks[0].distance) < 0.15 * leg
+
+
+def test_keyed_speed_changes_the_timing(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    even = last_frame(ob)
+    settings.speed = 0.8  # slower everywhere: more frames to the curve's end
+    slow = last_frame(ob)
+    assert slow > even + 5
+    settings.speed = 1.0
+    settings.keyframe_insert("speed", frame=1)
+    settings.speed = 0.5
+    settings.keyframe_insert("speed", frame=40)
+    bpy.context.view_layer.update()  # the handler sees the keys
+    mp.blender.solver.resolve(ob)
+    assert settings.status == "LIVE", settings.status_message
+    keyed = last_frame(ob)
+    assert keyed > slow  # half speed from frame 40 on
+    assert ("mocap_path.speed", 0) in output_keys(ob)
+
+
+# ---------------------------------------------------------------------------------------
+# Lifecycle
+# ---------------------------------------------------------------------------------------
+
+
+def test_remove_restores_the_source_exactly(mp, sample_walk_bvh):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == \
+        {"FINISHED"}
+    ob = bpy.context.active_object
+    source = ob.animation_data.action
+    slot = ob.animation_data.action_slot.identifier
+    source_keys = action_keys(source, slot)
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    bpy.context.scene.frame_set(60)
+    assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
+    assert settings.status == "LIVE", settings.status_message
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert ob.animation_data.action == source
+    got = action_keys(source, slot)
+    assert got.keys() == source_keys.keys()
+    assert all(np.array_equal(got[k], source_keys[k]) for k in got)
+    assert not settings.is_bound and len(settings.marks) == 0
+    assert not [m for m in bpy.context.scene.timeline_markers
+                if m.name.startswith("mocap_path")]
+    assert len(bpy.data.actions) == 1
+
+
+def test_bake_keeps_the_timed_clip(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    keys = output_keys(ob)
+    assert bpy.ops.mocap_path.bake() == {"FINISHED"}
+    baked = bpy.data.actions[f"{settings.source_action.name}_baked"]
+    got = action_keys(baked, settings.source_slot)
+    assert got.keys() == keys.keys()
+    assert all(np.array_equal(got[k], keys[k]) for k in keys)
+
+
+def test_undo_brings_back_the_shorter_clip(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    name = ob.name
+    ob.mocap_path.length = "CURVE"
+    bpy.ops.ed.undo_push(message="curve length")
+    bpy.ops.ed.undo_push(message="curve length")
+    short = output_keys(ob)
+    scale_curve(ob, 2.0)
+    bpy.ops.ed.undo_push(message="stretched")
+    assert last_frame(ob) > key_range(short)[1]
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    ob = bpy.data.objects[name]
+    got = output_keys(ob)
+    assert got.keys() == short.keys()
+    assert all(np.array_equal(got[k], short[k]) for k in short)
+    assert ob.mocap_path.status == "LIVE"
+    scale_curve(ob, 2.0)  # live again after undo
+    assert last_frame(ob) > key_range(short)[1]
+
+
+def test_save_and_reload_stay_timed_and_live(mp, sample_walk_bvh, tmp_path):
+    ob = bound_walk(sample_walk_bvh)
+    name = ob.name
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    bpy.context.scene.frame_set(60)
+    assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
+    keys = output_keys(ob)
+    path = tmp_path / "timed.blend"
+    assert bpy.ops.wm.save_as_mainfile(filepath=str(path)) == {"FINISHED"}
+    assert bpy.ops.wm.open_mainfile(filepath=str(path)) == {"FINISHED"}
+    ob = bpy.data.objects[name]
+    settings = ob.mocap_path
+    assert settings.length == "CURVE" and len(settings.marks) == 1
+    got = output_keys(ob)
+    assert all(np.array_equal(got[k], keys[k]) for k in keys)
+    assert mp.blender.solver.resolve(ob)  # rebuilt from the stored binding: the same keys
+    again = output_keys(ob)
+    worst = max(np.abs(again[k] - keys[k]).max() for k in keys)
+    assert worst < 1e-4
+    scale_curve(ob, 0.9)  # 1.8 x the fitted length: fewer frames
+    assert settings.status == "LIVE", settings.status_message
+    assert last_frame(ob) < key_range(keys)[1]
