@@ -18,6 +18,13 @@ import pytest
 from bpy_extras import anim_utils
 
 from core.arc_length import ArcLengthTable
+from tests.blender.test_live_drag import (  # noqa: F401 - live_drags is a fixture
+    assert_same_keys,
+    drag,
+    live_drags,
+    pose_now,
+    whole_solve,
+)
 
 ADDON_MODULE = "bl_ext.mocap_dev.mocap_path"
 
@@ -354,3 +361,57 @@ def test_save_and_reload_stay_timed_and_live(mp, sample_walk_bvh, tmp_path):
     scale_curve(ob, 0.9)  # 1.8 x the fitted length: fewer frames
     assert settings.status == "LIVE", settings.status_message
     assert last_frame(ob) < key_range(keys)[1]
+
+
+# ---------------------------------------------------------------------------------------
+# Live drags (issue 17's design): the frame on screen during the drag, the whole clip after
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def live_timed(sample_walk_bvh, live_drags):
+    """A Length: Curve binding on a path twice the fitted length, drags as in the UI, the
+    whole clip written: (add-on package, armature)."""
+    mp = live_drags
+    ob = bound_walk(sample_walk_bvh)
+    ob.mocap_path.length = "CURVE"  # a settings change: the whole clip at once
+    scale_curve(ob, 2.0)  # a drag step
+    assert ob.mocap_path.feet_pending
+    assert mp.blender.handlers._on_settled() is None
+    assert not ob.mocap_path.feet_pending
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    return mp, ob
+
+
+def test_a_drag_shows_the_timed_pose_and_writes_no_key(live_timed):
+    mp, ob = live_timed
+    settings = ob.mocap_path
+    before = output_keys(ob)
+    drag(ob, 150, 0.3)
+    assert settings.feet_pending and settings.status == "LIVE", settings.status_message
+    assert_same_keys(output_keys(ob), before)  # no key written
+    shown = pose_now(ob)
+    whole, whole_pose = whole_solve(mp, ob)
+    assert any(not np.array_equal(before[k], whole[k]) for k in whole)  # the drag moved it
+    np.testing.assert_allclose(shown, whole_pose, atol=1e-4)
+
+
+@pytest.mark.parametrize("how", ["settle", "frame_change", "save"])
+def test_the_whole_timed_clip_follows_a_drag_that_stretches_it(live_timed, tmp_path, how):
+    mp, ob = live_timed
+    settings = ob.mocap_path
+    longer = last_frame(ob)
+    scale_curve(ob, 0.7)  # a drag step: 1.4 x the fitted path
+    assert settings.feet_pending
+    assert last_frame(ob) == longer  # the keys wait
+    if how == "settle":
+        assert mp.blender.handlers._on_settled() is None
+    elif how == "frame_change":
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current + 3)
+    else:
+        assert bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "d.blend")) == {"FINISHED"}
+    assert not settings.feet_pending
+    completed = output_keys(ob)
+    assert last_frame(ob) < longer
+    whole, _ = whole_solve(mp, ob)
+    assert_same_keys(completed, whole)

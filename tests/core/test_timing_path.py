@@ -1,0 +1,63 @@
+"""core.timing_path: the add-on's timed solve in numbers (the fit it measures and binds
+a timed motion by, the motion joint's arrays, marks stretched with the curve)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.arc_length import ArcLengthTable
+from core.loop import loop_candidates
+from core.motion import Motion
+from core.sample_clip import make_walk_clip
+from core.solve import bind, solve
+from core.timing import CURVE, closest_distances, fit_timing
+from core.timing_path import motion_joint_arrays, stretched_distances, timing_fit
+
+
+@pytest.fixture(scope="module")
+def walk() -> Motion:
+    return Motion.from_bvh(make_walk_clip(), 0.01)
+
+
+def test_motion_joint_arrays_give_back_the_basis(walk):
+    top = np.eye(4)
+    top[:3, 3] = (1.0, -2.0, 0.5)
+    moved = Motion.from_basis(walk.skeleton, walk.basis, top, walk.motion_joint, walk.fps,
+                              walk.legs, walk.contacts)
+    world, from_object = motion_joint_arrays(moved)
+    np.testing.assert_allclose(world, moved.world[:, moved.motion_joint])
+    basis = from_object @ np.linalg.inv(top) @ world
+    np.testing.assert_allclose(basis, moved.basis[:, moved.motion_joint], atol=1e-9)
+
+
+def test_stretched_distances_keep_their_share_of_the_curve():
+    np.testing.assert_allclose(stretched_distances([1.0, 2.5], 5.0, 7.5), [1.5, 3.75])
+    np.testing.assert_allclose(stretched_distances([1.0], 0.0, 7.5), [1.0])  # never measured
+
+
+def test_a_timed_motion_bound_to_its_timing_fit_ends_at_the_curve_end(walk):
+    """The add-on's route: fit_timing measured by the timing fit, the result bound to its
+    own fitted path and solved on a curve twice the clip's: the root ends there."""
+    fit = timing_fit(walk.leg_length)
+    source_curve = fit(walk.root_track())
+    length = 2.0 * ArcLengthTable.for_curve(source_curve).length
+    timed = fit_timing(walk, length, length=CURVE, candidates=loop_candidates(walk),
+                       distances=closest_distances(fit))
+    assert len(timed.motion) > 1.5 * len(walk)
+    world, _ = motion_joint_arrays(timed.motion)
+    track = timed.motion.root_track()
+    own = fit(track)
+    assert abs(ArcLengthTable.for_curve(own).length - length) < 0.05 * length
+    points = source_curve.points.copy()
+    start = points[0].copy()
+    points[:, :2] = start[:2] + 2.0 * (points[:, :2] - start[:2])
+    target = type(source_curve)(points, order=source_curve.order,
+                                weights=source_curve.weights)
+    solved = solve(bind(track, own, "PROJECTED", fps=walk.fps), target)
+    end = target.evaluate(np.ones(1), 0)[0][0]
+    source_gap = np.linalg.norm(walk.root_track().positions[-1, :2]
+                                - source_curve.evaluate(np.ones(1), 0)[0][0][:2])
+    gap = np.linalg.norm(solved.positions[-1, :2] - end[:2])
+    assert gap <= source_gap + 0.25 * walk.leg_length
+    np.testing.assert_allclose(world[:, :3, 3], track.positions)
