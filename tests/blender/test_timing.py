@@ -193,6 +193,21 @@ def test_a_clip_with_nothing_to_loop_is_broken_and_writes_nothing(mp, sample_wal
     assert all(np.array_equal(output_keys(ob)[k], before[k]) for k in before)
 
 
+def test_lock_feet_with_length_curve_is_broken_and_says_so(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    before = output_keys(ob)
+    settings.length = "CURVE"
+    assert settings.status == "BROKEN"
+    assert "Lock Feet" in settings.status_message
+    got = output_keys(ob)
+    assert got.keys() == before.keys()
+    assert all(np.array_equal(got[k], before[k]) for k in before)
+    settings.length = "CLIP"  # mended: live again
+    assert settings.status == "LIVE", settings.status_message
+
+
 # ---------------------------------------------------------------------------------------
 # Marks and Speed
 # ---------------------------------------------------------------------------------------
