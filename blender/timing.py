@@ -137,8 +137,9 @@ def build_source(ob, entry) -> TimingSource:
         candidates, loop_error = None, LoopError(f"the clip has nothing to loop: {error}")
     try:
         leg = mean_leg_length(skeleton, bone, rest_pose(skeleton, top))
-    except ValueError:
-        leg = None
+    except ValueError:  # no legs: the root's height above the floor stands in
+        leg = max(float(np.median(motion.world[:, motion.motion_joint, 2, 3]) - top[2, 3]),
+                  1e-3)
     channels, scales = {}, {}
     for name in skeleton.names:
         keyed = {fcurve.data_path.rsplit(".", 1)[-1] for fcurve in bag.fcurves
@@ -151,7 +152,7 @@ def build_source(ob, entry) -> TimingSource:
             scales[name] = io.scale_values(ob, bag, name, frames)
     return TimingSource(
         motion, int(round(frames[0])), candidates, loop_error,
-        timing_fit(leg, float(top[2, 3]), settings.follow_height), skeleton.names,
+        timing_fit(leg, fps, float(top[2, 3]), settings.follow_height), skeleton.names,
         channels, scales)
 
 

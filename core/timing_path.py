@@ -2,37 +2,49 @@
 by, its motion joint's arrays, and marks that follow the curve's stretch.
 
 A timed motion (``core.timing.fit_timing``) walks its own path: lead-in, loops, lead-out,
-its ground travel stretched to the curve's length. The add-on fits that path the way
-Fit Path fits a source (``core.fit`` Auto: the fewest B-spline control points that
-follow the root), measures the marks on it (``core.timing.closest_distances``) and binds
-the timed root to it (``core.solve.bind``); ``core.solve.solve`` then puts it on the
-edited curve.
+its ground travel stretched to the curve's length. The add-on fits that path with a
+direct B-spline (``timing_fit``, as the bench does: one least-squares solve, the
+timing measures with it on every pass), measures the marks on it
+(``core.timing.closest_distances``) and binds the timed root to it
+(``core.solve.bind``); ``core.solve.solve`` then puts it on the edited curve.
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 
 import numpy as np
 
-from .fit import AUTO, fit_path
+from .fit import fit_bspline
 from .motion import Motion
 from .track import RootTrack
 
+POINTS_PER_LEG = 1.0 / 1.2  # control points per leg of the timed root's travel
+POINTS_PER_SECOND = 1.5  # or per second of it, whichever is more
+MIN_POINTS = 16
 
-def timing_fit(leg_length: float | None, floor_height: float = 0.0,
+
+def timing_points(track: RootTrack, leg_length: float, fps: float) -> int:
+    """Control points of a timed root's fit: ``max(16, travel / (1.2 legs), 1.5 s^-1)``,
+    at most one per frame (the bench's rule, ``bench.cycle.fit_curve``: a timed motion
+    forty metres long whose loops turn a little each needs points along all of it)."""
+    seconds = (track.frames[-1] - track.frames[0]) / fps
+    points = max(MIN_POINTS, round(track.travel() / leg_length * POINTS_PER_LEG),
+                 round(seconds * POINTS_PER_SECOND))
+    return int(min(len(track), points))
+
+
+def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
                follow_height: bool = False) -> Callable[[RootTrack], object]:
-    """``fit(track) -> curve``: the path of a (timed) root track, Auto B-spline fit at
-    ``leg_length`` (scene units; None: estimated from the root's height above
-    ``floor_height``). Its notes (warnings) are dropped: the timed motion's fit is the
-    add-on's, not the animator's."""
+    """``fit(track) -> curve``: the path of a (timed) root track, a direct least-squares
+    B-spline (order 4, ``core.fit.fit_bspline``: the curve ``fit_path`` makes with
+    B-Spline, without its quality report) with ``timing_points`` control points: one
+    solve, as the timing measures distances with it on every pass. ``leg_length``
+    scene units, ``fps`` the frames' rate."""
 
     def fit(track: RootTrack):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return fit_path(track, 3, None, 4, method=AUTO, follow_height=follow_height,
-                            floor_height=floor_height, leg_length=leg_length).curve
+        return fit_bspline(track, timing_points(track, leg_length, fps), 4, follow_height,
+                           floor_height)
 
     return fit
 

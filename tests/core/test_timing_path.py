@@ -12,7 +12,12 @@ from core.motion import Motion
 from core.sample_clip import make_walk_clip
 from core.solve import bind, solve
 from core.timing import CURVE, closest_distances, fit_timing
-from core.timing_path import motion_joint_arrays, stretched_distances, timing_fit
+from core.timing_path import (
+    motion_joint_arrays,
+    stretched_distances,
+    timing_fit,
+    timing_points,
+)
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +36,17 @@ def test_motion_joint_arrays_give_back_the_basis(walk):
     np.testing.assert_allclose(basis, moved.basis[:, moved.motion_joint], atol=1e-9)
 
 
+def test_timing_points_grow_with_travel_and_time(walk):
+    track = walk.root_track()
+    points = timing_points(track, walk.leg_length, walk.fps)
+    assert points >= 16
+    longer = type(track)(np.arange(3 * len(track), dtype=float),
+                         np.concatenate([track.positions + (k * 10.0, 0.0, 0.0)
+                                         for k in range(3)]),
+                         np.concatenate([track.rotations] * 3))
+    assert timing_points(longer, walk.leg_length, walk.fps) > points
+
+
 def test_stretched_distances_keep_their_share_of_the_curve():
     np.testing.assert_allclose(stretched_distances([1.0, 2.5], 5.0, 7.5), [1.5, 3.75])
     np.testing.assert_allclose(stretched_distances([1.0], 0.0, 7.5), [1.0])  # never measured
@@ -39,7 +55,7 @@ def test_stretched_distances_keep_their_share_of_the_curve():
 def test_a_timed_motion_bound_to_its_timing_fit_ends_at_the_curve_end(walk):
     """The add-on's route: fit_timing measured by the timing fit, the result bound to its
     own fitted path and solved on a curve twice the clip's: the root ends there."""
-    fit = timing_fit(walk.leg_length)
+    fit = timing_fit(walk.leg_length, walk.fps)
     source_curve = fit(walk.root_track())
     length = 2.0 * ArcLengthTable.for_curve(source_curve).length
     timed = fit_timing(walk, length, length=CURVE, candidates=loop_candidates(walk),
