@@ -395,14 +395,20 @@ def _marker_prefix(ob) -> str:
 
 def sync_markers(ob, scene=None) -> None:
     """The scene's timeline markers of the binding's marks (``mocap_path: ARMATURE #N``),
-    one per mark on its frame; others of this armature removed."""
+    one per mark on its frame; others of this armature removed, and those of armatures
+    renamed since or without marks. (A marker moved by hand goes back to its mark.)"""
     scene = scene or bpy.context.scene
     prefix = _marker_prefix(ob)
     wanted = {f"{prefix}{number}": mark.frame
               for number, mark in enumerate(ob.mocap_path.marks, start=1)}
     markers = scene.timeline_markers
-    for marker in [m for m in markers if m.name.startswith(prefix)]:
-        if marker.name not in wanted:
+    for marker in [m for m in markers if m.name.startswith(MARKER_PREFIX)]:
+        if marker.name.startswith(prefix):
+            stale = marker.name not in wanted
+        else:  # another armature's: stale when it was renamed, or its binding went
+            owner = bpy.data.objects.get(marker.name[len(MARKER_PREFIX):].rsplit(" #", 1)[0])
+            stale = owner is None or owner.type != "ARMATURE" or not len(owner.mocap_path.marks)
+        if stale:
             markers.remove(marker)
     have = {m.name: m for m in markers if m.name.startswith(prefix)}
     for name, frame in wanted.items():

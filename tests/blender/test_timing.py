@@ -230,6 +230,9 @@ def test_add_mark_then_move_it_is_met_and_shown_on_the_timeline(mp, sample_walk_
     assert settings.status == "LIVE", settings.status_message
     assert [m.frame for m in scene.timeline_markers if m.name.startswith("mocap_path")] == [50]
     assert abs(distance_along(ob, root_on(ob, 50)) - settings.marks[0].distance) < 0.15 * leg
+    ob.name = "Walker"  # renamed: its markers follow on the next sync
+    settings.marks[0].frame = 52
+    assert [m.name for m in scene.timeline_markers] == ["mocap_path: Walker #1"]
     assert bpy.ops.mocap_path.mark_remove() == {"FINISHED"}
     assert not [m for m in scene.timeline_markers if m.name.startswith("mocap_path")]
 
