@@ -20,7 +20,7 @@ import threading
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding, solver, timing
+from . import binding, solver
 
 
 def _guarded(busy_result):
@@ -87,13 +87,8 @@ def _touched(ob, changed) -> bool:
     objects, curves, actions, armatures = changed
     settings = ob.mocap_path
     curve_object = settings.curve
-    output = settings.output_action
     return (ob.name in objects or ob.data.name in armatures
             or settings.source_action.name in actions
-            # a keyed Speed lives in the output: its keys edited (our writes skip the
-            # re-solve: nothing they depend on changed)
-            or (output is not None and output.name in actions
-                and (settings.timed_keys or timing.speed_fcurve(ob) is not None))
             or curve_object.name in objects
             or (curve_object.data is not None and curve_object.data.name in curves))
 

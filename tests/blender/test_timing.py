@@ -284,12 +284,19 @@ def test_keyed_speed_changes_the_timing(mp, sample_walk_bvh):
     settings.keyframe_insert("speed", frame=1)
     settings.speed = 0.5
     settings.keyframe_insert("speed", frame=40)
-    bpy.context.view_layer.update()  # the handler sees the keys
-    mp.blender.solver.resolve(ob)
+    bpy.context.view_layer.update()  # the handler sees the keys (in the output action)
     assert settings.status == "LIVE", settings.status_message
     keyed = last_frame(ob)
     assert keyed > slow  # half speed from frame 40 on
     assert ("mocap_path.speed", 0) in output_keys(ob)
+    # a key edited on the F-curve (as in the Graph Editor): only the action changes
+    fcurve = channelbag(settings.output_action, settings.source_slot).fcurves.find(
+        "mocap_path.speed")
+    fcurve.keyframe_points[1].co = (40.0, 0.35)
+    fcurve.update()
+    bpy.context.view_layer.update()
+    assert settings.status == "LIVE", settings.status_message
+    assert last_frame(ob) > keyed
 
 
 # ---------------------------------------------------------------------------------------
