@@ -1,0 +1,70 @@
+"""The add-on's Length and Timing in numbers: the fit a timed motion is measured and bound
+by, its motion joint's arrays, and marks that follow the curve's stretch.
+
+A timed motion (``core.timing.fit_timing``) walks its own path: lead-in, loops, lead-out,
+its ground travel stretched to the curve's length. The add-on fits that path with a
+direct B-spline (``timing_fit``, as the bench does: one least-squares solve, the
+timing measures with it on every pass), measures the marks on it
+(``core.timing.closest_distances``) and binds the timed root to it
+(``core.solve.bind``); ``core.solve.solve`` then puts it on the edited curve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .fit import fit_bspline
+from .motion import Motion
+from .track import RootTrack
+
+POINTS_PER_LEG = 1.0 / 1.2  # control points per leg of the timed root's travel
+POINTS_PER_SECOND = 1.5  # or per second of it, whichever is more
+MIN_POINTS = 16
+
+
+def timing_points(track: RootTrack, leg_length: float, fps: float) -> int:
+    """Control points of a timed root's fit: ``max(16, travel / (1.2 legs), 1.5 s^-1)``,
+    at most one per frame (the bench's rule, ``bench.cycle.fit_curve``: a timed motion
+    forty metres long whose loops turn a little each needs points along all of it)."""
+    seconds = (track.frames[-1] - track.frames[0]) / fps
+    points = max(MIN_POINTS, round(track.travel() / leg_length * POINTS_PER_LEG),
+                 round(seconds * POINTS_PER_SECOND))
+    return int(min(len(track), points))
+
+
+def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
+               follow_height: bool = False) -> Callable[[RootTrack], object]:
+    """``fit(track) -> curve``: the path of a (timed) root track, a direct least-squares
+    B-spline (order 4, ``core.fit.fit_bspline``: the curve ``fit_path`` makes with
+    B-Spline, without its quality report) with ``timing_points`` control points: one
+    solve, as the timing measures distances with it on every pass. ``leg_length``
+    scene units, ``fps`` the frames' rate."""
+
+    def fit(track: RootTrack):
+        return fit_bspline(track, timing_points(track, leg_length, fps), 4, follow_height,
+                           floor_height)
+
+    return fit
+
+
+def motion_joint_arrays(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """The motion joint's world matrices (N, 4, 4) and the inverse of its parent frame in
+    object space (N, 4, 4): ``basis = from_object @ inv(object) @ world``, with
+    ``world = object @ pose_parent @ rest_local @ basis`` (``Motion.parent_frames``)."""
+    world = motion.world[:, motion.motion_joint]
+    in_object = np.linalg.inv(motion.object_matrix) @ motion.parent_frames()
+    return world, np.linalg.inv(in_object)
+
+
+def stretched_distances(distances: np.ndarray, from_length: float,
+                        to_length: float) -> np.ndarray:
+    """Mark distances (K,) set on a curve ``from_length`` long, on the same curve stretched
+    to ``to_length``: ``d * to / from`` (the same share of the curve). A ``from_length``
+    of 0 (never measured) keeps them."""
+    distances = np.asarray(distances, dtype=float)
+    if not from_length > 0.0:
+        return distances.copy()
+    return distances * (float(to_length) / float(from_length))
+
