@@ -92,17 +92,23 @@ def _plugins(quick: bool, errors: list[str]) -> list[Section]:
     return sections
 
 
+def _optional(module: str, title: str, errors: list[str], run) -> Section | None:
+    """The section ``run(bench.<module>)`` makes, or a note when that module cannot be
+    imported (a part not in the tree yet) or fails (its traceback kept for stderr)."""
+    try:
+        bench_module = importlib.import_module(f"bench.{module}")
+    except ImportError as exc:
+        return Section(title, text=[f"Not measured: {exc}."])
+    try:
+        return run(bench_module)
+    except Exception:
+        errors.append(f"bench/{module}.py:\n{traceback.format_exc()}")
+        return Section(title, text=["**ERROR** (see stderr)."])
+
+
 def _feet(quick: bool, quality_state: dict, errors: list[str]) -> Section | None:
     """Foot slide columns, when ``core.contacts`` and ``core.foot_lock`` are usable."""
-    try:
-        from bench import feet
-    except ImportError as exc:
-        return Section("Foot sliding", text=[f"Not measured: {exc}."])
-    try:
-        return feet.run(quick, quality_state)
-    except Exception:
-        errors.append(f"bench/feet.py:\n{traceback.format_exc()}")
-        return Section("Foot sliding", text=["**ERROR** (see stderr)."])
+    return _optional("feet", "Foot sliding", errors, lambda feet: feet.run(quick, quality_state))
 
 
 CYCLE_TITLE = "Walk any curve to its end (Length: Curve)"
@@ -110,15 +116,7 @@ CYCLE_TITLE = "Walk any curve to its end (Length: Curve)"
 
 def _cycle(quick: bool, errors: list[str]) -> Section | None:
     """Length: Curve on the shared walks and runs (issue 14): ``bench/cycle.py``."""
-    try:
-        from bench import cycle
-    except ImportError as exc:
-        return Section(CYCLE_TITLE, text=[f"Not measured: {exc}."])
-    try:
-        return cycle.run(quick)
-    except Exception:
-        errors.append(f"bench/cycle.py:\n{traceback.format_exc()}")
-        return Section(CYCLE_TITLE, text=["**ERROR** (see stderr)."])
+    return _optional("cycle", CYCLE_TITLE, errors, lambda cycle: cycle.run(quick))
 
 
 TIMING_TITLE = "Timing along the path (marks and speed)"
@@ -126,15 +124,7 @@ TIMING_TITLE = "Timing along the path (marks and speed)"
 
 def _timing(quick: bool, errors: list[str]) -> Section | None:
     """Marks met on the shared walks (issue 15): ``bench/timing.py``."""
-    try:
-        from bench import timing
-    except ImportError as exc:
-        return Section(TIMING_TITLE, text=[f"Not measured: {exc}."])
-    try:
-        return timing.run(quick)
-    except Exception:
-        errors.append(f"bench/timing.py:\n{traceback.format_exc()}")
-        return Section(TIMING_TITLE, text=["**ERROR** (see stderr)."])
+    return _optional("timing", TIMING_TITLE, errors, lambda timing: timing.run(quick))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,3 +22,14 @@ def poll_armature(cls, context, need_binding: bool) -> bool:
         cls.poll_message_set(problem[0].upper() + problem[1:])
         return False
     return True
+
+
+def poll_rows(cls, context, rows: str, empty_message: str) -> bool:
+    """``poll_armature`` with a binding whose collection ``rows`` (``contacts``,
+    ``marks``) has a row to act on; otherwise ``empty_message``."""
+    if not poll_armature(cls, context, need_binding=True):
+        return False
+    if not getattr(active_armature(context).mocap_path, rows):
+        cls.poll_message_set(empty_message)
+        return False
+    return True

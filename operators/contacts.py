@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..blender import solver
-from .common import active_armature, poll_armature
+from .common import active_armature, poll_armature, poll_rows
 
 
 def _active_index(settings) -> int:
@@ -46,12 +46,7 @@ class MOCAP_PATH_OT_contact_remove(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not poll_armature(cls, context, need_binding=True):
-            return False
-        if not active_armature(context).mocap_path.contacts:
-            cls.poll_message_set("There is no contact to remove")
-            return False
-        return True
+        return poll_rows(cls, context, "contacts", "There is no contact to remove")
 
     def execute(self, context):
         settings = active_armature(context).mocap_path

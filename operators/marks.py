@@ -6,7 +6,7 @@ from __future__ import annotations
 import bpy
 
 from ..blender import timing
-from .common import active_armature, poll_armature
+from .common import active_armature, poll_armature, poll_rows
 
 
 class MOCAP_PATH_OT_mark_add(bpy.types.Operator):
@@ -44,12 +44,7 @@ class MOCAP_PATH_OT_mark_remove(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not poll_armature(cls, context, need_binding=True):
-            return False
-        if not active_armature(context).mocap_path.marks:
-            cls.poll_message_set("There is no mark to remove")
-            return False
-        return True
+        return poll_rows(cls, context, "marks", "There is no mark to remove")
 
     def execute(self, context):
         ob = active_armature(context)

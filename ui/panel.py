@@ -25,6 +25,17 @@ class SidebarPanel:
     bl_category = "Mocap Path"
 
 
+class BoundSubPanel(SidebarPanel):
+    """A sub-panel of the main one, shown once the active armature has a path."""
+
+    bl_parent_id = "MOCAP_PATH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        ob = active_armature(context)
+        return ob is not None and ob.mocap_path.is_bound
+
+
 class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
     bl_label = "Mocap Path"
 
@@ -134,14 +145,8 @@ def _slide_table(box, scene, settings) -> None:
         box.label(text=pending, icon="TIME")
 
 
-class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
+class MOCAP_PATH_PT_feet(BoundSubPanel, bpy.types.Panel):
     bl_label = "Feet"
-    bl_parent_id = "MOCAP_PATH_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        ob = active_armature(context)
-        return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
         layout = _split_layout(self)
@@ -178,14 +183,8 @@ def timing_problem(settings) -> list[str]:
     return textwrap.wrap(settings.status_message, 60)
 
 
-class MOCAP_PATH_PT_timing(SidebarPanel, bpy.types.Panel):
+class MOCAP_PATH_PT_timing(BoundSubPanel, bpy.types.Panel):
     bl_label = "Length and Timing"
-    bl_parent_id = "MOCAP_PATH_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        ob = active_armature(context)
-        return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
         layout = _split_layout(self)
