@@ -1,9 +1,15 @@
-"""The curves the animator drags: rational B-splines (Blender NURBS) and cubic Beziers.
+"""The curves the animator drags: rational B-splines (Blender NURBS), cubic Beziers and
+polylines (Blender Poly splines, e.g. the Draw tool's).
 
-Both are parameterized on ``u`` in [0, 1], exactly as Blender samples them (uniform
-in knot space for NURBS, uniform per segment for Bezier), so what Blender draws is
-what the motion follows. ``evaluate(u, derivatives)`` returns the point and its
-first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
+All are parameterized on ``u`` in [0, 1], exactly as Blender samples them (uniform
+in knot space for NURBS, uniform per segment for Bezier and Poly), so what Blender
+draws is what the motion follows. ``evaluate(u, derivatives)`` returns the point and
+its first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
+
+``cyclic`` (Blender's *Cyclic U*): the curve is closed. A cyclic Bezier or Poly has one
+more segment, from the last point back to the first; a cyclic NURBS is the periodic
+uniform B-spline of its K points (the first ``k - 1`` repeated after the last: K spans,
+Endpoint has no effect). ``u`` = 0 and 1 are then the same point.
 """
 
 from __future__ import annotations
@@ -109,6 +115,7 @@ class NurbsCurve:
     order: int = 4
     weights: np.ndarray | None = None
     endpoint: bool = True
+    cyclic: bool = False
     knots: np.ndarray = field(init=False, repr=False)
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -122,8 +129,22 @@ class NurbsCurve:
             raise ValueError("NURBS weights must be positive")
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "weights", weights)
-        object.__setattr__(self, "knots", _knots(len(points), self.order, self.endpoint))
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
+        count, endpoint = self._span_layout()
+        object.__setattr__(self, "knots", _knots(count, self.order, endpoint))
         object.__setattr__(self, "_pieces", self._power_coefficients())
+
+    def _span_layout(self) -> tuple[int, bool]:
+        """The point count and Endpoint of the open B-spline evaluated: a cyclic curve is
+        the unclamped one of its points with the first ``k - 1`` repeated."""
+        if self.cyclic:
+            return len(self.points) + self.order - 1, False
+        return len(self.points), self.endpoint
+
+    def _wrapped(self, values: np.ndarray) -> np.ndarray:
+        """Per-point ``values`` of the evaluated B-spline (the first ``k - 1`` again at the
+        end when cyclic)."""
+        return np.concatenate((values, values[: self.order - 1])) if self.cyclic else values
 
     def _power_coefficients(self) -> np.ndarray:
         """Polynomial coefficients per knot span (k, D, S) of (x w, y w, z w, w).
@@ -132,10 +153,12 @@ class NurbsCurve:
         point count, order and Endpoint (cached): a drag costs one small product per span.
         Non-rational curves keep only (x, y, z): no division when evaluating.
         """
-        local, first = _piece_matrix(len(self.points), self.order, self.endpoint)
-        control = self.points
+        count, endpoint = self._span_layout()
+        local, first = _piece_matrix(count, self.order, endpoint)
+        points, weights = self._wrapped(self.points), self._wrapped(self.weights)
+        control = points
         if self.is_rational:
-            control = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+            control = np.hstack((points * weights[:, None], weights[:, None]))
         gathered = control[first[:, None] + np.arange(self.order)]  # (S, k, D)
         return np.ascontiguousarray(np.einsum("smr,srd->mds", local, gathered))
 
@@ -149,7 +172,8 @@ class NurbsCurve:
 
     def breakpoints(self) -> np.ndarray:
         """Parameters u of the knots inside the domain (span ends), sorted."""
-        return _breakpoints(len(self.points), self.order, self.endpoint).copy()
+        count, endpoint = self._span_layout()
+        return _breakpoints(count, self.order, endpoint).copy()
 
     def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
         """Point and derivatives d^i C / du^i (up to 2) at ``u`` (Q,), each (Q, 3)."""
@@ -159,7 +183,8 @@ class NurbsCurve:
     def evaluate_reference(self, u: np.ndarray) -> np.ndarray:
         """Points by Cox-de Boor directly (slow, independent check of ``evaluate``)."""
         t, _ = self._knot_parameter(u)
-        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        points, weights = self._wrapped(self.points), self._wrapped(self.weights)
+        homogeneous = np.hstack((points * weights[:, None], weights[:, None]))
         values = bspline.evaluate(homogeneous, self.knots, self.order, t)
         return values[:, :3] / values[:, 3:]
 
@@ -184,12 +209,14 @@ class BezierCurve:
     """Blender cubic Bezier: per point ``co``, ``left`` and ``right`` handles (P, 3).
 
     Segment i runs from ``co[i]`` through handles ``right[i]``, ``left[i+1]`` to
-    ``co[i+1]``; each segment covers an equal share of u in [0, 1].
+    ``co[i+1]``; each segment covers an equal share of u in [0, 1]. ``cyclic``: one more
+    segment, from ``co[-1]`` through ``right[-1]``, ``left[0]`` to ``co[0]``.
     """
 
     co: np.ndarray
     left: np.ndarray
     right: np.ndarray
+    cyclic: bool = False
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -201,6 +228,7 @@ class BezierCurve:
         object.__setattr__(self, "co", co)
         object.__setattr__(self, "left", left)
         object.__setattr__(self, "right", right)
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
         p0, p1, p2, p3 = np.moveaxis(self.segments(), 1, 0)
         pieces = np.stack((p0, 3 * (p1 - p0), 3 * (p0 - 2 * p1 + p2), p3 - p0 + 3 * (p1 - p2)))
         pieces = np.ascontiguousarray(pieces.transpose(0, 2, 1))
@@ -208,10 +236,13 @@ class BezierCurve:
 
     @property
     def segment_count(self) -> int:
-        return len(self.co) - 1
+        return len(self.co) - 1 + int(self.cyclic)
 
     def segments(self) -> np.ndarray:
         """Bernstein control points (S, 4, 3) of each segment."""
+        if self.cyclic:
+            ahead = np.roll(np.arange(len(self.co)), -1)
+            return np.stack((self.co, self.right, self.left[ahead], self.co[ahead]), axis=1)
         return np.stack((self.co[:-1], self.right[:-1], self.left[1:], self.co[1:]), axis=1)
 
     def breakpoints(self) -> np.ndarray:
@@ -222,12 +253,49 @@ class BezierCurve:
         return _evaluate_pieces(self._pieces, u, derivatives)
 
 
-Curve = NurbsCurve | BezierCurve
+@dataclass(frozen=True)
+class PolyCurve:
+    """Blender Poly spline: straight segments through ``points`` (P, 3), each covering
+    an equal share of u in [0, 1] (the point count of the Draw tool's strokes, not their
+    lengths, sets u: arc length is what the motion follows). ``cyclic``: one more
+    segment, from the last point back to the first. The second derivative is zero.
+    """
+
+    points: np.ndarray
+    cyclic: bool = False
+    _pieces: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        points = _as_points(self.points, "Poly points", 2)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
+        ends = np.vstack((points, points[:1])) if self.cyclic else points
+        pieces = np.stack((ends[:-1], np.diff(ends, axis=0)))  # (2, S, 3): start, step
+        object.__setattr__(self, "_pieces", np.ascontiguousarray(pieces.transpose(0, 2, 1)))
+
+    @property
+    def segment_count(self) -> int:
+        return len(self.points) - 1 + int(self.cyclic)
+
+    def breakpoints(self) -> np.ndarray:
+        return np.linspace(0.0, 1.0, self.segment_count + 1)
+
+    def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
+        """Point and derivatives with respect to u at ``u`` (Q,), each (Q, 3)."""
+        return _evaluate_pieces(self._pieces, u, derivatives)
+
+
+Curve = NurbsCurve | BezierCurve | PolyCurve
+
+
+def is_closed(curve) -> bool:
+    """Whether ``curve`` is cyclic (closed): its arc length wraps round."""
+    return bool(getattr(curve, "cyclic", False))
 
 
 def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:
     """Exact cubic Bezier of a clamped, non-rational, order-4 NURBS."""
-    if curve.order != 4 or not curve.endpoint or curve.is_rational:
+    if curve.order != 4 or not curve.endpoint or curve.is_rational or curve.cyclic:
         raise ValueError(
             "only a non-rational cubic NURBS (order 4) with Endpoint on converts exactly to "
             "Bezier: set the order to 4"

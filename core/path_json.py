@@ -9,8 +9,14 @@
              "rms": 0.01, "max": 0.03}}
 
 A Bezier curve is ``{"type": "BEZIER", "points": [{"co": [...], "left": [...],
-"right": [...]}, ...]}``. World is Blender's world after import with the importer's
-default axes (BVH +Y up becomes +Z: Blender (x, y, z) = BVH (x, -z, y)), times the scale.
+"right": [...]}, ...]}``, a polyline ``{"type": "POLY", "points": [[x, y, z], ...]}``;
+any of the three may say ``"cyclic": true`` (closed: the motion walks round it). World
+is Blender's world after import with the importer's default axes (BVH +Y up becomes +Z:
+Blender (x, y, z) = BVH (x, -z, y)), times the scale.
+
+A file with a ``curve`` and no ``fit`` section is a drawn curve to follow: the clip is
+fitted with the add-on's defaults (``DEFAULT_FIT``: Auto, NURBS, the scale guessed) and
+the motion bent onto the curve, starting at its start, facing along it.
 
 Every value is checked on reading (``read_path_file``) and refused, never coerced, with
 the file, the key and what was expected: coordinates finite and at most ``MAX_COORDINATE``
@@ -28,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .curves import BezierCurve, NurbsCurve
+from .curves import BezierCurve, NurbsCurve, PolyCurve
 from .fit import CURVE_TYPES, METHODS
 from .progress import PROGRESS_MODES
 
@@ -40,6 +46,10 @@ MAX_SCALE = 1000.0  # metres per BVH unit
 # the panel's ranges (never clamped): whole numbers of the fit section
 FIT_RANGES = {"degree": (1, 12), "control_points": (0, 64), "order": (2, 6)}
 FIT_CHOICES = {"method": METHODS, "curve": CURVE_TYPES, "progress": PROGRESS_MODES}
+CURVE_KINDS = ("NURBS", "BEZIER", "POLY")
+# a curve-only file (no fit section): Fit Path's defaults (blender.properties)
+DEFAULT_FIT = {"method": "AUTO", "curve": "NURBS", "degree": 3, "control_points": 0,
+               "order": 4, "follow_height": False, "scale": 0.0}
 
 
 class PathFileError(ValueError):
@@ -115,21 +125,28 @@ def validate_fit(fit, where: str) -> dict:
 
 
 def curve_to_dict(curve) -> dict:
+    """The ``curve`` object of a path file (``cyclic`` only when the curve is closed)."""
     if isinstance(curve, BezierCurve):
-        return {
+        data = {
             "type": "BEZIER",
             "points": [
                 {"co": co.tolist(), "left": left.tolist(), "right": right.tolist()}
                 for co, left, right in zip(curve.co, curve.left, curve.right, strict=True)
             ],
         }
-    return {
-        "type": "NURBS",
-        "order": int(curve.order),
-        "endpoint": bool(curve.endpoint),
-        "points": curve.points.tolist(),
-        "weights": curve.weights.tolist(),
-    }
+    elif isinstance(curve, PolyCurve):
+        data = {"type": "POLY", "points": curve.points.tolist()}
+    else:
+        data = {
+            "type": "NURBS",
+            "order": int(curve.order),
+            "endpoint": bool(curve.endpoint),
+            "points": curve.points.tolist(),
+            "weights": curve.weights.tolist(),
+        }
+    if curve.cyclic:
+        data["cyclic"] = True
+    return data
 
 
 def _vectors(values, where: str) -> np.ndarray:
@@ -162,42 +179,69 @@ def curve_from_dict(data: dict, where: str = "curve"):
     if len(points) > MAX_POINTS:
         raise PathFileError(f"{where}: {len(points)} points: at most {MAX_POINTS} are "
                             "supported")
+    if kind not in CURVE_KINDS:
+        raise PathFileError(f"{where}: unknown curve type {_shown(kind)} (use "
+                            f"{', '.join(CURVE_KINDS)})")
+    cyclic = data.get("cyclic", False)
+    if not isinstance(cyclic, bool):
+        raise PathFileError(f"{where}: cyclic: expected true or false, got {_shown(cyclic)}")
     try:
-        if kind == "BEZIER":
-            if len(points) < 2:
-                raise PathFileError(f"{where}: a Bezier path needs at least 2 points, "
-                                    f"got {len(points)}")
-            if not all(isinstance(p, dict) and {"co", "left", "right"} <= p.keys()
-                       for p in points):
-                raise PathFileError(f"{where}: Bezier points need co, left and right")
-            co, left, right = (_vectors([p[key] for p in points], f"{where}: {key}")
-                               for key in ("co", "left", "right"))
-            return BezierCurve(co, left, right)
-        if kind == "NURBS":
-            order = _whole(data.get("order", 4), f"{where}: order", 2, 6)
-            if not isinstance(data.get("endpoint", True), bool):
-                raise PathFileError(f"{where}: endpoint: expected true or false, "
-                                    f"got {_shown(data['endpoint'])}")
-            co = _vectors(points, where)
-            if len(co) < order:
-                raise PathFileError(
-                    f"{where}: {len(co)} points are too few for order {order}: "
-                    f"a NURBS path needs at least {order}"
-                )
-            weights = data.get("weights")
-            if weights is not None:
-                if not isinstance(weights, list) or len(weights) != len(co):
-                    raise PathFileError(f"{where}: weights: expected one number per point "
-                                        f"({len(co)})")
-                weights = [_finite(w, f"{where}: weights: {i}", MIN_WEIGHT, MAX_WEIGHT)
-                           for i, w in enumerate(weights)]
-            return NurbsCurve(co, order=order, weights=weights,
-                              endpoint=data.get("endpoint", True))
+        curve = _curve_of_kind(kind, data, points, cyclic, where)
     except PathFileError:
         raise
     except ValueError as error:
         raise PathFileError(f"{where}: {error}") from error
-    raise PathFileError(f"{where}: unknown curve type {_shown(kind)} (use NURBS or BEZIER)")
+    _check_extent(curve, where)
+    return curve
+
+
+def _check_extent(curve, where: str) -> None:
+    """Refuse a curve all of whose points are at one place: it has no length to follow."""
+    if isinstance(curve, BezierCurve):
+        points = np.vstack((curve.co, curve.left, curve.right))
+    else:
+        points = curve.points
+    if np.ptp(points, axis=0).max() == 0.0:
+        raise PathFileError(f"{where}: all its points are at one place {_shown(points[0].tolist())}"
+                            ": the curve has no length to follow")
+
+
+def _curve_of_kind(kind: str, data: dict, points: list, cyclic: bool, where: str):
+    """The curve of a checked ``type``; ValueError or PathFileError when unusable."""
+    if kind == "POLY":
+        co = _vectors(points, where)
+        if len(co) < 2:
+            raise PathFileError(f"{where}: a Poly path needs at least 2 points, got {len(co)}")
+        return PolyCurve(co, cyclic=cyclic)
+    if kind == "BEZIER":
+        if len(points) < 2:
+            raise PathFileError(f"{where}: a Bezier path needs at least 2 points, "
+                                f"got {len(points)}")
+        if not all(isinstance(p, dict) and {"co", "left", "right"} <= p.keys()
+                   for p in points):
+            raise PathFileError(f"{where}: Bezier points need co, left and right")
+        co, left, right = (_vectors([p[key] for p in points], f"{where}: {key}")
+                           for key in ("co", "left", "right"))
+        return BezierCurve(co, left, right, cyclic=cyclic)
+    order = _whole(data.get("order", 4), f"{where}: order", 2, 6)
+    if not isinstance(data.get("endpoint", True), bool):
+        raise PathFileError(f"{where}: endpoint: expected true or false, "
+                            f"got {_shown(data['endpoint'])}")
+    co = _vectors(points, where)
+    if len(co) < order:
+        raise PathFileError(
+            f"{where}: {len(co)} points are too few for order {order}: "
+            f"a NURBS path needs at least {order}"
+        )
+    weights = data.get("weights")
+    if weights is not None:
+        if not isinstance(weights, list) or len(weights) != len(co):
+            raise PathFileError(f"{where}: weights: expected one number per point "
+                                f"({len(co)})")
+        weights = [_finite(w, f"{where}: weights: {i}", MIN_WEIGHT, MAX_WEIGHT)
+                   for i, w in enumerate(weights)]
+    return NurbsCurve(co, order=order, weights=weights,
+                      endpoint=data.get("endpoint", True), cyclic=cyclic)
 
 
 def make_document(curve, fit: dict) -> dict:
@@ -206,7 +250,9 @@ def make_document(curve, fit: dict) -> dict:
 
 
 def read_path_file(path: str | os.PathLike) -> tuple[object, dict]:
-    """The curve and the fit section of a path file; ``PathFileError`` if unusable."""
+    """The curve and the fit section of a path file; ``PathFileError`` if unusable.
+
+    A file without a fit section (a drawn curve) gets a copy of ``DEFAULT_FIT``."""
     name = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -230,9 +276,10 @@ def read_path_file(path: str | os.PathLike) -> tuple[object, dict]:
         raise PathFileError(f"{name}: not a {FORMAT} path file (format is {found!r})")
     if document.get("space", "world") != "world" or document.get("up", "Z") != "Z":
         raise PathFileError(f"{name}: only world space with Z up is supported")
-    fit = document.get("fit")
-    if not isinstance(fit, dict):
-        raise PathFileError(f"{name}: no fit section")
+    if "curve" not in document:
+        raise PathFileError(f"{name}: no curve section (a path file holds the curve to "
+                            "follow, and optionally the fit)")
+    fit = document.get("fit", dict(DEFAULT_FIT))
     validate_fit(fit, f"{name}: fit section")
     curve = curve_from_dict(document.get("curve"), f"{name}: curve")
     return curve, fit

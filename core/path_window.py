@@ -23,7 +23,9 @@ not, and the whole body jumps. So the frame is the path at the scale of a window
 The curve is continued straight past both ends along its chords over the first and
 the last window (where frames whose arc length is beyond the curve go), so windows
 never shorten at the ends, and a frame a window or more past an end runs exactly
-along that line.
+along that line. A closed (cyclic) curve is not continued but wraps: its samples past
+either end are the curve's own points round the loop, and arc lengths are taken modulo
+its length (``core.curves.is_closed``).
 
 Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of the shorter window from
 the start (an edit near the end leaves the samples before it bit for bit unchanged),
@@ -37,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .arc_length import ArcLengthTable
+from .curves import is_closed
 
 SAMPLES_PER_WINDOW = 8
 _MAX_SAMPLES = 65536
@@ -76,13 +79,15 @@ class WindowedPath:
     """Frames every ``spacing`` of arc length from ``origin``: ``samples`` (M, 6) hold
     the frame origin (x, y, z) and the unit direction (the mean heading horizontally,
     scaled by the cosine of the mean slope, which is z), ``steps`` (M - 1, 6) their
-    differences; past the samples the frame runs straight along ``ends`` (2, 3)."""
+    differences; past the samples the frame runs straight along ``ends`` (2, 3); on a
+    closed curve (``period`` > 0) arc lengths are first taken modulo ``period``."""
 
     origin: float
     spacing: float
     samples: np.ndarray
     steps: np.ndarray
     ends: np.ndarray
+    period: float = 0.0  # a closed curve's length: arc lengths wrap modulo it (0: open)
 
     @classmethod
     def of(cls, curve, table: ArcLengthTable, window: float,
@@ -97,10 +102,13 @@ class WindowedPath:
         before = 4 * half + 1  # samples past each end: the outer frames lie on the lines
         count = int(np.ceil(length / spacing)) + 2 * before
         s = (np.arange(count + 1) - before) * spacing
-        grid = curve.evaluate(table.u_of_s(np.clip(s, 0.0, length)), derivatives=0)[0]
         ends = _end_directions(curve, table, window)
-        grid += (np.minimum(s, 0.0)[:, None] * ends[0]
-                 + np.maximum(s - length, 0.0)[:, None] * ends[1])
+        if is_closed(curve):  # round the loop: no straight continuation
+            grid = curve.evaluate(table.u_of_s(np.mod(s, length)), derivatives=0)[0]
+        else:
+            grid = curve.evaluate(table.u_of_s(np.clip(s, 0.0, length)), derivatives=0)[0]
+            grid += (np.minimum(s, 0.0)[:, None] * ends[0]
+                     + np.maximum(s - length, 0.0)[:, None] * ends[1])
         chord = grid[2 * half:] - grid[: len(grid) - 2 * half]  # at samples half..
         angle = np.arctan2(chord[:, 1], chord[:, 0])
         flat = np.hypot(chord[:, 0], chord[:, 1])
@@ -119,13 +127,16 @@ class WindowedPath:
         samples[:, 3] = level * np.cos(heading)
         samples[:, 4] = level * np.sin(heading)
         samples[:, 5] = slope
-        return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends)
+        return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends,
+                   length if is_closed(curve) else 0.0)
 
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
         interpolated linearly between the samples (the directions so nearly unit: a
         sample's heading differs from the next by at most a turn over 8 samples)."""
         distance = np.asarray(distance, dtype=float)
+        if self.period > 0.0:
+            distance = np.mod(distance, self.period)
         last = len(self.samples) - 1
         position = (distance - self.origin) / self.spacing
         clipped = np.clip(position, 0.0, last)

@@ -7,7 +7,8 @@ R_f (rotation, see ``frames``) at u_f = u(s_f), and the residuals
     q_f = quat(R_f)^-1 * root_q_f       orientation
 
 Solve onto an edited curve C': u'_f = u'(s_f) (or the time parameter in TIME mode);
-past either end the path continues straight along the end tangent; then
+past either end the path continues straight along the end tangent (a closed curve
+wraps instead: s_f is taken modulo its length, the motion walks round it); then
 
     p'_f = C'(u'_f) + R'_f r_f,         root_q'_f = quat(R'_f) * q_f.
 
@@ -21,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .arc_length import ArcLengthTable
+from .curves import is_closed
 from .frames import HEADING, heading_components, heading_halves, path_frames
 from .path_window import WindowedPath
 from .progress import (
@@ -71,8 +73,11 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
     the scale ``point_window`` (``core.path_window``): where the path turns sharply or
     doubles back, the frame turns over that length instead of flipping at a point. With
     ``window`` 0, the curve point and its tangent. Past either end the path continues
-    straight along the direction at the end.
+    straight along the direction at the end; a closed curve wraps (``distance`` modulo
+    its length).
     """
+    if is_closed(curve):
+        distance = np.mod(distance, table.length)
     u = table.u_of_s(distance)
     if window > 0.0:
         path = WindowedPath.of(curve, table, window, point_window)
