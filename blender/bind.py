@@ -93,6 +93,7 @@ def fit(ob, scene=None) -> list[str]:
     notes = [str(w.message) for w in caught]
     created = []
     first_fit = settings.source_action is None
+    binding.release_user_curve(ob)  # Fit Path binds to the fitted path: the user's is left
     if settings.curve is not None and binding.sharers(ob, "curve", settings.curve) and \
             settings.curve.get(binding.OWNER_KEY) != ob.name:
         settings.curve = settings.ghost = None  # a duplicate: give it curves of its own

@@ -114,6 +114,31 @@ def original_curve(settings):
 
 
 OWNER_KEY = "mocap_path_owner"
+# on a curve the animator made and an armature follows (Follow Curve): it is the user's
+# data, never replaced, reset or deleted by the binding
+USER_CURVE_KEY = "mocap_path_followed"
+
+
+def is_user_curve(curve_object) -> bool:
+    """Whether ``curve_object`` is the animator's own curve that a binding follows."""
+    return curve_object is not None and bool(curve_object.get(USER_CURVE_KEY))
+
+
+def release_user_curve(ob) -> None:
+    """Let go of the animator's curve ``ob`` follows (Fit Path and Remove): the binding
+    points to it no more, and its tags come off unless another binding follows it too.
+    A ghost another binding shares (a duplicated armature) is left to that one."""
+    settings = ob.mocap_path
+    curve_object = settings.curve
+    if not is_user_curve(curve_object):
+        return
+    settings.curve = None
+    if settings.ghost is not None and sharers(ob, "ghost", settings.ghost):
+        settings.ghost = None
+    if not sharers(ob, "curve", curve_object):
+        for key in (USER_CURVE_KEY, OWNER_KEY):
+            if key in curve_object:
+                del curve_object[key]
 
 
 def sharers(ob, pointer: str, datablock) -> list:

@@ -16,7 +16,7 @@ import numpy as np
 from bpy_extras import anim_utils
 
 from ..core import rotations
-from ..core.curves import BezierCurve, NurbsCurve
+from ..core.curves import BezierCurve, NurbsCurve, PolyCurve
 from ..core.skeleton import Skeleton
 
 EULER_MODES = rotations.EULER_ORDERS
@@ -432,34 +432,46 @@ def first_euler(bag, bone_name: str):
 # --- curves -------------------------------------------------------------------------------
 
 
-def read_curve(curve_object) -> NurbsCurve | BezierCurve:
-    """The first spline of a curve object as a core curve in world coordinates."""
+def read_curve(curve_object) -> NurbsCurve | BezierCurve | PolyCurve:
+    """The first spline of a curve object as a core curve in world coordinates (Cyclic U
+    kept). Raises ``MotionError`` naming the curve when it cannot be followed."""
     data = curve_object.data
     if not data.splines:
-        raise MotionError(f"curve {curve_object.name!r} has no spline")
+        raise MotionError(f"curve {curve_object.name!r} has no spline: draw or add one")
     spline = data.splines[0]
-    if spline.type not in {"BEZIER", "NURBS"}:
+    if spline.type not in {"BEZIER", "NURBS", "POLY"}:
         raise MotionError(f"curve {curve_object.name!r} is a {spline.type.title()} spline: "
-                          "set its type back to NURBS or Bezier")
+                          "set its type to NURBS, Bezier or Poly")
     matrix = np.array(curve_object.matrix_world)
+    count = len(spline.bezier_points if spline.type == "BEZIER" else spline.points)
+    if count < 2:
+        raise MotionError(f"curve {curve_object.name!r}: its first spline has {count} "
+                          "point(s): a path needs at least 2")
+    cyclic = bool(spline.use_cyclic_u)
     if spline.type == "BEZIER":
-        count = len(spline.bezier_points)
         arrays = []
         for attribute in ("co", "handle_left", "handle_right"):
             flat = np.empty(3 * count, dtype=np.float32)
             spline.bezier_points.foreach_get(attribute, flat)
             arrays.append(_transform(matrix, flat.reshape(count, 3)))
-        return BezierCurve(*arrays)
-    count = len(spline.points)
+        return BezierCurve(*arrays, cyclic=cyclic)
     flat = np.empty(4 * count, dtype=np.float32)
     spline.points.foreach_get("co", flat)
     homogeneous = flat.reshape(count, 4).astype(float)
+    if spline.type == "POLY":
+        return PolyCurve(_transform(matrix, homogeneous[:, :3]), cyclic=cyclic)
+    if spline.use_bezier_u or (cyclic and spline.use_endpoint_u):
+        what = "Bezier knots" if spline.use_bezier_u else "Endpoint on a cyclic spline"
+        raise MotionError(f"curve {curve_object.name!r}: NURBS with {what} is not supported "
+                          "(its knots are not uniform): turn it off in the spline's "
+                          "settings, or set the spline type to Bezier or Poly")
     order = min(spline.order_u, count)
     return NurbsCurve(
         _transform(matrix, homogeneous[:, :3]),
         order=order,
         weights=homogeneous[:, 3],
         endpoint=spline.use_endpoint_u,
+        cyclic=cyclic,
     )
 
 
@@ -471,6 +483,8 @@ def curve_points_array(curve) -> np.ndarray:
     """Flat float array describing a core curve, for storage and comparison."""
     if isinstance(curve, BezierCurve):
         return np.hstack((curve.co, curve.left, curve.right)).ravel()
+    if isinstance(curve, PolyCurve):
+        return curve.points.ravel()
     return np.hstack((curve.points, curve.weights[:, None])).ravel()
 
 
@@ -485,11 +499,15 @@ def new_curve_data(name: str, curve) -> bpy.types.Curve:
         for point in spline.bezier_points:
             point.handle_left_type = "FREE"
             point.handle_right_type = "FREE"
+    elif isinstance(curve, PolyCurve):
+        spline = data.splines.new("POLY")
+        spline.points.add(len(curve.points) - 1)
     else:
         spline = data.splines.new("NURBS")
         spline.points.add(len(curve.points) - 1)
         spline.order_u = curve.order
         spline.use_endpoint_u = bool(curve.endpoint)
+    spline.use_cyclic_u = bool(curve.cyclic)
     set_curve_points(data, curve)
     return data
 
@@ -504,6 +522,9 @@ def set_curve_points(data: bpy.types.Curve, curve) -> None:
             ("handle_right", curve.right),
         ):
             spline.bezier_points.foreach_set(attribute, values.astype(np.float32).ravel())
+    elif isinstance(curve, PolyCurve):
+        homogeneous = np.hstack((curve.points, np.ones((len(curve.points), 1))))
+        spline.points.foreach_set("co", homogeneous.astype(np.float32).ravel())
     else:
         homogeneous = np.hstack((curve.points, curve.weights[:, None]))
         spline.points.foreach_set("co", homogeneous.astype(np.float32).ravel())

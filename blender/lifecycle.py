@@ -14,8 +14,12 @@ def reset(ob) -> None:
     problem = binding.missing_part(settings)
     if problem is not None:
         raise io.MotionError(problem)
-    original = binding.original_curve(settings)
     curve_object = settings.curve
+    if binding.is_user_curve(curve_object):
+        raise io.MotionError(
+            f"the path is your curve {curve_object.name!r} (Follow Curve): Reset leaves it "
+            "as it is; Fit Path puts the fitted path back")
+    original = binding.original_curve(settings)
     curve_object.matrix_world = np.eye(4).tolist()
     # New data every time: points, order, Endpoint and handle types all come back.
     old = curve_object.data
@@ -42,6 +46,9 @@ def bake(ob, keep_binding: bool = True) -> bpy.types.Action:
 def remove(ob) -> list[str]:
     """Remove curve, ghost, output action and binding; re-assign the source action.
 
+    A curve the animator made and the binding follows (Follow Curve) is never deleted:
+    the binding lets go of it.
+
     Bones renamed since the fit are followed first, so that the source plays on the rig as
     it is. An object converted from the path curve (a mesh now) is the user's: unlinked
     and left. With the source action deleted, the output, the only motion left of the
@@ -59,6 +66,7 @@ def remove(ob) -> list[str]:
             solver.follow_renames(ob)
         except io.MotionError as error:
             notes.append(f"{source.name!r} is back, but not all its channels play: {error}")
+    binding.release_user_curve(ob)  # the animator's curve (Follow Curve) is theirs: kept
     for pointer in ("curve", "ghost"):
         curve_object = getattr(settings, pointer)
         if curve_object is None:

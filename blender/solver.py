@@ -403,7 +403,7 @@ def curve_fingerprint(ob) -> tuple[str, object]:
     data = io.curve_points_array(curve)
     matrix = np.array(ob.matrix_world).ravel()
     kind = repr((type(curve).__name__, getattr(curve, "order", 4),
-                 getattr(curve, "endpoint", True))).encode()
+                 getattr(curve, "endpoint", True), curve.cyclic)).encode()
     return hashlib.sha1(kind + data.tobytes() + matrix.tobytes()).hexdigest(), curve
 
 
@@ -496,6 +496,9 @@ def _check_owner(ob) -> None:
         if curve_object.get(binding.OWNER_KEY) != ob.name:
             curve_object[binding.OWNER_KEY] = ob.name  # follows renames
         return
+    if binding.is_user_curve(curve_object) and not binding.sharers(
+            ob, "output_action", ob.mocap_path.output_action):
+        return  # two characters may follow one curve of the animator's
     if curve_object.get(binding.OWNER_KEY) != ob.name:
         raise io.MotionError(
             f"{ob.name!r} shares the path of {curve_object.get(binding.OWNER_KEY)!r} "

@@ -6,6 +6,6 @@ Each module registers its own classes (and ``import_bvh`` its menu entry); the p
 
 from __future__ import annotations
 
-from . import bake, contacts, fit_path, import_bvh, remove_path, reset_path
+from . import bake, contacts, fit_path, follow_curve, import_bvh, remove_path, reset_path
 
-modules = (import_bvh, fit_path, reset_path, bake, remove_path, contacts)
+modules = (import_bvh, fit_path, follow_curve, reset_path, bake, remove_path, contacts)

@@ -43,7 +43,9 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
         column.prop(settings, "control_points")
         column.prop(settings, "curve_type")
         text = "Refit Path" if settings.is_bound else "Fit Path"
-        layout.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row = layout.row(align=True)
+        row.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row.operator("mocap_path.follow_curve", text="Follow Curve", icon="CURVE_BEZCURVE")
         column = layout.column()
         column.prop(settings, "progress")
         column.prop(settings, "orientation")

@@ -302,7 +302,7 @@ def test_two_bindings_on_one_take_leave_its_fake_user_as_it_was(clean_scene, sam
     assert take.use_fake_user == had
 
 
-def test_clear_messages_for_a_reversed_range_a_poly_path_and_a_stretched_rig(
+def test_clear_messages_for_a_reversed_range_bezier_knots_and_a_stretched_rig(
         clean_scene, sample_walk_bvh):
     ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
@@ -310,9 +310,17 @@ def test_clear_messages_for_a_reversed_range_a_poly_path_and_a_stretched_rig(
     with pytest.raises(RuntimeError, match="after its end"):
         bpy.ops.mocap_path.fit_path()
     settings.frame_start = settings.frame_end = 0
+    # a Poly spline is followed as Blender draws it (Follow Curve); Bezier knots are not
+    settings.curve.data.splines[0].use_bezier_u = True
+    bpy.context.view_layer.update()
+    assert settings.status == "BROKEN" and "Bezier knots" in settings.status_message
+    settings.curve.data.splines[0].use_bezier_u = False
     settings.curve.data.splines[0].type = "POLY"
     bpy.context.view_layer.update()
-    assert settings.status == "BROKEN" and "Poly spline" in settings.status_message
+    assert settings.status == "LIVE", settings.status_message
+    points = np.array([tuple(p.co)[:3] for p in settings.curve.data.splines[0].points])
+    polyline = np.linalg.norm(np.diff(points, axis=0), axis=1).sum()
+    assert settings.edited_length == pytest.approx(polyline, rel=1e-5)
     settings.curve.data.splines[0].type = "NURBS"
     bpy.context.view_layer.update()
     assert settings.status == "LIVE", settings.status_message
