@@ -133,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 allow_abbrev=False)
     apply.add_argument("input", help="a .bvh file, a folder of them or a glob")
     apply.add_argument("--path", required=True,
-                       help="path JSON, or a folder holding <clip>.json for each clip")
+                       help="path JSON (from `fit`, or a curve alone: NURBS, BEZIER or POLY, "
+                       "fitted with the defaults and followed from its start), or a folder "
+                       "holding <clip>.json for each clip")
     apply.add_argument("--out", required=True,
                        help="output file (.bvh .blend .fbx .glb), or a folder for many")
     apply.add_argument("--format", choices=("bvh", "blend", "fbx", "glb"), default="bvh",
