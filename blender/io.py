@@ -460,19 +460,17 @@ def read_curve(curve_object) -> NurbsCurve | BezierCurve | PolyCurve:
     homogeneous = flat.reshape(count, 4).astype(float)
     if spline.type == "POLY":
         return PolyCurve(_transform(matrix, homogeneous[:, :3]), cyclic=cyclic)
-    if spline.use_bezier_u or (cyclic and spline.use_endpoint_u):
-        what = "Bezier knots" if spline.use_bezier_u else "Endpoint on a cyclic spline"
-        raise MotionError(f"curve {curve_object.name!r}: NURBS with {what} is not supported "
-                          "(its knots are not uniform): turn it off in the spline's "
-                          "settings, or set the spline type to Bezier or Poly")
-    order = min(spline.order_u, count)
-    return NurbsCurve(
-        _transform(matrix, homogeneous[:, :3]),
-        order=order,
-        weights=homogeneous[:, 3],
-        endpoint=spline.use_endpoint_u,
-        cyclic=cyclic,
-    )
+    try:
+        return NurbsCurve(
+            _transform(matrix, homogeneous[:, :3]),
+            order=min(spline.order_u, count),
+            weights=homogeneous[:, 3],
+            endpoint=spline.use_endpoint_u,
+            cyclic=cyclic,
+            bezier=spline.use_bezier_u,
+        )
+    except ValueError as error:
+        raise MotionError(f"curve {curve_object.name!r}: {error}") from error
 
 
 def _transform(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -507,6 +505,7 @@ def new_curve_data(name: str, curve) -> bpy.types.Curve:
         spline.points.add(len(curve.points) - 1)
         spline.order_u = curve.order
         spline.use_endpoint_u = bool(curve.endpoint)
+        spline.use_bezier_u = bool(curve.bezier)
     spline.use_cyclic_u = bool(curve.cyclic)
     set_curve_points(data, curve)
     return data

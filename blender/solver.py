@@ -403,7 +403,8 @@ def curve_fingerprint(ob) -> tuple[str, object]:
     data = io.curve_points_array(curve)
     matrix = np.array(ob.matrix_world).ravel()
     kind = repr((type(curve).__name__, getattr(curve, "order", 4),
-                 getattr(curve, "endpoint", True), curve.cyclic)).encode()
+                 getattr(curve, "endpoint", True), curve.cyclic,
+                 getattr(curve, "bezier", False))).encode()
     return hashlib.sha1(kind + data.tobytes() + matrix.tobytes()).hexdigest(), curve
 
 

@@ -37,6 +37,39 @@ def unclamped_uniform_knots(point_count: int, order: int) -> np.ndarray:
     return np.linspace(0.0, 1.0, point_count + order)
 
 
+def blender_knots(point_count: int, order: int, endpoint: bool, bezier: bool,
+                  cyclic: bool) -> np.ndarray:
+    """The knot vector Blender gives a NURBS spline (its Endpoint, Bezier and Cyclic
+    flags), scaled to end at 1: ``K + k`` knots, ``K + 2k - 1`` when cyclic (the spline
+    of the points with the first ``k - 1`` repeated after the last).
+
+    Whole numbers before the scaling: the first knot repeated ``k`` times with Endpoint
+    (``k - 1`` more after a single first one when cyclic too), interior knots once (with
+    Bezier knots ``k - 1`` times, the first twice without Endpoint); the last knots (``k``
+    with Endpoint, ``2k - 1`` when cyclic) repeat the spacing of the first ones. The
+    distinct knots are consecutive whole numbers, so the spans are uniform in the knot
+    parameter, as Blender samples them.
+    """
+    repeat = order - 1 if bezier else 1
+    head = (order - 1 if cyclic else order) if endpoint else (min(2, repeat) if bezier else 1)
+    tail = 2 * order - 1 if cyclic else (order if endpoint else 0)
+    count = point_count + order + (order - 1 if cyclic else 0)
+    knots = np.zeros(count)
+    current, remaining = 0.0, head
+    first = 1 if endpoint and cyclic else 0
+    if first:
+        current = 1.0
+    for index in range(first, count - tail):
+        knots[index] = current
+        remaining -= 1
+        if remaining == 0:
+            current += 1.0
+            remaining = repeat
+    for index in range(tail):  # in order: the last may repeat knots written just before
+        knots[count - tail + index] = current + knots[index] - knots[0]
+    return knots / knots[-1]
+
+
 def knot_domain(knots: np.ndarray, order: int) -> tuple[float, float]:
     """Valid parameter range ``[t[k-1], t[K]]`` of a knot vector."""
     point_count = len(knots) - order

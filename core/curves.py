@@ -7,9 +7,10 @@ draws is what the motion follows. ``evaluate(u, derivatives)`` returns the point
 its first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
 
 ``cyclic`` (Blender's *Cyclic U*): the curve is closed. A cyclic Bezier or Poly has one
-more segment, from the last point back to the first; a cyclic NURBS is the periodic
-uniform B-spline of its K points (the first ``k - 1`` repeated after the last: K spans,
-Endpoint has no effect). ``u`` = 0 and 1 are then the same point.
+more segment, from the last point back to the first; a cyclic NURBS is the B-spline of
+its K points with the first ``k - 1`` repeated after the last, on Blender's knots
+(periodic uniform ones unless Endpoint or Bezier knots are on). ``u`` = 0 and 1 are then
+the same point.
 """
 
 from __future__ import annotations
@@ -28,21 +29,32 @@ def _power_basis_inverse(order: int) -> np.ndarray:
     return np.linalg.inv(np.vander(nodes, order, increasing=True)), nodes
 
 
-def _knots(count: int, order: int, endpoint: bool) -> np.ndarray:
+def _knots(count: int, order: int, endpoint: bool, bezier: bool = False,
+           cyclic: bool = False) -> np.ndarray:
+    """Knots of a NURBS of ``count`` points with Blender's flags: clamped or unclamped
+    uniform (a cyclic curve: unclamped on its points and the first ``k - 1`` again), and
+    Blender's own knots (``bspline.blender_knots``) with Bezier knots or Endpoint on a
+    cyclic curve."""
+    if bezier or (cyclic and endpoint):
+        return bspline.blender_knots(count, order, endpoint, bezier, cyclic)
+    if cyclic:
+        return bspline.unclamped_uniform_knots(count + order - 1, order)
     make = bspline.clamped_uniform_knots if endpoint else bspline.unclamped_uniform_knots
     return make(count, order)
 
 
 @lru_cache(maxsize=64)
-def _breakpoints(count: int, order: int, endpoint: bool) -> np.ndarray:
-    knots = _knots(count, order, endpoint)
+def _breakpoints(count: int, order: int, endpoint: bool, bezier: bool = False,
+                 cyclic: bool = False) -> np.ndarray:
+    knots = _knots(count, order, endpoint, bezier, cyclic)
     start, end = bspline.knot_domain(knots, order)
     inside = knots[(knots >= start) & (knots <= end)]
     return (np.unique(inside) - start) / (end - start)
 
 
 @lru_cache(maxsize=64)
-def _piece_matrix(count: int, order: int, endpoint: bool) -> tuple[np.ndarray, np.ndarray]:
+def _piece_matrix(count: int, order: int, endpoint: bool, bezier: bool = False,
+                  cyclic: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per knot span s (uniform spans of [0, 1], t in [0, 1] within a span): the (k, k)
     matrix from the span's k control points to its power-basis coefficients, as
     (S, k, k) ``[s, m, r]`` (coefficient m, point ``first[s] + r``), and ``first`` (S,).
@@ -50,8 +62,8 @@ def _piece_matrix(count: int, order: int, endpoint: bool) -> tuple[np.ndarray, n
     From the basis at Chebyshev nodes of each span; a span sees only its k points, so
     memory and time are O(S k^2), linear in the point count.
     """
-    knots = _knots(count, order, endpoint)
-    spans = len(_breakpoints(count, order, endpoint)) - 1
+    knots = _knots(count, order, endpoint, bezier, cyclic)
+    spans = len(_breakpoints(count, order, endpoint, bezier, cyclic)) - 1
     inverse, nodes = _power_basis_inverse(order)
     start, end = bspline.knot_domain(knots, order)
     u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
@@ -103,12 +115,26 @@ def _as_points(points: np.ndarray, name: str, minimum: int) -> np.ndarray:
     return array
 
 
+def _check_blender_flags(count: int, order: int, endpoint: bool, bezier: bool,
+                         cyclic: bool) -> None:
+    """Refuse the point counts for which Blender draws no curve with these flags (it
+    shows the control polygon instead): measured against its own sampling."""
+    if bezier and order > 2 and cyclic and count % (order - 1):
+        raise ValueError(f"a cyclic NURBS with Bezier knots and order {order} needs a "
+                         f"multiple of {order - 1} points, got {count}")
+    if bezier and order > 2 and not (cyclic or endpoint) and count <= order:
+        raise ValueError(f"a NURBS with Bezier knots and order {order} needs more than "
+                         f"{order} points without Endpoint, got {count}")
+
+
 @dataclass(frozen=True)
 class NurbsCurve:
     """Uniform rational B-spline: ``points`` (K, 3), ``weights`` (K,), ``order`` k.
 
     ``endpoint=True`` is Blender's *Endpoint* (clamped knots: the curve starts and
-    ends on the first and last points).
+    ends on the first and last points); ``bezier=True`` its *Bezier* knots (interior
+    knots repeated ``k - 1`` times: the curve runs through every ``k - 1``-th point);
+    ``cyclic`` its *Cyclic*. The knots are Blender's (``bspline.blender_knots``).
     """
 
     points: np.ndarray
@@ -116,6 +142,7 @@ class NurbsCurve:
     weights: np.ndarray | None = None
     endpoint: bool = True
     cyclic: bool = False
+    bezier: bool = False
     knots: np.ndarray = field(init=False, repr=False)
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -130,16 +157,14 @@ class NurbsCurve:
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "weights", weights)
         object.__setattr__(self, "cyclic", bool(self.cyclic))
-        count, endpoint = self._span_layout()
-        object.__setattr__(self, "knots", _knots(count, self.order, endpoint))
+        object.__setattr__(self, "bezier", bool(self.bezier))
+        _check_blender_flags(len(points), self.order, self.endpoint, self.bezier, self.cyclic)
+        object.__setattr__(self, "knots", _knots(*self._layout()))
         object.__setattr__(self, "_pieces", self._power_coefficients())
 
-    def _span_layout(self) -> tuple[int, bool]:
-        """The point count and Endpoint of the open B-spline evaluated: a cyclic curve is
-        the unclamped one of its points with the first ``k - 1`` repeated."""
-        if self.cyclic:
-            return len(self.points) + self.order - 1, False
-        return len(self.points), self.endpoint
+    def _layout(self) -> tuple[int, int, bool, bool, bool]:
+        """The key of the knots and the per-span matrices: points, order and flags."""
+        return len(self.points), self.order, self.endpoint, self.bezier, self.cyclic
 
     def _wrapped(self, values: np.ndarray) -> np.ndarray:
         """Per-point ``values`` of the evaluated B-spline (the first ``k - 1`` again at the
@@ -153,8 +178,7 @@ class NurbsCurve:
         point count, order and Endpoint (cached): a drag costs one small product per span.
         Non-rational curves keep only (x, y, z): no division when evaluating.
         """
-        count, endpoint = self._span_layout()
-        local, first = _piece_matrix(count, self.order, endpoint)
+        local, first = _piece_matrix(*self._layout())
         points, weights = self._wrapped(self.points), self._wrapped(self.weights)
         control = points
         if self.is_rational:
@@ -172,8 +196,7 @@ class NurbsCurve:
 
     def breakpoints(self) -> np.ndarray:
         """Parameters u of the knots inside the domain (span ends), sorted."""
-        count, endpoint = self._span_layout()
-        return _breakpoints(count, self.order, endpoint).copy()
+        return _breakpoints(*self._layout()).copy()
 
     def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
         """Point and derivatives d^i C / du^i (up to 2) at ``u`` (Q,), each (Q, 3)."""
@@ -295,7 +318,8 @@ def is_closed(curve) -> bool:
 
 def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:
     """Exact cubic Bezier of a clamped, non-rational, order-4 NURBS."""
-    if curve.order != 4 or not curve.endpoint or curve.is_rational or curve.cyclic:
+    if (curve.order != 4 or not curve.endpoint or curve.is_rational or curve.cyclic
+            or curve.bezier):
         raise ValueError(
             "only a non-rational cubic NURBS (order 4) with Endpoint on converts exactly to "
             "Bezier: set the order to 4"

@@ -10,7 +10,8 @@
 
 A Bezier curve is ``{"type": "BEZIER", "points": [{"co": [...], "left": [...],
 "right": [...]}, ...]}``, a polyline ``{"type": "POLY", "points": [[x, y, z], ...]}``;
-any of the three may say ``"cyclic": true`` (closed: the motion walks round it). World
+any of the three may say ``"cyclic": true`` (closed: the motion walks round it), a NURBS
+``"bezier": true`` (Blender's Bezier knots). World
 is Blender's world after import with the importer's default axes (BVH +Y up becomes +Z:
 Blender (x, y, z) = BVH (x, -z, y)), times the scale.
 
@@ -144,6 +145,8 @@ def curve_to_dict(curve) -> dict:
             "points": curve.points.tolist(),
             "weights": curve.weights.tolist(),
         }
+        if curve.bezier:
+            data["bezier"] = True
     if curve.cyclic:
         data["cyclic"] = True
     return data
@@ -224,9 +227,10 @@ def _curve_of_kind(kind: str, data: dict, points: list, cyclic: bool, where: str
                            for key in ("co", "left", "right"))
         return BezierCurve(co, left, right, cyclic=cyclic)
     order = _whole(data.get("order", 4), f"{where}: order", 2, 6)
-    if not isinstance(data.get("endpoint", True), bool):
-        raise PathFileError(f"{where}: endpoint: expected true or false, "
-                            f"got {_shown(data['endpoint'])}")
+    for flag in ("endpoint", "bezier"):
+        if not isinstance(data.get(flag, flag == "endpoint"), bool):
+            raise PathFileError(f"{where}: {flag}: expected true or false, "
+                                f"got {_shown(data[flag])}")
     co = _vectors(points, where)
     if len(co) < order:
         raise PathFileError(
@@ -240,8 +244,8 @@ def _curve_of_kind(kind: str, data: dict, points: list, cyclic: bool, where: str
                                 f"({len(co)})")
         weights = [_finite(w, f"{where}: weights: {i}", MIN_WEIGHT, MAX_WEIGHT)
                    for i, w in enumerate(weights)]
-    return NurbsCurve(co, order=order, weights=weights,
-                      endpoint=data.get("endpoint", True), cyclic=cyclic)
+    return NurbsCurve(co, order=order, weights=weights, endpoint=data.get("endpoint", True),
+                      cyclic=cyclic, bezier=data.get("bezier", False))
 
 
 def make_document(curve, fit: dict) -> dict:

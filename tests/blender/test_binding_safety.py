@@ -302,7 +302,7 @@ def test_two_bindings_on_one_take_leave_its_fake_user_as_it_was(clean_scene, sam
     assert take.use_fake_user == had
 
 
-def test_clear_messages_for_a_reversed_range_bezier_knots_and_a_stretched_rig(
+def test_clear_messages_for_a_reversed_range_a_lost_spline_and_a_stretched_rig(
         clean_scene, sample_walk_bvh):
     ob = import_walk(sample_walk_bvh)
     settings = ob.mocap_path
@@ -310,11 +310,8 @@ def test_clear_messages_for_a_reversed_range_bezier_knots_and_a_stretched_rig(
     with pytest.raises(RuntimeError, match="after its end"):
         bpy.ops.mocap_path.fit_path()
     settings.frame_start = settings.frame_end = 0
-    # a Poly spline is followed as Blender draws it (Follow Curve); Bezier knots are not
-    settings.curve.data.splines[0].use_bezier_u = True
-    bpy.context.view_layer.update()
-    assert settings.status == "BROKEN" and "Bezier knots" in settings.status_message
-    settings.curve.data.splines[0].use_bezier_u = False
+    # every spline type is followed as Blender draws it (a Poly too, as Follow Curve
+    # needs); a curve whose spline was deleted says so, and Reset mends it
     settings.curve.data.splines[0].type = "POLY"
     bpy.context.view_layer.update()
     assert settings.status == "LIVE", settings.status_message
@@ -323,6 +320,11 @@ def test_clear_messages_for_a_reversed_range_bezier_knots_and_a_stretched_rig(
     assert settings.edited_length == pytest.approx(polyline, rel=1e-5)
     settings.curve.data.splines[0].type = "NURBS"
     bpy.context.view_layer.update()
+    assert settings.status == "LIVE", settings.status_message
+    settings.curve.data.splines.remove(settings.curve.data.splines[0])
+    bpy.context.view_layer.update()
+    assert settings.status == "BROKEN" and "has no spline" in settings.status_message
+    assert bpy.ops.mocap_path.reset_path() == {"FINISHED"}
     assert settings.status == "LIVE", settings.status_message
     ob.scale = (1.0, 1.0, 2.0)
     bpy.context.view_layer.update()

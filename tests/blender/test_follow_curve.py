@@ -291,3 +291,16 @@ def test_the_fitted_path_itself_is_not_followed(clean_scene, sample_walk_bvh):
     with pytest.raises(RuntimeError, match="is the fitted path of"):
         bpy.ops.mocap_path.follow_curve()
     assert settings.curve == path and path.name in bpy.data.objects
+
+
+def test_follow_curve_walks_round_blenders_nurbs_circle(clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
+    bpy.ops.curve.primitive_nurbs_circle_add(radius=1.5, location=(3.0, 2.0, 0.0))
+    circle = bpy.context.active_object  # order 3, Cyclic, Endpoint, Bezier knots
+    spline = circle.data.splines[0]
+    assert spline.use_cyclic_u and spline.use_bezier_u and spline.use_endpoint_u
+    settings = follow(ob, circle)
+    assert settings.edited_length == pytest.approx(3 * math.pi, rel=1e-5)
+    frames = np.arange(int(settings.fitted_frame_start), int(settings.fitted_frame_end) + 1, 3)
+    radius = np.linalg.norm(root_ground(ob, frames) - (3.0, 2.0), axis=1)
+    assert np.percentile(np.abs(radius - 1.5), 90) < 0.15, radius  # round it, all the clip

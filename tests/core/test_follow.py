@@ -117,20 +117,66 @@ def test_cyclic_nurbs_is_the_periodic_b_spline_of_its_points():
     assert ArcLengthTable.for_curve(closed_square).length == pytest.approx(8.0, rel=1e-12)
     angles = np.arange(6) * np.pi / 3
     hexagon = np.column_stack((np.cos(angles), np.sin(angles), 0 * angles))
-    for endpoint in (True, False):  # Endpoint has no effect on a cyclic curve
+    for endpoint in (False, True):  # Endpoint on: Blender's knots, no longer periodic
         curve = NurbsCurve(hexagon, order=4, endpoint=endpoint, cyclic=True)
         value, first, second = curve.evaluate(np.array([0.0, 1.0]), 2)
-        # the uniform cubic at a knot: (P0 + 4 P1 + P2) / 6, and C2 round the seam
-        np.testing.assert_allclose(value[0], (hexagon[0] + 4 * hexagon[1] + hexagon[2]) / 6,
-                                   atol=1e-12)
-        for derivative in (value, first, second):
-            np.testing.assert_allclose(derivative[0], derivative[1], atol=1e-9)
-        reference = curve.evaluate_reference(np.linspace(0, 1, 50))
-        np.testing.assert_allclose(curve.evaluate(np.linspace(0, 1, 50), 0)[0], reference,
-                                   atol=1e-12)
+        np.testing.assert_allclose(value[0], value[1], atol=1e-12)  # closed
+        inside = np.linspace(0, 1, 50)[:-1]  # the reference's spans end short of u = 1
+        np.testing.assert_allclose(curve.evaluate(inside, 0)[0],
+                                   curve.evaluate_reference(inside), atol=1e-12)
+        if not endpoint:
+            # the uniform cubic at a knot: (P0 + 4 P1 + P2) / 6, and C2 round the seam
+            np.testing.assert_allclose(value[0], (hexagon[0] + 4 * hexagon[1] + hexagon[2])
+                                       / 6, atol=1e-12)
+            for derivative in (first, second):
+                np.testing.assert_allclose(derivative[0], derivative[1], atol=1e-9)
     # six-fold symmetric: length 6 x one span's
-    table = ArcLengthTable.for_curve(NurbsCurve(hexagon, order=4, cyclic=True))
+    table = ArcLengthTable.for_curve(NurbsCurve(hexagon, order=4, endpoint=False, cyclic=True))
     assert table.s_of_u(np.array([1 / 6]))[0] == pytest.approx(table.length / 6, rel=1e-8)
+
+
+def test_blenders_nurbs_circle_is_a_circle_of_length_two_pi():
+    # Add > Curve > Nurbs Circle: order 3, Cyclic, Endpoint and Bezier knots, the square's
+    # corners weighted 1 / sqrt(2): a rational quadratic, exactly a circle
+    corners = np.array([[0, -1], [-1, -1], [-1, 0], [-1, 1], [0, 1], [1, 1], [1, 0], [1, -1]],
+                       float)
+    weights = np.where(np.abs(corners).sum(axis=1) == 2, np.sqrt(0.5), 1.0)
+    circle = NurbsCurve(np.column_stack((2 * corners, np.zeros(8))), order=3,
+                        weights=weights, endpoint=True, bezier=True, cyclic=True)
+    radius = np.linalg.norm(circle.evaluate(np.linspace(0, 1, 1001), 0)[0], axis=1)
+    np.testing.assert_allclose(radius, 2.0, rtol=1e-12)
+    assert ArcLengthTable.for_curve(circle).length == pytest.approx(4 * np.pi, rel=1e-8)
+    np.testing.assert_allclose(circle.evaluate(np.array([0.0]), 0)[0], [[0, -2, 0]],
+                               atol=1e-12)  # it starts on the first point, as Blender's
+
+
+def test_blender_knots_for_each_flag():
+    from core.bspline import blender_knots
+
+    def whole(*args):
+        knots = blender_knots(*args)
+        return (knots * (knots[-1] / np.diff(np.unique(knots)).min())).round(12).tolist()
+
+    assert whole(5, 3, False, False, False) == [0, 1, 2, 3, 4, 5, 6, 7]
+    assert whole(5, 3, True, False, False) == [0, 0, 0, 1, 2, 3, 3, 3]
+    assert whole(5, 3, True, True, False) == [0, 0, 0, 1, 1, 2, 2, 2]
+    assert whole(5, 3, False, True, False) == [0, 0, 1, 1, 2, 2, 3, 3]
+    assert whole(4, 3, False, False, True) == list(range(9))
+    # cyclic with Endpoint: one first knot, then k - 1; the last 2k - 1 repeat the first
+    # spacings in order (on as few points as the order, repeating knots just written)
+    assert whole(4, 3, True, False, True) == [0, 1, 1, 2, 3, 4, 4, 5, 6]
+    assert whole(4, 4, True, False, True) == [0, 1, 1, 1, 2, 3, 3, 3, 4, 5, 5]
+
+
+@pytest.mark.parametrize("flags, words", [
+    (dict(order=3, bezier=True, cyclic=True, count=5), "needs a multiple of 2 points"),
+    (dict(order=4, bezier=True, endpoint=False, count=4), "needs more than 4 points"),
+])
+def test_nurbs_flags_blender_draws_no_curve_for_are_refused(flags, words):
+    count = flags.pop("count")
+    points = np.column_stack((np.arange(count), np.arange(count) % 2, np.zeros(count)))
+    with pytest.raises(ValueError, match=words):
+        NurbsCurve(points.astype(float), **flags)
 
 
 def test_a_curve_with_no_length_is_refused():

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from core import path_json
@@ -77,6 +77,11 @@ BAD = {
                       "cyclic: expected true or false, got \"yes\""),
     "cyclic number": (document({"type": "NURBS", "points": POINTS, "cyclic": 1}),
                       "cyclic: expected true or false"),
+    "bezier string": (document({"type": "NURBS", "points": POINTS, "bezier": "on"}),
+                      "bezier: expected true or false"),
+    "bezier knots too few": (document({"type": "NURBS", "points": POINTS[:3], "order": 3,
+                                       "bezier": True, "cyclic": True, "endpoint": False}),
+                             "needs a multiple of 2 points"),
     "fit not an object": (document({"type": "POLY", "points": POINTS}, fit=None),
                           "fit section: expected an object"),
 }
@@ -113,8 +118,12 @@ def drawn_curve(draw):
         return BezierCurve(points, points + offsets[::2], points + offsets[1::2], cyclic)
     order = draw(st.integers(2, min(6, len(points))))
     weights = draw(st.lists(st.floats(0.1, 10.0), min_size=len(points), max_size=len(points)))
-    return NurbsCurve(points, order=order, weights=np.array(weights),
-                      endpoint=draw(st.booleans()), cyclic=cyclic)
+    try:
+        return NurbsCurve(points, order=order, weights=np.array(weights),
+                          endpoint=draw(st.booleans()), cyclic=cyclic,
+                          bezier=draw(st.booleans()))
+    except ValueError:  # flags Blender draws no curve for (test_follow covers them)
+        assume(False)
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -124,6 +133,7 @@ def test_any_valid_curve_round_trips_through_a_curve_only_file(curve):
     with tempfile.TemporaryDirectory() as folder:
         back, fit = read(Path(folder), document(path_json.curve_to_dict(curve)))
     assert type(back) is type(curve) and back.cyclic == curve.cyclic
+    assert getattr(back, "bezier", False) == getattr(curve, "bezier", False)
     assert fit == path_json.DEFAULT_FIT
     u = np.linspace(0.0, 1.0, 17)
     np.testing.assert_array_equal(back.evaluate(u, 1)[0], curve.evaluate(u, 1)[0])
