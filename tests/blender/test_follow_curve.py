@@ -304,3 +304,50 @@ def test_follow_curve_walks_round_blenders_nurbs_circle(clean_scene, sample_walk
     frames = np.arange(int(settings.fitted_frame_start), int(settings.fitted_frame_end) + 1, 3)
     radius = np.linalg.norm(root_ground(ob, frames) - (3.0, 2.0), axis=1)
     assert np.percentile(np.abs(radius - 1.5), 90) < 0.15, radius  # round it, all the clip
+
+
+def test_two_armatures_follow_one_curve_and_remove_keeps_it_for_the_other(
+        clean_scene, sample_walk_bvh):
+    first = import_walk(sample_walk_bvh)
+    second = import_walk(sample_walk_bvh)
+    route = bezier_curve()
+    for ob in (first, second):
+        follow(ob, route)
+    before = [output_keys(ob) for ob in (first, second)]
+    route.data.splines[0].bezier_points[-1].co.x += 1.0
+    bpy.context.view_layer.update()
+    for ob, keys in zip((first, second), before, strict=True):
+        assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+        assert not np.array_equal(output_keys(ob), keys)
+    select_for_follow(first, None)
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert route.get("mocap_path_followed") and second.mocap_path.curve == route
+    route.data.splines[0].bezier_points[-1].co.x += 1.0
+    kept = output_keys(second)
+    bpy.context.view_layer.update()
+    assert second.mocap_path.status == "LIVE" and not np.array_equal(output_keys(second), kept)
+    select_for_follow(second, None)
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert route.name in bpy.data.objects and "mocap_path_followed" not in route
+
+
+def test_lock_feet_and_a_save_and_reload_keep_following(clean_scene, sample_walk_bvh,
+                                                          tmp_path):
+    ob = import_walk(sample_walk_bvh)
+    settings = follow(ob, drawn_poly())
+    settings.lock_feet = True
+    assert settings.status == "LIVE", settings.status_message
+    assert settings.slide_after <= settings.slide_before + 1e-9
+    assert_walks_the_curve(ob, settings.curve)
+    path = tmp_path / "followed.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    ob = bpy.data.objects["walk"]
+    route = bpy.data.objects["Drawn"]
+    assert ob.mocap_path.curve == route and route.get("mocap_path_followed")
+    before = output_keys(ob)
+    point = route.data.splines[0].points[5]  # 1 m in (the clip walks 5 m of its 7)
+    point.co = (point.co[0], point.co[1] + 0.5, point.co[2], 1.0)
+    bpy.context.view_layer.update()
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    assert not np.array_equal(output_keys(ob), before)
