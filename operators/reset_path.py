@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..blender import lifecycle
+from ..blender import binding, lifecycle
 from .common import active_armature, poll_armature
 
 
@@ -17,7 +17,15 @@ class MOCAP_PATH_OT_reset_path(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        return poll_armature(cls, context, need_binding=True)
+        if not poll_armature(cls, context, need_binding=True):
+            return False
+        curve_object = active_armature(context).mocap_path.curve
+        if binding.is_user_curve(curve_object):
+            cls.poll_message_set(f"The path is your curve {curve_object.name!r} (Follow "
+                                 "Curve): Reset would overwrite it; Fit Path goes back to "
+                                 "the fitted path")
+            return False
+        return True
 
     def execute(self, context):
         try:

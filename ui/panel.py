@@ -6,6 +6,7 @@ import textwrap
 
 import bpy
 
+from ..blender import binding
 from ..operators.common import active_armature
 
 
@@ -57,6 +58,8 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
             box.label(text=settings.status_message)
         else:
             box.label(text=f"Live on {settings.fitted_bone}", icon="CHECKMARK")
+        if binding.is_user_curve(settings.curve):
+            box.label(text=f"Follows your curve {settings.curve.name}", icon="CURVE_BEZCURVE")
         unit = context.scene.unit_settings
         fmt = bpy.utils.units.to_string
         system = unit.system if unit.system != "NONE" else "METRIC"

@@ -209,8 +209,14 @@ def test_fit_path_after_follow_goes_back_to_the_fitted_path(clean_scene, sample_
     route = nurbs_curve()
     points = [tuple(p.co) for p in route.data.splines[0].points]
     follow(ob, route)
+    assert not bpy.ops.mocap_path.reset_path.poll()
     with pytest.raises(RuntimeError, match="your curve 'Route'"):
         bpy.ops.mocap_path.reset_path()
+    import importlib
+
+    lifecycle = importlib.import_module("bl_ext.mocap_dev.mocap_path.blender.lifecycle")
+    with pytest.raises(ValueError, match="Reset leaves it as it is"):
+        lifecycle.reset(ob)  # scripts too
     assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
     settings = ob.mocap_path
     assert settings.curve.name == f"{ob.name}_path" and settings.status == "LIVE"
@@ -351,3 +357,49 @@ def test_lock_feet_and_a_save_and_reload_keep_following(clean_scene, sample_walk
     bpy.context.view_layer.update()
     assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
     assert not np.array_equal(output_keys(ob), before)
+
+
+def test_a_live_drag_of_the_followed_curve_shows_the_whole_solves_pose(
+        clean_scene, sample_walk_bvh, addon):
+    mp = addon.module()
+    mp.blender.solver.LIVE_DRAGS = True  # drags as in the UI: the frame on screen only
+    try:
+        ob = import_walk(sample_walk_bvh)
+        route = drawn_poly()
+        settings = follow(ob, route)
+        bpy.context.scene.frame_set(90)
+        before = output_keys(ob)
+        head = np.array(ob.pose.bones[settings.fitted_bone].head)
+        point = route.data.splines[0].points[8]
+        point.co = (point.co[0], point.co[1] + 0.6, point.co[2], 1.0)
+        bpy.context.view_layer.update()
+        assert settings.status == "LIVE" and settings.feet_pending
+        np.testing.assert_array_equal(output_keys(ob), before)  # not a key written
+        shown = np.array(ob.pose.bones[settings.fitted_bone].head)
+        assert np.linalg.norm(shown - head) > 0.05, "the drag moved nothing"
+        mp.blender.handlers._on_settled()  # the settle timer's one shot, by hand
+        assert not settings.feet_pending
+        settled = output_keys(ob)
+        assert not np.array_equal(settled, before)
+        mp.blender.solver.LIVE_DRAGS = False
+        assert mp.blender.solver.resolve(ob)
+        np.testing.assert_array_equal(output_keys(ob), settled)  # the whole solve's keys
+        bpy.context.scene.frame_set(90)
+        np.testing.assert_allclose(ob.pose.bones[settings.fitted_bone].head, shown, atol=1e-4)
+    finally:
+        mp.blender.solver.LIVE_DRAGS = None
+
+
+def test_undo_of_follow_curve_leaves_the_armature_and_the_curve_as_they_were(
+        clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
+    name = ob.name
+    route = bezier_curve()
+    bpy.ops.ed.undo_push(message="before")
+    bpy.ops.ed.undo_push(message="before")
+    follow(ob, route)
+    bpy.ops.ed.undo_push(message="followed")
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    ob, route = bpy.data.objects[name], bpy.data.objects["Route"]
+    assert not ob.mocap_path.is_bound and "mocap_path_followed" not in route
+    assert not any(o.name.startswith(f"{name}_path") for o in bpy.data.objects)
