@@ -403,3 +403,14 @@ def test_undo_of_follow_curve_leaves_the_armature_and_the_curve_as_they_were(
     ob, route = bpy.data.objects[name], bpy.data.objects["Route"]
     assert not ob.mocap_path.is_bound and "mocap_path_followed" not in route
     assert not any(o.name.startswith(f"{name}_path") for o in bpy.data.objects)
+
+
+def test_length_curve_walks_the_followed_curve_to_its_end(clean_scene, sample_walk_bvh):
+    ob = import_walk(sample_walk_bvh)
+    route = drawn_poly()  # 7.1 m: longer than the 5 m the actor walks
+    settings = follow(ob, route)
+    settings.length = "CURVE"
+    assert settings.status == "LIVE", settings.status_message
+    last = int(round(settings.output_action.frame_range[1]))
+    end = curve_samples(route)[-1]
+    assert np.linalg.norm(root_ground(ob, [last])[0] - end) < 0.3  # at the curve's end
