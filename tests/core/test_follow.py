@@ -192,7 +192,7 @@ def test_a_clip_longer_than_a_closed_curve_keeps_walking_round_it(progress, wind
     track = walk(length=6.0, sway=0.0)
     fitted = fit_path(track, method="AUTO").curve
     binding = bind(track, fitted, progress, heading_window=window, fps=30.0)
-    ring = PolyCurve(square(1.5) + [4.0, -1.0, 0.0], cyclic=True)  # 6 m round: once
+    ring = PolyCurve(square(1.125) + [4.0, -1.0, 0.0], cyclic=True)  # 4.5 m: 1.3 times
     solved = follow(binding, ring)
     off = distance_to_polyline(solved.positions, ring.points, closed=True)
     corner_cut = 0.3 if window is None else 1e-6  # the windowed frame rounds the corners
