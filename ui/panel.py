@@ -6,6 +6,7 @@ import textwrap
 
 import bpy
 
+from ..blender import binding
 from ..operators.common import active_armature
 
 
@@ -54,7 +55,9 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
         column.prop(settings, "control_points")
         column.prop(settings, "curve_type")
         text = "Refit Path" if settings.is_bound else "Fit Path"
-        layout.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row = layout.row(align=True)
+        row.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row.operator("mocap_path.follow_curve", text="Follow Curve", icon="CURVE_BEZCURVE")
         column = layout.column()
         column.prop(settings, "progress")
         column.prop(settings, "orientation")
@@ -66,6 +69,8 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
             box.label(text=settings.status_message)
         else:
             box.label(text=f"Live on {settings.fitted_bone}", icon="CHECKMARK")
+        if binding.is_user_curve(settings.curve):
+            box.label(text=f"Follows your curve {settings.curve.name}", icon="CURVE_BEZCURVE")
         unit = context.scene.unit_settings
         fmt = bpy.utils.units.to_string
         system = unit.system if unit.system != "NONE" else "METRIC"
