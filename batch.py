@@ -114,6 +114,10 @@ def _common_options(command: argparse.ArgumentParser) -> None:
     command.add_argument("--shard", help="K/N: only the K-th of N disjoint parts of the "
                          "clips, by file name (stable when clips are added), for render "
                          "farms and job arrays (default: every clip)")
+    command.add_argument("--object", metavar="NAME",
+                         help="the armature whose active action is the clip, in an .fbx, "
+                         ".glb, .gltf or .blend input (default: the only armature with an "
+                         "action)")
     command.add_argument("--verbose", action="store_true",
                          help="show Blender's own messages (importer, exporters) "
                          "(default: off)")
@@ -131,7 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     fit = commands.add_parser("fit", help="fit a path to clips and write path JSON",
                               allow_abbrev=False)
-    fit.add_argument("input", help="a .bvh file, a folder of them or a glob")
+    fit.add_argument("input", help="a clip (.bvh, .fbx, .glb, .gltf, .blend), a folder of "
+                     "them or a glob")
     fit.add_argument("--out", required=True,
                      help="path JSON file, or a folder for many clips (required)")
     fit.add_argument("--degree", type=int, default=3, help="polynomial degree, 1-12 "
@@ -159,7 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     apply = commands.add_parser("apply", help="bend clips onto a path and write the result",
                                 allow_abbrev=False)
-    apply.add_argument("input", help="a .bvh file, a folder of them or a glob")
+    apply.add_argument("input", help="a clip (.bvh, .fbx, .glb, .gltf, .blend), a folder of "
+                       "them or a glob")
     apply.add_argument("--path", required=True,
                        help="path JSON (from `fit`, or a curve alone: NURBS, BEZIER or POLY, "
                        "fitted with the defaults and followed from its start), or a folder "
@@ -167,8 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
     apply.add_argument("--out", required=True,
                        help="output file (.bvh .blend .fbx .glb), or a folder for many clips "
                        "(required)")
-    apply.add_argument("--format", choices=("bvh", "blend", "fbx", "glb"), default="bvh",
-                       help="output format when --out is a folder (default: bvh)")
+    apply.add_argument("--format", choices=("bvh", "blend", "fbx", "glb"),
+                       help="output format when --out is a folder (default: the input's "
+                       "own: bvh, fbx, glb for .glb and .gltf, blend)")
     apply.add_argument("--progress", choices=[cli_progress_name(m) for m in PROGRESS_CHOICES],
                        default=cli_progress_name(PROJECTED),
                        help="how far along the path each frame is (default: "
@@ -186,12 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "folder, one <clip>.png each) (default: none)")
     root = apply.add_mutually_exclusive_group()
     root.add_argument("--root-motion", action="store_true",
-                      help="BVH out: a new floor-level ROOT joint carries the path's frame "
-                      "(position and heading), the file's ROOT moves relative to it, for "
-                      "engines' root motion (default: off)")
+                      help="BVH, FBX and GLB out: a new floor-level root joint carries the "
+                      "path's frame (position and heading), the clip's top joint moves "
+                      "relative to it, for engines' root motion (default: off)")
     root.add_argument("--in-place", action="store_true",
-                      help="BVH out: the path's travel and turns taken out of the ROOT "
-                      "joint, the clip stays at the origin (default: off)")
+                      help="BVH, FBX and GLB out: the path's travel and turns taken out of "
+                      "the top joint, the clip stays at the origin (default: off)")
     _common_options(apply)
 
     demo = commands.add_parser("demo", help="generate a walk, bend it 90 degrees, write out/demo",
@@ -202,9 +209,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def expand_inputs(pattern: str) -> list[Path]:
+    """The clips ``pattern`` names: a file, a folder's clip files (``cli.inputs``:
+    .bvh .fbx .glb .gltf .blend) or a glob."""
+    _package()
+    from mocap_path.cli import inputs
+
     path = Path(pattern)
     if path.is_dir():
-        return sorted(path.glob("*.bvh"))
+        return inputs.clips_in(path)
     if any(character in pattern for character in "*?["):
         return sorted(Path(p) for p in glob.glob(pattern))
     return [path]
@@ -441,28 +453,22 @@ def check_png(path: Path, target: Path) -> None:
 
 
 def _fresh_scene():
-    import bpy
+    from mocap_path.blender import clip_import
 
-    for collection in (bpy.data.objects, bpy.data.armatures, bpy.data.curves,
-                       bpy.data.actions, bpy.data.meshes, bpy.data.materials,
-                       bpy.data.cameras, bpy.data.lights):
-        for datablock in list(collection):
-            collection.remove(datablock)
-    return bpy.context.scene
+    return clip_import.fresh_scene()
 
 
-def _import(input_path: Path, scale: float):
-    from mocap_path.blender import bvh_import
+def _import(input_path: Path, scale: float, args):
+    """``(scene, armature, ImportedClip, scale)`` of any clip file
+    (``blender.clip_import``: BVH, FBX, glTF, .blend; ``--object`` picks the armature)."""
+    from mocap_path.blender import clip_import
     from mocap_path.core.bvh import BvhError
 
-    if not input_path.is_file():
-        raise CliError(f"{input_path}: no such BVH file")
-    scene = _fresh_scene()
     try:
-        ob, clip, scale = bvh_import.import_clip(str(input_path), scale, scene)
-    except BvhError as error:
+        scene, clip = clip_import.import_clip(input_path, scale, getattr(args, "object", None))
+    except (BvhError, clip_import.InputError) as error:
         raise CliError(str(error)) from error
-    return scene, ob, clip, scale
+    return scene, clip.ob, clip, clip.scale
 
 
 def _apply_fit_settings(ob, fit: dict, clip_frames: int, where: str) -> None:
@@ -528,11 +534,11 @@ def fit_clip(input_path: Path, out: Path, args) -> str:
     from mocap_path.core.fit_section import fit_line
 
     frames = parse_frames(args.frames)
-    scene, ob, clip, scale = _import(input_path, args.scale)
+    scene, ob, clip, scale = _import(input_path, args.scale, args)
     fit = {"degree": args.degree, "control_points": args.control_points, "order": args.order,
            "curve": args.curve, "method": args.method.upper(),
            "follow_height": args.follow_height, "bone": args.bone, "frames": frames}
-    _apply_fit_settings(ob, fit, clip.num_frames, str(input_path))
+    _apply_fit_settings(ob, fit, clip.last_frame, str(input_path))
     try:
         bind.fit(ob, scene)
     except ValueError as error:
@@ -595,14 +601,13 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         scale = float(fit.get("scale", 0.0))
     except (TypeError, ValueError) as error:
         raise CliError(f"{path_file}: fit section: scale must be a number") from error
-    scene, ob, clip, scale = _import(input_path, scale)
+    scene, ob, clip, scale = _import(input_path, scale, args)
     timings["import"] = time.perf_counter() - started
-    depth = int(clip.skeleton.depths.max()) + 1
-    if out.suffix.lower() == ".glb" and depth > GLB_MAX_DEPTH:
-        raise CliError(f"{input_path}: the skeleton is {depth} joints deep; Blender's glTF "
+    if out.suffix.lower() == ".glb" and clip.depth > GLB_MAX_DEPTH:
+        raise CliError(f"{input_path}: the skeleton is {clip.depth} joints deep; Blender's glTF "
                        f"exporter handles at most {GLB_MAX_DEPTH}: write .fbx, .bvh or .blend")
     try:
-        _apply_fit_settings(ob, fit, clip.num_frames,
+        _apply_fit_settings(ob, fit, clip.last_frame,
                             f"{path_file} (fit section, for {input_path})")
     except (TypeError, ValueError) as error:  # a number or a name of the wrong kind
         raise CliError(f"{path_file}: fit section: {error}") from error
@@ -650,8 +655,8 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             slides["locked"] = report.foot_slides(ob, output_bag, fps)
     with Staging() as staging:  # all or nothing: the files move into place together
         mark = time.perf_counter()
-        _write(out, lambda path: _write_output(path, clip, ob, source_bag, output_bag, scale),
-               staging)
+        _write(out, lambda path: _write_output(path, clip, ob, source_bag, output_bag, scale,
+                                               args), staging)
         timings["write"] = time.perf_counter() - mark
         if args.preview:
             from mocap_path.blender import preview
@@ -683,18 +688,35 @@ def _write(target: Path, write, staging: Staging) -> Path:
     return temporary
 
 
-def _write_output(path: Path, clip, ob, source_bag, output_bag, scale: float) -> None:
-    """The bent clip as .bvh, .blend, .fbx or .glb (from ``path``'s suffix)."""
-    from mocap_path.blender import bvh_export
+def _write_output(path: Path, clip, ob, source_bag, output_bag, scale: float,
+                  args=None) -> None:
+    """The bent clip as .bvh, .blend, .fbx or .glb (from ``path``'s suffix): a BVH clip's
+    .bvh in its own layout, another clip's with Blender's BVH exporter; .fbx and .glb with
+    ``--root-motion`` / ``--in-place`` from a baked copy (``blender.root_motion``)."""
+    from mocap_path.blender import bvh_export, clip_import
+    from mocap_path.cli import core_route
     from mocap_path.core import bvh
 
     suffix = path.suffix.lower()
-    if suffix == ".bvh":
-        bvh.write_bvh(path, bvh_export.retargeted_clip(clip, ob, source_bag, output_bag, scale))
+    if suffix == ".bvh" and clip.source is None:
+        clip_import.export_bvh(ob, ob.users_scene[0], path)
+    elif suffix == ".bvh":
+        bvh.write_bvh(path, bvh_export.retargeted_clip(clip.source, ob, source_bag,
+                                                       output_bag, scale))
     elif suffix == ".blend":
         import bpy
 
         bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    elif (root := core_route.root_option(args)) is not None:
+        from mocap_path.blender import root_motion
+        from mocap_path.core.take_apply import IN_PLACE, ROOT_MOTION
+
+        mode = ROOT_MOTION if root == "--root-motion" else IN_PLACE
+        try:
+            with root_motion.exported(ob, mode) as copy:
+                _export_baked(copy, path, suffix)
+        except ValueError as error:
+            raise CliError(f"{root}: {error}") from error
     else:
         _export_baked(ob, path, suffix)
 
@@ -744,9 +766,17 @@ def _jobs_for(command: str, args, inputs: list[Path]) -> list[tuple[Path, Path, 
         else:
             path_arg = Path(args.path)
             path_file = path_arg / f"{input_path.stem}.json" if path_arg.is_dir() else path_arg
-            target = out / f"{input_path.stem}.{args.format}" if many else out
+            target = out / f"{input_path.stem}.{_output_format(input_path, args)}" if many \
+                else out
             jobs.append((input_path, target, path_file))
     return jobs, many
+
+
+def _output_format(input_path: Path, args) -> str:
+    """A folder run's output format for ``input_path`` (``cli.inputs.output_format``)."""
+    from mocap_path.cli import inputs
+
+    return inputs.output_format(input_path, getattr(args, "format", None))
 
 
 PER_CLIP_SUFFIX = {"report": ".report.json", "preview": ".png"}
@@ -767,14 +797,30 @@ def uses_core(command: str, input_path: Path, target: Path, args) -> bool:
     reason = core_route.blender_needed(command, input_path, target, args)
     root = core_route.root_option(args)
     if root and (via == "blender" or reason is not None):
-        raise CliError(f"{input_path}: {root} is written on the core route, for a .bvh "
-                       f"clip written as .bvh without --preview (not {reason or '--via blender'})")
+        _check_root_output(input_path, target, root, reason or "--via blender")
     if via == "blender":
         return False
     if reason is not None and via == "core":
         raise CliError(f"{input_path}: --via core: {reason} needs Blender (use --via auto "
                        "or blender)")
     return reason is None
+
+
+ROOT_OUTPUTS = (".fbx", ".glb")  # where Blender writes --root-motion / --in-place
+
+
+def _check_root_output(input_path: Path, target: Path, root: str, reason: str) -> None:
+    """Refuse ``root`` (--root-motion / --in-place) where the Blender route cannot write it:
+    it writes .fbx and .glb (``blender.root_motion``), the core route a BVH clip's .bvh."""
+    suffix = target.suffix.lower()
+    if suffix in ROOT_OUTPUTS:
+        return
+    if suffix == ".blend":
+        raise CliError(f"{input_path}: {root} is for exported clips (.fbx, .glb, or a BVH "
+                       "clip's .bvh): a .blend output keeps the live path binding instead")
+    raise CliError(f"{input_path}: {root} is written for .fbx and .glb outputs, and on the "
+                   f"core route for a .bvh clip written as .bvh without --preview (not "
+                   f"{reason})")
 
 
 def run_one(command: str, input_path: Path, target: Path, path_file, args) -> str:
@@ -1042,7 +1088,7 @@ def main(argv: list[str] | None = None) -> int:
         check_numbers(args)
         inputs = expand_inputs(args.input)
         if not inputs:
-            raise CliError(f"{args.input}: no .bvh files found")
+            raise CliError(f"{args.input}: no clips found (.bvh .fbx .glb .gltf .blend)")
         jobs, many = _jobs_for(args.command, args, inputs)
         if args.shard:
             jobs = _shard(jobs, args.shard)

@@ -32,20 +32,36 @@ ROOT_CHANNELS = ("Xposition", "Yposition", "Zposition", "Zrotation", "Xrotation"
 
 def path_frames(result) -> np.ndarray:
     """``P_f`` (N, 4, 4) of an applied take (``core.take_apply.TakeResult``)."""
-    fit, solved, binding = result.fit, result.solved, result.binding
+    return frames_on_path(result.binding, result.solved, result.fit.fitted,
+                          len(result.fit.world))
+
+
+def frames_on_path(binding, solved, fitted: slice, count: int) -> np.ndarray:
+    """``P_f`` (``count``, 4, 4) of a solve: ``binding`` the ``core.solve.PathBinding``,
+    ``solved`` its ``SolvedMotion`` on the ``fitted`` frames of ``count``: the path point
+    (the solved position less the bound residual, turned with the frame) on the floor,
+    turned to its heading; the nearest end's frame outside the fitted range."""
     point = solved.positions - quat_rotate(solved.frame_rotations, binding.residual_translation)
     forward = quat_to_matrix(solved.frame_rotations)[:, :, 0]
     cosine, sine = heading_components(forward)
-    fitted = np.zeros((len(point), 4, 4))
-    fitted[:, 0, 0], fitted[:, 1, 0] = cosine, sine
-    fitted[:, 0, 1], fitted[:, 1, 1] = -sine, cosine
-    fitted[:, 2, 2] = fitted[:, 3, 3] = 1.0
-    fitted[:, :2, 3] = point[:, :2]
-    frames = np.empty((len(fit.world), 4, 4))
-    frames[fit.fitted] = fitted
-    frames[: fit.fitted.start] = fitted[0]  # outside the fitted range: the nearest end's
-    frames[fit.fitted.stop :] = fitted[-1]
+    on_path = np.zeros((len(point), 4, 4))
+    on_path[:, 0, 0], on_path[:, 1, 0] = cosine, sine
+    on_path[:, 0, 1], on_path[:, 1, 1] = -sine, cosine
+    on_path[:, 2, 2] = on_path[:, 3, 3] = 1.0
+    on_path[:, :2, 3] = point[:, :2]
+    frames = np.empty((count, 4, 4))
+    frames[fitted] = on_path
+    frames[: fitted.start] = on_path[0]  # outside the fitted range: the nearest end's
+    frames[fitted.stop :] = on_path[-1]
     return frames
+
+
+def root_name(names, name: str = ROOT_NAME) -> str:
+    """``name``, with ``_motion`` added until no joint of ``names`` has it (in any case)."""
+    taken = {existing.lower() for existing in names}
+    while name.lower() in taken:
+        name += "_motion"
+    return name
 
 
 def root_world(take: Take, result) -> np.ndarray:
@@ -99,9 +115,7 @@ def with_root_joint(take: Take, result, name: str = ROOT_NAME) -> bvh.BvhClip:
     _check_root(take, "--root-motion")
     clip = result.clip
     skeleton = clip.skeleton
-    taken = {existing.lower() for existing in skeleton.names}
-    while name.lower() in taken:
-        name += "_motion"
+    name = root_name(skeleton.names, name)
     frames = path_frames(result)
     own = _to_bvh(take, frames)
     local = _relative_to(take, frames, root_world(take, result))
