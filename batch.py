@@ -736,11 +736,13 @@ def _export_baked(ob, temporary: Path, suffix: str) -> None:
     bpy.context.view_layer.objects.active = ob
     if suffix == ".fbx":
         # The scene take is written only with both "all actions" and "NLA strips" off:
-        # with the defaults the file held no animation at all.
+        # with the defaults the file held no animation at all. Every frame's key is kept:
+        # the default simplify (1.0) moved the walk's hips up to 6.5 mm (0.7% of a leg).
         bpy.ops.export_scene.fbx(filepath=str(temporary), use_selection=True,
                                  object_types={"ARMATURE"}, add_leaf_bones=False,
                                  bake_anim=True, bake_anim_use_all_actions=False,
-                                 bake_anim_use_nla_strips=False)
+                                 bake_anim_use_nla_strips=False,
+                                 bake_anim_simplify_factor=0.0)
     else:
         # The active action only: by default the (fake-user) source went in first too,
         # and glTF importers play the first animation.

@@ -199,7 +199,7 @@ def test_root_motion_writes_a_floor_root_and_is_refused_where_blender_writes(lib
     written = bvh.parse_bvh(tmp_path / "root.bvh")
     assert written.skeleton.names[0] == "root"
     assert written.skeleton.names[1:] == bvh.parse_bvh(clip).skeleton.names
-    for extra in (["--out", "root.fbx"], ["--out", "root2.bvh", "--via", "blender"],
+    for extra in (["--out", "root.blend"], ["--out", "root2.bvh", "--via", "blender"],
                   ["--out", "root3.bvh", "--preview", "root.png"]):
         for option in ("--root-motion", "--in-place"):
             result = run_cli(tmp_path, "apply", clip, "--path", path, option, *extra)
