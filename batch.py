@@ -795,6 +795,9 @@ def uses_core(command: str, input_path: Path, target: Path, args) -> bool:
     _package()
     from mocap_path.cli import core_route
 
+    if getattr(args, "object", None) and input_path.suffix.lower() == ".bvh":
+        raise CliError(f"{input_path}: --object picks an armature in an .fbx, .glb, .gltf "
+                       "or .blend file; a BVH file holds one skeleton")
     via = getattr(args, "via", "auto")
     reason = core_route.blender_needed(command, input_path, target, args)
     root = core_route.root_option(args)

@@ -68,7 +68,7 @@ def import_clip(path: Path, scale: float = 0.0, object_name: str | None = None):
         raise InputError(f"{path}: no such file")
     suffix = path.suffix.lower()
     if suffix == ".bvh":
-        if object_name:
+        if object_name:  # (batch.uses_core refuses it first)
             raise InputError(f"{path}: --object picks an armature in an .fbx, .glb, .gltf "
                              "or .blend file; a BVH file holds one skeleton")
         scene = fresh_scene()

@@ -37,17 +37,28 @@ def reset() -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
-def import_bvh(path: Path):
-    """``path`` with Blender's BVH importer at the scale the batch guesses; the armature."""
+def import_bvh(path: Path, mixamo: bool = False):
+    """``path`` with Blender's BVH importer at the scale the batch guesses; the armature.
+    ``mixamo``: as Blender imports a Mixamo FBX: the armature in the file's centimetres
+    and Y up, turned up by the object (90 degrees about X, scale 0.01), its bones named
+    ``mixamorig:<joint>``."""
     clip = bvh.parse_bvh(path)
     before = set(bpy.data.objects)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = scene_rate(clip.frame_time)
-    bpy.ops.import_anim.bvh(filepath=str(path), global_scale=guess_scale(clip.skeleton)[0],
-                            frame_start=1, use_fps_scale=False, update_scene_fps=False,
-                            update_scene_duration=False, rotate_mode="NATIVE")
+    axes = {"axis_forward": "Y", "axis_up": "Z"} if mixamo else {}  # no axis change
+    bpy.ops.import_anim.bvh(filepath=str(path), frame_start=1, use_fps_scale=False,
+                            global_scale=1.0 if mixamo else guess_scale(clip.skeleton)[0],
+                            update_scene_fps=False, update_scene_duration=False,
+                            rotate_mode="NATIVE", **axes)
     scene.frame_start, scene.frame_end = 1, clip.num_frames
-    return next(ob for ob in bpy.data.objects if ob.type == "ARMATURE" and ob not in before)
+    ob = next(ob for ob in bpy.data.objects if ob.type == "ARMATURE" and ob not in before)
+    if mixamo:
+        for bone in ob.data.bones:
+            bone.name = f"mixamorig:{bone.name}"
+        ob.rotation_euler, ob.scale = (np.pi / 2, 0.0, 0.0), (0.01, 0.01, 0.01)
+        bpy.context.view_layer.update()
+    return ob
 
 
 def export(ob, path: Path) -> None:
@@ -100,7 +111,8 @@ def digest(path: Path) -> str:
 
 @pytest.fixture(scope="module")
 def clips(tmp_path_factory) -> Path:
-    """A folder with walk.bvh (the generated walk) and its FBX and GLB exports, the shared
+    """A folder with walk.bvh (the generated walk) and its FBX, Mixamo-style FBX
+    (``import_bvh``) and GLB exports, the shared
     turning walk and its FBX when present, a .blend of two animated armatures, and the
     bad inputs: an FBX of a mesh alone and a .blend whose armature has no action."""
     from core.sample_clip import make_walk_clip
@@ -121,6 +133,8 @@ def clips(tmp_path_factory) -> Path:
             other.name = "walk_b"
             ob.animation_data.action.name, other.animation_data.action.name = "a", "b"
             bpy.ops.wm.save_as_mainfile(filepath=str(folder / "two.blend"), copy=True)
+    reset()
+    export(import_bvh(folder / "walk.bvh", mixamo=True), folder / "mixamo.fbx")
     reset()
     mesh = bpy.data.objects.new("cube", bpy.data.meshes.new("cube"))
     bpy.context.scene.collection.objects.link(mesh)
@@ -155,13 +169,15 @@ def clip_names(clips: Path) -> list[str]:
 ROUTE_TOLERANCE = 1e-4
 
 
-@pytest.mark.parametrize(("name", "suffix"), [("walk", ".fbx"), ("walk", ".glb"),
-                                              (Path(TURNING).stem, ".fbx")])
+@pytest.mark.parametrize(("clip", "name", "prefix"), [
+    ("walk.fbx", "walk", ""), ("walk.glb", "walk", ""), ("mixamo.fbx", "walk", "mixamorig:"),
+    (Path(TURNING).with_suffix(".fbx").name, Path(TURNING).stem, "")])
 def test_fbx_and_glb_clips_round_trip_onto_the_bent_curve_as_the_bvh_route(
-        name, suffix, clips, tmp_path):
+        clip, name, prefix, clips, tmp_path):
     if name not in clip_names(clips):
         pytest.skip(f"{TURNING} needs ../shared/mocap")
-    source = clips / f"{name}{suffix}"
+    source = clips / clip
+    suffix = source.suffix
     before = digest(source)
     bent = bent_path(clips, tmp_path, source.name)
     out = tmp_path / f"bent{suffix}"
@@ -171,16 +187,16 @@ def test_fbx_and_glb_clips_round_trip_onto_the_bent_curve_as_the_bvh_route(
     check_ok(run_cli(tmp_path, "apply", clips / f"{name}.bvh", "--path", reference_bent,
                      "--out", tmp_path / "bent.bvh"))
     fit = json.loads(reference_bent.read_text())["fit"]
-    assert json.loads(bent.read_text())["fit"]["bone"] == fit["bone"]
+    assert json.loads(bent.read_text())["fit"]["bone"] == prefix + fit["bone"]
     reference = bvh.parse_bvh(tmp_path / "bent.bvh")
     expected = to_blender(bvh.joint_positions(reference)[:, reference.skeleton.index(
         fit["bone"])], fit["scale"])
     names, _parents, heads = read_back(out)
-    written = heads[:, names.index(fit["bone"])]
+    written = heads[:, names.index(prefix + fit["bone"])]
     assert written.shape == expected.shape
     leg = leg_length(reference.skeleton) * fit["scale"]
     error = np.linalg.norm(written - expected, axis=1).max() / leg
-    print(f"{name}{suffix}: motion bone {error:.2e} of a leg from the BVH route")
+    print(f"{clip}: motion bone {error:.2e} of a leg from the BVH route")
     assert error < ROUTE_TOLERANCE
     if name == "walk":  # it walks the bent path, not the straight source
         assert _turn_degrees(written) == pytest.approx(90.0, abs=25.0)
@@ -246,10 +262,11 @@ def test_a_file_without_a_clip_is_one_error_line_and_no_output(clip, words, clip
 JOINT_TOLERANCE = 1e-4  # of a leg: every joint's world, with and without the root bone
 
 
-@pytest.mark.parametrize("suffix", [".fbx", ".glb"])
-def test_root_motion_adds_a_ground_root_and_keeps_every_joint_where_it_was(suffix, clips,
-                                                                          tmp_path):
-    source = clips / f"walk{suffix}"
+@pytest.mark.parametrize(("clip", "suffix", "hips"), [
+    ("mixamo.fbx", ".fbx", "mixamorig:Hips"), ("walk.bvh", ".glb", "Hips")])
+def test_root_motion_adds_a_ground_root_and_keeps_every_joint_where_it_was(
+        clip, suffix, hips, clips, tmp_path):
+    source = clips / clip
     bent = bent_path(clips, tmp_path, source.name)
     outputs = {}
     for option in ("", "--root-motion", "--in-place"):
@@ -260,19 +277,19 @@ def test_root_motion_adds_a_ground_root_and_keeps_every_joint_where_it_was(suffi
     names, parents, heads = outputs[""]
     root_names, root_parents, root_heads = outputs["--root-motion"]
     assert "root" in root_names and "root" not in names
-    assert root_parents["root"] is None and root_parents["Hips"] == "root"
+    assert root_parents["root"] is None and root_parents[hips] == "root"
     root = root_heads[:, root_names.index("root")]
     np.testing.assert_allclose(root[:, 2], 0.0, atol=1e-6)  # on the ground, every frame
     leg = leg_length(bvh.parse_bvh(clips / "walk.bvh").skeleton) * 0.01
     kept = root_heads[:, [root_names.index(name) for name in names]]
     assert np.linalg.norm(kept - heads, axis=2).max() < JOINT_TOLERANCE * leg
-    hips = heads[:, names.index("Hips")]
-    assert np.linalg.norm(root[:, :2] - hips[:, :2], axis=1).max() < 0.5 * leg
-    travel = np.linalg.norm(hips[-1, :2] - hips[0, :2])
+    moved = heads[:, names.index(hips)]
+    assert np.linalg.norm(root[:, :2] - moved[:, :2], axis=1).max() < 0.5 * leg
+    travel = np.linalg.norm(moved[-1, :2] - moved[0, :2])
     assert travel > 3 * leg  # the bent walk goes somewhere (3.4 m, end to end)
     in_place_names, _parents, in_place = outputs["--in-place"]
     assert in_place_names == names
-    still = in_place[:, names.index("Hips"), :2]
+    still = in_place[:, names.index(hips), :2]
     assert np.linalg.norm(still, axis=1).max() < 0.5 * leg  # the travel is gone
     np.testing.assert_allclose(in_place[:, :, 2], heads[:, :, 2], atol=JOINT_TOLERANCE * leg)
 
@@ -284,3 +301,10 @@ def test_root_motion_is_refused_for_a_blend_output(clips, tmp_path):
                                   "--out", "walk.blend", option))
         assert option in error and ".blend" in error
     assert not (tmp_path / "walk.blend").exists()
+
+
+def test_object_is_refused_for_a_bvh_clip(clips, tmp_path):
+    error = one_error(run_cli(tmp_path, "fit", clips / "walk.bvh", "--object", "walk",
+                              "--out", "path.json"))
+    assert "--object" in error and "BVH" in error
+    assert not list(tmp_path.iterdir())
