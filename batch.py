@@ -798,6 +798,9 @@ def uses_core(command: str, input_path: Path, target: Path, args) -> bool:
     if getattr(args, "object", None) and input_path.suffix.lower() == ".bvh":
         raise CliError(f"{input_path}: --object picks an armature in an .fbx, .glb, .gltf "
                        "or .blend file; a BVH file holds one skeleton")
+    if getattr(args, "scale", 0.0) and input_path.suffix.lower() != ".bvh":
+        raise CliError(f"{input_path}: --scale is metres per BVH unit; Blender's importer "
+                       f"sets the units of a {input_path.suffix} clip")
     via = getattr(args, "via", "auto")
     reason = core_route.blender_needed(command, input_path, target, args)
     root = core_route.root_option(args)

@@ -303,8 +303,11 @@ def test_root_motion_is_refused_for_a_blend_output(clips, tmp_path):
     assert not (tmp_path / "walk.blend").exists()
 
 
-def test_object_is_refused_for_a_bvh_clip(clips, tmp_path):
+def test_options_of_the_other_formats_are_refused(clips, tmp_path):
     error = one_error(run_cli(tmp_path, "fit", clips / "walk.bvh", "--object", "walk",
                               "--out", "path.json"))
     assert "--object" in error and "BVH" in error
+    error = one_error(run_cli(tmp_path, "fit", clips / "walk.fbx", "--scale", "0.01",
+                              "--out", "path.json"))
+    assert "--scale" in error and ".fbx" in error
     assert not list(tmp_path.iterdir())
