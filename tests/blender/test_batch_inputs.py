@@ -282,7 +282,9 @@ def test_root_motion_adds_a_ground_root_and_keeps_every_joint_where_it_was(
     np.testing.assert_allclose(root[:, 2], 0.0, atol=1e-6)  # on the ground, every frame
     leg = leg_length(bvh.parse_bvh(clips / "walk.bvh").skeleton) * 0.01
     kept = root_heads[:, [root_names.index(name) for name in names]]
-    assert np.linalg.norm(kept - heads, axis=2).max() < JOINT_TOLERANCE * leg
+    error = np.linalg.norm(kept - heads, axis=2).max() / leg
+    print(f"{clip} -> {suffix} --root-motion: joints {error:.2e} of a leg from without")
+    assert error < JOINT_TOLERANCE
     moved = heads[:, names.index(hips)]
     assert np.linalg.norm(root[:, :2] - moved[:, :2], axis=1).max() < 0.5 * leg
     travel = np.linalg.norm(moved[-1, :2] - moved[0, :2])
