@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import bvh
-from .curves import BezierCurve, NurbsCurve
+from .curves import BezierCurve, NurbsCurve, PolyCurve
 from .rotations import quat_multiply, quat_to_matrix
 from .skeleton import Skeleton, closure
 from .units import guess_scale, scene_fps
@@ -38,14 +38,18 @@ def blender_name(name: str) -> str:
 
 def stored_curve(curve):
     """``curve`` as a Blender curve holds it: coordinates and weights in float32 (Fit
-    Path binds the stored curve, and a path file's curve is read into one)."""
+    Path binds the stored curve, and a path file's curve is read into one). Any curve
+    type (NURBS, Bezier, Poly), its flags (cyclic, endpoint, Bezier knots) kept."""
     def single(values):
         return np.asarray(values, dtype=np.float32).astype(float)
 
     if isinstance(curve, BezierCurve):
-        return BezierCurve(single(curve.co), single(curve.left), single(curve.right))
+        return BezierCurve(single(curve.co), single(curve.left), single(curve.right),
+                           cyclic=curve.cyclic)
+    if isinstance(curve, PolyCurve):
+        return PolyCurve(single(curve.points), cyclic=curve.cyclic)
     return NurbsCurve(single(curve.points), order=curve.order, weights=single(curve.weights),
-                      endpoint=curve.endpoint)
+                      endpoint=curve.endpoint, cyclic=curve.cyclic, bezier=curve.bezier)
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from core import bvh
-from core.curves import NurbsCurve
+from core.curves import BezierCurve, NurbsCurve, PolyCurve
 from core.sample_clip import make_walk_clip
 from core.take import Take, blender_name, stored_curve
 from core.take_apply import IN_PLACE, ROOT_MOTION, ApplySettings, apply_take
@@ -228,3 +228,22 @@ def test_rotations_asked_for_part_of_the_clip_then_all_of_it():
     assert np.allclose(every, reference, atol=1e-12)
     assert np.allclose(first, reference[1:], atol=1e-12)
     assert np.allclose(few, reference[::16], atol=1e-12)
+
+
+@pytest.mark.parametrize("curve", [
+    PolyCurve(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]), cyclic=True),
+    NurbsCurve(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 2, 0]]), order=3,
+               endpoint=False, cyclic=True),
+    NurbsCurve(np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]), order=3, bezier=True),
+    BezierCurve(np.array([[0.0, 0, 0], [2, 0, 0]]), np.array([[-1.0, 0, 0], [1, 0, 0]]),
+                np.array([[1.0, 0, 0], [3, 0, 0]]), cyclic=True),
+], ids=["poly cyclic", "nurbs cyclic", "nurbs bezier knots", "bezier cyclic"])
+def test_stored_curve_keeps_the_type_and_flags(curve):
+    """The core route binds the curve as Blender stores it: float32 numbers, the same
+    type and flags (a drawn Poly or a closed curve from a curve-only path file)."""
+    stored = stored_curve(curve)
+    assert type(stored) is type(curve)
+    for flag in ("cyclic", "endpoint", "bezier", "order"):
+        assert getattr(stored, flag, None) == getattr(curve, flag, None)
+    u = np.linspace(0.0, 1.0, 9)
+    assert np.allclose(stored.evaluate(u, 0)[0], curve.evaluate(u, 0)[0], atol=1e-6)
