@@ -56,6 +56,8 @@ from .solve import solve
 
 BLEND_SECONDS = 0.1
 SPLIT_STEP = 0.1  # leg lengths: an unlocked foot jumping this far in one frame splits a contact
+HOLD_HEIGHT = 0.09  # leg lengths above the point's floor: the foot counts as near the ground
+HOLD_BLENDS = 3  # a contact's end correction is held for at most this many blend lengths
 RELEASE = (0.25, 0.5)  # leg lengths: corrections this large fade the lock out (broken re-solve)
 REACH = 0.98  # share of the leg's full extension a target may ask for without moving the root
 MAX_ROOT_OFFSET = 0.15  # leg lengths: the motion joint never moves further than this
@@ -98,6 +100,7 @@ class LegSource:
     rotation: np.ndarray  # (N, 3, 3) unit
     toe: np.ndarray | None  # (N, 3)
     path: np.ndarray  # (N, 4) source path frames
+    held: np.ndarray | None = None  # (N,) bool: corrections held here (``hold_mask``)
 
 
 @dataclass(frozen=True)
@@ -204,25 +207,98 @@ def detect_leg_contacts(
     return results
 
 
-def _frame_weights(intervals: np.ndarray, count: int, blend: int) -> dict:
+def near_ground(
+    ankle: np.ndarray, toe: np.ndarray | None, leg_length: float,
+    height: float = HOLD_HEIGHT, percentile: float | None = None,
+) -> np.ndarray:
+    """(N,) bool: the foot is near the ground, its ankle or its toe (N, 3) less than
+    ``height`` leg lengths above the point's own floor (``percentile`` of its height over
+    the clip, ``contacts.ContactOptions.floor_percentile`` by default)."""
+    if percentile is None:
+        percentile = contacts_module.ContactOptions().floor_percentile
+    low = np.zeros(len(ankle), dtype=bool)
+    if len(ankle) == 0:
+        return low
+    for point in (ankle, toe):
+        if point is not None:
+            z = point[:, 2]
+            low |= z - np.percentile(z, percentile) < height * leg_length
+    return low
+
+
+def _adjacent_runs(intervals: np.ndarray, mask: np.ndarray) -> tuple:
+    """Lengths (K,), (K,) of the runs of ``mask`` frames just before each interval
+    starts and just after it ends."""
+    frames = np.arange(len(mask))
+    ending = frames - np.maximum.accumulate(np.where(mask, -1, frames))
+    flipped = mask[::-1]
+    starting = (frames - np.maximum.accumulate(np.where(flipped, -1, frames)))[::-1]
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    before = np.where(starts > 0, ending[np.maximum(starts - 1, 0)], 0)
+    after = np.where(ends + 1 < len(mask), starting[np.minimum(ends + 1, len(mask) - 1)], 0)
+    return before.astype(np.int64), after.astype(np.int64)
+
+
+def hold_mask(intervals: np.ndarray, low: np.ndarray, blend: int) -> np.ndarray:
+    """(N,) bool: the frames next to a contact over which its boundary correction is
+    held whole before it blends out: the run of ``low`` frames (the source foot near
+    the ground, ``near_ground``) next to the contact, at most ``HOLD_BLENDS`` blend
+    lengths; between two contacts the holds leave at least ``blend`` frames to blend
+    from one correction to the other (both shrink in proportion).
+
+    Why: a correction blended while the foot is near the ground moves it faster there
+    than in the source (a correction c smoothstepped over B frames adds up to 1.5 c / B
+    per frame), a skate the lock made; held, the foot moves as the unlocked one while
+    it is low and the correction changes in the air, where a fast foot is a swing."""
+    low = np.asarray(low, dtype=bool)
+    count = len(low)
+    held = np.zeros(count, dtype=bool)
+    if len(intervals) == 0:
+        return held
+    intervals = np.asarray(intervals, dtype=np.int64).reshape(-1, 2)
+    before, after = _adjacent_runs(intervals, low & ~contacts_module.mask_of(intervals, count))
+    limit = HOLD_BLENDS * max(blend, 1)
+    before, after = np.minimum(before, limit), np.minimum(after, limit)
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    if len(intervals) > 1:
+        room = np.maximum(starts[1:] - ends[:-1] - 1 - blend, 0)
+        total = after[:-1] + before[1:]
+        factor = np.where(total > room, room / np.maximum(total, 1), 1.0)
+        after[:-1] = np.floor(after[:-1] * factor)
+        before[1:] = np.floor(before[1:] * factor)
+    runs = np.concatenate(
+        (np.stack((starts - before, starts - 1), 1), np.stack((ends + 1, ends + after), 1))
+    )
+    return contacts_module.mask_of(runs[runs[:, 1] >= runs[:, 0]], count)
+
+
+def _frame_weights(
+    intervals: np.ndarray, count: int, blend: int, hold_before=None, hold_after=None
+) -> dict:
     """Contact and blend frames with their contacts and weights (vectorized over frames).
 
-    A frame ``d`` frames after a contact ends gets ``smoothstep(1 - d / (blend + 1))`` of
-    that contact's end correction, likewise before the next contact starts; where both
+    A frame ``d`` frames after a contact ends gets ``smoothstep(1 - (d - h) / (blend +
+    1))`` of that contact's end correction (``h``: its ``hold_after``, frames held
+    whole), likewise before the next contact starts (``hold_before``); where both
     overlap the two weights are scaled to sum to at most 1.
     """
     frames = np.arange(count)
     starts, ends = intervals[:, 0], intervals[:, 1]
+    zero = np.zeros(len(intervals), dtype=np.int64)
+    hold_before = zero if hold_before is None else np.asarray(hold_before)
+    hold_after = zero if hold_after is None else np.asarray(hold_after)
     last = np.searchsorted(starts, frames, side="right") - 1
     previous = np.maximum(last, 0)
     following = np.minimum(last + 1, len(intervals) - 1)
     inside = (last >= 0) & (frames <= ends[previous])
     weight_before = np.where(
-        last >= 0, smoothstep(1.0 - (frames - ends[previous]) / (blend + 1.0)), 0.0
+        last >= 0,
+        smoothstep(1.0 - (frames - ends[previous] - hold_after[previous]) / (blend + 1.0)),
+        0.0,
     )
     weight_after = np.where(
         last + 1 < len(intervals),
-        smoothstep(1.0 - (starts[following] - frames) / (blend + 1.0)),
+        smoothstep(1.0 - (starts[following] - frames - hold_before[following]) / (blend + 1.0)),
         0.0,
     )
     scale = np.maximum(weight_before + weight_after, 1.0)
@@ -278,7 +354,8 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
         source.ankle, source.toe, source.rotation, intervals, middle, leg.leg_length
     )
     if len(intervals):
-        weights = _frame_weights(intervals, count, blend)
+        holds = (None, None) if source.held is None else _adjacent_runs(intervals, source.held)
+        weights = _frame_weights(intervals, count, blend, *holds)
     else:
         none = np.zeros(0, dtype=np.int64)
         weights = {
@@ -434,6 +511,8 @@ def plan_foot_lock(
             toe=None if leg.toe is None else source_world[:, leg.toe, :3, 3].copy(),
             path=source_path,
         )
+        low = near_ground(source.ankle, source.toe, leg.leg_length)
+        source = replace(source, held=hold_mask(intervals, low, blend))
         hinge = hinge_axis(
             _unit_rotations(source_world[:, leg.hip]),
             source_world[:, leg.hip, :3, 3],
@@ -750,8 +829,9 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     A frame's lock depends on its own contact, whole (anchored at its middle, released
     and split at jumps as one), on the contacts it blends between (up to ``blend_frames``
     B away) and, through the root offsets (spread twice over B frames), on every leg's
-    targets up to 2B away. So each leg keeps its contacts that come within B of
-    ``first - 2B .. last + 2B``, and the window spans them with their blend frames.
+    targets up to 2B away. So each leg keeps its contacts whose hold and blend frames
+    (up to ``(1 + HOLD_BLENDS) B``) come within ``first - 2B .. last + 2B``, and the
+    window spans them with their hold and blend frames.
     Outside ``first..last`` the window's lock may differ from the whole plan's.
     """
     count = plan.frame_count
@@ -759,17 +839,18 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     if last < first:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
+    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
     low, high = first - 2 * blend, last + 2 * blend
     kept = []
     start, stop = max(0, low), min(count - 1, high)
     for leg_plan in plan.legs:
         intervals = leg_plan.intervals
-        near = (intervals[:, 0] - blend <= high) & (intervals[:, 1] + blend >= low)
+        near = (intervals[:, 0] - reach <= high) & (intervals[:, 1] + reach >= low)
         intervals = intervals[near]
         kept.append(intervals)
         if len(intervals):  # a frame before each contact: the jump test steps from it
-            start = min(start, max(0, int(intervals[0, 0]) - max(blend, 1)))
-            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + blend))
+            start = min(start, max(0, int(intervals[0, 0]) - reach - 1))
+            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + reach + 1))
     span = slice(start, stop + 1)
     legs = []
     for leg_plan, intervals in zip(plan.legs, kept):
@@ -779,6 +860,7 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
             rotation=whole.rotation[span],
             toe=None if whole.toe is None else whole.toe[span],
             path=whole.path[span],
+            held=None if whole.held is None else whole.held[span],
         )
         legs.append(_leg_plan(leg_plan.leg, intervals - start, source, leg_plan.hinge, blend))
     part = replace(plan, legs=tuple(legs), frame_count=stop - start + 1)

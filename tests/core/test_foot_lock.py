@@ -485,3 +485,43 @@ def test_a_window_on_a_real_clip_is_exact_and_small(shared_clip):
     _check_windows(plan, basis, edited_path, case.top, [(f, f) for f in range(0, count, 97)])
     sizes = [lock_window(plan, f, f).plan.frame_count for f in range(0, count, 97)]
     assert np.median(sizes) < 0.1 * count
+
+
+def _skating_share(world, legs, fps):
+    """% of foot-point samples near the point's lowest height (6% of a leg) moving faster
+    than 0.55 legs/s over 0.05 s (the 20 fps skate metric of bench/cycle.py)."""
+    lag = fps / 20.0
+    frames = np.arange(int(np.floor(len(world) - 1 - lag)) + 1)
+    later = frames + lag
+    low_index = np.minimum(np.floor(later).astype(np.int64), len(world) - 2)
+    fraction = (later - low_index)[:, None]
+    skating = total = 0
+    for leg in legs:
+        for joint in (leg.ankle, leg.toe):
+            point = world[:, joint, :3, 3]
+            ahead = point[low_index] * (1.0 - fraction) + point[low_index + 1] * fraction
+            low = point[frames, 2] - point[:, 2].min() < 0.06 * leg.leg_length
+            speed = np.linalg.norm(ahead[:, :2] - point[frames, :2], axis=1) * 20.0
+            skating += int(np.sum(low & (speed > 0.55 * leg.leg_length)))
+            total += len(frames)
+    return 100.0 * skating / total
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_a_lock_with_no_edit_adds_no_skating_near_the_ground(fps):
+    """A source whose planted feet slide a little (the root sways 3 cm back and forth):
+    the lock pins each contact at its middle, so its ends carry a correction. Blended
+    while the foot is still near the ground (the approach before a heel strike, the
+    toe-off after) it moved the foot faster there than the source: at 120 fps +0.7
+    points of skating with no edit at all. Held while the foot is low and blended in the
+    air, the lock adds none."""
+    sample = make_walk(fps=fps)
+    skeleton, basis = from_bvh(sample.clip)
+    basis[:, 0, 2, 3] += 3.0 * np.sin(2.0 * np.pi * np.arange(len(basis)) / fps / 0.9)
+    case = make_case(skeleton, basis, 0, bvh_object_matrix(0.01), fps)
+    locked, report = lock_feet(
+        case.plan(), case.source_basis, path_rotations(case.binding, case.curve), case.top
+    )
+    assert all(leg["locked_contacts"] > 0 for leg in report["legs"])
+    source = _skating_share(case.source_world, case.legs, fps)
+    assert _skating_share(case.world(locked), case.legs, fps) <= source + 1e-9
