@@ -12,7 +12,8 @@
   ankle itself jumps in one frame by ``core.foot_lock.SPLIT_STEP`` legs or more (a
   glitch in the capture, which the lock also splits at). Target: at most
   ``DRIFT_MARGIN`` % of a leg. ``released``: contacts the lock let go, partly or
-  wholly, because the re-solved foot left its target by ``release[0]`` legs or more.
+  wholly, because a target lay ``release[0]`` legs or more beyond the leg's reach from
+  the re-solved hip.
 
 The clips: the shared ones the quality section loaded and the generated walk
 (``core.sample_clip``). The fit: Gleicher's cubic polynomial at the default control
@@ -149,8 +150,8 @@ def drift_table(clips: list[clip_io.Clip]) -> tuple[Table, float]:
         "distance from where the contact started, after `core.foot_lock.lock_feet`, minus "
         "the same in the source; the worst contact of both feet, in % of the hip-to-ankle "
         "leg. Negative: the locked foot drifts less than the capture. (n): contacts the "
-        "lock released partly or wholly (the re-solved foot left its target by "
-        "`release[0]` = 0.25 legs or more).",
+        "lock released partly or wholly (a target lay `release[0]` = 0.25 legs or more "
+        "beyond the leg's reach from the re-solved hip).",
     ]
     return table, worst
 

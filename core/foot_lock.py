@@ -470,8 +470,9 @@ def plan_foot_lock(
     further than this in one frame within a contact (the re-solved root jumps or swings
     fast: a sharp bend, a wandering fit), those frames leave the contact, which splits
     into parts anchored on their own; the foot follows the jump, blended, instead of
-    stretching the leg toward a far anchor. ``release`` (leg lengths): a correction
-    larger than ``release[0]`` fades the lock out, completely at ``release[1]``.
+    stretching the leg toward a far anchor. ``release`` (leg lengths): a contact whose
+    targets lie more than ``release[0]`` beyond the leg's reach from the unlocked hip
+    fades its lock out, completely at ``release[1]``.
     """
     source_world = np.asarray(source_world, dtype=float)
     count = len(source_world)
@@ -638,11 +639,21 @@ def _leg_targets(
     orientation = np.empty((len(frames), 3, 3))
     target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
     orientation[contact_at] = turn[which[contact_at]] @ plan.contact_rotation[contact_at]
-    # Release: a contact whose correction reaches release[0] leg lengths is locked only
-    # partly, not at all from release[1] on (a broken re-solve: keep the unlocked motion
-    # rather than stretch and pop). One factor per contact, so the release is smooth.
+    # Release: a contact whose targets lie release[0] leg lengths or more beyond the
+    # leg's reach from the unlocked hip is locked only partly, not at all from
+    # release[1] on (a broken re-solve: keep the unlocked motion rather than stretch and
+    # pop). One factor per contact, so the release is smooth. Measured as overreach, not
+    # as the correction's size: on a long contact while the path turns (a dancer
+    # pivoting through a bend) the unlocked foot swings far with the path frame, yet the
+    # planted target stays within the leg's reach.
+    offset = ankle - hip
+    natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
+    limit = np.maximum(reach * leg.leg_length, natural_distance)
     shift = target[:inside] - ankle[:inside]
-    size = np.sqrt(np.einsum("ni,ni->n", shift, shift)) / leg.leg_length
+    away = target[:inside] - hip[:inside]
+    size = np.maximum(
+        np.sqrt(np.einsum("ni,ni->n", away, away)) - limit[:inside], 0.0
+    ) / leg.leg_length
     largest = np.zeros(len(middle))
     if inside:
         first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
@@ -695,8 +706,6 @@ def _leg_targets(
             weight[inside:] = (
                 plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
             )
-    offset = ankle - hip
-    natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
     return _LegState(
         plan=plan,
         frames=frames,
@@ -710,7 +719,7 @@ def _leg_targets(
         ankle_rotation=ankle_rotation,
         inverse_scale=inverse_scale,
         weight=weight,
-        reach=np.maximum(reach * leg.leg_length, natural_distance),
+        reach=limit,
         released=int(np.sum(keep[np.unique(which)] < 1.0)) if inside else 0,
     )
 
@@ -943,8 +952,8 @@ def lock_feet_changes(
 
     Report: per leg (``legs``) the contacts (after splits at jumps; ``source_contacts``
     before), ``locked_contacts``, ``released_contacts`` (of those, locked only partly or
-    not at all: the re-solved foot moved ``release[0]`` leg lengths or more from its
-    target), ``contact_frames``, ``locked_frames`` (with blends),
+    not at all: a target lay ``release[0]`` leg lengths or more beyond the leg's reach
+    from the re-solved hip), ``contact_frames``, ``locked_frames`` (with blends),
     ``max_miss`` / ``max_miss_pct`` (ankle short of its target, scene units / % leg),
     ``clamped_frames`` (soft reach limit used); ``root_offset_frames``,
     ``max_root_offset`` / ``max_root_offset_pct``; ``time_ms``.

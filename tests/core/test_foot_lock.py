@@ -11,8 +11,9 @@ from core import bvh
 from core.bvh import bvh_object_matrix, from_bvh
 from core.contacts import foot_slide, mask_of
 from core.curves import NurbsCurve
-from core.fit import fit_path
+from core.fit import default_control_points, fit_path
 from core.foot_lock import (
+    SPLIT_STEP,
     detect_leg_contacts,
     foot_lock,
     lock_feet,
@@ -72,11 +73,16 @@ class Case:
         return forward_kinematics(self.skeleton, basis, self.top)
 
 
-def make_case(skeleton, basis, motion, top, fps, progress="PROJECTED"):
-    world = forward_kinematics(skeleton, basis, top)
+def root_track(world, motion):
+    """The motion joint's world track (positions, unit rotations) of ``world``."""
     linear = world[:, motion, :3, :3]
     rotation = quat_from_matrix(linear / np.linalg.norm(linear[:, :, 0], axis=1)[:, None, None])
-    track = RootTrack(np.arange(len(basis), dtype=float), world[:, motion, :3, 3], rotation)
+    return RootTrack(np.arange(len(world), dtype=float), world[:, motion, :3, 3], rotation)
+
+
+def make_case(skeleton, basis, motion, top, fps, progress="PROJECTED"):
+    world = forward_kinematics(skeleton, basis, top)
+    track = root_track(world, motion)
     curve = fit_path(track, method="POLYNOMIAL").curve
     binding = bind(track, curve, progress)
     legs = find_feet(skeleton, motion, rest_pose(skeleton, top))
@@ -525,3 +531,63 @@ def test_a_lock_with_no_edit_adds_no_skating_near_the_ground(fps):
     assert all(leg["locked_contacts"] > 0 for leg in report["legs"])
     source = _skating_share(case.source_world, case.legs, fps)
     assert _skating_share(case.world(locked), case.legs, fps) <= source + 1e-9
+
+
+def _worst_drift_excess(case, world):
+    """Largest (over contacts of both feet) of the ankle's horizontal drift from where
+    its contact starts, ``world`` minus the source, in leg lengths; a contact is cut
+    where the source ankle itself jumps ``SPLIT_STEP`` legs in a frame (a capture
+    glitch, as in bench/robustness.py)."""
+    worst = -np.inf
+    for leg, contact in zip(case.legs, case.contacts):
+        ankle = case.source_world[:, leg.ankle, :2, 3]
+        jumps = np.linalg.norm(np.diff(ankle, axis=0), axis=1) >= SPLIT_STEP * leg.leg_length
+        for first, last in contact.intervals:
+            cuts = first + 1 + np.flatnonzero(jumps[first:last])
+            bounds = np.concatenate(([first], cuts, [last + 1]))
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                drifts = [
+                    np.linalg.norm(w[a:b, leg.ankle, :2, 3] - w[a, leg.ankle, :2, 3], axis=1).max()
+                    for w in (case.source_world, world)
+                ]
+                worst = max(worst, (drifts[1] - drifts[0]) / leg.leg_length)
+    return worst
+
+
+def scaled(curve, factor):
+    """The curve scaled horizontally about its first control point."""
+    points = curve.points.copy()
+    points[:, :2] = points[0, :2] + factor * (points[:, :2] - points[0, :2])
+    return NurbsCurve(points, order=curve.order, weights=curve.weights)
+
+
+def test_a_large_reachable_correction_is_locked_not_released():
+    """TIME on a path scaled 1.5x: the root runs 1.5x faster than the legs step, so by
+    a contact's end the unlocked foot is far from where the lock plants it, though the
+    target is still within the leg's reach (with a root offset of 13% of a leg). The
+    release used to measure the correction's size and let such a contact go (the foot
+    slid 2.1% of a leg beyond the source); it measures how far a target lies beyond the
+    leg's reach now, and every contact holds."""
+    _, case = sample_case(progress="TIME")
+    basis, edited_path = case.edit(scaled(case.curve, 1.5))
+    locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
+    assert sum(leg["released_contacts"] for leg in report["legs"]) == 0
+    assert max(leg["max_miss_pct"] for leg in report["legs"]) < 1e-6
+    assert _worst_drift_excess(case, case.world(locked)) <= 0.005
+
+
+def test_a_dancer_pivoting_through_a_bend_stays_planted(shared_clip):
+    """cmu_05_20: the right foot stays planted 3.4 s while the dancer moves about it,
+    and the 90-degree bend of the default fit turns the path during that contact: the
+    unlocked foot swings most of a leg with the path frame, yet the planted target stays
+    within the leg's reach. Released by the correction's size (2 contacts), that foot
+    slid 62% of a leg beyond the source."""
+    case = clip_case(shared_clip("cmu_05_20_modern_dance_mb.bvh"), 0.056444)
+    track = root_track(case.source_world, case.motion)
+    points = default_control_points(track, 4, units_per_metre=1.0, fps=case.fps)
+    case.curve = fit_path(track, 3, points, 4).curve
+    case.binding = bind(track, case.curve, "PROJECTED", fps=case.fps)
+    basis, edited_path = case.edit(bent(case.curve))
+    locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
+    assert sum(leg["released_contacts"] for leg in report["legs"]) == 0
+    assert _worst_drift_excess(case, case.world(locked)) <= 0.005
