@@ -386,12 +386,21 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
 
 def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -> LegPlan:
     """``plan`` without the contact frames where the unlocked ankle (N, 3) jumps further
-    than ``step`` from the frame before: the contacts split there, each part anchored
+    than ``step`` from the frame before, beyond the contact's mean step (its steady
+    motion): the contacts split there, each part anchored
     on its own, and the jump is blended over instead of stretched toward a far anchor.
     Parts of a single frame are dropped. The same plan when nothing jumps."""
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
+    # A jump departs from the contact's steady motion: the unlocked foot of a root that
+    # runs fast and evenly along the path (TIME on a longer path, a run) moves far each
+    # frame without jumping, and its contact stays whole.
+    which = plan.which[inside > 0]
+    steady = np.zeros((len(plan.intervals), 2))
+    np.add.at(steady, which, moved)
+    steady /= np.maximum(np.bincount(which, minlength=len(plan.intervals)), 1)[:, None]
+    moved = moved - steady[which]
     jumps = later[np.einsum("ni,ni->n", moved, moved) > step * step]
     if len(jumps) == 0:
         return plan

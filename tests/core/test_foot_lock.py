@@ -591,3 +591,19 @@ def test_a_dancer_pivoting_through_a_bend_stays_planted(shared_clip):
     locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
     assert sum(leg["released_contacts"] for leg in report["legs"]) == 0
     assert _worst_drift_excess(case, case.world(locked)) <= 0.005
+
+
+def test_a_foot_carried_fast_and_evenly_is_not_split_as_a_jump():
+    """TIME on a path scaled 1.5x at 10 fps: the unlocked foot of a planted contact is
+    carried a tenth of a leg and more every frame, evenly, by a root that runs fast
+    along the path (a run does the same at 30 fps). Every such frame counted as a jump
+    and left the contact, which fell apart into parts anchored on their own: the foot
+    slid 39% of a leg beyond the source. A jump departs from the contact's steady
+    motion now; these contacts stay whole and planted."""
+    _, case = sample_case(fps=10.0, progress="TIME")
+    basis, edited_path = case.edit(scaled(case.curve, 1.5))
+    locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
+    for leg in report["legs"]:
+        assert leg["contacts"] == leg["source_contacts"]
+        assert leg["max_miss_pct"] < 1e-6
+    assert _worst_drift_excess(case, case.world(locked)) <= 0.005
