@@ -384,23 +384,37 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
     )
 
 
+def _group_medians(values: np.ndarray, groups: np.ndarray, count: int) -> np.ndarray:
+    """Per-column medians (count, C) of the rows of ``values`` (n, C) in each of
+    ``count`` groups (``groups`` (n,) in 0..count-1; an empty group gets 0)."""
+    medians = np.zeros((count, values.shape[1]))
+    if len(values) == 0:
+        return medians
+    sizes = np.bincount(groups, minlength=count)
+    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    present = sizes > 0
+    low = (starts + (sizes - 1) // 2)[present]
+    high = (starts + sizes // 2)[present]
+    for column in range(values.shape[1]):
+        ordered = values[np.lexsort((values[:, column], groups)), column]
+        medians[present, column] = 0.5 * (ordered[low] + ordered[high])
+    return medians
+
+
 def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -> LegPlan:
     """``plan`` without the contact frames where the unlocked ankle (N, 3) jumps further
-    than ``step`` from the frame before, beyond the contact's mean step (its steady
+    than ``step`` from the frame before, beyond the contact's median step (its steady
     motion): the contacts split there, each part anchored
     on its own, and the jump is blended over instead of stretched toward a far anchor.
     Parts of a single frame are dropped. The same plan when nothing jumps."""
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
-    # A jump departs from the contact's steady motion: the unlocked foot of a root that
-    # runs fast and evenly along the path (TIME on a longer path, a run) moves far each
-    # frame without jumping, and its contact stays whole.
+    # A jump departs from the contact's steady motion (its median step): the unlocked
+    # foot of a root that runs fast and evenly along the path (TIME on a longer path, a
+    # run) moves far each frame without jumping, and its contact stays whole.
     which = plan.which[inside > 0]
-    steady = np.zeros((len(plan.intervals), 2))
-    np.add.at(steady, which, moved)
-    steady /= np.maximum(np.bincount(which, minlength=len(plan.intervals)), 1)[:, None]
-    moved = moved - steady[which]
+    moved = moved - _group_medians(moved, which, len(plan.intervals))[which]
     jumps = later[np.einsum("ni,ni->n", moved, moved) > step * step]
     if len(jumps) == 0:
         return plan
