@@ -25,8 +25,13 @@ In each contact interval of a leg the foot gets a world target:
   ankle planted (a flat foot) the ankle target is simply fixed.
 
 The correction (target minus the unlocked foot, in position and in rotation) applies
-fully inside a contact and blends out over ``blend_frames`` frames on each side
-(smoothstep; between close contacts the two boundary corrections are interpolated).
+fully inside a contact, is held whole on the frames next to it while the source foot is
+still near the ground (``hold_mask``: up to ``HOLD_BLENDS`` blend lengths), and blends
+out over ``blend_frames`` frames beyond (smoothstep; between close contacts the two
+boundary corrections are interpolated): a correction blended near the ground would move
+the foot there faster than the source does. A contact whose targets lie far beyond the
+leg's reach is released (``release``); one whose unlocked foot jumps off its steady
+step splits there (``split_step``).
 The hip-knee-ankle chain is then solved with ``leg_ik.two_bone_ik`` (knee kept in its
 bend plane, leaning on the knee's hinge axis learnt from the source when straight) and
 the ankle's local rotation set so the foot takes the target orientation. Where a target
