@@ -14,7 +14,10 @@ In each contact interval of a leg the foot gets a world target:
 
 * anchor: the edited (re-solved, unlocked) ankle position at the middle of the
   contact, horizontally; its height follows the source frame by frame (offset so that
-  it agrees with the edited height at the middle: zero on a flat path);
+  it agrees with the edited height at the middle: zero on a flat path). Where that
+  puts a target further beyond the leg's reach than the root offset can make up (the
+  root runs past a planted foot faster than the legs step), the anchor moves toward
+  the middle of the contact's hip track (``_reachable_anchors``);
 * orientation: the source foot orientation carried by the path's rotation at the
   middle of the contact, ``R(q'_mid) R(q_mid)^T R_source``: the foot keeps its source
   orientation relative to the path (the toe stays down) and does not pivot with the
@@ -614,9 +617,47 @@ class _LegState:
     released: int = 0  # contacts locked only partly or not at all (``release``)
 
 
+ANCHOR_STEPS = (0.25, 0.5, 0.75, 1.0)  # shares of the way to the hip track's centre tried
+
+
+def _reachable_anchors(which, first, away, limit, hip, anchor, largest, leg_length, root_reach):
+    """Anchors (K, 3) moved toward the centre of their contact's hip track where a
+    target lies beyond the leg's reach, and the contacts' new overreach (K,) (legs),
+    or None when no move helps.
+
+    ``away`` (Mc, 3): targets minus the unlocked hip on the contact frames; ``limit``
+    (Mc,): the leg's reach there; ``first``: where each contact's run of frames starts.
+    A contact whose foot stays within reach keeps its anchor (the edited ankle at the
+    middle). One that does not (the root runs past a planted foot faster than the
+    legs step: Time progress on a longer path) tries the shares ``ANCHOR_STEPS`` of
+    the way from its anchor to the centre of its hip's horizontal track (the middle of
+    its extent) and keeps the one that reaches furthest: the foot lands where the body
+    passes over it, not where the unlocked foot was at the middle of the contact."""
+    contacts = which[first]
+    centre = 0.5 * (np.minimum.reduceat(hip[:, :2], first) + np.maximum.reduceat(hip[:, :2], first))
+    toward = np.zeros((len(anchor), 2))
+    toward[contacts] = centre - anchor[contacts, :2]
+    toward[largest <= root_reach] = 0.0
+    best, best_share = largest.copy(), np.zeros(len(anchor))
+    for share in ANCHOR_STEPS:
+        trial = away.copy()
+        trial[:, :2] += share * toward[which]
+        over = np.maximum(np.sqrt(np.einsum("ni,ni->n", trial, trial)) - limit, 0.0)
+        worst = np.zeros(len(anchor))
+        worst[contacts] = np.maximum.reduceat(over / leg_length, first)
+        better = worst < best - 1e-12
+        best = np.where(better, worst, best)
+        best_share = np.where(better, share, best_share)
+    if not np.any(best_share > 0.0):
+        return None
+    anchor = anchor.copy()
+    anchor[:, :2] += best_share[:, None] * toward
+    return anchor, best
+
+
 def _leg_targets(
     plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
-    only: tuple[int, int] | None = None,
+    only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
 ) -> _LegState:
     """Lock targets of one leg on its frames (ankle position and foot orientation).
 
@@ -686,6 +727,15 @@ def _leg_targets(
     if inside:
         first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
         largest[which[first]] = np.maximum.reduceat(size, first)
+        if np.any(largest > root_reach):
+            moved = _reachable_anchors(
+                which, first, away, limit[:inside], hip[:inside], anchor, largest,
+                leg.leg_length, root_reach,
+            )
+            if moved is not None:
+                anchor, largest = moved
+                target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
+                shift = target[:inside] - ankle[:inside]
     keep = smoothstep((release[1] - largest) / (release[1] - release[0]))
     weight = plan.weight
     if np.any(keep < 1.0):
@@ -1018,7 +1068,9 @@ def lock_feet_changes(
             for leg_plan in leg_plans
         ]
     states = [
-        _leg_targets(leg_plan, world, edited_path, plan.reach, plan.release, only)
+        _leg_targets(
+            leg_plan, world, edited_path, plan.reach, plan.release, only, plan.max_root_offset
+        )
         for leg_plan in leg_plans
         if len(leg_plan.frames)
     ]

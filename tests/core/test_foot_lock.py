@@ -607,3 +607,21 @@ def test_a_foot_carried_fast_and_evenly_is_not_split_as_a_jump():
         assert leg["contacts"] == leg["source_contacts"]
         assert leg["max_miss_pct"] < 1e-6
     assert _worst_drift_excess(case, case.world(locked)) <= 0.005
+
+
+def test_a_foot_the_body_passes_far_over_is_planted_where_it_passes(shared_clip):
+    """cmu_05_20, Time progress on the default fit scaled 1.7x: the root runs 1.7x
+    faster than the legs step, and the dancer's hip passes 0.8 of a leg over the right
+    foot during its 3.4 s contact. Planted where the unlocked foot is at the contact's
+    middle, the leg would need 1.30 legs at the worst frame, beyond its reach and the
+    root offset (0.98 + 0.15); the contact was let go and the foot slid 15% of a leg.
+    Planted toward the middle of the hip's track (1.03 legs suffice), it holds."""
+    case = clip_case(shared_clip("cmu_05_20_modern_dance_mb.bvh"), 0.056444)
+    track = root_track(case.source_world, case.motion)
+    points = default_control_points(track, 4, units_per_metre=1.0, fps=case.fps)
+    case.curve = fit_path(track, 3, points, 4).curve
+    case.binding = bind(track, case.curve, "TIME", fps=case.fps)
+    basis, edited_path = case.edit(scaled(case.curve, 1.7))
+    locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
+    assert sum(leg["released_contacts"] for leg in report["legs"]) == 0
+    assert _worst_drift_excess(case, case.world(locked)) <= 0.005
