@@ -478,7 +478,7 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     aims, scale = targets.copy(), build.scale
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
-    best = None
+    best, previous = None, None
     for _ in range(MEET_ITERATIONS):
         timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
                           choice.width / fps, scale)
@@ -495,7 +495,8 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
             best = (worst, timed, result, got, scale)
         if worst <= tolerance:
             break
-        aims = aims + errors
+        aims, previous = _corrected(aims, errors, got[frames], previous, tolerance), (
+            aims, got[frames])
         if length == CURVE:
             scale *= curve_length / got[-1]
     _, timed, result, got, scale = best  # the pass nearest the marks
@@ -519,6 +520,22 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         length=length,
         reached=warp.reached,
     )
+
+
+def _corrected(aims: np.ndarray, errors: np.ndarray, reached: np.ndarray,
+               previous: tuple[np.ndarray, np.ndarray] | None, tolerance: float) -> np.ndarray:
+    """The marks' next aims: a secant step per mark, ``aim + error / slope``, the slope
+    ``d reached / d aim`` from the last two passes (clipped to 1/4-4; 1 on the first
+    pass or where the aim did not move). A plain ``aim + error`` overshoots where a
+    mark's distance answers its aim by more or less than 1 (a neighbouring mark's rate,
+    a stop), and the passes then swing about the mark instead of closing on it."""
+    slope = np.ones_like(aims)
+    if previous is not None:
+        moved = aims - previous[0]
+        answered = reached - previous[1]
+        known = np.abs(moved) > 0.1 * tolerance
+        slope[known] = np.clip(answered[known] / moved[known], 0.25, 4.0)
+    return aims + errors / slope
 
 
 def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:

@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from core import bvh
@@ -309,6 +309,9 @@ def test_contacts_are_carried_along(walk) -> None:
 @settings(max_examples=12, deadline=None)
 @given(fractions=st.lists(st.floats(0.08, 0.92), min_size=1, max_size=3, unique=True),
        rates=st.lists(st.floats(0.85, 1.18), min_size=4, max_size=4), end=st.booleans())
+# the passes swung about the second mark (aim + error overshoots): missed by 5.2e-4 of the
+# length before the secant correction
+@example(fractions=[0.75, 0.48046875], rates=[1.0, 1.15625, 1.0, 1.0], end=False)
 def test_any_marks_within_the_range_are_met(walk, fractions, rates, end) -> None:
     """Marks placed where the clip arrives at a playback rate in 0.85-1.18x: all met, the
     rate within 0.75-1.33x."""
