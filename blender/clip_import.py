@@ -161,8 +161,10 @@ def _depth(ob) -> int:
 
 
 def export_bvh(ob, scene, path: Path) -> None:
-    """The armature's playing action as BVH with Blender's exporter (its own layout:
-    Blender's bones, Z up as Y up, metres), over the scene's range."""
+    """The armature's playing action as BVH with Blender's exporter, over the scene's
+    range: Blender's bones and channels in the armature's own space (the exporter leaves
+    the object's transform out: a Mixamo rig's Y-up centimetres, a Blender Z-up rig's
+    Z up)."""
     for other in bpy.context.view_layer.objects:
         other.select_set(other == ob)
     bpy.context.view_layer.objects.active = ob

@@ -30,13 +30,18 @@ from ..core.rotations import quat_from_linear
 from ..core.solve import solve
 from ..core.take_apply import IN_PLACE, ROOT_MOTION
 from ..core.take_root import frames_on_path, root_name
-from . import io, solver
+from . import io, solver, timing
 
 ROOT_LENGTH = 0.1  # m: the new root bone's length (display only)
 
 
 def path_frames(ob) -> tuple[np.ndarray, np.ndarray]:
-    """The motion bone's key frames (N,) and ``P_f`` (N, 4, 4) of the bound ``ob``."""
+    """The motion bone's key frames (N,) and ``P_f`` (N, 4, 4) of the bound ``ob``.
+    ValueError for a timed binding (Length: Curve, Speed, marks): its frames are the timed
+    solve's (``blender.timing``), not written here yet."""
+    if timing.active(ob):
+        raise ValueError("a timed clip (Length: Curve, Speed or marks) is not written with "
+                         "root motion yet")
     entry = solver.cached_binding(ob)
     _fingerprint, curve = solver.curve_fingerprint(ob)
     solved = solve(entry.path_binding, curve)

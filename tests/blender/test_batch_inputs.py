@@ -200,6 +200,16 @@ def test_fbx_and_glb_clips_round_trip_onto_the_bent_curve_as_the_bvh_route(
     assert error < ROUTE_TOLERANCE
     if name == "walk":  # it walks the bent path, not the straight source
         assert _turn_degrees(written) == pytest.approx(90.0, abs=25.0)
+    if suffix == ".fbx" and name == "walk":  # .bvh asked for by name: Blender's exporter,
+        # in the armature's own space (walk.fbx: Blender's metres, Z up; mixamo.fbx: the
+        # file's centimetres, Y up, which its object turns and scales into the world)
+        check_ok(run_cli(tmp_path, "apply", source, "--path", bent, "--out", "bent_out.bvh"))
+        exported = bvh.parse_bvh(tmp_path / "bent_out.bvh")
+        joint = bvh.joint_positions(exported)[:, exported.skeleton.index(prefix + fit["bone"])]
+        world = to_blender(joint, 0.01) if prefix else joint
+        error = np.linalg.norm(world - expected, axis=1).max() / leg
+        print(f"{clip} -> .bvh: motion bone {error:.2e} of a leg from the BVH route")
+        assert error < ROUTE_TOLERANCE
 
 
 def test_a_folder_of_fbx_and_glb_clips_writes_each_in_its_own_format(clips, tmp_path):
@@ -313,3 +323,20 @@ def test_options_of_the_other_formats_are_refused(clips, tmp_path):
                               "--out", "path.json"))
     assert "--scale" in error and ".fbx" in error
     assert not list(tmp_path.iterdir())
+
+
+def test_root_motion_refuses_a_timed_binding_and_leaves_no_copy(clean_scene, addon,
+                                                                sample_walk_bvh):
+    import importlib
+
+    from tests.blender.test_timing import bound_walk
+
+    root_motion = importlib.import_module(f"{addon.module_name}.blender.root_motion")
+    ob = bound_walk(sample_walk_bvh)
+    with root_motion.exported(ob, "ROOT_MOTION") as copy:
+        assert copy.data.bones["root"].children[0].name == "Hips"
+    assert [o.name for o in bpy.data.objects if o.type == "ARMATURE"] == [ob.name]
+    ob.mocap_path.speed = 2.0  # timed: its frames are the timed solve's
+    with pytest.raises(ValueError, match="timed"):
+        root_motion.baked_copy(ob, "ROOT_MOTION")
+    assert [o.name for o in bpy.data.objects if o.type == "ARMATURE"] == [ob.name]
