@@ -113,13 +113,23 @@ def baked_copy(ob, mode: str):
         raise ValueError(f"unknown root mode {mode!r}")
     settings = ob.mocap_path
     frames, on_path = path_frames(ob)
-    matrix = np.array(ob.matrix_world)
-    scale = _uniform_scale(matrix, ob.name)
+    _uniform_scale(np.array(ob.matrix_world), ob.name)
     output = io.channelbag(settings.output_action,
                            settings.output_action.slots.get(settings.source_slot))
     bases = _bases(ob, output, frames)
     suffix = "_root_motion" if mode == ROOT_MOTION else "_in_place"
     copy = bpy.data.objects.new(f"{ob.name}{suffix}", ob.data.copy())
+    try:
+        _bake(ob, copy, mode, frames, on_path, bases, f"{settings.output_action.name}{suffix}")
+    except Exception:  # nothing half-made left behind
+        _remove(copy)
+        raise
+    return copy
+
+
+def _bake(ob, copy, mode: str, frames, on_path, bases, action_name: str) -> None:
+    """Link ``copy`` beside ``ob``, give it the root bone (``ROOT_MOTION``) and key it."""
+    matrix = np.array(ob.matrix_world)
     copy.matrix_world = ob.matrix_world
     for collection in ob.users_collection or [bpy.context.scene.collection]:
         collection.objects.link(copy)
@@ -132,8 +142,8 @@ def baked_copy(ob, mode: str):
             poses_new = inverse @ np.linalg.inv(on_path) @ matrix @ poses[top]
             bases[top] = np.linalg.inv(io.rest_relative(copy.data.bones[top])) @ poses_new
     else:
-        rest = _root_rest(matrix, scale)
-        name = _add_root_bone(copy, rest, ROOT_LENGTH / scale)
+        scale = _uniform_scale(matrix, ob.name)
+        name = _add_root_bone(copy, _root_rest(matrix, scale), ROOT_LENGTH / scale)
         rest = np.array(copy.data.bones[name].matrix_local)  # as Blender stored it
         world_rest = matrix @ rest
         bases[name] = np.linalg.inv(world_rest) @ on_path @ world_rest
@@ -141,16 +151,25 @@ def baked_copy(ob, mode: str):
         for top in tops:
             local = io.rest_relative(copy.data.bones[top])  # rest_root^-1 rest_top
             bases[top] = np.linalg.inv(local) @ np.linalg.inv(root_pose) @ poses[top]
-    action = bpy.data.actions.new(f"{settings.output_action.name}{suffix}")
+    action = bpy.data.actions.new(action_name)
     copy.animation_data_create()
     copy.animation_data.action = action
     slot = copy.animation_data.action_slot
     if slot is None:
         slot = action.slots.new("OBJECT", copy.name)
         copy.animation_data.action_slot = slot
-    bag = io.channelbag(action, slot, ensure=True)
-    _write_keys(copy, bag, frames, bases)
-    return copy
+    _write_keys(copy, io.channelbag(action, slot, ensure=True), frames, bases)
+
+
+def _remove(copy) -> None:
+    """The copy's object, armature and action (when nothing else uses them)."""
+    armature = copy.data
+    action = copy.animation_data.action if copy.animation_data else None
+    bpy.data.objects.remove(copy)
+    if armature.users == 0:
+        bpy.data.armatures.remove(armature)
+    if action is not None and action.users == 0:
+        bpy.data.actions.remove(action)
 
 
 @contextlib.contextmanager
@@ -160,9 +179,4 @@ def exported(ob, mode: str):
     try:
         yield copy
     finally:
-        armature, action = copy.data, copy.animation_data.action
-        bpy.data.objects.remove(copy)
-        if armature.users == 0:
-            bpy.data.armatures.remove(armature)
-        if action is not None and action.users == 0:
-            bpy.data.actions.remove(action)
+        _remove(copy)

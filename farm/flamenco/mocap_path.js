@@ -21,7 +21,7 @@ const JOB_TYPE = {
         { key: "batch_script", type: "string", subtype: "file_path", required: true,
           description: "batch.py of the Mocap Path add-on, as the Workers see it" },
         { key: "input", type: "string", subtype: "dir_path", required: true,
-          description: "Folder of .bvh clips (or a glob)" },
+          description: "Folder of clips: .bvh .fbx .glb .gltf .blend (or a glob)" },
         { key: "path", type: "string", required: true,
           description: "Path JSON for every clip, or a folder holding <clip>.json" },
         { key: "out", type: "string", subtype: "dir_path", required: true,
