@@ -91,7 +91,7 @@ def check_scale(ob) -> None:
             f"{scale[0]:.3g}, {scale[1]:.3g}, {scale[2]:.3g}): apply or even out the scale")
 
 
-def _check_leg_scale(skeleton, legs, world: np.ndarray) -> None:
+def check_leg_scale(skeleton, legs, world: np.ndarray) -> None:
     """The lock takes the legs' scale as one for the clip: no scale keyed above them."""
     for leg in legs:
         scale = np.linalg.norm(world[:, leg.hip, :3, 0], axis=1)
@@ -109,7 +109,7 @@ def build(ob, bag, entry, settings, original_curve, fps: float) -> FeetCache:
     fitted_frames = frames[entry.fitted]
     skeleton, basis, world = source_world_of(ob, bag, fitted_frames, settings)
     legs = find_legs(ob, skeleton, settings.fitted_bone, world, settings)
-    _check_leg_scale(skeleton, legs, world)
+    check_leg_scale(skeleton, legs, world)
     contacts = []
     for leg in legs:
         ankle = skeleton.names[leg.ankle]
@@ -175,7 +175,7 @@ def lock(feet: FeetCache, entry, motion_basis: np.ndarray, solved, curve,
         motion_basis[moved[0]] = moved[1]
     if not measure:
         return bases, None
-    return bases, _locked_slide(feet, basis, changes, object_matrix)
+    return bases, locked_slide(feet, basis, changes, object_matrix)
 
 
 def window(feet: FeetCache, first: int, last: int):
@@ -221,7 +221,7 @@ def _by_bone(feet: FeetCache, entry, changes: dict):
     return bases, motion
 
 
-def _locked_slide(feet: FeetCache, basis: np.ndarray, changes: dict,
+def locked_slide(feet: FeetCache, basis: np.ndarray, changes: dict,
                   object_matrix: np.ndarray) -> list[dict]:
     """Per-leg foot slide of the locked motion: FK of the feet only, through the
     unchanged joints' cached local transforms and the locked joints' patched ones (no

@@ -28,17 +28,24 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core import rotations
+from ..core import foot_lock, rotations
 from ..core.arc_length import ArcLengthTable
 from ..core.fit_quality import mean_leg_length
 from ..core.loop import LoopError, loop_candidates
 from ..core.motion import Motion
-from ..core.skeleton import rest_pose
+from ..core.skeleton import (
+    ancestors,
+    find_feet,
+    forward_kinematics,
+    local_transforms,
+    rest_pose,
+)
 from ..core.solve import bind, solve
 from ..core.timing import CLIP, CURVE, Mark, closest_distances, fit_timing
 from ..core.timing_path import motion_joint_arrays, stretched_distances, timing_fit
 from ..core.track import RootTrack
 from . import binding, io
+from . import feet as feet_io
 
 SPEED_PATH = "mocap_path.speed"
 MARKER_PREFIX = "mocap_path: "
@@ -70,6 +77,7 @@ class TimingSource:
     names: tuple[str, ...]
     channels: dict[str, BoneChannels]
     scales: dict[str, np.ndarray]  # bone -> (N, 3) source scale keys on the fitted frames
+    source_slide: list[dict]  # per leg, the source's foot slide in its contacts (the panel)
 
 
 @dataclass
@@ -81,6 +89,7 @@ class TimedEntry:
     timed: object
     cached: object
     marks: np.ndarray  # (K,) the marks' distances on the curve as solved
+    feet: object = None  # feet.FeetCache of the timed motion when Lock Feet is on
 
 
 def speed_fcurve(ob):
@@ -125,10 +134,10 @@ def build_source(ob, entry) -> TimingSource:
     top = np.array(settings.fit_matrix).reshape(4, 4)
     fps = binding.binding_fps(settings)
     bone = settings.fitted_bone
-    try:
-        motion = Motion.from_basis(skeleton, basis, top, bone, fps)
-    except ValueError:  # no legs to find: no contacts (a loop will be refused)
-        motion = Motion.from_basis(skeleton, basis, top, bone, fps, legs=(), contacts=())
+    world = forward_kinematics(skeleton, basis, top)
+    legs = _source_legs(ob, skeleton, bone, world)
+    motion = Motion(skeleton, basis, top, skeleton.index(bone), fps, legs,
+                    _source_contacts(settings, skeleton, legs, frames, world, fps), world)
     try:
         candidates, loop_error = loop_candidates(motion), None
     except LoopError as error:
@@ -150,10 +159,75 @@ def build_source(ob, entry) -> TimingSource:
                                       io.first_euler(bag, name))
         if "scale" in keyed:
             scales[name] = io.scale_values(ob, bag, name, frames)
+    source_slide = [feet_io.slide(world, leg_, contact, fps)
+                    for leg_, contact in zip(motion.legs, motion.contacts, strict=True)]
     return TimingSource(
         motion, int(round(frames[0])), candidates, loop_error,
         timing_fit(leg, fps, float(top[2, 3]), settings.follow_height), skeleton.names,
-        channels, scales)
+        channels, scales, source_slide)
+
+
+def _source_legs(ob, skeleton, bone: str, world: np.ndarray) -> tuple:
+    """The legs below the motion bone, as Lock Feet finds them (the Foot Bones setting
+    included); none when there are none (nothing will loop). A Foot Bones name not in the
+    armature is an error with Lock Feet on, else the legs are found without it."""
+    settings = ob.mocap_path
+    try:
+        return tuple(feet_io.find_legs(ob, skeleton, bone, world, settings))
+    except io.MotionError:
+        if settings.lock_feet:
+            raise
+    except ValueError:
+        return ()
+    top = np.array(settings.fit_matrix).reshape(4, 4)
+    try:
+        return tuple(find_feet(skeleton, bone, rest_pose(skeleton, top),
+                               poses=world[:: max(1, len(world) // 16)]))
+    except ValueError:
+        return ()
+
+
+def _source_contacts(settings, skeleton, legs, frames: np.ndarray, world: np.ndarray,
+                     fps: float) -> tuple[np.ndarray, ...]:
+    """Per leg the (K, 2) contacts on the fitted frames (indices from 0): the binding's
+    rows (detected at Fit Path, edited in the Feet panel), or detected when it has
+    none."""
+    if not legs:
+        return ()
+    if not len(settings.contacts):
+        return tuple(c.intervals for c in foot_lock.detect_leg_contacts(legs, world, fps))
+    contacts = []
+    for leg in legs:
+        ankle = skeleton.names[leg.ankle]
+        rows = [(int(np.searchsorted(frames, row.frame_start - 1e-4)),
+                 int(np.searchsorted(frames, row.frame_end + 1e-4, side="right")) - 1)
+                for row in settings.contacts if row.foot == ankle]
+        contacts.append(np.array(sorted(r for r in rows if r[1] >= r[0]),
+                                 dtype=np.int64).reshape(-1, 2))
+    return tuple(contacts)
+
+
+def timed_feet(source: TimingSource, timed, path_binding, fitted_curve) -> feet_io.FeetCache:
+    """What Lock Feet needs to lock the timed motion (``timed.motion``: its contacts
+    carried through the loops and the warp), as ``feet.build`` for the source: the plan
+    of ``core.foot_lock`` on the timed motion unbent, its path frames those of its own
+    fitted path (``fitted_curve``)."""
+    motion = timed.motion
+    if not motion.legs:
+        raise io.MotionError("Lock Feet found no legs below the motion bone")
+    skeleton, joint = motion.skeleton, motion.motion_joint
+    feet_io.check_leg_scale(skeleton, motion.legs, motion.world)
+    path = foot_lock.path_rotations(path_binding, fitted_curve)
+    plan = foot_lock.plan_foot_lock(skeleton, motion.legs, motion.world, path, motion.contacts,
+                                    fps=motion.fps, motion_joint=joint)
+    leg_names = {j: skeleton.names[j]
+                 for leg in motion.legs for j in (leg.hip, leg.knee, leg.ankle)}
+    joint_major = np.ascontiguousarray(motion.basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
+    below = [j for j in plan.joints if j != joint and joint in ancestors(skeleton, j)]
+    contacts = [[tuple(int(f) for f in row) for row in c] for c in motion.contacts]
+    return feet_io.FeetCache(skeleton, list(motion.legs), joint, joint_major, leg_names, {}, plan,
+                             contacts, motion.fps, source.source_slide,
+                             local_transforms(skeleton, joint_major, below))
 
 
 def marks_now(settings, curve_length: float) -> np.ndarray:
@@ -180,10 +254,6 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     from . import solver  # solver imports this module
 
     settings = ob.mocap_path
-    if settings.lock_feet:
-        raise io.MotionError("Lock Feet does not work with Length: Curve, marks or a Speed "
-                             "yet: turn Lock Feet off, or set Length to Clip, remove the "
-                             "marks and set Speed to 1")
     if entry.timing is None:
         entry.timing = build_source(ob, entry)
     source = entry.timing
@@ -203,20 +273,22 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     world, from_object = motion_joint_arrays(timed.motion)
     frames = source.first_frame + np.arange(len(timed.motion), dtype=float)
     track = RootTrack(frames, world[:, :3, 3], rotations.quat_from_linear(world[:, :3, :3]))
-    path_binding = bind(track, source.fit(track), settings.progress, settings.orientation,
+    fitted_curve = source.fit(track)
+    path_binding = bind(track, fitted_curve, settings.progress, settings.orientation,
                         fps=source.motion.fps)
     bone = settings.fitted_bone
     cached = solver.CachedBinding(
         key, bone, frames, slice(0, len(frames)), world, from_object,
         source.channels[bone].euler_reference if bone in source.channels else None,
         path_binding)
-    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy())
+    feet = timed_feet(source, timed, path_binding, fitted_curve) if settings.lock_feet else None
+    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy(), feet)
     return entry.timed
 
 
-def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None) -> np.ndarray:
+def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):
     """Every bone's bases (K, J, 4, 4) on the output keys ``keys`` (all by default), the
-    motion bone's solved on ``curve``."""
+    motion bone's solved on ``curve``, and the ``SolvedMotion`` of those keys."""
     from . import solver
 
     cached = te.cached
@@ -227,13 +299,53 @@ def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None) -> np.ndar
     basis = motion.basis[keys].copy()
     basis[:, motion.motion_joint] = cached.basis_from_armature[keys] @ (
         np.array(ob.matrix_world.inverted()) @ world)
-    return basis
+    return basis, solved
+
+
+def _lock_whole(ob, te: TimedEntry, basis: np.ndarray, solved) -> list[dict]:
+    """Lock Feet on every frame of the timed solve ``basis`` (M, J, 4, 4), in place (the
+    legs' hip, knee and ankle, the motion bone where the lock moves it); the locked
+    foot slide per leg (``feet.slide``'s figures)."""
+    feet = te.feet
+    object_matrix = np.array(ob.matrix_world)
+    locked = feet.fitted_basis  # the timed motion's, but for the motion bone's column
+    locked[:, feet.motion] = basis[:, feet.motion]
+    changes, _report = foot_lock.lock_feet_changes(feet.plan, locked, solved.frame_rotations,
+                                                   object_matrix, leg_local=feet.leg_local)
+    for joint, (frames, values) in changes.items():
+        basis[frames, joint] = values
+    return feet_io.locked_slide(feet, locked, changes, object_matrix)
+
+
+def _locked_at(ob, te: TimedEntry, curve, key: int) -> np.ndarray:
+    """Every bone's bases (J, 4, 4) on output key ``key`` with the feet locked: the
+    motion bone solved on the lock window's span of keys alone
+    (``core.foot_lock.lock_window``: equal to the whole lock on that key)."""
+    feet = te.feet
+    window = feet_io.window(feet, key, key)
+    span = np.arange(window.start, window.start + window.plan.frame_count)
+    basis, solved = _bases(ob, te, curve, span)
+    feet.fitted_basis[span, feet.motion] = basis[:, feet.motion]
+    changes = foot_lock.lock_window_changes(window, feet.fitted_basis, solved.frame_rotations,
+                                            np.array(ob.matrix_world), feet.leg_local)
+    shown = basis[key - window.start]
+    for joint, (frames, values) in changes.items():
+        at = np.flatnonzero(frames == key)
+        if len(at):
+            shown[joint] = values[at[0]]
+    return shown
 
 
 def write_whole(ob, entry, te: TimedEntry, output_bag, curve) -> None:
-    """Every bone's keys of the timed solve, on the output's frames."""
+    """Every bone's keys of the timed solve, on the output's frames (with Lock Feet on,
+    the feet locked on every frame, and the panel's slide figures measured)."""
+    from . import solver
+
     source = entry.timing
-    basis = _bases(ob, te, curve)
+    basis, solved = _bases(ob, te, curve)
+    settings = ob.mocap_path
+    if te.feet is not None:
+        solver._store_slide(settings, te.feet.source_slide, _lock_whole(ob, te, basis, solved))
     frames = te.cached.frames
     played = te.timed.source_frames
     writer = entry.writer
@@ -251,7 +363,6 @@ def write_whole(ob, entry, te: TimedEntry, output_bag, curve) -> None:
             for axis in range(3):
                 writer.write(output_bag, io.bone_path(name, "scale"), axis, name, frames,
                              np.interp(played, at, scale[:, axis]))
-    settings = ob.mocap_path
     if not settings.timed_keys:
         settings.timed_keys = True
     if settings.set_scene_end:
@@ -261,14 +372,19 @@ def write_whole(ob, entry, te: TimedEntry, output_bag, curve) -> None:
 
 
 def show_live(ob, entry, te: TimedEntry, curve) -> bool:
-    """A drag step: the frame on screen of the timed solve put on the pose bones, no key
-    written. False (nothing shown) on a subframe or a frame outside the output."""
+    """A drag step: the frame on screen of the timed solve put on the pose bones (with
+    Lock Feet on, locked), no key written. False (nothing shown) on a subframe or a
+    frame outside the output."""
     frame = bpy.context.scene.frame_current_final
     frames = te.cached.frames
     key = frame - frames[0]
     if abs(key - round(key)) > 1e-4 or not 0 <= round(key) < len(frames):
         return False
-    basis = _bases(ob, te, curve, np.array([int(round(key))]))[0]
+    key = int(round(key))
+    if te.feet is None:
+        basis = _bases(ob, te, curve, np.array([key]))[0][0]
+    else:
+        basis = _locked_at(ob, te, curve, key)
     source = entry.timing
     for index, name in enumerate(source.names):
         channels = source.channels.get(name)
@@ -288,7 +404,7 @@ def show_live(ob, entry, te: TimedEntry, curve) -> bool:
                 np.array(pose_bone.rotation_euler)[None])[0]
         if channels.scale:
             scale = source.scales[name]
-            at = te.timed.source_frames[int(round(key))]
+            at = te.timed.source_frames[key]
             pose_bone.scale = [float(np.interp(at, np.arange(len(scale)), scale[:, axis]))
                                for axis in range(3)]
     return True

@@ -193,19 +193,126 @@ def test_a_clip_with_nothing_to_loop_is_broken_and_writes_nothing(mp, sample_wal
     assert all(np.array_equal(output_keys(ob)[k], before[k]) for k in before)
 
 
-def test_lock_feet_with_length_curve_is_broken_and_says_so(mp, sample_walk_bvh):
+def ankle_positions(ob, feet, frames) -> dict[str, np.ndarray]:
+    """World positions (F, 3) of the ``feet`` bones' heads on scene ``frames``."""
+    scene = bpy.context.scene
+    out = {name: np.empty((len(frames), 3)) for name in feet}
+    for row, frame in enumerate(frames):
+        scene.frame_set(int(frame))
+        world = np.array(ob.matrix_world)
+        for name in feet:
+            out[name][row] = (world @ np.array(ob.pose.bones[name].matrix))[:3, 3]
+    return out
+
+
+def plant_drift(ob, contacts: dict[str, list[tuple[int, int]]]) -> float:
+    """The largest horizontal drift of a planted ankle from where its contact began, over
+    every contact ``{ankle bone: [(first, last) scene frames]}`` (test_feet's measure)."""
+    frames = sorted({f for rows in contacts.values() for a, b in rows for f in range(a, b + 1)})
+    at = {frame: row for row, frame in enumerate(frames)}
+    positions = ankle_positions(ob, list(contacts), frames)
+    worst = 0.0
+    for foot, rows in contacts.items():
+        for first, last in rows:
+            inside = positions[foot][[at[f] for f in range(first, last + 1)], :2]
+            worst = max(worst, float(np.linalg.norm(inside - inside[0], axis=1).max()))
+    return worst
+
+
+def source_contacts(settings) -> dict[str, list[tuple[int, int]]]:
+    """The binding's contact rows, by ankle bone (scene frames)."""
+    rows: dict[str, list[tuple[int, int]]] = {}
+    for row in settings.contacts:
+        rows.setdefault(row.foot, []).append((row.frame_start, row.frame_end))
+    return rows
+
+
+def timed_contacts(mp, ob) -> dict[str, list[tuple[int, int]]]:
+    """The timed motion's contacts (carried through its loops and warp), by ankle bone,
+    on the output's scene frames."""
+    entry = mp.blender.solver.cached_binding(ob).timed
+    motion, first = entry.timed.motion, entry.timed.first_frame
+    return {motion.skeleton.names[leg.ankle]: [(first + int(a), first + int(b)) for a, b in c]
+            for leg, c in zip(motion.legs, motion.contacts, strict=True)}
+
+
+def test_lock_feet_with_length_curve_keeps_planted_feet_planted(mp, sample_walk_bvh):
     ob = bound_walk(sample_walk_bvh)
     settings = ob.mocap_path
-    settings.lock_feet = True
-    before = output_keys(ob)
+    leg = settings.fit_leg_length
+    source = plant_drift(ob, source_contacts(settings))  # the fitted path: the source
     settings.length = "CURVE"
-    assert settings.status == "BROKEN"
-    assert "Lock Feet" in settings.status_message
-    got = output_keys(ob)
-    assert got.keys() == before.keys()
-    assert all(np.array_equal(got[k], before[k]) for k in before)
-    settings.length = "CLIP"  # mended: live again
+    scale_curve(ob, 2.0)
     assert settings.status == "LIVE", settings.status_message
+    unlocked_keys = output_keys(ob)
+    contacts = timed_contacts(mp, ob)
+    assert sum(len(rows) for rows in contacts.values()) > len(settings.contacts)  # loops
+    unlocked = plant_drift(ob, contacts)
+    settings.lock_feet = True
+    assert settings.status == "LIVE", settings.status_message
+    assert timed_contacts(mp, ob) == contacts  # the same timed motion, locked
+    locked_keys = output_keys(ob)
+    assert locked_keys.keys() == unlocked_keys.keys()
+    assert key_range(locked_keys) == key_range(unlocked_keys)
+    changed = {path.split('"')[1] for path, _ in locked_keys
+               if not np.array_equal(locked_keys[path, _], unlocked_keys[path, _])}
+    assert {"LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg",
+            "RightFoot"} <= changed  # the legs' keys, written over the timed frames
+    locked = plant_drift(ob, contacts)
+    print(f"\nplant drift, legs: source {source / leg:.4f}, timed unlocked "
+          f"{unlocked / leg:.4f}, locked {locked / leg:.4f}")
+    assert locked <= source + 0.01 * leg
+    assert locked < unlocked
+    # the panel's figures are those of this lock
+    assert 0.0 < settings.slide_after <= settings.slide_before * 2.0
+    gap = np.linalg.norm(root_on(ob, last_frame(ob))[:2] - curve_end(ob)[:2])
+    assert gap <= settings.fit_end_gap + 0.25 * leg  # still walks the curve to its end
+    settings.lock_feet = False  # the timed result unlocked again, exactly
+    assert_same_keys(output_keys(ob), unlocked_keys)
+
+
+def test_lock_feet_with_length_curve_removed_restores_the_source(mp, sample_walk_bvh):
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == \
+        {"FINISHED"}
+    ob = bpy.context.active_object
+    source = ob.animation_data.action
+    slot = ob.animation_data.action_slot.identifier
+    source_keys = action_keys(source, slot)
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    assert settings.status == "LIVE", settings.status_message
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert ob.animation_data.action == source
+    got = action_keys(source, slot)
+    assert got.keys() == source_keys.keys()
+    assert all(np.array_equal(got[k], source_keys[k]) for k in got)
+    assert len(bpy.data.actions) == 1
+
+
+def test_lock_feet_with_length_curve_undo(mp, sample_walk_bvh):
+    ob = bound_walk(sample_walk_bvh)
+    name = ob.name
+    ob.mocap_path.lock_feet = True
+    ob.mocap_path.length = "CURVE"
+    bpy.ops.ed.undo_push(message="locked, curve length")
+    bpy.ops.ed.undo_push(message="locked, curve length")
+    short = output_keys(ob)
+    scale_curve(ob, 2.0)
+    bpy.ops.ed.undo_push(message="stretched")
+    assert last_frame(ob) > key_range(short)[1]
+    assert bpy.ops.ed.undo() == {"FINISHED"}
+    ob = bpy.data.objects[name]
+    got = output_keys(ob)
+    assert got.keys() == short.keys()
+    assert all(np.array_equal(got[k], short[k]) for k in short)
+    assert ob.mocap_path.status == "LIVE" and ob.mocap_path.lock_feet
+    scale_curve(ob, 2.0)  # live again after undo, still locked
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    assert last_frame(ob) > key_range(short)[1]
+    assert ob.mocap_path.slide_after <= 2.0 * ob.mocap_path.slide_before
 
 
 # ---------------------------------------------------------------------------------------
@@ -393,12 +500,13 @@ def test_save_and_reload_stay_timed_and_live(mp, sample_walk_bvh, tmp_path):
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.fixture
-def live_timed(sample_walk_bvh, live_drags):
-    """A Length: Curve binding on a path twice the fitted length, drags as in the UI, the
-    whole clip written: (add-on package, armature)."""
+@pytest.fixture(params=[False, True], ids=["unlocked", "feet_locked"])
+def live_timed(sample_walk_bvh, live_drags, request):
+    """A Length: Curve binding on a path twice the fitted length (Lock Feet off and on),
+    drags as in the UI, the whole clip written: (add-on package, armature)."""
     mp = live_drags
     ob = bound_walk(sample_walk_bvh)
+    ob.mocap_path.lock_feet = request.param
     ob.mocap_path.length = "CURVE"  # a settings change: the whole clip at once
     scale_curve(ob, 2.0)  # a drag step
     assert ob.mocap_path.feet_pending
