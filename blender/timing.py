@@ -33,6 +33,7 @@ from ..core.arc_length import ArcLengthTable
 from ..core.fit_quality import mean_leg_length
 from ..core.loop import LoopError, loop_candidates
 from ..core.motion import Motion
+from ..core.progress import PROJECTED
 from ..core.skeleton import (
     ancestors,
     find_feet,
@@ -41,8 +42,8 @@ from ..core.skeleton import (
     rest_pose,
 )
 from ..core.solve import bind, solve
-from ..core.timing import CLIP, CURVE, Mark, closest_distances, fit_timing
-from ..core.timing_path import motion_joint_arrays, stretched_distances, timing_fit
+from ..core.timing import CLIP, CURVE, BuildCache, Mark, fit_timing
+from ..core.timing_path import stretched_distances, timed_root_arrays, timing_fit
 from ..core.track import RootTrack
 from . import binding, io
 from . import feet as feet_io
@@ -78,6 +79,7 @@ class TimingSource:
     channels: dict[str, BoneChannels]
     scales: dict[str, np.ndarray]  # bone -> (N, 3) source scale keys on the fitted frames
     source_slide: list[dict]  # per leg, the source's foot slide in its contacts (the panel)
+    cache: BuildCache | None = None  # the builds per loop count and their distances
 
 
 @dataclass
@@ -161,10 +163,10 @@ def build_source(ob, entry) -> TimingSource:
             scales[name] = io.scale_values(ob, bag, name, frames)
     source_slide = [feet_io.slide(world, leg_, contact, fps)
                     for leg_, contact in zip(motion.legs, motion.contacts, strict=True)]
-    return TimingSource(
-        motion, int(round(frames[0])), candidates, loop_error,
-        timing_fit(leg, fps, float(top[2, 3]), settings.follow_height), skeleton.names,
-        channels, scales, source_slide)
+    fit = timing_fit(leg, fps, float(top[2, 3]), settings.follow_height)
+    return TimingSource(motion, int(round(frames[0])), candidates, loop_error, fit,
+                        skeleton.names, channels, scales, source_slide,
+                        BuildCache(motion, fit=fit))
 
 
 def _source_legs(ob, skeleton, bone: str, world: np.ndarray) -> tuple:
@@ -268,14 +270,18 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     timed = fit_timing(
         source.motion, length, [Mark(float(d), int(f)) for d, f in marks],
         first_frame=source.first_frame, speed=speed, speed_curve=samples,
-        length=settings.length, candidates=source.candidates,
-        distances=closest_distances(source.fit))
-    world, from_object = motion_joint_arrays(timed.motion)
-    frames = source.first_frame + np.arange(len(timed.motion), dtype=float)
-    track = RootTrack(frames, world[:, :3, 3], rotations.quat_from_linear(world[:, :3, :3]))
-    fitted_curve = source.fit(track)
+        length=settings.length, candidates=source.candidates, cache=source.cache)
+    world, from_object = timed_root_arrays(timed)
+    count = len(timed)
+    measured = RootTrack(np.arange(count, dtype=float), world[:, :3, 3],
+                         rotations.quat_from_linear(world[:, :3, :3]))  # as the timing did
+    fitted_curve = source.cache.fitted(measured)  # the fit the marks were met on
+    projected = (source.cache.distances(measured) if settings.progress == PROJECTED
+                 else None)
+    frames = source.first_frame + np.arange(count, dtype=float)
+    track = RootTrack(frames, measured.positions, measured.rotations)
     path_binding = bind(track, fitted_curve, settings.progress, settings.orientation,
-                        fps=source.motion.fps)
+                        fps=source.motion.fps, distance=projected)
     bone = settings.fitted_bone
     cached = solver.CachedBinding(
         key, bone, frames, slice(0, len(frames)), world, from_object,
@@ -292,12 +298,11 @@ def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):
     from . import solver
 
     cached = te.cached
-    motion = te.timed.motion
     keys = np.arange(len(cached.frames)) if keys is None else keys
     solved = solve(cached.path_binding, curve, keys)
     world = solver._world_of(cached, solved.rotations, solved.positions, keys)
-    basis = motion.basis[keys].copy()
-    basis[:, motion.motion_joint] = cached.basis_from_armature[keys] @ (
+    basis = te.timed.basis_at(keys)
+    basis[:, te.timed.built.motion_joint] = cached.basis_from_armature[keys] @ (
         np.array(ob.matrix_world.inverted()) @ world)
     return basis, solved
 
@@ -385,29 +390,43 @@ def show_live(ob, entry, te: TimedEntry, curve) -> bool:
         basis = _bases(ob, te, curve, np.array([key]))[0][0]
     else:
         basis = _locked_at(ob, te, curve, key)
-    source = entry.timing
-    for index, name in enumerate(source.names):
-        channels = source.channels.get(name)
-        if channels is None:
+    _pose_bones(ob, entry.timing, basis, te.timed.source_frames[key])
+    return True
+
+
+def _pose_bones(ob, source: TimingSource, basis: np.ndarray, played: float) -> None:
+    """Every keyed bone's pose channels from its basis (J, 4, 4), scale keys at source
+    frame ``played``: one quaternion and one Euler conversion for all bones (per
+    rotation mode)."""
+    keyed = [(index, name) for index, name in enumerate(source.names)
+             if name in source.channels]
+    pose = ob.pose.bones
+    locations, quaternions = io.pose_of_basis(basis[[index for index, _ in keyed]])
+    by_mode: dict[str, list[int]] = {}
+    for row, (_index, name) in enumerate(keyed):
+        by_mode.setdefault(pose[name].rotation_mode, []).append(row)
+    for mode, rows in by_mode.items():
+        names = [keyed[row][1] for row in rows]
+        if mode == "QUATERNION":
+            current = np.array([tuple(pose[name].rotation_quaternion) for name in names])
+            q = quaternions[rows]
+            values = np.where(np.einsum("ij,ij->i", q, current)[:, None] >= 0.0, q, -q)
+            for name, value in zip(names, values, strict=True):
+                pose[name].rotation_quaternion = value
             continue
-        pose_bone = ob.pose.bones[name]
-        location, quaternion = io.pose_of_basis(basis[index][None])
+        references = np.array([tuple(pose[name].rotation_euler) for name in names])
+        values = rotations.quat_to_euler_near(quaternions[rows], mode, references)
+        for name, value in zip(names, values, strict=True):
+            pose[name].rotation_euler = value
+    for row, (_index, name) in enumerate(keyed):
+        channels = source.channels[name]
+        pose_bone = pose[name]
         if channels.location:
-            pose_bone.location = location[0]
-        if pose_bone.rotation_mode == "QUATERNION":
-            current = np.array(pose_bone.rotation_quaternion)
-            q = quaternion[0] if np.dot(quaternion[0], current) >= 0 else -quaternion[0]
-            pose_bone.rotation_quaternion = q
-        else:
-            pose_bone.rotation_euler = rotations.quat_to_euler_near(
-                quaternion, pose_bone.rotation_mode,
-                np.array(pose_bone.rotation_euler)[None])[0]
+            pose_bone.location = locations[row]
         if channels.scale:
             scale = source.scales[name]
-            at = te.timed.source_frames[key]
-            pose_bone.scale = [float(np.interp(at, np.arange(len(scale)), scale[:, axis]))
+            pose_bone.scale = [float(np.interp(played, np.arange(len(scale)), scale[:, axis]))
                                for axis in range(3)]
-    return True
 
 
 def store_marks(ob, te: TimedEntry, curve_length: float) -> None:

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arc_length import ArcLengthTable
 from .cycle import build_cycle
 from .loop import (
     MAX_DROP_ERROR,
@@ -44,6 +45,7 @@ from .loop import (
     find_loop,
 )
 from .motion import Motion
+from .progress import PROJECTED, progress_distances
 from .retime import retime, scale_travel, uniform_times
 from .solve import bind
 from .track import RootTrack
@@ -106,6 +108,16 @@ def path_distances(track: RootTrack, fps: float, seconds: float = SMOOTH_SECONDS
     return np.concatenate(([0.0], np.cumsum(steps)))
 
 
+def projected_distances(track: RootTrack, curve) -> np.ndarray:
+    """(N,) each frame's PROJECTED progress on ``curve`` without the standing hold:
+    ``bind(track, curve, PROJECTED).distance`` (``core.progress.progress_distances``)
+    without the rest of the binding, scene units. ValueError for a path of zero length."""
+    table = ArcLengthTable.for_curve(curve)
+    if not table.length > 0.0:
+        raise ValueError("the path has zero length: fit with a clip whose root travels")
+    return progress_distances(PROJECTED, curve, table, track.positions, track.time_parameter)
+
+
 def fitted_distances(fit: Callable[[RootTrack], object], fps: float | None,
                      progress: str = "PROJECTED") -> Distances:
     """The pipeline's distances: ``bind(track, fit(track), progress, fps=fps).distance``
@@ -114,6 +126,8 @@ def fitted_distances(fit: Callable[[RootTrack], object], fps: float | None,
     own closest point)."""
 
     def distances(track: RootTrack) -> np.ndarray:
+        if fps is None and progress == PROJECTED:
+            return projected_distances(track, fit(track))  # the same, unbound
         return bind(track, fit(track), progress, fps=fps).distance
 
     return distances

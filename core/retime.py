@@ -20,7 +20,7 @@ import numpy as np
 from .contacts import intervals_of
 from .motion import Motion
 from .rotations import quat_from_matrix, quat_to_matrix
-from .skeleton import inverse_similarity
+from .skeleton import ancestors, inverse_similarity
 
 _NLERP_ANGLE = 1e-6  # rad: below this, slerp's sine ratio is replaced by the linear blend
 
@@ -60,6 +60,14 @@ def carried_contacts(motion: Motion, times: np.ndarray) -> tuple[np.ndarray, ...
 
 def retime(motion: Motion, times: np.ndarray) -> Motion:
     """``motion`` played at source ``times`` (M,) (see the module docstring)."""
+    times = checked_times(motion, times)
+    return Motion(motion.skeleton, retimed_bases(motion, times), motion.object_matrix,
+                  motion.motion_joint, motion.fps, motion.legs, carried_contacts(motion, times))
+
+
+def checked_times(motion: Motion, times: np.ndarray) -> np.ndarray:
+    """``times`` (M,) as floats; ValueError unless there are 3 or more, within the clip's
+    frames and not decreasing."""
     times = np.asarray(times, dtype=float).reshape(-1)
     last = len(motion) - 1
     if len(times) < 3:
@@ -68,19 +76,88 @@ def retime(motion: Motion, times: np.ndarray) -> Motion:
         raise ValueError(f"warp times must lie within the clip's frames 0-{last}")
     if np.any(np.diff(times) < 0.0):
         raise ValueError("warp times must not decrease")
+    return times
+
+
+def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
+    """Local bases (M, J', 4, 4) of ``joints`` (indices; all by default) played at source
+    ``times`` (M,) (checked by the caller): rotations slerped, translations linear between
+    the two frames around each time. Each output frame and joint is computed on its own:
+    a subset of frames or joints equals the whole play there."""
+    times = np.asarray(times, dtype=float).reshape(-1)
+    last = len(motion) - 1
     low = np.minimum(np.floor(times).astype(np.int64), last - 1)
     t = times - low
-    basis = motion.basis
-    rotation = quat_from_matrix(basis[..., :3, :3])
-    blended = quat_slerp(rotation[low], rotation[low + 1], t[:, None])
-    translation = basis[..., :3, 3]
-    moved = translation[low] + t[:, None, None] * (translation[low + 1] - translation[low])
+    basis = motion.basis if joints is None else motion.basis[:, joints]
+    before, after = basis[low], basis[low + 1]
+    blended = quat_slerp(quat_from_matrix(before[..., :3, :3]),
+                         quat_from_matrix(after[..., :3, :3]), t[:, None])
+    translation = before[..., :3, 3]
+    moved = translation + t[:, None, None] * (after[..., :3, 3] - translation)
     result = np.zeros((len(times),) + basis.shape[1:])
     result[..., :3, :3] = quat_to_matrix(blended)
     result[..., :3, 3] = moved
     result[..., 3, 3] = 1.0
-    return Motion(motion.skeleton, result, motion.object_matrix, motion.motion_joint,
-                  motion.fps, motion.legs, carried_contacts(motion, times))
+    return result
+
+
+def _chain_world(motion: Motion, times: np.ndarray) -> dict[int, np.ndarray]:
+    """World transforms ``{joint: (M, 4, 4)}`` of the motion joint and its ancestors,
+    ``motion`` played at ``times``: FK on that chain alone, its products in
+    ``core.skeleton.world_transforms``'s order."""
+    skeleton = motion.skeleton
+    chain = ancestors(skeleton, motion.motion_joint)
+    bases = retimed_bases(motion, times, chain)
+    top = motion.object_matrix
+    count = len(bases)
+    world: dict[int, np.ndarray] = {}
+    for column, joint in enumerate(chain):
+        parent = int(skeleton.parents[joint])
+        basis = np.ascontiguousarray(bases[:, column])
+        if parent < 0:
+            frame = top @ skeleton.rest_local[joint]
+        else:
+            frame = (world[parent].reshape(-1, 4) @ skeleton.rest_local[joint]).reshape(
+                count, 4, 4)
+        world[joint] = np.matmul(frame, basis)
+    return world
+
+
+def played_root(motion: Motion, times: np.ndarray, factor: float = 1.0,
+                keys: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The motion joint of ``scale_travel(retime(motion, times), factor)`` without the
+    rest of the skeleton: its world transforms (K, 4, 4) and its parent frames (K, 4, 4)
+    (``Motion.parent_frames``) on the output frames ``keys`` (all by default). The
+    travel is stretched about output frame 0, which is played for it."""
+    times = np.asarray(times, dtype=float).reshape(-1)
+    keys = np.arange(len(times)) if keys is None else np.asarray(keys, dtype=np.int64)
+    sample = np.concatenate((times[:1], times[keys]))
+    world = _chain_world(motion, sample)
+    joint = motion.motion_joint
+    parent = int(motion.skeleton.parents[joint])
+    rest = motion.skeleton.rest_local[joint]
+    if parent < 0:
+        frames = np.broadcast_to(motion.object_matrix @ rest, (len(keys), 4, 4))
+    else:
+        frames = world[parent][1:] @ rest
+    root = world[joint][1:].copy()
+    if factor != 1.0:
+        start = world[joint][0, :2, 3].copy()
+        root[:, :2, 3] = start + float(factor) * (root[:, :2, 3] - start)
+    return root, frames
+
+
+def played_bases(motion: Motion, times: np.ndarray, factor: float,
+                 keys: np.ndarray) -> np.ndarray:
+    """Every joint's bases (K, J, 4, 4) of ``scale_travel(retime(motion, times), factor)``
+    on the output frames ``keys`` alone (no other frame played but the first)."""
+    times = np.asarray(times, dtype=float).reshape(-1)
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1)
+    bases = retimed_bases(motion, times[keys])
+    if factor != 1.0:
+        root, frames = played_root(motion, times, factor, keys)
+        bases[:, motion.motion_joint] = inverse_similarity(frames) @ root
+    return bases
 
 
 def scale_travel(motion: Motion, factor: float) -> Motion:

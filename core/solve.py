@@ -157,6 +157,7 @@ def bind(
     backtrack_tolerance: float | None = None,
     heading_window: float | None = None,
     fps: float | None = None,
+    distance: np.ndarray | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
@@ -166,16 +167,23 @@ def bind(
     ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
     smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
     runs (``progress.hold_standing``), and the default window grows with the root's
-    speed (``default_heading_window``).
+    speed (``default_heading_window``). ``distance``: the progress distances
+    (``progress.progress_distances`` of this track, curve, mode and tolerance) when
+    already measured (``core.length.projected_distances``): not measured again.
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
     if not table.length > 0.0:
         raise ValueError("the path has zero length: fit with a clip whose root travels")
     u_time = track.time_parameter
-    distance = progress_distances(
-        progress, curve, table, track.positions, u_time, backtrack_tolerance
-    )
+    if distance is None:
+        distance = progress_distances(
+            progress, curve, table, track.positions, u_time, backtrack_tolerance
+        )
+    else:
+        distance = np.asarray(distance, dtype=float)
+        if distance.shape != (len(track),):
+            raise ValueError(f"distance must be ({len(track)},), got {distance.shape}")
     height = root_height(track, curve)
     offset = root_offset(track, curve, table, distance)
     if heading_window is None:

@@ -36,28 +36,31 @@ would need, and the frames where it could be.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from numbers import Integral, Real
 
 import numpy as np
 
-from .cycle import build_cycle
+from .cycle import CycledMotion, build_cycle
 from .length import (
     MAX_WARP,
     WARP_COST,
     Distances,
-    fitted_distances,
     length_plans,
     path_distances,
     plan_length,
+    projected_distances,
     source_times,
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
-from .progress import PROJECTED
-from .retime import retime, scale_travel
+from .retime import played_bases, played_root, retime, scale_travel
+from .rotations import quat_from_linear
 from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
@@ -109,19 +112,21 @@ class TimedMotion:
     """A motion made to meet marks at a speed.
 
     ``motion``: the result (bases, contacts carried, world), its frame ``i`` the scene's
-    ``first_frame + i``; ``source_frames`` (M,): the source frame each output frame
-    plays (fractional; across a seam the nearer); ``times`` (M,): the time of the built
-    motion (lead-in, loops, lead-out) it plays; ``rates`` (M,): the playback rate, built
-    frames per output frame; ``marks``: the marks met, in frame order, distances
+    ``first_frame + i``, played from ``built`` (the lead-in, loops and lead-out before the
+    warp) when first asked for; ``root`` its motion joint alone and ``basis_at`` its bases
+    on some frames, without playing the rest; ``source_frames`` (M,): the source frame each
+    output frame plays (fractional; across a seam the nearer); ``times`` (M,): the time of
+    the built motion (lead-in, loops, lead-out) it plays; ``rates`` (M,): the playback rate,
+    built frames per output frame; ``marks``: the marks met, in frame order, distances
     resolved (the end's is the curve's length, or the clip's with Length: Clip);
-    ``mark_times`` (K,) their built times; ``mark_distances`` (K,) the distances the
-    output reaches on their frames (the ``distances`` measure); ``levels`` (K,) the
-    marks' multiplier per segment; ``demanded`` (K,) the speed each segment asks of the
-    clip, x its own (its mean playback rate times the stride stretch); ``loop``, ``count``,
+    ``mark_times`` (K,) their built times; ``mark_distances`` (K,) the distances the output
+    reaches on their frames (the ``distances`` measure); ``levels`` (K,) the marks'
+    multiplier per segment; ``demanded`` (K,) the speed each segment asks of the clip, x its
+    own (its mean playback rate times the stride stretch); ``loop``, ``count``,
     ``travel_scale``: the built motion (``loop`` None with Length: Clip); ``length``;
     ``reached``: the motion plays to its end (False: the speed stopped it short)."""
 
-    motion: Motion
+    built: Motion
     source_frames: np.ndarray
     times: np.ndarray
     rates: np.ndarray
@@ -137,10 +142,29 @@ class TimedMotion:
     length: str
     reached: bool
 
+    def __len__(self) -> int:
+        return len(self.times)
+
     @property
     def end_frame(self) -> int:
         """The scene frame of the output's last frame."""
-        return self.first_frame + len(self.motion) - 1
+        return self.first_frame + len(self) - 1
+
+    @cached_property
+    def motion(self) -> Motion:
+        """The whole result: ``built`` played at ``times``, its travel stretched."""
+        return _play(self.built, self.times, self.travel_scale)
+
+    @cached_property
+    def root(self) -> tuple[np.ndarray, np.ndarray]:
+        """The result's motion joint: world transforms (M, 4, 4) and parent frames (M, 4,
+        4) (``core.retime.played_root``: the same as ``motion``'s, to rounding)."""
+        return played_root(self.built, self.times, self.travel_scale)
+
+    def basis_at(self, keys: np.ndarray) -> np.ndarray:
+        """The result's bases (K, J, 4, 4) on output frames ``keys``: ``motion.basis[keys]``
+        without playing the other frames."""
+        return played_bases(self.built, self.times, self.travel_scale, keys)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +194,71 @@ class _Choice:
     excess: float
     cost: float
     width: float
+
+
+class BuildCache:
+    """What the timing of one motion computes that does not depend on the curve, kept
+    across calls (a drag re-times the same motion on every step): the built motions
+    (lead-in, ``N`` loops, lead-out: ``core.cycle.build_cycle``) per loop window and
+    count, and per root track (memoized by its frames, positions and rotations: the
+    source's, each build's, each pass of the warp met again) the distances measured on
+    it. ``fit_timing`` gives the same result with it as without; one cache serves one
+    motion and one measure: ``fit`` (the pipeline's, ``closest_distances``: the fitted
+    path is kept too, ``fitted``) or ``distances``."""
+
+    def __init__(self, motion: Motion, fit: Callable[[RootTrack], object] | None = None,
+                 distances: Distances | None = None, size: int = 16):
+        if (fit is None) == (distances is None):
+            raise ValueError("a build cache measures with a fit or with distances")
+        self.motion = motion
+        self._fit = fit
+        self._measure = distances
+        self._size = size
+        self._cycles: OrderedDict[tuple, CycledMotion] = OrderedDict()
+        self._fits: OrderedDict[bytes, object] = OrderedDict()
+        self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
+
+    def cycle(self, loop: LoopWindow, count: int) -> CycledMotion:
+        """``build_cycle(motion, loop, count)``, built once."""
+        key = (loop.start, loop.stop, loop.transform.tobytes(), int(count))
+        return _remembered(self._cycles, key, self._size,
+                           lambda: build_cycle(self.motion, loop, count))
+
+    def fitted(self, track: RootTrack):
+        """``fit(track)``, fitted once per track."""
+        if self._fit is None:
+            raise ValueError("this build cache measures without a fit")
+        return _remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
+
+    def distances(self, track: RootTrack) -> np.ndarray:
+        """The measure's distances (N,) of ``track`` (``closest_distances`` of the fit),
+        measured once per track."""
+        if self._fit is not None:
+            measured = _remembered(self._distances, _digest(track), self._size,
+                                   lambda: projected_distances(track, self.fitted(track)))
+        else:
+            measured = _remembered(self._distances, _digest(track), self._size,
+                                   lambda: self._measure(track))
+        return measured.copy()
+
+
+def _digest(track: RootTrack) -> bytes:
+    digest = hashlib.sha1()
+    for values in (track.frames, track.positions, track.rotations):
+        digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
+    return digest.digest()
+
+
+def _remembered(store: OrderedDict, key, size: int, make):
+    """``store[key]``, made by ``make()`` when missing; the least recently used of more
+    than ``size`` dropped."""
+    if key in store:
+        store.move_to_end(key)
+        return store[key]
+    value = store[key] = make()
+    if len(store) > size:
+        store.popitem(last=False)
+    return value
 
 
 def _is_whole(value) -> bool:
@@ -255,8 +344,8 @@ def check_speed(speed: float, speed_curve=None) -> np.ndarray:
 
 def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
             candidates, distances: Distances, max_warp: float,
-            max_error: float) -> list[_Build]:
-    """The motions to choose from (module docstring)."""
+            max_error: float, cache: BuildCache | None = None) -> list[_Build]:
+    """The motions to choose from (module docstring); built once with a ``cache``."""
     if length == CLIP:
         s = distances(motion.root_track())
         return [_Build(motion, np.arange(len(motion), dtype=float), s, 1.0, 0.0, None, 1)]
@@ -269,7 +358,8 @@ def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
         plan_length(motion, target, loop, candidates, measure, max_warp, max_error)  # raises
     builds = []
     for plan in plans:
-        built = build_cycle(motion, plan.loop, plan.count)
+        built = (build_cycle(motion, plan.loop, plan.count) if cache is None
+                 else cache.cycle(plan.loop, plan.count))
         s = distances(built.motion.root_track())
         scale = target / s[-1]
         if abs(scale - 1.0) > max_warp:
@@ -410,7 +500,8 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
                distances: Distances | None = None, max_warp: float = MAX_WARP,
                max_error: float = MAX_SEAM_ERROR,
                rate_range: tuple[float, float] = (MIN_RATE, MAX_RATE),
-               ease_seconds: float = EASE_SECONDS) -> TimedMotion:
+               ease_seconds: float = EASE_SECONDS,
+               cache: BuildCache | None = None) -> TimedMotion:
     """``motion`` timed to meet ``marks`` along a curve of arc length ``curve_length``
     (scene units), its first frame the scene's ``first_frame`` (see the module
     docstring). ``speed``: the global factor; ``speed_curve``: samples per output frame
@@ -418,7 +509,9 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     ``length``: ``CURVE`` (walk the curve to its end, loops added or dropped) or
     ``CLIP`` (the clip's own distance); ``loop``, ``candidates``: as
     ``core.length.plan_length``; ``distances``: the pipeline's measure
-    (``closest_distances``), else the smoothed ground path.
+    (``closest_distances``), else the smoothed ground path; ``cache``: a ``BuildCache``
+    of ``motion`` (its measure then stands for ``distances``), the same result, the
+    parts that do not depend on the curve built once.
     TimingError for bad marks or speeds, and marks the rate range cannot meet;
     ValueError (``core.length``) when the curve cannot be walked at all."""
     if length not in (CURVE, CLIP):
@@ -430,9 +523,13 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     v = check_speed(speed, speed_curve)
     marks = check_marks(marks, first_frame, curve_length)
     first = int(first_frame)
+    if cache is not None:
+        if cache.motion is not motion:
+            raise ValueError("the build cache is another motion's")
+        distances = cache.distances
     distances = distances or _ground_distances(motion.fps)
     builds = _builds(motion, curve_length, length, loop, candidates, distances, max_warp,
-                     max_error)
+                     max_error, cache)
     if length == CLIP:
         walked = float(builds[0].distances[-1])
         tol = _end_tolerance(walked)
@@ -462,7 +559,7 @@ def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
     which holds the path point while the root sways about it). ``core.solve`` puts that
     point on the curve's point at the same arc length, so the root's closest point on
     the curve is there (to the path frame's turn over the root's sideways offset)."""
-    return fitted_distances(fit, None, PROJECTED)
+    return lambda track: projected_distances(track, fit(track))
 
 
 def _ground_distances(fps: float) -> Distances:
@@ -486,24 +583,23 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
             if best is None:
                 raise timed.problem
             break  # the marks are met as closely as the passes within it did
-        result = _play(build.motion, timed.warp.times, scale)
-        got = distances(result.root_track())
+        got = distances(_played_track(build.motion, timed.warp.times, scale))
         errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
         worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
         if best is None or worst < best[0]:
-            best = (worst, timed, result, got, scale)
+            best = (worst, timed, got, scale)
         if worst <= tolerance:
             break
         aims = aims + errors
         if length == CURVE:
             scale *= curve_length / got[-1]
-    _, timed, result, got, scale = best  # the pass nearest the marks
+    _, timed, got, scale = best  # the pass nearest the marks
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
     return TimedMotion(
-        motion=result,
+        built=build.motion,
         source_frames=source_times(build.source_frames, warp.times),
         times=warp.times,
         rates=warp.rates,
@@ -521,10 +617,22 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     )
 
 
-def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
-    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+def _played_track(motion: Motion, times: np.ndarray, scale: float) -> RootTrack:
+    """The root track of ``_play(motion, times, scale)``, its motion joint alone played."""
+    _check_frames(times)
+    world, _frames = played_root(motion, times, scale)
+    return RootTrack(np.arange(len(times), dtype=float), world[:, :3, 3],
+                     quat_from_linear(world[:, :3, :3]))
+
+
+def _check_frames(times: np.ndarray) -> None:
     if len(times) < 3:
         raise TimingError(f"the timing leaves {len(times)} frame(s): at least 3 are needed "
                           "(a later end frame)")
+
+
+def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
+    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+    _check_frames(times)
     played = retime(motion, times)
     return played if scale == 1.0 else scale_travel(played, scale)

@@ -58,6 +58,16 @@ def motion_joint_arrays(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     return world, np.linalg.inv(in_object)
 
 
+def timed_root_arrays(timed) -> tuple[np.ndarray, np.ndarray]:
+    """``motion_joint_arrays`` of a ``core.timing.TimedMotion``'s result from its motion
+    joint alone (``TimedMotion.root``: the rest of the skeleton not played)."""
+    world, frames = timed.root
+    top = np.linalg.inv(timed.built.object_matrix)
+    if frames.strides[0] == 0:  # a static parent: one frame for all
+        return world, np.broadcast_to(np.linalg.inv(top @ frames[0]), frames.shape)
+    return world, np.linalg.inv(top @ frames)
+
+
 def stretched_distances(distances: np.ndarray, from_length: float,
                         to_length: float) -> np.ndarray:
     """Mark distances (K,) set on a curve ``from_length`` long, on the same curve stretched
