@@ -49,13 +49,19 @@ class CachedBinding:
                                             .quaternions)
         self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
         self.end_inverses = np.linalg.inv(source[[0, -1]])
-        linear = self.basis_from_armature[:, :3, :3]
+        # one matrix broadcast to every frame (a timed root's static parent): checked once
+        shared = self.basis_from_armature.strides[0] == 0
+        linear = self.basis_from_armature[:1 if shared else None, :3, :3]
         self.rigid = bool(
             np.allclose(self.unrotated, np.eye(3), atol=1e-5)
             and np.allclose(linear @ np.swapaxes(linear, 1, 2), np.eye(3), atol=1e-5)
         )
         self.basis_quaternions = io.rotations.quat_from_matrix(linear)
-        self.basis_constant = bool(np.all(self.basis_from_armature == self.basis_from_armature[:1]))
+        if shared:
+            self.basis_quaternions = np.broadcast_to(self.basis_quaternions,
+                                                     (len(self.frames), 4))
+        self.basis_constant = shared or bool(
+            np.all(self.basis_from_armature == self.basis_from_armature[:1]))
         self.writer = io.KeyWriter()
 
 

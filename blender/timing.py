@@ -43,7 +43,12 @@ from ..core.skeleton import (
 )
 from ..core.solve import bind, solve
 from ..core.timing import CLIP, CURVE, BuildCache, Mark, fit_timing
-from ..core.timing_path import stretched_distances, timed_root_arrays, timing_fit
+from ..core.timing_path import (
+    stretched_curve,
+    stretched_distances,
+    timed_root_arrays,
+    timing_fit,
+)
 from ..core.track import RootTrack
 from . import binding, io
 from . import feet as feet_io
@@ -92,6 +97,7 @@ class TimedEntry:
     cached: object
     marks: np.ndarray  # (K,) the marks' distances on the curve as solved
     feet: object = None  # feet.FeetCache of the timed motion when Lock Feet is on
+    curve_length: float = 0.0  # the curve's arc length, scene units
 
 
 def speed_fcurve(ob):
@@ -166,7 +172,7 @@ def build_source(ob, entry) -> TimingSource:
     fit = timing_fit(leg, fps, float(top[2, 3]), settings.follow_height)
     return TimingSource(motion, int(round(frames[0])), candidates, loop_error, fit,
                         skeleton.names, channels, scales, source_slide,
-                        BuildCache(motion, fit=fit))
+                        BuildCache(motion, fit=fit, scale_free=not settings.follow_height))
 
 
 def _source_legs(ob, skeleton, bone: str, world: np.ndarray) -> tuple:
@@ -273,13 +279,16 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         length=settings.length, candidates=source.candidates, cache=source.cache)
     world, from_object = timed_root_arrays(timed)
     count = len(timed)
-    measured = RootTrack(np.arange(count, dtype=float), world[:, :3, 3],
-                         rotations.quat_from_linear(world[:, :3, :3]))  # as the timing did
-    fitted_curve = source.cache.fitted(measured)  # the fit the marks were met on
-    projected = (source.cache.distances(measured) if settings.progress == PROJECTED
-                 else None)
+    # the fit and distances the marks were met on: of the root as measured, stretched
+    measured = timed.track or RootTrack(np.arange(count, dtype=float), world[:, :3, 3],
+                                        rotations.quat_from_linear(world[:, :3, :3]))
+    factor = timed.track_scale
+    fitted_curve = stretched_curve(source.cache.fitted(measured), measured.positions[0],
+                                   factor)
+    projected = (factor * source.cache.distances(measured)
+                 if settings.progress == PROJECTED else None)
     frames = source.first_frame + np.arange(count, dtype=float)
-    track = RootTrack(frames, measured.positions, measured.rotations)
+    track = RootTrack(frames, world[:, :3, 3], measured.rotations)
     path_binding = bind(track, fitted_curve, settings.progress, settings.orientation,
                         fps=source.motion.fps, distance=projected)
     bone = settings.fitted_bone
@@ -288,7 +297,7 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         source.channels[bone].euler_reference if bone in source.channels else None,
         path_binding)
     feet = timed_feet(source, timed, path_binding, fitted_curve) if settings.lock_feet else None
-    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy(), feet)
+    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy(), feet, length)
     return entry.timed
 
 
@@ -449,7 +458,7 @@ def resolve(ob, entry, curve, fingerprint: str, drag: bool, live: bool,
     fingerprint = hashlib.sha1((fingerprint + te.key).encode()).hexdigest()
     if drag and fingerprint == entry.last_solved:
         return None
-    path_length = ArcLengthTable.for_curve(curve).length
+    path_length = te.curve_length
     shown = live and show_live(ob, entry, te, curve)
     if not shown:
         write_whole(ob, entry, te, output_bag, curve)

@@ -115,27 +115,64 @@ def fit_polynomial(
     return PolynomialPath(coefficients, follow_height, floor_height), notes
 
 
-def _normal_equations(
-    u: np.ndarray, target: np.ndarray, control_points: int, order: int, smoothing: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(B^T B + s D^T D, B^T target)`` for the clamped uniform basis ``B`` at ``u``.
+@dataclass(frozen=True, eq=False)
+class BSplineSystem:
+    """The least-squares system of a clamped uniform B-spline fit at parameters ``u``:
+    ``B^T B + s D^T D`` (``normal``, K x K) and the k non-zero basis values per sample
+    (``columns``, ``values``, (N, k)) that make ``B^T target``. It depends on ``u``, the
+    point count, order and smoothing, not on the target: a caller fitting many tracks
+    sampled alike (the add-on's timed root on every drag step) builds it once."""
 
-    Built from the k non-zero basis values per sample (O(N k^2), no dense N x K matrix);
-    ``D`` is the second difference of the control points, ``s = smoothing N / K``.
-    """
-    knots = bspline.clamped_uniform_knots(control_points, order)
-    spans, values = bspline.basis_functions(knots, order, u)
-    columns = spans[:, None] - order + 1 + np.arange(order)
-    pairs = columns[:, :, None] * control_points + columns[:, None, :]
-    products = values[:, :, None] * values[:, None, :]
-    normal = np.bincount(pairs.ravel(), products.ravel(), control_points**2)
-    normal = normal.reshape(control_points, control_points)
-    right = np.stack([np.bincount(columns.ravel(), (values * target[:, None, axis]).ravel(),
-                                  control_points) for axis in range(target.shape[1])], axis=1)
-    if smoothing > 0.0 and control_points >= 3:
-        second_difference = np.diff(np.eye(control_points), n=2, axis=0)
-        normal += smoothing * len(u) / control_points * (second_difference.T @ second_difference)
-    return normal, right
+    u: np.ndarray
+    control_points: int
+    order: int
+    smoothing: float
+    columns: np.ndarray
+    values: np.ndarray
+    normal: np.ndarray
+    well_conditioned: bool
+
+    @classmethod
+    def of(cls, u: np.ndarray, control_points: int, order: int,
+           smoothing: float) -> BSplineSystem:
+        """Built from the k non-zero basis values per sample (O(N k^2), no dense N x K
+        matrix); ``D`` is the second difference of the control points, ``s = smoothing N
+        / K``."""
+        knots = bspline.clamped_uniform_knots(control_points, order)
+        spans, values = bspline.basis_functions(knots, order, u)
+        columns = spans[:, None] - order + 1 + np.arange(order)
+        pairs = columns[:, :, None] * control_points + columns[:, None, :]
+        products = values[:, :, None] * values[:, None, :]
+        normal = np.bincount(pairs.ravel(), products.ravel(), control_points**2)
+        normal = normal.reshape(control_points, control_points)
+        if smoothing > 0.0 and control_points >= 3:
+            second_difference = np.diff(np.eye(control_points), n=2, axis=0)
+            normal += smoothing * len(u) / control_points * (
+                second_difference.T @ second_difference)
+        return cls(np.asarray(u, dtype=float), control_points, order, smoothing, columns,
+                   values, normal, bool(np.linalg.cond(normal) < 1e10))
+
+    def right(self, target: np.ndarray) -> np.ndarray:
+        """``B^T target`` (K, D) of ``target`` (N, D)."""
+        return np.stack([np.bincount(self.columns.ravel(),
+                                     (self.values * target[:, None, axis]).ravel(),
+                                     self.control_points) for axis in range(target.shape[1])],
+                        axis=1)
+
+    def solve(self, target: np.ndarray) -> np.ndarray:
+        """Control points (K, 3) minimizing ``|B P - target|^2 + smoothing |D2 P|^2``
+        (``_least_squares_control``)."""
+        if self.well_conditioned:
+            return np.linalg.solve(self.normal, self.right(target))
+        knots = bspline.clamped_uniform_knots(self.control_points, self.order)
+        basis = bspline.basis_matrix(knots, self.order, self.u)
+        if self.smoothing > 0.0 and self.control_points >= 3:
+            second_difference = np.diff(np.eye(self.control_points), n=2, axis=0)
+            scale = self.smoothing * len(self.u) / self.control_points
+            basis = np.vstack((basis, np.sqrt(scale) * second_difference))
+            target = np.vstack((target, np.zeros((self.control_points - 2, 3))))
+        control, *_ = np.linalg.lstsq(basis, target, rcond=None)
+        return control
 
 
 def _least_squares_control(
@@ -148,35 +185,27 @@ def _least_squares_control(
 ) -> np.ndarray:
     """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2.
 
-    Normal equations ``(B^T B + s D^T D) P = B^T target``: K x K, well conditioned for a
-    B-spline basis sampled densely (each row is a partition of unity over k points);
-    least squares by SVD is the fallback where a span holds no sample.
+    Normal equations ``(B^T B + s D^T D) P = B^T target`` (``BSplineSystem``): K x K,
+    well conditioned for a B-spline basis sampled densely (each row is a partition of
+    unity over k points); least squares by SVD is the fallback where a span holds no
+    sample.
 
     ``ends`` (2, 3): the first and last control points are fixed there (with clamped knots
     the curve starts and ends on them) and the inner ones solve the system's inner rows
     with the ends' columns moved to the right-hand side.
     """
-    normal, right = _normal_equations(u, target, control_points, order, smoothing)
-    if ends is not None:
-        inner = slice(1, control_points - 1)
-        right = right[inner] - normal[inner][:, [0, -1]] @ ends
-        normal = normal[inner, inner]
-        if len(normal) and np.linalg.cond(normal) < 1e10:
-            right = np.linalg.solve(normal, right)
-        elif len(normal):
-            right = np.linalg.lstsq(normal, right, rcond=None)[0]
-        return np.vstack((ends[:1], right, ends[1:]))
-    if np.linalg.cond(normal) < 1e10:
-        return np.linalg.solve(normal, right)
-    knots = bspline.clamped_uniform_knots(control_points, order)
-    basis = bspline.basis_matrix(knots, order, u)
-    if smoothing > 0.0 and control_points >= 3:
-        second_difference = np.diff(np.eye(control_points), n=2, axis=0)
-        scale = smoothing * len(u) / control_points
-        basis = np.vstack((basis, np.sqrt(scale) * second_difference))
-        target = np.vstack((target, np.zeros((control_points - 2, 3))))
-    control, *_ = np.linalg.lstsq(basis, target, rcond=None)
-    return control
+    system = BSplineSystem.of(u, control_points, order, smoothing)
+    if ends is None:
+        return system.solve(target)
+    normal, right = system.normal, system.right(target)
+    inner = slice(1, control_points - 1)
+    right = right[inner] - normal[inner][:, [0, -1]] @ ends
+    normal = normal[inner, inner]
+    if len(normal) and np.linalg.cond(normal) < 1e10:
+        right = np.linalg.solve(normal, right)
+    elif len(normal):
+        right = np.linalg.lstsq(normal, right, rcond=None)[0]
+    return np.vstack((ends[:1], right, ends[1:]))
 
 
 def polynomial_to_nurbs(
@@ -202,8 +231,11 @@ def fit_bspline(
     follow_height: bool = False,
     floor_height: float = 0.0,
     smoothing: float = 1e-6,
+    system: BSplineSystem | None = None,
 ) -> NurbsCurve:
-    """Direct least-squares B-spline fit of the root positions at normalized time."""
+    """Direct least-squares B-spline fit of the root positions at normalized time.
+    ``system``: its ``BSplineSystem`` when already built (the same time parameters, point
+    count, order and smoothing)."""
     bspline.check_order(order, control_points)
     if control_points > len(track):
         raise ValueError(
@@ -211,7 +243,12 @@ def fit_bspline(
             f"use at most {len(track)} control points"
         )
     target = _ground(track.positions, follow_height, floor_height)
-    control = _least_squares_control(track.time_parameter, target, control_points, order, smoothing)
+    if system is None:
+        system = BSplineSystem.of(track.time_parameter, control_points, order, smoothing)
+    elif (system.control_points, system.order, system.smoothing) != (
+            control_points, order, smoothing) or len(system.u) != len(track):
+        raise ValueError("the B-spline system was built for another fit")
+    control = system.solve(target)
     if not follow_height:
         control[:, 2] = floor_height
     return NurbsCurve(control, order=order)

@@ -40,7 +40,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from numbers import Integral, Real
 
@@ -141,6 +141,9 @@ class TimedMotion:
     travel_scale: float
     length: str
     reached: bool
+    played: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    track: RootTrack | None = field(default=None, repr=False)  # the root track measured
+    track_scale: float = 1.0  # its measures times this are the result's (scale_free)
 
     def __len__(self) -> int:
         return len(self.times)
@@ -158,7 +161,10 @@ class TimedMotion:
     @cached_property
     def root(self) -> tuple[np.ndarray, np.ndarray]:
         """The result's motion joint: world transforms (M, 4, 4) and parent frames (M, 4,
-        4) (``core.retime.played_root``: the same as ``motion``'s, to rounding)."""
+        4) (``core.retime.played_root``, ``played`` when the timing kept it: the same as
+        ``motion``'s, to rounding)."""
+        if self.played is not None:
+            return self.played
         return played_root(self.built, self.times, self.travel_scale)
 
     def basis_at(self, keys: np.ndarray) -> np.ndarray:
@@ -204,25 +210,41 @@ class BuildCache:
     source's, each build's, each pass of the warp met again) the distances measured on
     it. ``fit_timing`` gives the same result with it as without; one cache serves one
     motion and one measure: ``fit`` (the pipeline's, ``closest_distances``: the fitted
-    path is kept too, ``fitted``) or ``distances``."""
+    path is kept too, ``fitted``) or ``distances``.
+
+    ``scale_free``: the measure stretches with the travel (a track whose ground travel is
+    stretched by ``f`` about its first frame measures ``f`` times the distances): true of
+    ``closest_distances`` with a fit linear in the points that lays the path on the floor
+    (``core.timing_path.timing_fit`` without Follow Height: the projection is horizontal)
+    and of the smoothed ground path. The warp's passes then measure the motion played but
+    not stretched, and multiply: once per playing, whatever the stretch (on a drag the
+    curve's length changes the stretch on every step, the frame count only now and
+    then)."""
 
     def __init__(self, motion: Motion, fit: Callable[[RootTrack], object] | None = None,
-                 distances: Distances | None = None, size: int = 16):
+                 distances: Distances | None = None, size: int = 16,
+                 scale_free: bool = False):
         if (fit is None) == (distances is None):
             raise ValueError("a build cache measures with a fit or with distances")
         self.motion = motion
+        self.scale_free = bool(scale_free)
         self._fit = fit
         self._measure = distances
         self._size = size
-        self._cycles: OrderedDict[tuple, CycledMotion] = OrderedDict()
+        self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
         self._fits: OrderedDict[bytes, object] = OrderedDict()
         self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
 
-    def cycle(self, loop: LoopWindow, count: int) -> CycledMotion:
-        """``build_cycle(motion, loop, count)``, built once."""
+    def cycle(self, loop: LoopWindow, count: int) -> tuple[CycledMotion, np.ndarray]:
+        """``build_cycle(motion, loop, count)`` and its distances (N,), built once."""
         key = (loop.start, loop.stop, loop.transform.tobytes(), int(count))
-        return _remembered(self._cycles, key, self._size,
-                           lambda: build_cycle(self.motion, loop, count))
+
+        def make():
+            built = build_cycle(self.motion, loop, count)
+            return built, self.distances(built.motion.root_track())
+
+        built, distances = _remembered(self._cycles, key, self._size, make)
+        return built, distances.copy()
 
     def fitted(self, track: RootTrack):
         """``fit(track)``, fitted once per track."""
@@ -358,9 +380,11 @@ def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
         plan_length(motion, target, loop, candidates, measure, max_warp, max_error)  # raises
     builds = []
     for plan in plans:
-        built = (build_cycle(motion, plan.loop, plan.count) if cache is None
-                 else cache.cycle(plan.loop, plan.count))
-        s = distances(built.motion.root_track())
+        if cache is None:
+            built = build_cycle(motion, plan.loop, plan.count)
+            s = distances(built.motion.root_track())
+        else:
+            built, s = cache.cycle(plan.loop, plan.count)
         scale = target / s[-1]
         if abs(scale - 1.0) > max_warp:
             continue  # the estimate was off: this count walks beyond the stretch
@@ -549,7 +573,7 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
         raise min(choices, key=lambda c: c.excess).problem
     choice = min(fitting, key=lambda c: c.cost)
     return _meet(choice, marks, targets, first, v, distances, curve_length, length,
-                 rate_range, motion.fps)
+                 rate_range, motion.fps, cache is not None and cache.scale_free)
 
 
 def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
@@ -568,8 +592,10 @@ def _ground_distances(fps: float) -> Distances:
 
 def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: int,
           speed: np.ndarray, distances: Distances, curve_length: float, length: str,
-          rate_range: tuple[float, float], fps: float) -> TimedMotion:
-    """The chosen warp, measured and corrected until the marks are met."""
+          rate_range: tuple[float, float], fps: float,
+          scale_free: bool = False) -> TimedMotion:
+    """The chosen warp, measured and corrected until the marks are met (``scale_free``:
+    the measure stretches with the travel, ``BuildCache``)."""
     build = choice.build
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     aims, scale = targets.copy(), build.scale
@@ -583,18 +609,24 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
             if best is None:
                 raise timed.problem
             break  # the marks are met as closely as the passes within it did
-        got = distances(_played_track(build.motion, timed.warp.times, scale))
+        if scale_free:  # measured unstretched (the same for every stretch), multiplied
+            played, track = _played_track(build.motion, timed.warp.times, 1.0)
+            got = scale * distances(track)
+            played = _stretched(played, scale)
+        else:
+            played, track = _played_track(build.motion, timed.warp.times, scale)
+            got = distances(track)
         errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
         worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
         if best is None or worst < best[0]:
-            best = (worst, timed, got, scale)
+            best = (worst, timed, got, scale, played, track)
         if worst <= tolerance:
             break
         aims = aims + errors
         if length == CURVE:
             scale *= curve_length / got[-1]
-    _, timed, got, scale = best  # the pass nearest the marks
+    _, timed, got, scale, played, track = best  # the pass nearest the marks
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
@@ -614,15 +646,32 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         travel_scale=scale,
         length=length,
         reached=warp.reached,
+        played=played,
+        track=track,
+        track_scale=scale if scale_free else 1.0,
     )
 
 
-def _played_track(motion: Motion, times: np.ndarray, scale: float) -> RootTrack:
-    """The root track of ``_play(motion, times, scale)``, its motion joint alone played."""
+def _played_track(motion: Motion, times: np.ndarray, scale: float):
+    """``played_root`` of ``_play(motion, times, scale)`` (its motion joint alone played)
+    and its root track."""
     _check_frames(times)
-    world, _frames = played_root(motion, times, scale)
-    return RootTrack(np.arange(len(times), dtype=float), world[:, :3, 3],
-                     quat_from_linear(world[:, :3, :3]))
+    played = played_root(motion, times, scale)
+    world = played[0]
+    return played, RootTrack(np.arange(len(times), dtype=float), world[:, :3, 3],
+                             quat_from_linear(world[:, :3, :3]))
+
+
+def _stretched(played: tuple[np.ndarray, np.ndarray],
+               scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """``played_root``'s arrays with the travel stretched by ``scale`` about frame 0."""
+    world, frames = played
+    if scale == 1.0:
+        return world, frames
+    world = world.copy()
+    start = world[0, :2, 3].copy()
+    world[:, :2, 3] = start + float(scale) * (world[:, :2, 3] - start)
+    return world, frames
 
 
 def _check_frames(times: np.ndarray) -> None:

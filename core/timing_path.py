@@ -11,17 +11,23 @@ timing measures with it on every pass), measures the marks on it
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Callable
 
 import numpy as np
 
-from .fit import fit_bspline
+from . import bspline
+from .fit import BSplineSystem, fit_bspline
 from .motion import Motion
 from .track import RootTrack
 
 POINTS_PER_LEG = 1.0 / 1.2  # control points per leg of the timed root's travel
 POINTS_PER_SECOND = 1.5  # or per second of it, whichever is more
 MIN_POINTS = 16
+ORDER = 4  # the fit's B-spline order (cubic)
+SMOOTHING = 1e-6  # core.fit.fit_bspline's default
+SYSTEMS_KEPT = 8
 
 
 def timing_points(track: RootTrack, leg_length: float, fps: float) -> int:
@@ -40,11 +46,27 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
     B-spline (order 4, ``core.fit.fit_bspline``: the curve ``fit_path`` makes with
     B-Spline, without its quality report) with ``timing_points`` control points: one
     solve, as the timing measures distances with it on every pass. ``leg_length``
-    scene units, ``fps`` the frames' rate."""
+    scene units, ``fps`` the frames' rate. The least-squares system of each sampling and
+    point count is kept (``core.fit.BSplineSystem``, the last ``SYSTEMS_KEPT``): a drag
+    fits tracks of the same frames over and over."""
+
+    systems: OrderedDict[tuple, BSplineSystem] = OrderedDict()
 
     def fit(track: RootTrack):
-        return fit_bspline(track, timing_points(track, leg_length, fps), 4, follow_height,
-                           floor_height)
+        points = timing_points(track, leg_length, fps)
+        u = track.time_parameter
+        key = (points, hashlib.sha1(np.ascontiguousarray(u).tobytes()).digest())
+        system = systems.get(key)
+        if system is None:
+            bspline.check_order(ORDER, points)
+            if points <= len(track):
+                system = systems[key] = BSplineSystem.of(u, points, ORDER, SMOOTHING)
+                if len(systems) > SYSTEMS_KEPT:
+                    systems.popitem(last=False)
+        else:
+            systems.move_to_end(key)
+        return fit_bspline(track, points, ORDER, follow_height, floor_height, SMOOTHING,
+                           system)
 
     return fit
 
@@ -66,6 +88,20 @@ def timed_root_arrays(timed) -> tuple[np.ndarray, np.ndarray]:
     if frames.strides[0] == 0:  # a static parent: one frame for all
         return world, np.broadcast_to(np.linalg.inv(top @ frames[0]), frames.shape)
     return world, np.linalg.inv(top @ frames)
+
+
+def stretched_curve(curve, start: np.ndarray, factor: float):
+    """``curve`` (a ``core.curves.NurbsCurve``) with its control points' ground position
+    stretched by ``factor`` about ``start`` (x, y), heights kept: the fit of a track whose
+    travel ``core.retime.scale_travel`` stretched about ``start``, when the fit is linear
+    in the points and lays the path on the floor (``timing_fit`` without Follow Height)."""
+    if factor == 1.0:
+        return curve
+    points = np.array(curve.points, dtype=float)
+    start = np.asarray(start, dtype=float)[:2]
+    points[:, :2] = start + float(factor) * (points[:, :2] - start)
+    return type(curve)(points, order=curve.order, weights=curve.weights,
+                       endpoint=curve.endpoint)
 
 
 def stretched_distances(distances: np.ndarray, from_length: float,
