@@ -548,3 +548,8 @@ def test_the_whole_timed_clip_follows_a_drag_that_stretches_it(live_timed, tmp_p
     assert last_frame(ob) < longer
     whole, _ = whole_solve(mp, ob)
     assert_same_keys(completed, whole)
+    # and what a re-solve from nothing writes (no build, fit or measure kept from the
+    # drag's steps): the caches only spare work
+    mp.blender.solver.clear_cache()
+    fresh, _ = whole_solve(mp, ob)
+    assert_same_keys(completed, fresh)

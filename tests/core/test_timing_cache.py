@@ -1,0 +1,159 @@
+"""What a Length: Curve drag reuses from step to step (issue 14, the drag cost): the built
+motions and their distances (``core.timing.BuildCache``), the motion joint or a few
+frames played alone (``core.retime.played_root``, ``played_bases``), the timing fit's
+least-squares system (``core.fit.BSplineSystem``), the projection measured once
+(``core.length.projected_distances``, ``core.solve.bind(distance=)``) and a measure that
+stretches with the travel (``scale_free``). Each must give what the whole computation
+gives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from core.arc_length import ArcLengthTable
+from core.fit import BSplineSystem, fit_bspline
+from core.length import projected_distances
+from core.loop import loop_candidates
+from core.motion import Motion
+from core.retime import played_bases, played_root, retime, retimed_bases, scale_travel
+from core.sample_clip import make_walk_clip
+from core.solve import bind
+from core.timing import CURVE, BuildCache, Mark, closest_distances, fit_timing
+from core.timing_path import stretched_curve, timing_fit
+from core.track import RootTrack
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """The generated walk, moved off the origin (the object matrix), its candidates, its
+    timing fit and the length of the fitted path."""
+    plain = Motion.from_bvh(make_walk_clip(), 0.01)
+    top = plain.object_matrix.copy()
+    top[:3, 3] = (0.7, -1.3, 0.0)
+    motion = Motion.from_basis(plain.skeleton, plain.basis, top, plain.motion_joint,
+                               plain.fps, plain.legs, plain.contacts)
+    fit = timing_fit(motion.leg_length, motion.fps)
+    length = ArcLengthTable.for_curve(fit(motion.root_track())).length
+    return motion, loop_candidates(motion), fit, length
+
+
+def warp_times(motion: Motion) -> np.ndarray:
+    return np.linspace(0.0, len(motion) - 1.0, int(1.37 * len(motion)))
+
+
+def test_retimed_bases_of_some_joints_are_the_whole_retimes(walk):
+    motion = walk[0]
+    times = warp_times(motion)
+    whole = retime(motion, times).basis
+    joints = [motion.motion_joint, 3, 7]
+    np.testing.assert_array_equal(retimed_bases(motion, times, joints), whole[:, joints])
+    np.testing.assert_array_equal(retimed_bases(motion, times[[5, 40]]), whole[[5, 40]])
+
+
+@pytest.mark.parametrize("factor", [1.0, 1.08])
+def test_the_root_or_a_few_frames_played_alone_are_the_whole_plays(walk, factor):
+    motion = walk[0]
+    times = warp_times(motion)
+    played = retime(motion, times)
+    whole = played if factor == 1.0 else scale_travel(played, factor)
+    world, frames = played_root(motion, times, factor)
+    np.testing.assert_allclose(world, whole.world[:, motion.motion_joint], atol=1e-12)
+    np.testing.assert_allclose(frames, whole.parent_frames(), atol=1e-12)
+    keys = np.array([0, 17, len(times) - 1])
+    np.testing.assert_allclose(played_bases(motion, times, factor, keys), whole.basis[keys],
+                               atol=1e-12)
+
+
+def test_a_bspline_system_fits_as_fit_bspline(walk):
+    motion = walk[0]
+    track = motion.root_track()
+    system = BSplineSystem.of(track.time_parameter, 20, 4, 1e-6)
+    np.testing.assert_array_equal(fit_bspline(track, 20, system=system).points,
+                                  fit_bspline(track, 20).points)
+    with pytest.raises(ValueError, match="another fit"):
+        fit_bspline(track, 21, system=system)
+
+
+def test_projected_distances_are_the_binds_and_bind_takes_them(walk):
+    motion, _, fit, _ = walk
+    track = motion.root_track()
+    curve = fit(track)
+    measured = projected_distances(track, curve)
+    np.testing.assert_array_equal(measured, bind(track, curve, "PROJECTED").distance)
+    np.testing.assert_array_equal(closest_distances(fit)(track), measured)
+    given = bind(track, curve, "PROJECTED", fps=motion.fps, distance=measured)
+    own = bind(track, curve, "PROJECTED", fps=motion.fps)
+    np.testing.assert_array_equal(given.distance, own.distance)
+    np.testing.assert_array_equal(given.residual_translation, own.residual_translation)
+    with pytest.raises(ValueError, match="distance must be"):
+        bind(track, curve, "PROJECTED", distance=measured[:-1])
+
+
+def test_the_timing_fit_and_its_distances_stretch_with_the_travel(walk):
+    """What ``scale_free`` stands on: a track stretched about its first frame fits the
+    stretched curve and measures the stretched distances (to rounding)."""
+    motion, _, fit, _ = walk
+    track = motion.root_track()
+    factor = 1.07
+    start = track.positions[0, :2]
+    positions = track.positions.copy()
+    positions[:, :2] = start + factor * (positions[:, :2] - start)
+    stretched = RootTrack(track.frames, positions, track.rotations)
+    curve = fit(track)
+    own = fit(stretched)
+    assert len(own.points) == len(curve.points)  # the same point count at this stretch
+    np.testing.assert_allclose(stretched_curve(curve, start, factor).points, own.points,
+                               atol=1e-9)
+    np.testing.assert_allclose(projected_distances(stretched, own),
+                               factor * projected_distances(track, curve), rtol=1e-9,
+                               atol=1e-9)
+
+
+def assert_same_timing(got, expected, exact: bool = True):
+    compare = np.testing.assert_array_equal if exact else (
+        lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-9))
+    assert (got.count, got.loop) == (expected.count, expected.loop)
+    compare(got.times, expected.times)
+    compare(np.array([got.travel_scale]), np.array([expected.travel_scale]))
+    compare(got.root[0], expected.root[0])
+    compare(got.motion.basis, expected.motion.basis)
+
+
+def test_a_build_cache_gives_the_timing_without_it(walk):
+    motion, candidates, fit, length = walk
+    marks = [Mark(0.6 * 2.2 * length, 150)]
+    plain = fit_timing(motion, 2.2 * length, marks, length=CURVE, candidates=candidates,
+                       distances=closest_distances(fit))
+    cache = BuildCache(motion, fit=fit)
+    for _ in range(2):  # built, then reused
+        assert_same_timing(fit_timing(motion, 2.2 * length, marks, length=CURVE,
+                                      candidates=candidates, cache=cache), plain)
+    with pytest.raises(ValueError, match="another motion"):
+        fit_timing(Motion.from_bvh(make_walk_clip(), 0.01), length, cache=cache)
+
+
+def test_a_scale_free_cache_measures_each_frame_count_once(walk):
+    """Two curve lengths whose timings play the same frames (the stretch alone differs):
+    the second fits and measures nothing new, and both are the timing without a cache
+    (to rounding)."""
+    motion, candidates, fit, length = walk
+    fits = []
+
+    def counted(track):
+        fits.append(len(track))
+        return fit(track)
+
+    cache = BuildCache(motion, fit=counted, scale_free=True)
+    first = fit_timing(motion, 2.5 * length, length=CURVE, candidates=candidates,
+                       cache=cache)
+    made = len(fits)
+    second = fit_timing(motion, 2.5 * length * (1.0 + 1e-5), length=CURVE,
+                        candidates=candidates, cache=cache)
+    assert len(second) == len(first) and second.travel_scale != first.travel_scale
+    assert len(fits) == made  # nothing fitted again
+    assert second.track_scale == second.travel_scale
+    for timed, target in ((first, 2.5 * length), (second, 2.5 * length * (1.0 + 1e-5))):
+        plain = fit_timing(motion, target, length=CURVE, candidates=candidates,
+                           distances=closest_distances(fit))
+        assert_same_timing(timed, plain, exact=False)
