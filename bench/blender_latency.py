@@ -22,8 +22,17 @@
 * Playback: ``scene.frame_set`` on a bound armature just after a drag and its completion,
   against the same armature unbound.
 * Batch: ``apply`` of one clip against Blender's BVH import + BVH export of it alone.
+* Length: Curve (issue 14): a walk (``CURVE_CLIP``, or the sample walk without the shared
+  clips) bound with Length: Curve, its path at the clip's own length and scaled 3x about
+  its start (loops added), dragged as the take-length rows are (the middle control point
+  1 cm and back: the frame count stays) and pulled (the end point 1 cm further each
+  step: a new length every step, a new frame count every few), the scene on the output's
+  middle frame; beside it the same take with Length: Clip, and the completion. Target:
+  the drag targets met at the clip's own length, 10 ms (issue 14: a curve 3x the
+  clip's path stays within them).
 
-Run alone: ``python -m bench.blender_latency [--quick] [--frames 3602,36020]``.
+Run alone: ``python -m bench.blender_latency [--quick] [--frames 3602,36020]``, or the
+Length: Curve table alone: ``python -m bench.blender_latency --only curve``.
 """
 
 from __future__ import annotations
@@ -39,6 +48,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 SHARED = REPO.parent / "shared" / "mocap"
 LONG_CLIP = "cmu_94_01_indian_dance_long.bvh"
+CURVE_CLIP = "cmu_02_01_walk_straight.bvh"  # a walk that loops: Length: Curve
+CURVE_SCALES = (1.0, 3.0)  # the path at the clip's own length, and 3x
+DRAG_TARGET_MS = 10.0  # issues 3 and 5 at the clip's own length (3.6k frames)
 
 
 def _median_ms(function, repeats: int) -> float:
@@ -410,19 +422,122 @@ def _batch_row(name: str, path: Path, folder: Path) -> dict:
     }
 
 
-def run(quick: bool = False, lengths=None):
-    """The drag table, the whole-write table and the batch table."""
+def _scale_path(points, base: list[tuple], factor: float) -> None:
+    """The path's control points ``base`` scaled ``factor`` about the first, on the
+    ground."""
+    x0, y0 = base[0][0], base[0][1]
+    for point, (x, y, z, w) in zip(points, base, strict=True):
+        point.co = (x0 + factor * (x - x0), y0 + factor * (y - y0), z, w)
+
+
+def _curve_rows(folder: Path, repeats: int) -> list[dict]:
+    """The Length: Curve drag rows (module docstring)."""
+    import bpy
+
+    from core import bvh, sample_clip
+    from mocap_path.blender import handlers, solver
+
+    path = SHARED / CURVE_CLIP
+    name = CURVE_CLIP
+    if not path.is_file():
+        path, name = folder / "walk.bvh", "sample walk"
+        bvh.write_bvh(path, sample_clip.make_walk_clip())
+    take = _bind(name, path)
+    settings = take.ob.mocap_path
+    scene = bpy.context.scene
+    base = [tuple(point.co) for point in take.points]
+    end = take.points[len(take.points) - 1]
+
+    def step(_take, round_: int) -> float:
+        started = time.perf_counter()
+        take.drag(round_)
+        return time.perf_counter() - started
+
+    def pull(_take, round_: int) -> float:
+        x, y, z, w = end.co
+        end.co = (x + 0.01, y, z, w)
+        started = time.perf_counter()
+        bpy.context.view_layer.update()
+        return time.perf_counter() - started
+
+    def completion(_take, round_: int) -> float:
+        take.drag(round_)
+        started = time.perf_counter()
+        handlers.complete_pending()
+        bpy.context.view_layer.update()
+        return time.perf_counter() - started
+
+    def median_ms(function, count: int) -> float:
+        return round(1e3 * statistics.median(_interleaved([take], function, count)[0]), 2)
+
+    rows = []
+    try:
+        for factor in CURVE_SCALES:
+            measured = {}
+            for length in ("CLIP", "CURVE"):
+                solver.LIVE_DRAGS = None
+                settings.length = length
+                _scale_path(take.points, base, factor)
+                bpy.context.view_layer.update()
+                solver.resolve(take.ob)
+                entry = solver.cached_binding(take.ob)
+                frames = (len(entry.timed.cached.frames) if length == "CURVE"
+                          else len(entry.frames))
+                scene.frame_set(int(scene.frame_start + frames // 2))
+                solver.LIVE_DRAGS = True
+                take.drag(0)  # the first step after a settings change
+                measured[length] = (frames, median_ms(step, repeats))
+                if length == "CURVE":
+                    measured["pull"] = median_ms(pull, repeats)
+                    measured["completion"] = median_ms(completion, min(repeats, SLOW_REPEATS))
+                handlers.complete_pending()
+            curve_frames, curve_ms = measured["CURVE"]
+            rows.append({
+                "clip": name,
+                "path × the clip's": factor,
+                "frames (Clip / Curve)": f"{measured['CLIP'][0]} / {curve_frames}",
+                "drag, Length: Clip (ms)": measured["CLIP"][1],
+                "drag, Length: Curve (ms)": curve_ms,
+                "pulled, Length: Curve (ms)": measured["pull"],
+                "Curve / Clip": round(curve_ms / max(measured["CLIP"][1], 1e-9), 2),
+                "completion, Length: Curve (ms)": round(measured["completion"], 1),
+                "target": f"≤ {DRAG_TARGET_MS:g} ms: "
+                          f"{_verdict(max(curve_ms, measured['pull']) <= DRAG_TARGET_MS)}",
+            })
+    finally:
+        solver.LIVE_DRAGS = None
+        bpy.data.objects.remove(take.ob)
+    return rows
+
+
+def _verdict(met: bool) -> str:
+    from bench.report import verdict
+
+    return verdict(met)
+
+
+CURVE_TITLE = "Drag on a Length: Curve binding (median, as in the UI)"
+
+
+def run(quick: bool = False, lengths=None, only: str | None = None):
+    """The drag table, the whole-write table, the batch table and the Length: Curve
+    table (``only="curve"``: that one alone)."""
     _setup()
+    repeats = 7 if quick else 25
     with tempfile.TemporaryDirectory() as name:
         folder = Path(name)
+        if only == "curve":
+            return [_table(CURVE_TITLE, _curve_rows(folder, repeats))]
         clips, base_frames = _clips(quick, folder, lengths)
-        drag_rows, write_rows = _drag_rows(clips, 7 if quick else 25, base_frames)
+        drag_rows, write_rows = _drag_rows(clips, repeats, base_frames)
         _targets(drag_rows)
         batch_rows = [_batch_row(*clips[0], folder)]
+        curve_rows = _curve_rows(folder, repeats)
     return [
         _table("Drag latency against take length (median, as in the UI)", drag_rows),
         _table("The whole-clip write (headless re-solves, the completion), median", write_rows),
         _table("Batch apply per clip", batch_rows),
+        _table(CURVE_TITLE, curve_rows),
     ]
 
 
@@ -442,9 +557,11 @@ def main(argv=None) -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--frames", help="comma-separated clip lengths (the base clip's "
                         "own length for it), e.g. 3602,36020")
+    parser.add_argument("--only", choices=("curve",),
+                        help="only the Length: Curve table")
     args = parser.parse_args(argv)
     lengths = None if args.frames is None else tuple(int(n) for n in args.frames.split(","))
-    for table in run(args.quick, lengths):
+    for table in run(args.quick, lengths, args.only):
         print(table.markdown(), flush=True)
 
 

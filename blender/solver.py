@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..core.skeleton import affine_inverse
 from ..core.solve import PathBinding, bind, solve
 from . import binding, io, renames, timing
 from . import feet as feet_io
@@ -48,7 +49,7 @@ class CachedBinding:
         bound = io.rotations.quat_to_matrix(io.WorldTrack(self.frames[self.fitted], source)
                                             .quaternions)
         self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
-        self.end_inverses = np.linalg.inv(source[[0, -1]])
+        self.end_inverses = affine_inverse(source[[0, -1]])
         # one matrix broadcast to every frame (a timed root's static parent): checked once
         shared = self.basis_from_armature.strides[0] == 0
         linear = self.basis_from_armature[:1 if shared else None, :3, :3]

@@ -98,6 +98,27 @@ class TimedEntry:
     marks: np.ndarray  # (K,) the marks' distances on the curve as solved
     feet: object = None  # feet.FeetCache of the timed motion when Lock Feet is on
     curve_length: float = 0.0  # the curve's arc length, scene units
+    bind_inputs: tuple = ()  # core.solve.bind's arguments for the timed root
+    whole: object = None  # the timed root's whole PathBinding, once a whole solve made it
+    curve_table: tuple = (None, None)  # the curve last asked for and its ArcLengthTable
+
+    def binding(self):
+        """The timed root bound to its fitted path (``core.solve.bind``), every frame."""
+        if self.whole is None:
+            track, curve, kwargs = self.bind_inputs
+            self.whole = bind(track, curve, **kwargs)
+        return self.whole
+
+    def solved(self, curve, keys: np.ndarray | None = None):
+        """``solve`` of the timed root on ``curve`` (on output keys ``keys`` alone, when
+        given: until a whole solve bound every frame, those frames are bound alone)."""
+        table = self.curve_table[1] if self.curve_table[0] is curve else None
+        if keys is None:
+            return solve(self.binding(), curve, table=table)
+        if self.whole is not None:
+            return solve(self.whole, curve, keys, table=table)
+        track, fitted, kwargs = self.bind_inputs
+        return solve(bind(track, fitted, frames=keys, **kwargs), curve, table=table)
 
 
 def speed_fcurve(ob):
@@ -265,11 +286,13 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     if entry.timing is None:
         entry.timing = build_source(ob, entry)
     source = entry.timing
-    length = ArcLengthTable.for_curve(curve).length
+    table = ArcLengthTable.for_curve(curve)
+    length = table.length
     marks = marks_now(settings, length)
     speed, samples = speed_of(ob, source.first_frame)
     key = _timing_key(ob, length, marks, speed, samples)
     if entry.timed is not None and entry.timed.key == key:
+        entry.timed.curve_table = (curve, table)
         return entry.timed
     if settings.length == CURVE and source.loop_error is not None:
         raise source.loop_error
@@ -289,16 +312,19 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
                  if settings.progress == PROJECTED else None)
     frames = source.first_frame + np.arange(count, dtype=float)
     track = RootTrack(frames, world[:, :3, 3], measured.rotations)
-    path_binding = bind(track, fitted_curve, settings.progress, settings.orientation,
-                        fps=source.motion.fps, distance=projected)
+    inputs = (track, fitted_curve, {"progress": settings.progress,
+                                    "orientation": settings.orientation,
+                                    "fps": source.motion.fps, "distance": projected})
     bone = settings.fitted_bone
-    cached = solver.CachedBinding(
+    cached = solver.CachedBinding(  # its path_binding: TimedEntry.binding (bound lazily)
         key, bone, frames, slice(0, len(frames)), world, from_object,
-        source.channels[bone].euler_reference if bone in source.channels else None,
-        path_binding)
-    feet = timed_feet(source, timed, path_binding, fitted_curve) if settings.lock_feet else None
-    entry.timed = TimedEntry(key, timed, cached, marks[:, 0].copy(), feet, length)
-    return entry.timed
+        source.channels[bone].euler_reference if bone in source.channels else None, None)
+    te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
+                    curve_table=(curve, table))
+    if settings.lock_feet:
+        te.feet = timed_feet(source, timed, te.binding(), fitted_curve)
+    entry.timed = te
+    return te
 
 
 def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):
@@ -307,8 +333,8 @@ def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):
     from . import solver
 
     cached = te.cached
+    solved = te.solved(curve, keys)
     keys = np.arange(len(cached.frames)) if keys is None else keys
-    solved = solve(cached.path_binding, curve, keys)
     world = solver._world_of(cached, solved.rotations, solved.positions, keys)
     basis = te.timed.basis_at(keys)
     basis[:, te.timed.built.motion_joint] = cached.basis_from_armature[keys] @ (
@@ -493,8 +519,7 @@ def distance_now(ob) -> float:
     solver.resolve(ob)
     entry = solver.cached_binding(ob)
     if active(ob) and entry.timed is not None:
-        cached = entry.timed.cached
-        path_binding, frames = cached.path_binding, cached.frames
+        path_binding, frames = entry.timed.binding(), entry.timed.cached.frames
     else:
         path_binding, frames = entry.path_binding, entry.frames[entry.fitted]
     frame = bpy.context.scene.frame_current

@@ -215,6 +215,29 @@ def rest_pose(skeleton: Skeleton, object_matrix: np.ndarray | None = None) -> np
     return forward_kinematics(skeleton, identity, object_matrix)[0]
 
 
+def affine_inverse(matrices: np.ndarray) -> np.ndarray:
+    """Inverses of (..., 4, 4) affine transforms (last row 0, 0, 0, 1), any linear part:
+    ``inv([A, t]) = [A^-1, -A^-1 t]``, ``A^-1 = adj(A) / det(A)`` in closed form (no
+    LAPACK call: for a few matrices its thread start-up costs more than the sum)."""
+    matrices = np.asarray(matrices, dtype=float)
+    a = matrices[..., :3, :3]
+    adjugate = np.empty(a.shape)
+    for i in range(3):
+        for j in range(3):
+            rows = [r for r in range(3) if r != j]
+            cols = [c for c in range(3) if c != i]
+            minor = (a[..., rows[0], cols[0]] * a[..., rows[1], cols[1]]
+                     - a[..., rows[0], cols[1]] * a[..., rows[1], cols[0]])
+            adjugate[..., i, j] = minor if (i + j) % 2 == 0 else -minor
+    determinant = np.einsum("...i,...i->...", a[..., 0, :], adjugate[..., :, 0])
+    inverse_linear = adjugate / determinant[..., None, None]
+    result = np.zeros(matrices.shape)
+    result[..., :3, :3] = inverse_linear
+    result[..., :3, 3] = -(inverse_linear @ matrices[..., :3, 3:4])[..., 0]
+    result[..., 3, 3] = 1.0
+    return result
+
+
 def inverse_similarity(matrices: np.ndarray) -> np.ndarray:
     """Inverses of (..., 4, 4) rigid transforms with uniform scale (rotation x scale).
 

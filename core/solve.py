@@ -158,6 +158,7 @@ def bind(
     heading_window: float | None = None,
     fps: float | None = None,
     distance: np.ndarray | None = None,
+    frames: np.ndarray | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
@@ -170,6 +171,9 @@ def bind(
     speed (``default_heading_window``). ``distance``: the progress distances
     (``progress.progress_distances`` of this track, curve, mode and tolerance) when
     already measured (``core.length.projected_distances``): not measured again.
+    ``frames``: indices of the frames to bind alone (a drag shows one): the progress and
+    windows are the whole track's, the binding holds those frames (as ``solve``'s
+    ``frames``: equal to the whole binding there but where the path's tangent vanishes).
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve)
@@ -195,15 +199,20 @@ def bind(
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     point_window = min(float(heading_window), default_point_window(height, table, offset))
+    frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
+    if frames is not None:
+        frames = np.asarray(frames, dtype=np.int64).reshape(-1)
+        frame_numbers, positions = frame_numbers[frames], positions[frames]
+        root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window, point_window)
     else:
         point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window)
     rotation, frame_rotation = path_frames(tangent, orientation)
-    residual = np.einsum("nji,nj->ni", rotation, track.positions - point)
-    residual_rotation = quat_multiply(quat_conjugate(frame_rotation), track.rotations)
+    residual = np.einsum("nji,nj->ni", rotation, positions - point)
+    residual_rotation = quat_multiply(quat_conjugate(frame_rotation), root_rotations)
     return PathBinding(
-        frames=track.frames,
+        frames=frame_numbers,
         progress=progress,
         orientation=orientation,
         u_time=u_time,
@@ -225,7 +234,8 @@ def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
     return point, direction
 
 
-def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> SolvedMotion:
+def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
+          table: ArcLengthTable | None = None) -> SolvedMotion:
     """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited).
 
     ``frames``: indices (not a mask) of the frames to solve (default: all); the arrays
@@ -234,13 +244,14 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> Solv
     for) and, with a heading window of 0, frames where the path's tangent vanishes (a
     cusp: they take the heading of the last valid frame before them among those asked
     for, else the first after; "vanishes" is relative to the largest tangent among them).
+    ``table``: ``ArcLengthTable.for_curve(curve)`` when already made.
     """
     if frames is not None:
         frames = np.asarray(frames)
         if frames.dtype == bool:
             raise TypeError("frames: pass frame indices, not a mask (np.flatnonzero(mask))")
         binding = _restricted(binding, frames.astype(np.int64))
-    table = ArcLengthTable.for_curve(curve)
+    table = ArcLengthTable.for_curve(curve) if table is None else table
     window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time

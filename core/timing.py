@@ -475,6 +475,27 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
     return _Choice(build, warp, times, averages, None, 0.0, build.cost + rate_cost, width)
 
 
+def _choose(builds: list[_Build], marks: tuple[Mark, ...], targets: np.ndarray, first: int,
+            speed: np.ndarray, fps: float, rate_range: tuple[float, float],
+            ease_seconds: float) -> _Choice:
+    """Of the builds' warps, the one that fits and costs least (module docstring), or
+    the refusal of the one nearest to fitting. Without marks a warp costs its build's
+    cost alone: the builds are tried cheapest first and the first that fits is it."""
+    def schedule(build: _Build) -> _Choice:
+        return _schedule(build, marks, targets, first, speed, fps, rate_range, ease_seconds)
+
+    if not marks:
+        for build in sorted(builds, key=lambda b: b.cost):  # stable: min's pick on ties
+            choice = schedule(build)
+            if choice.problem is None:
+                return choice
+    choices = [schedule(b) for b in builds]
+    fitting = [c for c in choices if c.problem is None]
+    if not fitting:
+        raise min(choices, key=lambda c: c.excess).problem
+    return min(fitting, key=lambda c: c.cost)
+
+
 def _excess(rates: np.ndarray, low: float, high: float) -> np.ndarray:
     """How far (log units) each rate lies outside ``[low, high]`` (0 inside)."""
     rates = np.asarray(rates, dtype=float)
@@ -566,12 +587,7 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     else:
         end_distance = curve_length
     targets = _resolved(marks, end_distance)
-    choices = [_schedule(b, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
-               for b in builds]
-    fitting = [c for c in choices if c.problem is None]
-    if not fitting:
-        raise min(choices, key=lambda c: c.excess).problem
-    choice = min(fitting, key=lambda c: c.cost)
+    choice = _choose(builds, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
     return _meet(choice, marks, targets, first, v, distances, curve_length, length,
                  rate_range, motion.fps, cache is not None and cache.scale_free)
 

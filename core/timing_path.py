@@ -20,6 +20,7 @@ import numpy as np
 from . import bspline
 from .fit import BSplineSystem, fit_bspline
 from .motion import Motion
+from .skeleton import affine_inverse
 from .track import RootTrack
 
 POINTS_PER_LEG = 1.0 / 1.2  # control points per leg of the timed root's travel
@@ -84,10 +85,10 @@ def timed_root_arrays(timed) -> tuple[np.ndarray, np.ndarray]:
     """``motion_joint_arrays`` of a ``core.timing.TimedMotion``'s result from its motion
     joint alone (``TimedMotion.root``: the rest of the skeleton not played)."""
     world, frames = timed.root
-    top = np.linalg.inv(timed.built.object_matrix)
+    top = affine_inverse(timed.built.object_matrix)
     if frames.strides[0] == 0:  # a static parent: one frame for all
-        return world, np.broadcast_to(np.linalg.inv(top @ frames[0]), frames.shape)
-    return world, np.linalg.inv(top @ frames)
+        return world, np.broadcast_to(affine_inverse(top @ frames[0]), frames.shape)
+    return world, affine_inverse(top @ frames)
 
 
 def stretched_curve(curve, start: np.ndarray, factor: float):
