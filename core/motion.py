@@ -134,7 +134,12 @@ class Motion:
         return np.array([contacts_module.mask_of(c, len(self)) for c in self.contacts])
 
     def root_track(self) -> RootTrack:
-        """The motion joint's world track (frames 0..N-1) for ``core.fit`` and ``bind``."""
+        """The motion joint's world track (frames 0..N-1) for ``core.fit`` and ``bind``:
+        made once (the motion does not change; do not modify its arrays)."""
+        return self._root_track
+
+    @cached_property
+    def _root_track(self) -> RootTrack:
         root = self.world[:, self.motion_joint]
         return RootTrack(
             np.arange(len(self), dtype=float), root[:, :3, 3], quat_from_linear(root[:, :3, :3])

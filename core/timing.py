@@ -233,6 +233,7 @@ class BuildCache:
         self._size = size
         self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
         self._fits: OrderedDict[bytes, object] = OrderedDict()
+        self._played: OrderedDict[tuple, tuple] = OrderedDict()
         self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
 
     def cycle(self, loop: LoopWindow, count: int) -> tuple[CycledMotion, np.ndarray]:
@@ -245,6 +246,14 @@ class BuildCache:
 
         built, distances = _remembered(self._cycles, key, self._size, make)
         return built, distances.copy()
+
+    def played(self, motion: Motion, times: np.ndarray):
+        """``_played_track(motion, times, 1.0)``: the motion joint of ``motion`` (a build)
+        played at ``times``, unstretched, and its root track, played once per times."""
+        digest = hashlib.sha1(np.ascontiguousarray(times, dtype=float).tobytes())
+        key = (id(motion), digest.digest())
+        return _remembered(self._played, key, self._size,
+                           lambda: (motion, _played_track(motion, times, 1.0)))[1]
 
     def fitted(self, track: RootTrack):
         """``fit(track)``, fitted once per track."""
@@ -589,7 +598,7 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     targets = _resolved(marks, end_distance)
     choice = _choose(builds, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
     return _meet(choice, marks, targets, first, v, distances, curve_length, length,
-                 rate_range, motion.fps, cache is not None and cache.scale_free)
+                 rate_range, motion.fps, cache)
 
 
 def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
@@ -609,9 +618,10 @@ def _ground_distances(fps: float) -> Distances:
 def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: int,
           speed: np.ndarray, distances: Distances, curve_length: float, length: str,
           rate_range: tuple[float, float], fps: float,
-          scale_free: bool = False) -> TimedMotion:
-    """The chosen warp, measured and corrected until the marks are met (``scale_free``:
-    the measure stretches with the travel, ``BuildCache``)."""
+          cache: BuildCache | None = None) -> TimedMotion:
+    """The chosen warp, measured and corrected until the marks are met (a scale-free
+    ``cache``: the measure stretches with the travel)."""
+    scale_free = cache is not None and cache.scale_free
     build = choice.build
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     aims, scale = targets.copy(), build.scale
@@ -626,7 +636,7 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
                 raise timed.problem
             break  # the marks are met as closely as the passes within it did
         if scale_free:  # measured unstretched (the same for every stretch), multiplied
-            played, track = _played_track(build.motion, timed.warp.times, 1.0)
+            played, track = cache.played(build.motion, timed.warp.times)
             got = scale * distances(track)
             played = _stretched(played, scale)
         else:
