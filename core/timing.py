@@ -628,9 +628,12 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
     best = None
-    for _ in range(MEET_ITERATIONS):
-        timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
-                          choice.width / fps, scale)
+    for iteration in range(MEET_ITERATIONS):
+        if iteration == 0:
+            timed = choice  # the first pass: the choice's own warp (its aims, its stretch)
+        else:
+            timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
+                              choice.width / fps, scale)
         if timed.problem is not None:  # a correction pushed a rate out of the range
             if best is None:
                 raise timed.problem
