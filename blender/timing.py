@@ -237,25 +237,29 @@ def _source_contacts(settings, skeleton, legs, frames: np.ndarray, world: np.nda
 
 
 def timed_feet(source: TimingSource, timed, path_binding, fitted_curve) -> feet_io.FeetCache:
-    """What Lock Feet needs to lock the timed motion (``timed.motion``: its contacts
-    carried through the loops and the warp), as ``feet.build`` for the source: the plan
-    of ``core.foot_lock`` on the timed motion unbent, its path frames those of its own
-    fitted path (``fitted_curve``)."""
-    motion = timed.motion
-    if not motion.legs:
+    """What Lock Feet needs to lock the timed motion (``timed.contacts``: carried through
+    the loops and the warp), as ``feet.build`` for the source: the plan of
+    ``core.foot_lock`` on the timed motion unbent (its legs and motion bone played alone:
+    ``TimedMotion.played_joints``), its path frames those of its own fitted path
+    (``fitted_curve``)."""
+    built = timed.built
+    legs = built.legs
+    if not legs:
         raise io.MotionError("Lock Feet found no legs below the motion bone")
-    skeleton, joint = motion.skeleton, motion.motion_joint
-    feet_io.check_leg_scale(skeleton, motion.legs, motion.world)
+    skeleton, joint = built.skeleton, built.motion_joint
+    basis, world = timed.played_joints(
+        [j for leg in legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe) if j is not None])
+    feet_io.check_leg_scale(skeleton, legs, world)
+    contacts = timed.contacts
     path = foot_lock.path_rotations(path_binding, fitted_curve)
-    plan = foot_lock.plan_foot_lock(skeleton, motion.legs, motion.world, path, motion.contacts,
-                                    fps=motion.fps, motion_joint=joint)
-    leg_names = {j: skeleton.names[j]
-                 for leg in motion.legs for j in (leg.hip, leg.knee, leg.ankle)}
-    joint_major = np.ascontiguousarray(motion.basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
+    plan = foot_lock.plan_foot_lock(skeleton, legs, world, path, contacts, fps=built.fps,
+                                    motion_joint=joint)
+    leg_names = {j: skeleton.names[j] for leg in legs for j in (leg.hip, leg.knee, leg.ankle)}
+    joint_major = np.ascontiguousarray(basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
     below = [j for j in plan.joints if j != joint and joint in ancestors(skeleton, j)]
-    contacts = [[tuple(int(f) for f in row) for row in c] for c in motion.contacts]
-    return feet_io.FeetCache(skeleton, list(motion.legs), joint, joint_major, leg_names, {}, plan,
-                             contacts, motion.fps, source.source_slide,
+    rows = [[tuple(int(f) for f in row) for row in c] for c in contacts]
+    return feet_io.FeetCache(skeleton, list(legs), joint, joint_major, leg_names, {}, plan,
+                             rows, built.fps, source.source_slide,
                              local_transforms(skeleton, joint_major, below))
 
 

@@ -59,8 +59,16 @@ from .length import (
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
-from .retime import played_bases, played_root, retime, scale_travel
+from .retime import (
+    carried_contacts,
+    played_bases,
+    played_root,
+    retime,
+    retimed_bases,
+    scale_travel,
+)
 from .rotations import quat_from_linear
+from .skeleton import closure, inverse_similarity, world_transforms
 from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
@@ -166,6 +174,32 @@ class TimedMotion:
         if self.played is not None:
             return self.played
         return played_root(self.built, self.times, self.travel_scale)
+
+    @property
+    def contacts(self) -> tuple[np.ndarray, ...]:
+        """``motion.contacts`` (each leg's, carried from the build) without playing it."""
+        return carried_contacts(self.built, self.times)
+
+    def played_joints(self, joints) -> tuple[np.ndarray, np.ndarray]:
+        """``motion.basis`` and ``motion.world`` (M, J, 4, 4) on ``joints``, the motion
+        joint and their ancestors alone (the other joints' bases the identity, their
+        world transforms zero): what Lock Feet reads of its legs, without playing the
+        rest of the skeleton."""
+        built = self.built
+        skeleton, joint = built.skeleton, built.motion_joint
+        needed = closure(skeleton, [*joints, joint])
+        count = len(self)
+        basis = np.zeros((count, skeleton.joint_count, 4, 4))
+        basis[:, :] = np.eye(4)
+        basis[:, needed] = retimed_bases(built, self.times, needed)
+        if self.travel_scale != 1.0:
+            root, frames = self.root
+            basis[:, joint] = inverse_similarity(frames) @ root
+        world = np.zeros_like(basis)
+        for index, matrices in world_transforms(skeleton, basis, built.object_matrix,
+                                                needed).items():
+            world[:, index] = matrices
+        return basis, world
 
     def basis_at(self, keys: np.ndarray) -> np.ndarray:
         """The result's bases (K, J, 4, 4) on output frames ``keys``: ``motion.basis[keys]``

@@ -157,3 +157,22 @@ def test_a_scale_free_cache_measures_each_frame_count_once(walk):
         plain = fit_timing(motion, target, length=CURVE, candidates=candidates,
                            distances=closest_distances(fit))
         assert_same_timing(timed, plain, exact=False)
+
+
+def test_the_legs_played_alone_are_the_whole_results(walk):
+    """What Lock Feet reads of a timed motion (its legs, the motion joint), played without
+    the rest of the skeleton, and its contacts, equal the whole result's."""
+    motion, candidates, fit, length = walk
+    timed = fit_timing(motion, 2.2 * length, length=CURVE, candidates=candidates,
+                       cache=BuildCache(motion, fit=fit, scale_free=True))
+    assert timed.travel_scale != 1.0
+    legs = [j for leg in motion.legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
+            if j is not None]
+    basis, world = timed.played_joints(legs)
+    whole = timed.motion
+    needed = sorted({motion.motion_joint, *legs})
+    np.testing.assert_allclose(basis[:, needed], whole.basis[:, needed], atol=1e-12)
+    np.testing.assert_allclose(world[:, needed], whole.world[:, needed], atol=1e-12)
+    assert len(timed.contacts) == len(whole.contacts)
+    for got, expected in zip(timed.contacts, whole.contacts, strict=True):
+        np.testing.assert_array_equal(got, expected)
