@@ -79,6 +79,7 @@ RATE_COST = 15.0  # % of a leg of seam error worth a playback rate off the sourc
 MAX_STRETCH = 20.0  # the output is at most this x the motion's frames (a tiny speed)
 MEET_ITERATIONS = 5  # measure-and-correct passes that meet the marks
 MEET_TOLERANCE = 1e-4  # of the curve's length: a mark met
+BUILDS_KEPT = 4  # built motions a BuildCache keeps (a curve's length asks for 1-3 counts)
 END = math.inf  # a mark's distance: the curve's end (Length: Clip: the clip's own end)
 CURVE, CLIP = "CURVE", "CLIP"  # Length
 
@@ -244,7 +245,9 @@ class BuildCache:
     source's, each build's, each pass of the warp met again) the distances measured on
     it. ``fit_timing`` gives the same result with it as without; one cache serves one
     motion and one measure: ``fit`` (the pipeline's, ``closest_distances``: the fitted
-    path is kept too, ``fitted``) or ``distances``.
+    path is kept too, ``fitted``) or ``distances``. It keeps the last ``builds`` built
+    motions (each every joint on every frame) and the last ``size`` tracks, fits and
+    measures.
 
     ``scale_free``: the measure stretches with the travel (a track whose ground travel is
     stretched by ``f`` about its first frame measures ``f`` times the distances): true of
@@ -257,14 +260,15 @@ class BuildCache:
 
     def __init__(self, motion: Motion, fit: Callable[[RootTrack], object] | None = None,
                  distances: Distances | None = None, size: int = 16,
-                 scale_free: bool = False):
+                 scale_free: bool = False, builds: int = BUILDS_KEPT):
         if (fit is None) == (distances is None):
             raise ValueError("a build cache measures with a fit or with distances")
         self.motion = motion
         self.scale_free = bool(scale_free)
         self._fit = fit
         self._measure = distances
-        self._size = size
+        self._size = size  # root tracks, fits, measures: a few arrays of M frames each
+        self._builds = builds  # built motions: every bone on every frame, kept fewer
         self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
         self._fits: OrderedDict[bytes, object] = OrderedDict()
         self._played: OrderedDict[tuple, tuple] = OrderedDict()
@@ -278,7 +282,7 @@ class BuildCache:
             built = build_cycle(self.motion, loop, count)
             return built, self.distances(built.motion.root_track())
 
-        built, distances = _remembered(self._cycles, key, self._size, make)
+        built, distances = _remembered(self._cycles, key, self._builds, make)
         return built, distances.copy()
 
     def played(self, motion: Motion, times: np.ndarray):
