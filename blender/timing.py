@@ -312,13 +312,17 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     factor = timed.track_scale
     fitted_curve = stretched_curve(source.cache.fitted(measured), measured.positions[0],
                                    factor)
-    projected = (factor * source.cache.distances(measured)
-                 if settings.progress == PROJECTED else None)
+    fps = source.motion.fps
+    projected = stats = None
+    if settings.progress == PROJECTED:
+        projected = factor * source.cache.distances(measured)
+        if source.cache.scale_free:  # what bind measures first stretches too
+            stats = source.cache.bind_stats(measured, fps).stretched(factor)
     frames = source.first_frame + np.arange(count, dtype=float)
     track = RootTrack(frames, world[:, :3, 3], measured.rotations)
     inputs = (track, fitted_curve, {"progress": settings.progress,
-                                    "orientation": settings.orientation,
-                                    "fps": source.motion.fps, "distance": projected})
+                                    "orientation": settings.orientation, "fps": fps,
+                                    "distance": projected, "stats": stats})
     bone = settings.fitted_bone
     cached = solver.CachedBinding(  # its path_binding: TimedEntry.binding (bound lazily)
         key, bone, frames, slice(0, len(frames)), world, from_object,

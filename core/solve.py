@@ -149,6 +149,40 @@ def root_offset(track: RootTrack, curve, table: ArcLengthTable, distance: np.nda
     return float(np.percentile(np.hypot(offset[:, 0], offset[:, 1]), OFFSET_PERCENTILE))
 
 
+@dataclass(frozen=True)
+class BindStats:
+    """What ``bind`` measures of a track on its curve before it binds the frames: the
+    curve's arc-length ``table``, the root's ``height`` above it (``root_height``), its
+    usual ``offset`` from it at the progress distances (``root_offset``) and its
+    ``speed`` (``root_speed``, 0 without a frame rate). Scene units."""
+
+    table: ArcLengthTable
+    height: float
+    offset: float
+    speed: float
+
+    def stretched(self, factor: float) -> BindStats:
+        """The stats of the track and curve stretched by ``factor`` on the ground about
+        the same point (``core.retime.scale_travel``, ``core.timing_path.stretched_curve``)
+        with the distances times ``factor``: the table's lengths, the offset and the speed
+        times ``factor``, the height kept (exact for a curve on the floor)."""
+        table = self.table
+        end_speed = None if table.end_speed is None else table.end_speed * factor
+        return BindStats(ArcLengthTable(table.u, table.s * factor, table.speed * factor,
+                                        end_speed),
+                         self.height, self.offset * factor, self.speed * factor)
+
+
+def bind_stats(track: RootTrack, curve, distance: np.ndarray,
+               fps: float | None = None) -> BindStats:
+    """``BindStats`` of ``track`` on ``curve`` at the progress ``distance`` (N,) (``bind``'s
+    before smoothing), its speed at ``fps`` (None: 0)."""
+    table = ArcLengthTable.for_curve(curve)
+    return BindStats(table, root_height(track, curve),
+                     root_offset(track, curve, table, np.asarray(distance, dtype=float)),
+                     0.0 if fps is None else root_speed(track, fps))
+
+
 def bind(
     track: RootTrack,
     curve,
@@ -159,6 +193,7 @@ def bind(
     fps: float | None = None,
     distance: np.ndarray | None = None,
     frames: np.ndarray | None = None,
+    stats: BindStats | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
@@ -174,9 +209,11 @@ def bind(
     ``frames``: indices of the frames to bind alone (a drag shows one): the progress and
     windows are the whole track's, the binding holds those frames (as ``solve``'s
     ``frames``: equal to the whole binding there but where the path's tangent vanishes).
+    ``stats``: ``bind_stats(track, curve, distance, fps)`` when already known (with
+    ``distance``).
     """
     check_progress_mode(progress)
-    table = ArcLengthTable.for_curve(curve)
+    table = ArcLengthTable.for_curve(curve) if stats is None else stats.table
     if not table.length > 0.0:
         raise ValueError("the path has zero length: fit with a clip whose root travels")
     u_time = track.time_parameter
@@ -188,10 +225,16 @@ def bind(
         distance = np.asarray(distance, dtype=float)
         if distance.shape != (len(track),):
             raise ValueError(f"distance must be ({len(track)},), got {distance.shape}")
-    height = root_height(track, curve)
-    offset = root_offset(track, curve, table, distance)
+    if stats is None:
+        height = root_height(track, curve)
+        offset = root_offset(track, curve, table, distance)
+    else:
+        height, offset = stats.height, stats.offset
     if heading_window is None:
-        speed = 0.0 if fps is None else root_speed(track, fps)
+        if stats is not None:
+            speed = stats.speed
+        else:
+            speed = 0.0 if fps is None else root_speed(track, fps)
         heading_window = default_heading_window(height, table, speed, offset)
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's

@@ -69,6 +69,7 @@ from .retime import (
 )
 from .rotations import quat_from_linear
 from .skeleton import closure, inverse_similarity, world_transforms
+from .solve import BindStats, bind_stats
 from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
@@ -272,6 +273,7 @@ class BuildCache:
         self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
         self._fits: OrderedDict[bytes, object] = OrderedDict()
         self._played: OrderedDict[tuple, tuple] = OrderedDict()
+        self._stats: OrderedDict[tuple, BindStats] = OrderedDict()
         self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
 
     def cycle(self, loop: LoopWindow, count: int) -> tuple[CycledMotion, np.ndarray]:
@@ -298,6 +300,13 @@ class BuildCache:
         if self._fit is None:
             raise ValueError("this build cache measures without a fit")
         return _remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
+
+    def bind_stats(self, track: RootTrack, fps: float | None) -> BindStats:
+        """``core.solve.bind_stats`` of ``track`` on its fit at its distances (what a
+        PROJECTED ``bind`` measures before binding the frames), once per track."""
+        return _remembered(self._stats, (_digest(track), fps), self._size,
+                           lambda: bind_stats(track, self.fitted(track),
+                                              self.distances(track), fps))
 
     def distances(self, track: RootTrack) -> np.ndarray:
         """The measure's distances (N,) of ``track`` (``closest_distances`` of the fit),

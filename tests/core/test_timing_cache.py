@@ -18,7 +18,7 @@ from core.loop import loop_candidates
 from core.motion import Motion
 from core.retime import played_bases, played_root, retime, retimed_bases, scale_travel
 from core.sample_clip import make_walk_clip
-from core.solve import bind
+from core.solve import bind, bind_stats
 from core.timing import CURVE, BuildCache, Mark, closest_distances, fit_timing
 from core.timing_path import stretched_curve, timing_fit
 from core.track import RootTrack
@@ -176,3 +176,31 @@ def test_the_legs_played_alone_are_the_whole_results(walk):
     assert len(timed.contacts) == len(whole.contacts)
     for got, expected in zip(timed.contacts, whole.contacts, strict=True):
         np.testing.assert_array_equal(got, expected)
+
+
+def test_bind_stats_stretch_with_the_track_and_bind_takes_them(walk):
+    """What a PROJECTED bind measures before binding the frames (the curve's table, the
+    root's height, offset and speed), of a track and its fit stretched on the ground:
+    the unstretched stats stretched; the binding made with them is the binding."""
+    motion, _, fit, _ = walk
+    track = motion.root_track()
+    factor = 1.07
+    start = track.positions[0, :2]
+    positions = track.positions.copy()
+    positions[:, :2] = start + factor * (positions[:, :2] - start)
+    stretched = RootTrack(track.frames, positions, track.rotations)
+    curve = fit(track)
+    own_curve = stretched_curve(curve, start, factor)
+    measured = projected_distances(track, curve)
+    stats = bind_stats(track, curve, measured, motion.fps).stretched(factor)
+    direct = bind_stats(stretched, own_curve, factor * measured, motion.fps)
+    np.testing.assert_allclose(stats.table.s, direct.table.s, rtol=1e-9)
+    for name in ("height", "offset", "speed"):
+        assert getattr(stats, name) == pytest.approx(getattr(direct, name), rel=1e-9), name
+    given = bind(stretched, own_curve, "PROJECTED", fps=motion.fps,
+                 distance=factor * measured, stats=stats)
+    own = bind(stretched, own_curve, "PROJECTED", fps=motion.fps)
+    np.testing.assert_allclose(given.distance, own.distance, atol=1e-9)
+    np.testing.assert_allclose(given.residual_translation, own.residual_translation,
+                               atol=1e-9)
+    assert given.heading_window == pytest.approx(own.heading_window, rel=1e-9)
