@@ -154,6 +154,40 @@ def root_offset(track: RootTrack, curve, table: ArcLengthTable, distance: np.nda
     return float(np.percentile(np.hypot(offset[:, 0], offset[:, 1]), OFFSET_PERCENTILE))
 
 
+@dataclass(frozen=True)
+class BindStats:
+    """What ``bind`` measures of a track on its curve before it binds the frames: the
+    curve's arc-length ``table``, the root's ``height`` above it (``root_height``), its
+    usual ``offset`` from it at the progress distances (``root_offset``) and its
+    ``speed`` (``root_speed``, 0 without a frame rate). Scene units."""
+
+    table: ArcLengthTable
+    height: float
+    offset: float
+    speed: float
+
+    def stretched(self, factor: float) -> BindStats:
+        """The stats of the track and curve stretched by ``factor`` on the ground about
+        the same point (``core.retime.scale_travel``, ``core.timing_path.stretched_curve``)
+        with the distances times ``factor``: the table's lengths, the offset and the speed
+        times ``factor``, the height kept (exact for a curve on the floor)."""
+        table = self.table
+        end_speed = None if table.end_speed is None else table.end_speed * factor
+        return BindStats(ArcLengthTable(table.u, table.s * factor, table.speed * factor,
+                                        end_speed),
+                         self.height, self.offset * factor, self.speed * factor)
+
+
+def bind_stats(track: RootTrack, curve, distance: np.ndarray,
+               fps: float | None = None) -> BindStats:
+    """``BindStats`` of ``track`` on ``curve`` at the progress ``distance`` (N,) (``bind``'s
+    before smoothing), its speed at ``fps`` (None: 0)."""
+    table = ArcLengthTable.for_curve(curve)
+    return BindStats(table, root_height(track, curve),
+                     root_offset(track, curve, table, np.asarray(distance, dtype=float)),
+                     0.0 if fps is None else root_speed(track, fps))
+
+
 def bind(
     track: RootTrack,
     curve,
@@ -162,6 +196,9 @@ def bind(
     backtrack_tolerance: float | None = None,
     heading_window: float | None = None,
     fps: float | None = None,
+    distance: np.ndarray | None = None,
+    frames: np.ndarray | None = None,
+    stats: BindStats | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
@@ -171,20 +208,38 @@ def bind(
     ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
     smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
     runs (``progress.hold_standing``), and the default window grows with the root's
-    speed (``default_heading_window``).
+    speed (``default_heading_window``). ``distance``: the progress distances
+    (``progress.progress_distances`` of this track, curve, mode and tolerance) when
+    already measured (``core.length.projected_distances``): not measured again.
+    ``frames``: indices of the frames to bind alone (a drag shows one): the progress and
+    windows are the whole track's, the binding holds those frames (as ``solve``'s
+    ``frames``: equal to the whole binding there but where the path's tangent vanishes).
+    ``stats``: ``bind_stats(track, curve, distance, fps)`` when already known (with
+    ``distance``).
     """
     check_progress_mode(progress)
-    table = ArcLengthTable.for_curve(curve)
+    table = ArcLengthTable.for_curve(curve) if stats is None else stats.table
     if not table.length > 0.0:
         raise ValueError("the path has zero length: fit with a clip whose root travels")
     u_time = track.time_parameter
-    distance = progress_distances(
-        progress, curve, table, track.positions, u_time, backtrack_tolerance
-    )
-    height = root_height(track, curve)
-    offset = root_offset(track, curve, table, distance)
+    if distance is None:
+        distance = progress_distances(
+            progress, curve, table, track.positions, u_time, backtrack_tolerance
+        )
+    else:
+        distance = np.asarray(distance, dtype=float)
+        if distance.shape != (len(track),):
+            raise ValueError(f"distance must be ({len(track)},), got {distance.shape}")
+    if stats is None:
+        height = root_height(track, curve)
+        offset = root_offset(track, curve, table, distance)
+    else:
+        height, offset = stats.height, stats.offset
     if heading_window is None:
-        speed = 0.0 if fps is None else root_speed(track, fps)
+        if stats is not None:
+            speed = stats.speed
+        else:
+            speed = 0.0 if fps is None else root_speed(track, fps)
         heading_window = default_heading_window(height, table, speed, offset)
     if fps is not None and progress == PROJECTED:
         # samples a second: a clip keyed every other frame has half the frame rate's
@@ -192,15 +247,20 @@ def bind(
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     point_window = min(float(heading_window), default_point_window(height, table, offset))
+    frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
+    if frames is not None:
+        frames = np.asarray(frames, dtype=np.int64).reshape(-1)
+        frame_numbers, positions = frame_numbers[frames], positions[frames]
+        root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window, point_window)
     else:
         point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window)
     rotation, frame_rotation = path_frames(tangent, orientation)
-    residual = np.einsum("nji,nj->ni", rotation, track.positions - point)
-    residual_rotation = quat_multiply(quat_conjugate(frame_rotation), track.rotations)
+    residual = np.einsum("nji,nj->ni", rotation, positions - point)
+    residual_rotation = quat_multiply(quat_conjugate(frame_rotation), root_rotations)
     return PathBinding(
-        frames=track.frames,
+        frames=frame_numbers,
         progress=progress,
         orientation=orientation,
         u_time=u_time,
@@ -222,7 +282,8 @@ def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
     return point, direction
 
 
-def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> SolvedMotion:
+def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
+          table: ArcLengthTable | None = None) -> SolvedMotion:
     """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited).
 
     ``frames``: indices (not a mask) of the frames to solve (default: all); the arrays
@@ -231,13 +292,14 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None) -> Solv
     for) and, with a heading window of 0, frames where the path's tangent vanishes (a
     cusp: they take the heading of the last valid frame before them among those asked
     for, else the first after; "vanishes" is relative to the largest tangent among them).
+    ``table``: ``ArcLengthTable.for_curve(curve)`` when already made.
     """
     if frames is not None:
         frames = np.asarray(frames)
         if frames.dtype == bool:
             raise TypeError("frames: pass frame indices, not a mask (np.flatnonzero(mask))")
         binding = _restricted(binding, frames.astype(np.int64))
-    table = ArcLengthTable.for_curve(curve)
+    table = ArcLengthTable.for_curve(curve) if table is None else table
     window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time

@@ -36,28 +36,40 @@ would need, and the frames where it could be.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from numbers import Integral, Real
 
 import numpy as np
 
-from .cycle import build_cycle
+from .cycle import CycledMotion, build_cycle
 from .length import (
     MAX_WARP,
     WARP_COST,
     Distances,
-    fitted_distances,
     length_plans,
     path_distances,
     plan_length,
+    projected_distances,
     source_times,
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
-from .progress import PROJECTED
-from .retime import retime, scale_travel
+from .retime import (
+    carried_contacts,
+    played_bases,
+    played_root,
+    retime,
+    retimed_bases,
+    scale_travel,
+)
+from .rotations import quat_from_linear
+from .skeleton import closure, inverse_similarity, world_transforms
+from .solve import BindStats, bind_stats
 from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
@@ -68,6 +80,7 @@ RATE_COST = 15.0  # % of a leg of seam error worth a playback rate off the sourc
 MAX_STRETCH = 20.0  # the output is at most this x the motion's frames (a tiny speed)
 MEET_ITERATIONS = 5  # measure-and-correct passes that meet the marks
 MEET_TOLERANCE = 1e-4  # of the curve's length: a mark met
+BUILDS_KEPT = 4  # built motions a BuildCache keeps (a curve's length asks for 1-3 counts)
 END = math.inf  # a mark's distance: the curve's end (Length: Clip: the clip's own end)
 CURVE, CLIP = "CURVE", "CLIP"  # Length
 
@@ -109,19 +122,21 @@ class TimedMotion:
     """A motion made to meet marks at a speed.
 
     ``motion``: the result (bases, contacts carried, world), its frame ``i`` the scene's
-    ``first_frame + i``; ``source_frames`` (M,): the source frame each output frame
-    plays (fractional; across a seam the nearer); ``times`` (M,): the time of the built
-    motion (lead-in, loops, lead-out) it plays; ``rates`` (M,): the playback rate, built
-    frames per output frame; ``marks``: the marks met, in frame order, distances
+    ``first_frame + i``, played from ``built`` (the lead-in, loops and lead-out before the
+    warp) when first asked for; ``root`` its motion joint alone and ``basis_at`` its bases
+    on some frames, without playing the rest; ``source_frames`` (M,): the source frame each
+    output frame plays (fractional; across a seam the nearer); ``times`` (M,): the time of
+    the built motion (lead-in, loops, lead-out) it plays; ``rates`` (M,): the playback rate,
+    built frames per output frame; ``marks``: the marks met, in frame order, distances
     resolved (the end's is the curve's length, or the clip's with Length: Clip);
-    ``mark_times`` (K,) their built times; ``mark_distances`` (K,) the distances the
-    output reaches on their frames (the ``distances`` measure); ``levels`` (K,) the
-    marks' multiplier per segment; ``demanded`` (K,) the speed each segment asks of the
-    clip, x its own (its mean playback rate times the stride stretch); ``loop``, ``count``,
+    ``mark_times`` (K,) their built times; ``mark_distances`` (K,) the distances the output
+    reaches on their frames (the ``distances`` measure); ``levels`` (K,) the marks'
+    multiplier per segment; ``demanded`` (K,) the speed each segment asks of the clip, x its
+    own (its mean playback rate times the stride stretch); ``loop``, ``count``,
     ``travel_scale``: the built motion (``loop`` None with Length: Clip); ``length``;
     ``reached``: the motion plays to its end (False: the speed stopped it short)."""
 
-    motion: Motion
+    built: Motion
     source_frames: np.ndarray
     times: np.ndarray
     rates: np.ndarray
@@ -136,11 +151,62 @@ class TimedMotion:
     travel_scale: float
     length: str
     reached: bool
+    played: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    track: RootTrack | None = field(default=None, repr=False)  # the root track measured
+    track_scale: float = 1.0  # its measures times this are the result's (scale_free)
+
+    def __len__(self) -> int:
+        return len(self.times)
 
     @property
     def end_frame(self) -> int:
         """The scene frame of the output's last frame."""
-        return self.first_frame + len(self.motion) - 1
+        return self.first_frame + len(self) - 1
+
+    @cached_property
+    def motion(self) -> Motion:
+        """The whole result: ``built`` played at ``times``, its travel stretched."""
+        return _play(self.built, self.times, self.travel_scale)
+
+    @cached_property
+    def root(self) -> tuple[np.ndarray, np.ndarray]:
+        """The result's motion joint: world transforms (M, 4, 4) and parent frames (M, 4,
+        4) (``core.retime.played_root``, ``played`` when the timing kept it: the same as
+        ``motion``'s, to rounding)."""
+        if self.played is not None:
+            return self.played
+        return played_root(self.built, self.times, self.travel_scale)
+
+    @property
+    def contacts(self) -> tuple[np.ndarray, ...]:
+        """``motion.contacts`` (each leg's, carried from the build) without playing it."""
+        return carried_contacts(self.built, self.times)
+
+    def played_joints(self, joints) -> tuple[np.ndarray, np.ndarray]:
+        """``motion.basis`` and ``motion.world`` (M, J, 4, 4) on ``joints``, the motion
+        joint and their ancestors alone (the other joints' bases the identity, their
+        world transforms zero): what Lock Feet reads of its legs, without playing the
+        rest of the skeleton."""
+        built = self.built
+        skeleton, joint = built.skeleton, built.motion_joint
+        needed = closure(skeleton, [*joints, joint])
+        count = len(self)
+        basis = np.zeros((count, skeleton.joint_count, 4, 4))
+        basis[:, :] = np.eye(4)
+        basis[:, needed] = retimed_bases(built, self.times, needed)
+        if self.travel_scale != 1.0:
+            root, frames = self.root
+            basis[:, joint] = inverse_similarity(frames) @ root
+        world = np.zeros_like(basis)
+        for index, matrices in world_transforms(skeleton, basis, built.object_matrix,
+                                                needed).items():
+            world[:, index] = matrices
+        return basis, world
+
+    def basis_at(self, keys: np.ndarray) -> np.ndarray:
+        """The result's bases (K, J, 4, 4) on output frames ``keys``: ``motion.basis[keys]``
+        without playing the other frames."""
+        return played_bases(self.built, self.times, self.travel_scale, keys)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +236,107 @@ class _Choice:
     excess: float
     cost: float
     width: float
+
+
+class BuildCache:
+    """What the timing of one motion computes that does not depend on the curve, kept
+    across calls (a drag re-times the same motion on every step): the built motions
+    (lead-in, ``N`` loops, lead-out: ``core.cycle.build_cycle``) per loop window and
+    count, and per root track (memoized by its frames, positions and rotations: the
+    source's, each build's, each pass of the warp met again) the distances measured on
+    it. ``fit_timing`` gives the same result with it as without; one cache serves one
+    motion and one measure: ``fit`` (the pipeline's, ``closest_distances``: the fitted
+    path is kept too, ``fitted``) or ``distances``. It keeps the last ``builds`` built
+    motions (each every joint on every frame) and the last ``size`` tracks, fits and
+    measures.
+
+    ``scale_free``: the measure stretches with the travel (a track whose ground travel is
+    stretched by ``f`` about its first frame measures ``f`` times the distances): true of
+    ``closest_distances`` with a fit linear in the points that lays the path on the floor
+    (``core.timing_path.timing_fit`` without Follow Height: the projection is horizontal)
+    and of the smoothed ground path. The warp's passes then measure the motion played but
+    not stretched, and multiply: once per playing, whatever the stretch (on a drag the
+    curve's length changes the stretch on every step, the frame count only now and
+    then)."""
+
+    def __init__(self, motion: Motion, fit: Callable[[RootTrack], object] | None = None,
+                 distances: Distances | None = None, size: int = 16,
+                 scale_free: bool = False, builds: int = BUILDS_KEPT):
+        if (fit is None) == (distances is None):
+            raise ValueError("a build cache measures with a fit or with distances")
+        self.motion = motion
+        self.scale_free = bool(scale_free)
+        self._fit = fit
+        self._measure = distances
+        self._size = size  # root tracks, fits, measures: a few arrays of M frames each
+        self._builds = builds  # built motions: every bone on every frame, kept fewer
+        self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
+        self._fits: OrderedDict[bytes, object] = OrderedDict()
+        self._played: OrderedDict[tuple, tuple] = OrderedDict()
+        self._stats: OrderedDict[tuple, BindStats] = OrderedDict()
+        self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
+
+    def cycle(self, loop: LoopWindow, count: int) -> tuple[CycledMotion, np.ndarray]:
+        """``build_cycle(motion, loop, count)`` and its distances (N,), built once."""
+        key = (loop.start, loop.stop, loop.transform.tobytes(), int(count))
+
+        def make():
+            built = build_cycle(self.motion, loop, count)
+            return built, self.distances(built.motion.root_track())
+
+        built, distances = _remembered(self._cycles, key, self._builds, make)
+        return built, distances.copy()
+
+    def played(self, motion: Motion, times: np.ndarray):
+        """``_played_track(motion, times, 1.0)``: the motion joint of ``motion`` (a build)
+        played at ``times``, unstretched, and its root track, played once per times."""
+        digest = hashlib.sha1(np.ascontiguousarray(times, dtype=float).tobytes())
+        key = (id(motion), digest.digest())
+        return _remembered(self._played, key, self._size,
+                           lambda: (motion, _played_track(motion, times, 1.0)))[1]
+
+    def fitted(self, track: RootTrack):
+        """``fit(track)``, fitted once per track."""
+        if self._fit is None:
+            raise ValueError("this build cache measures without a fit")
+        return _remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
+
+    def bind_stats(self, track: RootTrack, fps: float | None) -> BindStats:
+        """``core.solve.bind_stats`` of ``track`` on its fit at its distances (what a
+        PROJECTED ``bind`` measures before binding the frames), once per track."""
+        return _remembered(self._stats, (_digest(track), fps), self._size,
+                           lambda: bind_stats(track, self.fitted(track),
+                                              self.distances(track), fps))
+
+    def distances(self, track: RootTrack) -> np.ndarray:
+        """The measure's distances (N,) of ``track`` (``closest_distances`` of the fit),
+        measured once per track."""
+        if self._fit is not None:
+            measured = _remembered(self._distances, _digest(track), self._size,
+                                   lambda: projected_distances(track, self.fitted(track)))
+        else:
+            measured = _remembered(self._distances, _digest(track), self._size,
+                                   lambda: self._measure(track))
+        return measured.copy()
+
+
+def _digest(track: RootTrack) -> bytes:
+    digest = hashlib.sha1()
+    for values in (track.frames, track.positions, track.rotations):
+        digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
+    return digest.digest()
+
+
+def _remembered(store: OrderedDict, key, size: int, make):
+    """``store[key]``, made by ``make()`` when missing; the least recently used of more
+    than ``size`` dropped."""
+    if key in store:
+        store.move_to_end(key)
+        return store[key]
+    value = store[key] = make()
+    if len(store) > size:
+        store.popitem(last=False)
+    return value
 
 
 def _is_whole(value) -> bool:
@@ -255,8 +422,8 @@ def check_speed(speed: float, speed_curve=None) -> np.ndarray:
 
 def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
             candidates, distances: Distances, max_warp: float,
-            max_error: float) -> list[_Build]:
-    """The motions to choose from (module docstring)."""
+            max_error: float, cache: BuildCache | None = None) -> list[_Build]:
+    """The motions to choose from (module docstring); built once with a ``cache``."""
     if length == CLIP:
         s = distances(motion.root_track())
         return [_Build(motion, np.arange(len(motion), dtype=float), s, 1.0, 0.0, None, 1)]
@@ -269,8 +436,11 @@ def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
         plan_length(motion, target, loop, candidates, measure, max_warp, max_error)  # raises
     builds = []
     for plan in plans:
-        built = build_cycle(motion, plan.loop, plan.count)
-        s = distances(built.motion.root_track())
+        if cache is None:
+            built = build_cycle(motion, plan.loop, plan.count)
+            s = distances(built.motion.root_track())
+        else:
+            built, s = cache.cycle(plan.loop, plan.count)
         scale = target / s[-1]
         if abs(scale - 1.0) > max_warp:
             continue  # the estimate was off: this count walks beyond the stretch
@@ -361,6 +531,27 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
     return _Choice(build, warp, times, averages, None, 0.0, build.cost + rate_cost, width)
 
 
+def _choose(builds: list[_Build], marks: tuple[Mark, ...], targets: np.ndarray, first: int,
+            speed: np.ndarray, fps: float, rate_range: tuple[float, float],
+            ease_seconds: float) -> _Choice:
+    """Of the builds' warps, the one that fits and costs least (module docstring), or
+    the refusal of the one nearest to fitting. Without marks a warp costs its build's
+    cost alone: the builds are tried cheapest first and the first that fits is it."""
+    def schedule(build: _Build) -> _Choice:
+        return _schedule(build, marks, targets, first, speed, fps, rate_range, ease_seconds)
+
+    if not marks:
+        for build in sorted(builds, key=lambda b: b.cost):  # stable: min's pick on ties
+            choice = schedule(build)
+            if choice.problem is None:
+                return choice
+    choices = [schedule(b) for b in builds]
+    fitting = [c for c in choices if c.problem is None]
+    if not fitting:
+        raise min(choices, key=lambda c: c.excess).problem
+    return min(fitting, key=lambda c: c.cost)
+
+
 def _excess(rates: np.ndarray, low: float, high: float) -> np.ndarray:
     """How far (log units) each rate lies outside ``[low, high]`` (0 inside)."""
     rates = np.asarray(rates, dtype=float)
@@ -410,7 +601,8 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
                distances: Distances | None = None, max_warp: float = MAX_WARP,
                max_error: float = MAX_SEAM_ERROR,
                rate_range: tuple[float, float] = (MIN_RATE, MAX_RATE),
-               ease_seconds: float = EASE_SECONDS) -> TimedMotion:
+               ease_seconds: float = EASE_SECONDS,
+               cache: BuildCache | None = None) -> TimedMotion:
     """``motion`` timed to meet ``marks`` along a curve of arc length ``curve_length``
     (scene units), its first frame the scene's ``first_frame`` (see the module
     docstring). ``speed``: the global factor; ``speed_curve``: samples per output frame
@@ -418,7 +610,9 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     ``length``: ``CURVE`` (walk the curve to its end, loops added or dropped) or
     ``CLIP`` (the clip's own distance); ``loop``, ``candidates``: as
     ``core.length.plan_length``; ``distances``: the pipeline's measure
-    (``closest_distances``), else the smoothed ground path.
+    (``closest_distances``), else the smoothed ground path; ``cache``: a ``BuildCache``
+    of ``motion`` (its measure then stands for ``distances``), the same result, the
+    parts that do not depend on the curve built once.
     TimingError for bad marks or speeds, and marks the rate range cannot meet;
     ValueError (``core.length``) when the curve cannot be walked at all."""
     if length not in (CURVE, CLIP):
@@ -430,9 +624,13 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     v = check_speed(speed, speed_curve)
     marks = check_marks(marks, first_frame, curve_length)
     first = int(first_frame)
+    if cache is not None:
+        if cache.motion is not motion:
+            raise ValueError("the build cache is another motion's")
+        distances = cache.distances
     distances = distances or _ground_distances(motion.fps)
     builds = _builds(motion, curve_length, length, loop, candidates, distances, max_warp,
-                     max_error)
+                     max_error, cache)
     if length == CLIP:
         walked = float(builds[0].distances[-1])
         tol = _end_tolerance(walked)
@@ -445,14 +643,9 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     else:
         end_distance = curve_length
     targets = _resolved(marks, end_distance)
-    choices = [_schedule(b, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
-               for b in builds]
-    fitting = [c for c in choices if c.problem is None]
-    if not fitting:
-        raise min(choices, key=lambda c: c.excess).problem
-    choice = min(fitting, key=lambda c: c.cost)
+    choice = _choose(builds, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
     return _meet(choice, marks, targets, first, v, distances, curve_length, length,
-                 rate_range, motion.fps)
+                 rate_range, motion.fps, cache)
 
 
 def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
@@ -462,7 +655,7 @@ def closest_distances(fit: Callable[[RootTrack], object]) -> Distances:
     which holds the path point while the root sways about it). ``core.solve`` puts that
     point on the curve's point at the same arc length, so the root's closest point on
     the curve is there (to the path frame's turn over the root's sideways offset)."""
-    return fitted_distances(fit, None, PROJECTED)
+    return lambda track: projected_distances(track, fit(track))
 
 
 def _ground_distances(fps: float) -> Distances:
@@ -471,40 +664,51 @@ def _ground_distances(fps: float) -> Distances:
 
 def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: int,
           speed: np.ndarray, distances: Distances, curve_length: float, length: str,
-          rate_range: tuple[float, float], fps: float) -> TimedMotion:
-    """The chosen warp, measured and corrected until the marks are met."""
+          rate_range: tuple[float, float], fps: float,
+          cache: BuildCache | None = None) -> TimedMotion:
+    """The chosen warp, measured and corrected until the marks are met (a scale-free
+    ``cache``: the measure stretches with the travel)."""
+    scale_free = cache is not None and cache.scale_free
     build = choice.build
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     aims, scale = targets.copy(), build.scale
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
     best, previous = None, None
-    for _ in range(MEET_ITERATIONS):
-        timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
-                          choice.width / fps, scale)
+    for iteration in range(MEET_ITERATIONS):
+        if iteration == 0:
+            timed = choice  # the first pass: the choice's own warp (its aims, its stretch)
+        else:
+            timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
+                              choice.width / fps, scale)
         if timed.problem is not None:  # a correction pushed a rate out of the range
             if best is None:
                 raise timed.problem
             break  # the marks are met as closely as the passes within it did
-        result = _play(build.motion, timed.warp.times, scale)
-        got = distances(result.root_track())
+        if scale_free:  # measured unstretched (the same for every stretch), multiplied
+            played, track = cache.played(build.motion, timed.warp.times)
+            got = scale * distances(track)
+            played = _stretched(played, scale)
+        else:
+            played, track = _played_track(build.motion, timed.warp.times, scale)
+            got = distances(track)
         errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
         worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
         if best is None or worst < best[0]:
-            best = (worst, timed, result, got, scale)
+            best = (worst, timed, got, scale, played, track)
         if worst <= tolerance:
             break
         aims, previous = _corrected(aims, errors, got[frames], previous, tolerance), (
             aims, got[frames])
         if length == CURVE:
             scale *= curve_length / got[-1]
-    _, timed, result, got, scale = best  # the pass nearest the marks
+    _, timed, got, scale, played, track = best  # the pass nearest the marks
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
     return TimedMotion(
-        motion=result,
+        built=build.motion,
         source_frames=source_times(build.source_frames, warp.times),
         times=warp.times,
         rates=warp.rates,
@@ -519,6 +723,9 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         travel_scale=scale,
         length=length,
         reached=warp.reached,
+        played=played,
+        track=track,
+        track_scale=scale if scale_free else 1.0,
     )
 
 
@@ -538,10 +745,36 @@ def _corrected(aims: np.ndarray, errors: np.ndarray, reached: np.ndarray,
     return aims + errors / slope
 
 
-def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
-    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+def _played_track(motion: Motion, times: np.ndarray, scale: float):
+    """``played_root`` of ``_play(motion, times, scale)`` (its motion joint alone played)
+    and its root track."""
+    _check_frames(times)
+    played = played_root(motion, times, scale)
+    world = played[0]
+    return played, RootTrack(np.arange(len(times), dtype=float), world[:, :3, 3],
+                             quat_from_linear(world[:, :3, :3]))
+
+
+def _stretched(played: tuple[np.ndarray, np.ndarray],
+               scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """``played_root``'s arrays with the travel stretched by ``scale`` about frame 0."""
+    world, frames = played
+    if scale == 1.0:
+        return world, frames
+    world = world.copy()
+    start = world[0, :2, 3].copy()
+    world[:, :2, 3] = start + float(scale) * (world[:, :2, 3] - start)
+    return world, frames
+
+
+def _check_frames(times: np.ndarray) -> None:
     if len(times) < 3:
         raise TimingError(f"the timing leaves {len(times)} frame(s): at least 3 are needed "
                           "(a later end frame)")
+
+
+def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
+    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+    _check_frames(times)
     played = retime(motion, times)
     return played if scale == 1.0 else scale_travel(played, scale)
