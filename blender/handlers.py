@@ -20,7 +20,7 @@ import threading
 import bpy
 from bpy.app.handlers import persistent
 
-from . import binding, solver
+from . import binding, solver, timing
 
 
 def _guarded(busy_result):
@@ -102,7 +102,9 @@ def resolve_changed(depsgraph) -> int:
     renamed bones (``solver.follow_renames``).
     """
     changed = _changed_ids(depsgraph)
-    if not any(changed):
+    scene_changed = any(isinstance(update.id.original, bpy.types.Scene)
+                        for update in depsgraph.updates)
+    if not any(changed) and not scene_changed:
         return 0
     armatures = changed[3]
     rewritten = 0
@@ -115,6 +117,10 @@ def resolve_changed(depsgraph) -> int:
             if settings.status == "BROKEN" and settings.status_message == problem:
                 continue  # already says why; nothing changed that could mend it
         elif not _touched(ob, changed):
+            if not (scene_changed and timing.walks_to_another_end(ob)):
+                continue
+            solver.request_resolve(ob)  # a closed curve walked round to the new end frame
+            rewritten += 1
             continue
         try:
             renamed = (problem is None and ob.data.name in armatures

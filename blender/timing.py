@@ -44,6 +44,7 @@ from ..core.skeleton import (
 from ..core.solve import bind, solve
 from ..core.timing import CLIP, CURVE, BuildCache, Mark, fit_timing
 from ..core.timing_path import (
+    lap_distance,
     stretched_curve,
     stretched_distances,
     timed_root_arrays,
@@ -101,6 +102,7 @@ class TimedEntry:
     bind_inputs: tuple = ()  # core.solve.bind's arguments for the timed root
     whole: object = None  # the timed root's whole PathBinding, once a whole solve made it
     curve_table: tuple = (None, None)  # the curve last asked for and its ArcLengthTable
+    walk_end: int | None = None  # a closed curve walked round: the scene end frame solved for
 
     def binding(self):
         """The timed root bound to its fitted path (``core.solve.bind``), every frame."""
@@ -272,12 +274,38 @@ def marks_now(settings, curve_length: float) -> np.ndarray:
                      frames), axis=1).reshape(-1, 2)
 
 
-def _timing_key(ob, curve_length: float, marks: np.ndarray, speed, samples) -> str:
+def closed_walk(settings, curve, source) -> tuple[float, int] | None:
+    """Length: Curve on a closed (cyclic) curve, which has no end: the distance to walk
+    round it (``core.timing_path.lap_distance``, the clip's own pace) and the frame to
+    arrive on, the scene's end frame. None for an open curve or Length: Clip."""
+    if settings.length != CURVE or not getattr(curve, "cyclic", False):
+        return None
+    last = int(bpy.context.scene.frame_end)
+    if last < source.first_frame + 2:
+        raise ValueError(f"a closed curve is walked round through the scene's frame range: "
+                         f"its end frame ({last}) must come after the clip's first frame "
+                         f"({source.first_frame}) by at least 2")
+    return lap_distance(source.motion, last - source.first_frame), last
+
+
+def walks_to_another_end(ob) -> bool:
+    """Whether ``ob`` walks round a closed curve to a scene end frame other than the
+    scene's now (the end frame was changed since the solve: re-solve)."""
+    from . import solver  # solver imports this module
+
+    entry = solver._cache.get(ob.session_uid)
+    timed = getattr(entry, "timed", None)
+    return (timed is not None and timed.walk_end is not None
+            and timed.walk_end != bpy.context.scene.frame_end)
+
+
+def _timing_key(ob, curve_length: float, marks: np.ndarray, speed, samples,
+                laps: tuple[float, int] | None = None) -> str:
     settings = ob.mocap_path
     shares = marks[:, 0] / curve_length if curve_length > 0 else marks[:, 0]
     parts = (round(curve_length, 9), np.round(shares, 9).tobytes(), marks[:, 1].tobytes(),
              speed, None if samples is None else np.asarray(samples).tobytes(),
-             settings.length, settings.set_scene_end)
+             settings.length, settings.set_scene_end, laps)
     return hashlib.sha1(repr(parts).encode()).hexdigest()
 
 
@@ -294,14 +322,18 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     length = table.length
     marks = marks_now(settings, length)
     speed, samples = speed_of(ob, source.first_frame)
-    key = _timing_key(ob, length, marks, speed, samples)
+    laps = closed_walk(settings, curve, source)
+    key = _timing_key(ob, length, marks, speed, samples, laps)
     if entry.timed is not None and entry.timed.key == key:
         entry.timed.curve_table = (curve, table)
         return entry.timed
     if settings.length == CURVE and source.loop_error is not None:
         raise source.loop_error
+    timing_marks = [Mark(float(d), int(f)) for d, f in marks]
+    if laps is not None and not any(mark.is_end for mark in timing_marks):
+        timing_marks.append(Mark.end(laps[1]))
     timed = fit_timing(
-        source.motion, length, [Mark(float(d), int(f)) for d, f in marks],
+        source.motion, length if laps is None else laps[0], timing_marks,
         first_frame=source.first_frame, speed=speed, speed_curve=samples,
         length=settings.length, candidates=source.candidates, cache=source.cache)
     world, from_object = timed_root_arrays(timed)
@@ -328,7 +360,7 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         key, bone, frames, slice(0, len(frames)), world, from_object,
         source.channels[bone].euler_reference if bone in source.channels else None, None)
     te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
-                    curve_table=(curve, table))
+                    curve_table=(curve, table), walk_end=None if laps is None else laps[1])
     if settings.lock_feet:
         te.feet = timed_feet(source, timed, te.binding(), fitted_curve)
     entry.timed = te

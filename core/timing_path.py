@@ -19,6 +19,7 @@ import numpy as np
 
 from . import bspline
 from .fit import BSplineSystem, fit_bspline
+from .length import path_distances
 from .motion import Motion
 from .skeleton import affine_inverse
 from .track import RootTrack
@@ -115,3 +116,12 @@ def stretched_distances(distances: np.ndarray, from_length: float,
         return distances.copy()
     return distances * (float(to_length) / float(from_length))
 
+
+
+def lap_distance(motion: Motion, frames: float) -> float:
+    """How far ``motion`` walks at its own pace in ``frames`` output frames (scene units):
+    its smoothed ground path's length (``core.length.path_distances``) per frame of the
+    clip, times ``frames``. A closed curve has no end to walk to: with Length: Curve the
+    character walks this far round it, through the scene's frame range."""
+    walked = float(path_distances(motion.root_track(), motion.fps)[-1])
+    return walked * float(frames) / max(len(motion) - 1, 1)

@@ -121,6 +121,19 @@ def curve_samples(curve_object, count=2000) -> np.ndarray:
     return curve.evaluate(np.linspace(0.0, 1.0, count), 0)[0][:, :2]
 
 
+def output_frames(ob) -> np.ndarray:
+    """The key frames of the output's motion-bone X location."""
+    from bpy_extras import anim_utils
+
+    settings = ob.mocap_path
+    action = settings.output_action
+    bag = anim_utils.action_get_channelbag_for_slot(action, action.slots[0])
+    fcurve = bag.fcurves.find(f'pose.bones["{settings.fitted_bone}"].location', index=0)
+    co = np.empty(2 * len(fcurve.keyframe_points), dtype=np.float32)
+    fcurve.keyframe_points.foreach_get("co", co)
+    return co[0::2]
+
+
 def output_keys(ob) -> np.ndarray:
     from bpy_extras import anim_utils
 
@@ -414,3 +427,44 @@ def test_length_curve_walks_the_followed_curve_to_its_end(clean_scene, sample_wa
     last = int(round(settings.output_action.frame_range[1]))
     end = curve_samples(route)[-1]
     assert np.linalg.norm(root_ground(ob, [last])[0] - end) < 0.3  # at the curve's end
+
+
+def test_length_curve_walks_round_a_closed_curve_through_the_scene(clean_scene,
+                                                                    sample_walk_bvh):
+    """Length: Curve on a closed curve, which has no end: the character keeps walking
+    round it, at the clip's own pace, until the scene's end frame (moved later: it walks
+    on)."""
+    ob = import_walk(sample_walk_bvh)
+    data = bpy.data.curves.new("Ring", "CURVE")
+    spline = data.splines.new("POLY")
+    corners = [START, START + (1.5, 0, 0), START + (1.5, 1.5, 0), START + (0, 1.5, 0)]
+    spline.points.add(3)
+    for point, co in zip(spline.points, corners, strict=True):
+        point.co = (*co, 1.0)
+    spline.use_cyclic_u = True
+    ring = link("Ring", data)
+    settings = follow(ob, ring)
+    first, clip_end = int(settings.fitted_frame_start), int(settings.fitted_frame_end)
+    scene = bpy.context.scene
+    scene.frame_end = first + 3 * (clip_end - first)  # three times the clip's frames
+    settings.length = "CURVE"
+    bpy.context.view_layer.update()
+    assert settings.status == "LIVE", settings.status_message
+
+    def walked(last: int) -> float:
+        frames = np.arange(first, last + 1)
+        ground = root_ground(ob, frames)
+        return float(np.linalg.norm(np.diff(ground, axis=0), axis=1).sum())
+
+    assert output_frames(ob)[-1] == scene.frame_end  # the output runs to the scene's end frame
+    clip_walk = settings.original_length
+    # about three times the clip's own walk (its pace kept: loops, a warp within 10%)
+    assert walked(scene.frame_end) == pytest.approx(3 * clip_walk, rel=0.25)
+    assert walked(scene.frame_end) > 2 * 6.0  # more than twice round the 6 m ring
+    frames = np.arange(first, scene.frame_end + 1, 3)
+    ground = root_ground(ob, frames)
+    low, high = START[:2] - 0.35, START[:2] + 1.5 + 0.35
+    assert np.all((ground >= low) & (ground <= high)), ground  # never walks off the ring
+    scene.frame_end += 60
+    bpy.context.view_layer.update()
+    assert output_frames(ob)[-1] == scene.frame_end
