@@ -119,6 +119,28 @@ def _common_options(command: argparse.ArgumentParser) -> None:
                          "(default: off)")
 
 
+def _timing_options(apply: argparse.ArgumentParser) -> None:
+    """Length, loop, marks and speed of ``apply`` (``timing_request`` reads them)."""
+    apply.add_argument("--length", choices=("clip", "curve"),
+                       help="clip: the clip walks its own distance; curve: loops added or "
+                       "dropped (strides stretched up to 10%%) to walk the curve to its end "
+                       "(default: the path file's \"length\", else clip)")
+    apply.add_argument("--cycle", default="auto",
+                       help="auto: the clip's best loop; A:B: the loop from frame A to frame "
+                       "B (both played; B+1 should match A), with --length curve "
+                       "(default: auto)")
+    apply.add_argument("--end-frame", type=int,
+                       help="arrive at the curve's end on this scene frame (a mark there) "
+                       "(default: none, the clip's own pace)")
+    apply.add_argument("--mark", action="append", metavar="DIST@FRAME",
+                       help="be DIST metres along the curve on scene FRAME; repeatable; "
+                       "--mark and --end-frame replace the path file's \"timing\" list "
+                       "(default: the path file's, else none)")
+    apply.add_argument("--speed", type=float,
+                       help="playback speed, x the clip's, above 0 (default: the path "
+                       "file's \"speed\", else 1)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     _package()
     from mocap_path.core.progress import PROGRESS_CHOICES, PROJECTED, cli_progress_name
@@ -183,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "folder, one <clip>.report.json each) (default: none)")
     apply.add_argument("--preview", help="render a top-view PNG here (with many clips: a "
                        "folder, one <clip>.png each) (default: none)")
+    _timing_options(apply)
     root = apply.add_mutually_exclusive_group()
     root.add_argument("--root-motion", action="store_true",
                       help="BVH out: a new floor-level ROOT joint carries the path's frame "
@@ -590,11 +613,18 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
         curve, fit = path_json.read_path_file(path_file)
     except path_json.PathFileError as error:
         raise CliError(str(error)) from error
+    request = timing_request(args, path_file)
+    if request.active and args.feet == "lock":
+        raise CliError(f"{input_path}: --feet lock with --length curve, marks or a speed is "
+                       f"written on the core route only (a .bvh clip written as .bvh without "
+                       f"--preview): the add-on's Lock Feet does not take timing yet, so "
+                       f"{out.suffix or 'this output'} cannot hold it")
     try:
         scale = float(fit.get("scale", 0.0))
     except (TypeError, ValueError) as error:
         raise CliError(f"{path_file}: fit section: scale must be a number") from error
     scene, ob, clip, scale = _import(input_path, scale)
+    source_clip = clip
     timings["import"] = time.perf_counter() - started
     depth = int(clip.skeleton.depths.max()) + 1
     if out.suffix.lower() == ".glb" and depth > GLB_MAX_DEPTH:
@@ -622,6 +652,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     quality = _fit_quality(ob)
     mark = time.perf_counter()
     _set_curve(ob, curve)
+    timed = _set_timing(ob, request, curve, input_path) if request.active else None
     _resolve(solver, ob, input_path)
     timings["solve"] = time.perf_counter() - mark
     settings = ob.mocap_path
@@ -631,10 +662,14 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
                                settings.output_action.slots.get(settings.source_slot))
     fps = binding.scene_fps(scene)
     slides = {}
+    if timed is not None:
+        timed = solver.cached_binding(ob).timed.timed  # the TimedMotion written
+        clip = _timed_layout(clip, ob, timed)
     if args.report:
         try:
             slides = {"source": report.foot_slides(ob, source_bag, fps),
-                      "unlocked": report.foot_slides(ob, output_bag, fps)}
+                      "unlocked": report.foot_slides(ob, output_bag, fps) if timed is None
+                      else _timed_slides(ob, output_bag, timed, fps)}
         except ValueError as error:  # e.g. no legs: the report measures the feet
             raise CliError(f"{input_path}: --report: {error} (--foot-bones)") from error
     if args.feet == "lock":
@@ -663,13 +698,91 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
             timings["preview"] = time.perf_counter() - mark
         timings["total"] = time.perf_counter() - started
         if args.report:
-            document = report.clip_report(ob, clip, source_bag, output_bag, timings,
+            document = report.clip_report(ob, source_clip, source_bag, output_bag, timings,
                                           quality, slides, fps)
+            if timed is not None:
+                document = _with_timing(document, ob, timed, request)
             _write(Path(args.report), lambda path: path_json.write_json_atomic(path, document),
                    staging)
         staging.commit()
-    return apply_line(settings.original_length, settings.edited_length, clip.num_frames,
-                      quality)
+    line = apply_line(settings.original_length, settings.edited_length,
+                      source_clip.num_frames, quality)
+    return line if timed is None else line + f", {timed.end_frame} frames timed"
+
+
+def _set_timing(ob, request, curve, input_path: Path):
+    """The binding's Length, Speed and marks of ``request`` (``core.take_timing``), set
+    without their update callbacks (the batch re-solves once); with ``--cycle A:B`` the
+    window, checked against the curve, is the only loop the timing may use. A .blend
+    keeps a live timed binding (its loop searched afresh when re-solved)."""
+    from mocap_path.blender import solver, timing
+    from mocap_path.core.arc_length import ArcLengthTable
+    from mocap_path.core.take import stored_curve
+    from mocap_path.core.take_timing import check_cycle, cycle_window
+    from mocap_path.core.timing import END
+
+    settings = ob.mocap_path
+    request = request.stored()
+    length = ArcLengthTable.for_curve(stored_curve(curve)).length
+    settings["length"] = [item[0] for item in timing.LENGTH_ITEMS].index(request.length)
+    settings["speed"] = request.speed
+    settings.marks.clear()
+    for distance, frame in request.marks:
+        mark = settings.marks.add()
+        mark["distance"] = length if distance == END else distance
+        mark["frame"] = int(frame)
+    settings["marks_length"] = length
+    timing.sync_markers(ob)
+    if request.cycle is not None:
+        entry = solver.cached_binding(ob)
+        if entry.timing is None:
+            entry.timing = timing.build_source(ob, entry)
+        source = entry.timing
+        try:
+            loop = cycle_window(source.motion, request.cycle, source.first_frame)
+            check_cycle(source.motion, length, loop, source.fit)
+        except ValueError as error:
+            raise CliError(f"{input_path}: {error}") from error
+        source.candidates, source.loop_error = [loop], None
+    return True
+
+
+def _timed_layout(clip, ob, timed):
+    """The input's BVH layout with the timed frame count (``core.take_timing``)."""
+    from mocap_path.core.take_timing import timed_layout
+
+    return timed_layout(clip, int(timed.first_frame) - 1, timed.source_frames)
+
+
+def _timed_slides(ob, output_bag, timed, fps: float) -> dict:
+    """Per foot: the slide of the timed output during the timed motion's carried
+    contacts (``core.take_timing.timed_slides``)."""
+    import numpy as np
+
+    from mocap_path.blender import io
+    from mocap_path.core.skeleton import forward_kinematics
+    from mocap_path.core.take_timing import timed_slides
+
+    frames = io.bone_key_frames(output_bag, ob.mocap_path.fitted_bone)
+    skeleton = io.armature_skeleton(ob)
+    world = forward_kinematics(skeleton, io.read_all_basis(ob, output_bag, frames),
+                               np.array(ob.matrix_world))
+    motion = timed.motion
+    return timed_slides(world, motion.legs, motion.contacts, skeleton.names, fps)
+
+
+def _with_timing(document: dict, ob, timed, request) -> dict:
+    from mocap_path.blender import io
+    from mocap_path.core.report_document import timing_document, with_timing
+
+    motion = timed.motion
+    names = io.armature_skeleton(ob).names
+    carried = {names[leg.ankle]: [(timed.first_frame + int(a), timed.first_frame + int(b))
+                                  for a, b in intervals]
+               for leg, intervals in zip(motion.legs, motion.contacts, strict=True)}
+    return with_timing(document, timing_document(
+        timed, request.stored().speed, carried,
+        {names[leg.ankle]: leg.leg_length for leg in motion.legs}))
 
 
 def _write(target: Path, write, staging: Staging) -> Path:
@@ -815,7 +928,12 @@ def apply_clip_core(input_path: Path, path_file: Path, out: Path, args) -> str:
     started = time.perf_counter()
     _check_apply_outputs(out, args)
     try:
-        clip, report, message, timings = core_route.apply(input_path, path_file, args)
+        path_json.read_path_file(path_file)  # its own messages before the timing's
+        request = timing_request(args, path_file)
+        clip, report, message, timings = core_route.apply(input_path, path_file, args,
+                                                          request)
+    except path_json.PathFileError as error:
+        raise CliError(str(error)) from error
     except core_route.InputError as error:
         raise CliError(str(error)) from error
     with Staging() as staging:  # all or nothing: the files move into place together
@@ -1014,6 +1132,54 @@ def bend_curve(curve, degrees: float):
 
 
 # --- main ---------------------------------------------------------------------------------
+
+
+def timing_request(args, path_file: Path):
+    """The timing of ``apply`` (``core.take_timing.TimingRequest``): the path file's
+    ``timing``, ``length`` and ``speed`` (``core.path_json.read_timing``), the options
+    over them; CliError for a malformed ``--mark`` or ``--cycle``, a speed not above 0,
+    or ``--cycle A:B`` without Length: Curve."""
+    from mocap_path.core import path_json
+    from mocap_path.core.take_timing import TimingRequest
+    from mocap_path.core.timing import CLIP, CURVE, END
+
+    try:
+        stored = path_json.read_timing(path_file)
+    except path_json.PathFileError as error:
+        raise CliError(str(error)) from error
+    marks = [(END if d is None else d, f) for d, f in stored["marks"] or []]
+    if args.mark is not None or args.end_frame is not None:
+        marks = [_parse_mark(text) for text in args.mark or []]
+        if args.end_frame is not None:
+            marks.append((END, args.end_frame))
+    length = (args.length or stored["length"] or "clip").upper()
+    speed = args.speed if args.speed is not None else stored["speed"]
+    speed = 1.0 if speed is None else speed
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise CliError(f"--speed {speed:g}: use a number above 0 (x the clip's speed)")
+    cycle = None
+    if args.cycle != "auto":
+        try:
+            first, last = (int(part) for part in args.cycle.split(":"))
+        except ValueError as error:
+            raise CliError(f"--cycle {args.cycle!r}: use auto or FIRST:LAST frames, e.g. "
+                           "30:66") from error
+        if length != CURVE:
+            raise CliError(f"--cycle {args.cycle}: a loop is played with --length curve")
+        cycle = (first, last)
+    return TimingRequest(CURVE if length == CURVE else CLIP, float(speed), tuple(marks), cycle)
+
+
+def _parse_mark(text: str) -> tuple[float, int]:
+    distance, at, frame = text.partition("@")
+    try:
+        value, number = float(distance), int(frame)
+    except ValueError:
+        value = number = None
+    if not at or value is None or not math.isfinite(value) or value < 0.0:
+        raise CliError(f"--mark {text!r}: use DIST@FRAME, metres along the curve (0 or more) "
+                       "and a whole scene frame, e.g. 4.5@120")
+    return value, number
 
 
 def check_numbers(args) -> None:

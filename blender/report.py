@@ -22,10 +22,13 @@ def clip_report(ob, clip, source_bag, output_bag, timings: dict[str, float], qua
     ``output_bag``: ``quality`` the fit's ``FitQuality``, ``slides`` per stage
     ``foot_slides``, ``fps`` the scene's frame rate."""
     settings = ob.mocap_path
-    frames = io.bone_key_frames(source_bag, settings.fitted_bone)
+    bone = settings.fitted_bone
+    frames = io.bone_key_frames(source_bag, bone)
     matrix = np.array(ob.matrix_world)
-    before = (matrix @ io.pose_matrices(ob, source_bag, settings.fitted_bone, frames))[:, :3, 3]
-    after = (matrix @ io.pose_matrices(ob, output_bag, settings.fitted_bone, frames))[:, :3, 3]
+    before = (matrix @ io.pose_matrices(ob, source_bag, bone, frames))[:, :3, 3]
+    # on the output's own keys: a timed output has other frames than the source
+    output_frames = io.bone_key_frames(output_bag, bone)
+    after = (matrix @ io.pose_matrices(ob, output_bag, bone, output_frames))[:, :3, 3]
     return report_document(
         frames=clip.num_frames, frame_time=clip.frame_time, motion_bone=settings.fitted_bone,
         fitted_frames=(settings.fitted_frame_start, settings.fitted_frame_end),

@@ -17,6 +17,12 @@ the file, the key and what was expected: coordinates finite and at most ``MAX_CO
 metres in size, at most ``MAX_POINTS`` points, weights finite in
 [``MIN_WEIGHT``, ``MAX_WEIGHT``], whole numbers where the fit needs them (``true`` and
 ``3.7`` are not), ``follow_height`` a boolean, ``scale`` 0 (guess) to ``MAX_SCALE``.
+
+Timing (optional, ``read_timing``; the batch's ``--mark``, ``--end-frame``, ``--length``
+and ``--speed`` override it): ``"timing": [{"distance": 4.5, "frame": 120},
+{"distance": "end", "frame": 240}]`` marks (metres along the curve, 0 or more, or
+``"end"``: the curve's end; whole scene frames), ``"length": "clip"`` or ``"curve"`` and
+``"speed": 1.0`` (above 0, x the clip's).
 """
 
 from __future__ import annotations
@@ -257,3 +263,60 @@ def write_json_atomic(path: str | os.PathLike, document: dict) -> None:
         if os.path.exists(temporary):
             os.unlink(temporary)
         raise
+
+
+TIMING_LENGTHS = ("clip", "curve")
+END_DISTANCE = "end"  # a timing entry's distance: the curve's end
+
+
+def validate_timing(document: dict, where: str) -> dict:
+    """The path file's timing keys, checked: ``{"marks": [(distance or None for the end,
+    frame), ...] or None, "length": "clip" | "curve" | None, "speed": float | None}``
+    (None: not given)."""
+    marks = None
+    if document.get("timing") is not None:
+        entries = document["timing"]
+        if not isinstance(entries, list):
+            raise PathFileError(f"{where}: timing: expected a list of {{\"distance\": D, "
+                                f"\"frame\": F}} marks, got {_shown(entries)}")
+        marks = []
+        for index, entry in enumerate(entries, start=1):
+            at = f"{where}: timing mark {index}"
+            if not isinstance(entry, dict) or "distance" not in entry or "frame" not in entry:
+                raise PathFileError(f"{at}: expected {{\"distance\": D, \"frame\": F}}, got "
+                                    f"{_shown(entry)}")
+            distance = entry["distance"]
+            if distance == END_DISTANCE:
+                distance = None
+            elif not _is_number(distance) or not np.isfinite(distance) or distance < 0:
+                raise PathFileError(f"{at}: distance: expected metres along the curve, 0 or "
+                                    f"more, or \"end\", got {_shown(distance)}")
+            frame = entry["frame"]
+            if not _is_number(frame) or not float(frame).is_integer():
+                raise PathFileError(f"{at}: frame: expected a whole scene frame number, got "
+                                    f"{_shown(frame)}")
+            marks.append((None if distance is None else float(distance), int(frame)))
+    length = document.get("length")
+    if length is not None and (not isinstance(length, str)
+                               or length.lower() not in TIMING_LENGTHS):
+        raise PathFileError(f"{where}: length: expected \"clip\" or \"curve\", got "
+                            f"{_shown(length)}")
+    speed = document.get("speed")
+    if speed is not None and (not _is_number(speed) or not np.isfinite(speed) or speed <= 0):
+        raise PathFileError(f"{where}: speed: expected a number above 0 (x the clip's "
+                            f"speed), got {_shown(speed)}")
+    return {"marks": marks, "length": None if length is None else length.lower(),
+            "speed": None if speed is None else float(speed)}
+
+
+def read_timing(path: str | os.PathLike) -> dict:
+    """``validate_timing`` of a path file ``read_path_file`` has read (the same checks of
+    the file itself are not repeated)."""
+    name = str(path)
+    try:
+        document = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError) as error:
+        raise PathFileError(f"{name}: cannot read the path file ({error})") from error
+    if not isinstance(document, dict):
+        raise PathFileError(f"{name}: not a {FORMAT} path file")
+    return validate_timing(document, name)

@@ -25,6 +25,16 @@ UNITS = {
     "slide.max_drift": "m from where the contact started; max_drift_pct: % of leg_length",
     "slide.skating_ratio": "share (0-1) of contact steps over skate_threshold (m per frame)",
 }
+TIMING_UNITS = {
+    "timing.loop.frames": "the loop's first and last scene frames (both played)",
+    "timing.loop.seam_error_pct_leg": "% of a leg (the seam's point-cloud distance)",
+    "timing.travel_scale": "the strides' stretch (x the clip's ground travel)",
+    "timing.playback_rate": "source frames per output frame (x the clip's rate); "
+    "time_warp: output frames per source frame (1 / its mean)",
+    "timing.marks": "distance and reached: m along the curve on the mark's frame",
+    "timing.demanded_speed": "per segment up to each mark: x the clip's speed",
+    "timing.contacts": "the timed motion's carried foot contacts, scene frames",
+}
 SLIDE_KEYS = ("steps", "mean", "max", "mean_pct", "max_pct", "max_drift", "max_drift_pct",
               "skating_ratio", "skate_threshold")
 # NTSC rates (n * 1000 / 1001), besides the whole numbers, that a frame time can stand for
@@ -122,3 +132,53 @@ def report_document(
                          for foot, slide in per_foot.items()}
                  for stage, per_foot in slides.items()},
     }
+
+
+def timing_document(timed, speed: float, contacts: dict[str, list], legs: dict[str, float]) -> dict:
+    """The report's ``timing`` section of a ``core.timing.TimedMotion``: Length, the
+    requested ``speed``, the output's frames, the loop (scene frames, seam error in % of
+    a leg, cycles) and its count, the travel scale, the playback rate and time warp,
+    the marks met (resolved distance, frame, the distance reached there, m), the speed
+    each segment demands (x the clip's) and per foot the carried ``contacts`` (scene
+    frame intervals; ``legs`` their leg lengths, m)."""
+    first = int(timed.first_frame)
+    loop = timed.loop
+    times, rates = np.asarray(timed.times, dtype=float), np.asarray(timed.rates, dtype=float)
+    mean = float(times[-1] - times[0]) / max(len(times) - 1, 1)
+    return {
+        "length": str(timed.length),
+        "speed": float(speed),
+        "first_frame": first,
+        "end_frame": int(timed.end_frame),
+        "frames": int(len(timed.motion)),
+        "loop": None if loop is None else {
+            "frames": [first + int(loop.start), first + int(loop.stop) - 1],
+            "seam_error_pct_leg": float(loop.error_pct),
+            "cycles": int(loop.cycles)},
+        "loop_count": int(timed.count),
+        "travel_scale": float(timed.travel_scale),
+        "playback_rate": {"mean": mean, "min": float(rates.min()), "max": float(rates.max())},
+        "time_warp": 1.0 / mean if mean > 0.0 else None,
+        "marks": [{"distance": float(mark.distance), "frame": int(mark.frame),
+                   "reached": float(reached)}
+                  for mark, reached in zip(timed.marks, timed.mark_distances, strict=True)],
+        "demanded_speed": [float(value) for value in timed.demanded],
+        "contacts": {foot: foot_contacts(rows, legs[foot]) for foot, rows in contacts.items()},
+    }
+
+
+def with_timing(document: dict, timing: dict, slides: dict[str, dict] | None = None,
+                travel: float | None = None, fps: float | None = None) -> dict:
+    """``document`` of a timed apply: its ``timing`` section and units, the timed stages'
+    ``slides`` (per stage per foot ``core.contacts.foot_slide``'s dict, at ``fps``)
+    replacing those of the untimed solve, and the root's new ``travel`` (m)."""
+    result = {**document, "units": {**document["units"], **TIMING_UNITS}, "timing": timing}
+    if slides is not None:
+        feet = {"source": document["feet"]["source"]}
+        feet.update({stage: {foot: {"slide": slide_figures(slide, fps)}
+                             for foot, slide in per_foot.items()}
+                     for stage, per_foot in slides.items()})
+        result["feet"] = feet
+    if travel is not None:
+        result["root_travel"] = {**document["root_travel"], "new": float(travel)}
+    return result
