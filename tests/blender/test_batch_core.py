@@ -228,3 +228,65 @@ def test_same_document_names_every_difference():
     assert [gap.split(":")[0] for gap in gaps] == [".fit.rms", ".fit.verdict", ".frames[0]"]
     assert same_document({"fit": {}}, {"fit": {"rms": 0.01}}) == [
         ".fit: keys [] != ['rms']"]
+
+
+def scaled_curve(document: dict, factor: float) -> dict:
+    """The path document with its curve scaled ``factor`` on the floor about its start."""
+    result = json.loads(json.dumps(document))
+    points = np.array(result["curve"]["points"])
+    points[:, :2] = points[0, :2] + factor * (points[:, :2] - points[0, :2])
+    result["curve"]["points"] = points.tolist()
+    return result
+
+
+def timing_options(kind: str, frames: int, length: float) -> list[str]:
+    """The timing of one comparison: Length: Curve (on the curve scaled 1.7x), or a mark
+    at half the curve on 42% of the frames and the end on 85% (Length: Curve), or a
+    speed."""
+    if kind == "curve":
+        return ["--length", "curve"]
+    if kind == "marks":
+        return ["--length", "curve", "--mark", f"{0.5 * length}@{round(0.42 * frames)}",
+                "--end-frame", str(round(0.85 * frames))]
+    return ["--speed", "1.15"]
+
+
+TIMED_CLIPS = ["generated", "cmu_02_01_walk_straight.bvh"]
+
+
+@pytest.mark.parametrize("kind", ["curve", "marks", "speed"])
+@pytest.mark.parametrize("name", TIMED_CLIPS)
+def test_core_timed_apply_equals_blender_timed_apply(name, kind, work, tmp_path, request):
+    """Length: Curve, marks and a speed: the same frames, poses and report (with its
+    ``timing`` section) on both routes."""
+    source = clip_file(name, work, request)
+    check_ok(run_cli(tmp_path, "fit", source, "--out", "path.json", "--via", "core"))
+    document = json.loads((tmp_path / "path.json").read_text())
+    target = scaled_curve(document, 1.7 if kind == "curve" else 1.0)
+    (tmp_path / "target.json").write_text(json.dumps(target))
+    from core import path_json
+    from core.arc_length import ArcLengthTable
+
+    length = ArcLengthTable.for_curve(path_json.curve_from_dict(target["curve"])).length
+    original = bvh.parse_bvh(source)
+    options = timing_options(kind, original.num_frames, length)
+    for via in ("blender", "core"):
+        check_ok(run_cli(tmp_path, "apply", source, "--path", "target.json", "--out",
+                         f"{via}.bvh", "--report", f"{via}.report.json", "--via", via,
+                         *options))
+    blender, core = (bvh.parse_bvh(tmp_path / f"{via}.bvh") for via in ("blender", "core"))
+    head = [(tmp_path / f"{via}.bvh").read_text().split("MOTION")[0]
+            for via in ("blender", "core")]
+    assert head[0] == head[1] == original.hierarchy_text
+    assert core.frame_time_text == blender.frame_time_text == original.frame_time_text
+    assert core.num_frames == blender.num_frames != original.num_frames
+    world = [bvh.forward_kinematics(clip) for clip in (blender, core)]
+    scale = document["fit"]["scale"]
+    position = np.abs(world[0][..., :3, 3] - world[1][..., :3, 3]).max() * scale
+    rotation = geodesic_degrees(world[0][..., :3, :3], world[1][..., :3, :3]).max()
+    assert position <= POSITION_TOLERANCE, f"{position * 1e3:.3f} mm"
+    assert rotation <= ROTATION_TOLERANCE, f"{rotation:.4f} degrees"
+    reports = [json.loads((tmp_path / f"{via}.report.json").read_text())
+               for via in ("blender", "core")]
+    assert reports[0]["timing"]["end_frame"] == core.num_frames
+    assert same_document(reports[1], reports[0]) == []
