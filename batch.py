@@ -1148,14 +1148,23 @@ def timing_request(args, path_file: Path):
     except path_json.PathFileError as error:
         raise CliError(str(error)) from error
     marks = [(END if d is None else d, f) for d, f in stored["marks"] or []]
+    flag_marks, cycle = _timing_flags(args)
     if args.mark is not None or args.end_frame is not None:
-        marks = [_parse_mark(text) for text in args.mark or []]
-        if args.end_frame is not None:
-            marks.append((END, args.end_frame))
+        marks = flag_marks + ([(END, args.end_frame)] if args.end_frame is not None else [])
     length = (args.length or stored["length"] or "clip").upper()
     speed = args.speed if args.speed is not None else stored["speed"]
-    speed = 1.0 if speed is None else speed
-    if not (math.isfinite(speed) and speed > 0.0):
+    if cycle is not None and length != CURVE:
+        raise CliError(f"--cycle {args.cycle}: a loop is played with --length curve")
+    return TimingRequest(CURVE if length == CURVE else CLIP,
+                         1.0 if speed is None else float(speed), tuple(marks), cycle)
+
+
+def _timing_flags(args) -> tuple[list[tuple[float, int]], tuple[int, int] | None]:
+    """``--mark``s and ``--cycle`` parsed and ``--speed`` checked (before any work)."""
+    if getattr(args, "command", "apply") != "apply":
+        return [], None
+    speed = args.speed
+    if speed is not None and not (math.isfinite(speed) and speed > 0.0):
         raise CliError(f"--speed {speed:g}: use a number above 0 (x the clip's speed)")
     cycle = None
     if args.cycle != "auto":
@@ -1164,10 +1173,8 @@ def timing_request(args, path_file: Path):
         except ValueError as error:
             raise CliError(f"--cycle {args.cycle!r}: use auto or FIRST:LAST frames, e.g. "
                            "30:66") from error
-        if length != CURVE:
-            raise CliError(f"--cycle {args.cycle}: a loop is played with --length curve")
         cycle = (first, last)
-    return TimingRequest(CURVE if length == CURVE else CLIP, float(speed), tuple(marks), cycle)
+    return [_parse_mark(text) for text in args.mark or []], cycle
 
 
 def _parse_mark(text: str) -> tuple[float, int]:
@@ -1190,6 +1197,7 @@ def check_numbers(args) -> None:
                        f"unit up to {MAX_SCALE:g}")
     if getattr(args, "jobs", 1) < 1:
         raise CliError(f"--jobs {args.jobs}: use 1 or more")
+    _timing_flags(args)
 
 
 MAX_SCALE = 1000.0  # metres per BVH unit, as core.path_json.MAX_SCALE (not imported: the

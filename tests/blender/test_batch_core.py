@@ -240,10 +240,11 @@ def scaled_curve(document: dict, factor: float) -> dict:
 
 
 def timing_options(kind: str, frames: int, length: float) -> list[str]:
-    """The timing of one comparison: Length: Curve (on the curve scaled 1.7x), or a mark
+    """The timing of one comparison: Length: Curve (on the curve scaled 1.7x; ``cycle``:
+    with a given loop window, see the test), or a mark
     at half the curve on 42% of the frames and the end on 85% (Length: Curve), or a
     speed."""
-    if kind == "curve":
+    if kind in ("curve", "cycle"):
         return ["--length", "curve"]
     if kind == "marks":
         return ["--length", "curve", "--mark", f"{0.5 * length}@{round(0.42 * frames)}",
@@ -254,7 +255,7 @@ def timing_options(kind: str, frames: int, length: float) -> list[str]:
 TIMED_CLIPS = ["generated", "cmu_02_01_walk_straight.bvh"]
 
 
-@pytest.mark.parametrize("kind", ["curve", "marks", "speed"])
+@pytest.mark.parametrize("kind", ["curve", "cycle", "marks", "speed"])
 @pytest.mark.parametrize("name", TIMED_CLIPS)
 def test_core_timed_apply_equals_blender_timed_apply(name, kind, work, tmp_path, request):
     """Length: Curve, marks and a speed: the same frames, poses and report (with its
@@ -262,7 +263,7 @@ def test_core_timed_apply_equals_blender_timed_apply(name, kind, work, tmp_path,
     source = clip_file(name, work, request)
     check_ok(run_cli(tmp_path, "fit", source, "--out", "path.json", "--via", "core"))
     document = json.loads((tmp_path / "path.json").read_text())
-    target = scaled_curve(document, 1.7 if kind == "curve" else 1.0)
+    target = scaled_curve(document, 1.7 if kind in ("curve", "cycle") else 1.0)
     (tmp_path / "target.json").write_text(json.dumps(target))
     from core import path_json
     from core.arc_length import ArcLengthTable
@@ -270,6 +271,12 @@ def test_core_timed_apply_equals_blender_timed_apply(name, kind, work, tmp_path,
     length = ArcLengthTable.for_curve(path_json.curve_from_dict(target["curve"])).length
     original = bvh.parse_bvh(source)
     options = timing_options(kind, original.num_frames, length)
+    if kind == "cycle":  # the loop found, one frame later: a window given, not searched
+        check_ok(run_cli(tmp_path, "apply", source, "--path", "target.json", "--out",
+                         "found.bvh", "--report", "found.json", *options))
+        first, last = json.loads((tmp_path / "found.json").read_text())["timing"]["loop"][
+            "frames"]
+        options += ["--cycle", f"{first + 1}:{last + 1}"]
     for via in ("blender", "core"):
         check_ok(run_cli(tmp_path, "apply", source, "--path", "target.json", "--out",
                          f"{via}.bvh", "--report", f"{via}.report.json", "--via", via,
@@ -289,4 +296,6 @@ def test_core_timed_apply_equals_blender_timed_apply(name, kind, work, tmp_path,
     reports = [json.loads((tmp_path / f"{via}.report.json").read_text())
                for via in ("blender", "core")]
     assert reports[0]["timing"]["end_frame"] == core.num_frames
+    if kind == "cycle":
+        assert reports[0]["timing"]["loop"]["frames"] == [first + 1, last + 1]
     assert same_document(reports[1], reports[0]) == []

@@ -225,6 +225,19 @@ def check_refused(result: subprocess.CompletedProcess, message: str, folder: Pat
     assert sorted(p.name for p in folder.iterdir()) == []
 
 
+def test_bad_timing_flags_are_refused_before_a_folder_run(walk, tmp_path):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    (clips / "a.bvh").write_bytes(walk["clip"].read_bytes())
+    (tmp_path / "out").mkdir()
+    for options, message in ((["--speed", "0"], "--speed 0"), (["--mark", "x"], "--mark 'x'"),
+                             (["--cycle", "1-2"], "--cycle '1-2'")):
+        result = run_cli(tmp_path, "apply", clips, "--path", walk["folder"] / "path.json",
+                         "--out", "out", *options)
+        assert result.returncode == 2 and message in errors_of(result)[0], result.stderr
+        assert list((tmp_path / "out").iterdir()) == []
+
+
 def test_cannot_meet_names_the_speed_it_needs(walk, tmp_path):
     result = apply(walk, tmp_path, "--mark", "3@20")
     error = errors_of(result)[0]
