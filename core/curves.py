@@ -1,9 +1,16 @@
-"""The curves the animator drags: rational B-splines (Blender NURBS) and cubic Beziers.
+"""The curves the animator drags: rational B-splines (Blender NURBS), cubic Beziers and
+polylines (Blender Poly splines, e.g. the Draw tool's).
 
-Both are parameterized on ``u`` in [0, 1], exactly as Blender samples them (uniform
-in knot space for NURBS, uniform per segment for Bezier), so what Blender draws is
-what the motion follows. ``evaluate(u, derivatives)`` returns the point and its
-first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
+All are parameterized on ``u`` in [0, 1], exactly as Blender samples them (uniform
+in knot space for NURBS, uniform per segment for Bezier and Poly), so what Blender
+draws is what the motion follows. ``evaluate(u, derivatives)`` returns the point and
+its first ``derivatives`` derivatives with respect to ``u``, each (Q, 3).
+
+``cyclic`` (Blender's *Cyclic U*): the curve is closed. A cyclic Bezier or Poly has one
+more segment, from the last point back to the first; a cyclic NURBS is the B-spline of
+its K points with the first ``k - 1`` repeated after the last, on Blender's knots
+(periodic uniform ones unless Endpoint or Bezier knots are on). ``u`` = 0 and 1 are then
+the same point.
 """
 
 from __future__ import annotations
@@ -22,21 +29,32 @@ def _power_basis_inverse(order: int) -> np.ndarray:
     return np.linalg.inv(np.vander(nodes, order, increasing=True)), nodes
 
 
-def _knots(count: int, order: int, endpoint: bool) -> np.ndarray:
+def _knots(count: int, order: int, endpoint: bool, bezier: bool = False,
+           cyclic: bool = False) -> np.ndarray:
+    """Knots of a NURBS of ``count`` points with Blender's flags: clamped or unclamped
+    uniform (a cyclic curve: unclamped on its points and the first ``k - 1`` again), and
+    Blender's own knots (``bspline.blender_knots``) with Bezier knots or Endpoint on a
+    cyclic curve."""
+    if bezier or (cyclic and endpoint):
+        return bspline.blender_knots(count, order, endpoint, bezier, cyclic)
+    if cyclic:
+        return bspline.unclamped_uniform_knots(count + order - 1, order)
     make = bspline.clamped_uniform_knots if endpoint else bspline.unclamped_uniform_knots
     return make(count, order)
 
 
 @lru_cache(maxsize=64)
-def _breakpoints(count: int, order: int, endpoint: bool) -> np.ndarray:
-    knots = _knots(count, order, endpoint)
+def _breakpoints(count: int, order: int, endpoint: bool, bezier: bool = False,
+                 cyclic: bool = False) -> np.ndarray:
+    knots = _knots(count, order, endpoint, bezier, cyclic)
     start, end = bspline.knot_domain(knots, order)
     inside = knots[(knots >= start) & (knots <= end)]
     return (np.unique(inside) - start) / (end - start)
 
 
 @lru_cache(maxsize=64)
-def _piece_matrix(count: int, order: int, endpoint: bool) -> tuple[np.ndarray, np.ndarray]:
+def _piece_matrix(count: int, order: int, endpoint: bool, bezier: bool = False,
+                  cyclic: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Per knot span s (uniform spans of [0, 1], t in [0, 1] within a span): the (k, k)
     matrix from the span's k control points to its power-basis coefficients, as
     (S, k, k) ``[s, m, r]`` (coefficient m, point ``first[s] + r``), and ``first`` (S,).
@@ -44,8 +62,8 @@ def _piece_matrix(count: int, order: int, endpoint: bool) -> tuple[np.ndarray, n
     From the basis at Chebyshev nodes of each span; a span sees only its k points, so
     memory and time are O(S k^2), linear in the point count.
     """
-    knots = _knots(count, order, endpoint)
-    spans = len(_breakpoints(count, order, endpoint)) - 1
+    knots = _knots(count, order, endpoint, bezier, cyclic)
+    spans = len(_breakpoints(count, order, endpoint, bezier, cyclic)) - 1
     inverse, nodes = _power_basis_inverse(order)
     start, end = bspline.knot_domain(knots, order)
     u = ((np.arange(spans)[:, None] + nodes) / spans).ravel()
@@ -97,18 +115,34 @@ def _as_points(points: np.ndarray, name: str, minimum: int) -> np.ndarray:
     return array
 
 
+def _check_blender_flags(count: int, order: int, endpoint: bool, bezier: bool,
+                         cyclic: bool) -> None:
+    """Refuse the point counts for which Blender draws no curve with these flags (it
+    shows the control polygon instead): measured against its own sampling."""
+    if bezier and order > 2 and cyclic and count % (order - 1):
+        raise ValueError(f"a cyclic NURBS with Bezier knots and order {order} needs a "
+                         f"multiple of {order - 1} points, got {count}")
+    if bezier and order > 2 and not (cyclic or endpoint) and count <= order:
+        raise ValueError(f"a NURBS with Bezier knots and order {order} needs more than "
+                         f"{order} points without Endpoint, got {count}")
+
+
 @dataclass(frozen=True)
 class NurbsCurve:
     """Uniform rational B-spline: ``points`` (K, 3), ``weights`` (K,), ``order`` k.
 
     ``endpoint=True`` is Blender's *Endpoint* (clamped knots: the curve starts and
-    ends on the first and last points).
+    ends on the first and last points); ``bezier=True`` its *Bezier* knots (interior
+    knots repeated ``k - 1`` times: the curve runs through every ``k - 1``-th point);
+    ``cyclic`` its *Cyclic*. The knots are Blender's (``bspline.blender_knots``).
     """
 
     points: np.ndarray
     order: int = 4
     weights: np.ndarray | None = None
     endpoint: bool = True
+    cyclic: bool = False
+    bezier: bool = False
     knots: np.ndarray = field(init=False, repr=False)
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
 
@@ -122,8 +156,20 @@ class NurbsCurve:
             raise ValueError("NURBS weights must be positive")
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "weights", weights)
-        object.__setattr__(self, "knots", _knots(len(points), self.order, self.endpoint))
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
+        object.__setattr__(self, "bezier", bool(self.bezier))
+        _check_blender_flags(len(points), self.order, self.endpoint, self.bezier, self.cyclic)
+        object.__setattr__(self, "knots", _knots(*self._layout()))
         object.__setattr__(self, "_pieces", self._power_coefficients())
+
+    def _layout(self) -> tuple[int, int, bool, bool, bool]:
+        """The key of the knots and the per-span matrices: points, order and flags."""
+        return len(self.points), self.order, self.endpoint, self.bezier, self.cyclic
+
+    def _wrapped(self, values: np.ndarray) -> np.ndarray:
+        """Per-point ``values`` of the evaluated B-spline (the first ``k - 1`` again at the
+        end when cyclic)."""
+        return np.concatenate((values, values[: self.order - 1])) if self.cyclic else values
 
     def _power_coefficients(self) -> np.ndarray:
         """Polynomial coefficients per knot span (k, D, S) of (x w, y w, z w, w).
@@ -132,10 +178,11 @@ class NurbsCurve:
         point count, order and Endpoint (cached): a drag costs one small product per span.
         Non-rational curves keep only (x, y, z): no division when evaluating.
         """
-        local, first = _piece_matrix(len(self.points), self.order, self.endpoint)
-        control = self.points
+        local, first = _piece_matrix(*self._layout())
+        points, weights = self._wrapped(self.points), self._wrapped(self.weights)
+        control = points
         if self.is_rational:
-            control = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+            control = np.hstack((points * weights[:, None], weights[:, None]))
         gathered = control[first[:, None] + np.arange(self.order)]  # (S, k, D)
         return np.ascontiguousarray(np.einsum("smr,srd->mds", local, gathered))
 
@@ -149,7 +196,7 @@ class NurbsCurve:
 
     def breakpoints(self) -> np.ndarray:
         """Parameters u of the knots inside the domain (span ends), sorted."""
-        return _breakpoints(len(self.points), self.order, self.endpoint).copy()
+        return _breakpoints(*self._layout()).copy()
 
     def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
         """Point and derivatives d^i C / du^i (up to 2) at ``u`` (Q,), each (Q, 3)."""
@@ -159,7 +206,8 @@ class NurbsCurve:
     def evaluate_reference(self, u: np.ndarray) -> np.ndarray:
         """Points by Cox-de Boor directly (slow, independent check of ``evaluate``)."""
         t, _ = self._knot_parameter(u)
-        homogeneous = np.hstack((self.points * self.weights[:, None], self.weights[:, None]))
+        points, weights = self._wrapped(self.points), self._wrapped(self.weights)
+        homogeneous = np.hstack((points * weights[:, None], weights[:, None]))
         values = bspline.evaluate(homogeneous, self.knots, self.order, t)
         return values[:, :3] / values[:, 3:]
 
@@ -184,12 +232,14 @@ class BezierCurve:
     """Blender cubic Bezier: per point ``co``, ``left`` and ``right`` handles (P, 3).
 
     Segment i runs from ``co[i]`` through handles ``right[i]``, ``left[i+1]`` to
-    ``co[i+1]``; each segment covers an equal share of u in [0, 1].
+    ``co[i+1]``; each segment covers an equal share of u in [0, 1]. ``cyclic``: one more
+    segment, from ``co[-1]`` through ``right[-1]``, ``left[0]`` to ``co[0]``.
     """
 
     co: np.ndarray
     left: np.ndarray
     right: np.ndarray
+    cyclic: bool = False
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -201,6 +251,7 @@ class BezierCurve:
         object.__setattr__(self, "co", co)
         object.__setattr__(self, "left", left)
         object.__setattr__(self, "right", right)
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
         p0, p1, p2, p3 = np.moveaxis(self.segments(), 1, 0)
         pieces = np.stack((p0, 3 * (p1 - p0), 3 * (p0 - 2 * p1 + p2), p3 - p0 + 3 * (p1 - p2)))
         pieces = np.ascontiguousarray(pieces.transpose(0, 2, 1))
@@ -208,10 +259,13 @@ class BezierCurve:
 
     @property
     def segment_count(self) -> int:
-        return len(self.co) - 1
+        return len(self.co) - 1 + int(self.cyclic)
 
     def segments(self) -> np.ndarray:
         """Bernstein control points (S, 4, 3) of each segment."""
+        if self.cyclic:
+            ahead = np.roll(np.arange(len(self.co)), -1)
+            return np.stack((self.co, self.right, self.left[ahead], self.co[ahead]), axis=1)
         return np.stack((self.co[:-1], self.right[:-1], self.left[1:], self.co[1:]), axis=1)
 
     def breakpoints(self) -> np.ndarray:
@@ -222,12 +276,50 @@ class BezierCurve:
         return _evaluate_pieces(self._pieces, u, derivatives)
 
 
-Curve = NurbsCurve | BezierCurve
+@dataclass(frozen=True)
+class PolyCurve:
+    """Blender Poly spline: straight segments through ``points`` (P, 3), each covering
+    an equal share of u in [0, 1] (the point count of the Draw tool's strokes, not their
+    lengths, sets u: arc length is what the motion follows). ``cyclic``: one more
+    segment, from the last point back to the first. The second derivative is zero.
+    """
+
+    points: np.ndarray
+    cyclic: bool = False
+    _pieces: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        points = _as_points(self.points, "Poly points", 2)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "cyclic", bool(self.cyclic))
+        ends = np.vstack((points, points[:1])) if self.cyclic else points
+        pieces = np.stack((ends[:-1], np.diff(ends, axis=0)))  # (2, S, 3): start, step
+        object.__setattr__(self, "_pieces", np.ascontiguousarray(pieces.transpose(0, 2, 1)))
+
+    @property
+    def segment_count(self) -> int:
+        return len(self.points) - 1 + int(self.cyclic)
+
+    def breakpoints(self) -> np.ndarray:
+        return np.linspace(0.0, 1.0, self.segment_count + 1)
+
+    def evaluate(self, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
+        """Point and derivatives with respect to u at ``u`` (Q,), each (Q, 3)."""
+        return _evaluate_pieces(self._pieces, u, derivatives)
+
+
+Curve = NurbsCurve | BezierCurve | PolyCurve
+
+
+def is_closed(curve) -> bool:
+    """Whether ``curve`` is cyclic (closed): its arc length wraps round."""
+    return bool(getattr(curve, "cyclic", False))
 
 
 def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:
     """Exact cubic Bezier of a clamped, non-rational, order-4 NURBS."""
-    if curve.order != 4 or not curve.endpoint or curve.is_rational:
+    if (curve.order != 4 or not curve.endpoint or curve.is_rational or curve.cyclic
+            or curve.bezier):
         raise ValueError(
             "only a non-rational cubic NURBS (order 4) with Endpoint on converts exactly to "
             "Bezier: set the order to 4"

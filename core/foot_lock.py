@@ -14,7 +14,10 @@ In each contact interval of a leg the foot gets a world target:
 
 * anchor: the edited (re-solved, unlocked) ankle position at the middle of the
   contact, horizontally; its height follows the source frame by frame (offset so that
-  it agrees with the edited height at the middle: zero on a flat path);
+  it agrees with the edited height at the middle: zero on a flat path). Where that
+  puts a target further beyond the leg's reach than the root offset can make up (the
+  root runs past a planted foot faster than the legs step), the anchor moves toward
+  the middle of the contact's hip track (``_reachable_anchors``);
 * orientation: the source foot orientation carried by the path's rotation at the
   middle of the contact, ``R(q'_mid) R(q_mid)^T R_source``: the foot keeps its source
   orientation relative to the path (the toe stays down) and does not pivot with the
@@ -25,8 +28,13 @@ In each contact interval of a leg the foot gets a world target:
   ankle planted (a flat foot) the ankle target is simply fixed.
 
 The correction (target minus the unlocked foot, in position and in rotation) applies
-fully inside a contact and blends out over ``blend_frames`` frames on each side
-(smoothstep; between close contacts the two boundary corrections are interpolated).
+fully inside a contact, is held whole on the frames next to it while the source foot is
+still near the ground (``hold_mask``: up to ``HOLD_BLENDS`` blend lengths), and blends
+out over ``blend_frames`` frames beyond (smoothstep; between close contacts the two
+boundary corrections are interpolated): a correction blended near the ground would move
+the foot there faster than the source does. A contact whose targets lie far beyond the
+leg's reach is released (``release``); one whose unlocked foot jumps off its steady
+step splits there (``split_step``).
 The hip-knee-ankle chain is then solved with ``leg_ik.two_bone_ik`` (knee kept in its
 bend plane, leaning on the knee's hinge axis learnt from the source when straight) and
 the ankle's local rotation set so the foot takes the target orientation. Where a target
@@ -56,6 +64,8 @@ from .solve import solve
 
 BLEND_SECONDS = 0.1
 SPLIT_STEP = 0.1  # leg lengths: an unlocked foot jumping this far in one frame splits a contact
+HOLD_HEIGHT = 0.09  # leg lengths above the point's floor: the foot counts as near the ground
+HOLD_BLENDS = 3  # a contact's end correction is held for at most this many blend lengths
 RELEASE = (0.25, 0.5)  # leg lengths: corrections this large fade the lock out (broken re-solve)
 REACH = 0.98  # share of the leg's full extension a target may ask for without moving the root
 MAX_ROOT_OFFSET = 0.15  # leg lengths: the motion joint never moves further than this
@@ -98,6 +108,7 @@ class LegSource:
     rotation: np.ndarray  # (N, 3, 3) unit
     toe: np.ndarray | None  # (N, 3)
     path: np.ndarray  # (N, 4) source path frames
+    held: np.ndarray | None = None  # (N,) bool: corrections held here (``hold_mask``)
 
 
 @dataclass(frozen=True)
@@ -204,25 +215,98 @@ def detect_leg_contacts(
     return results
 
 
-def _frame_weights(intervals: np.ndarray, count: int, blend: int) -> dict:
+def near_ground(
+    ankle: np.ndarray, toe: np.ndarray | None, leg_length: float,
+    height: float = HOLD_HEIGHT, percentile: float | None = None,
+) -> np.ndarray:
+    """(N,) bool: the foot is near the ground, its ankle or its toe (N, 3) less than
+    ``height`` leg lengths above the point's own floor (``percentile`` of its height over
+    the clip, ``contacts.ContactOptions.floor_percentile`` by default)."""
+    if percentile is None:
+        percentile = contacts_module.ContactOptions().floor_percentile
+    low = np.zeros(len(ankle), dtype=bool)
+    if len(ankle) == 0:
+        return low
+    for point in (ankle, toe):
+        if point is not None:
+            z = point[:, 2]
+            low |= z - np.percentile(z, percentile) < height * leg_length
+    return low
+
+
+def _adjacent_runs(intervals: np.ndarray, mask: np.ndarray) -> tuple:
+    """Lengths (K,), (K,) of the runs of ``mask`` frames just before each interval
+    starts and just after it ends."""
+    frames = np.arange(len(mask))
+    ending = frames - np.maximum.accumulate(np.where(mask, -1, frames))
+    flipped = mask[::-1]
+    starting = (frames - np.maximum.accumulate(np.where(flipped, -1, frames)))[::-1]
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    before = np.where(starts > 0, ending[np.maximum(starts - 1, 0)], 0)
+    after = np.where(ends + 1 < len(mask), starting[np.minimum(ends + 1, len(mask) - 1)], 0)
+    return before.astype(np.int64), after.astype(np.int64)
+
+
+def hold_mask(intervals: np.ndarray, low: np.ndarray, blend: int) -> np.ndarray:
+    """(N,) bool: the frames next to a contact over which its boundary correction is
+    held whole before it blends out: the run of ``low`` frames (the source foot near
+    the ground, ``near_ground``) next to the contact, at most ``HOLD_BLENDS`` blend
+    lengths; between two contacts the holds leave at least ``blend`` frames to blend
+    from one correction to the other (both shrink in proportion).
+
+    Why: a correction blended while the foot is near the ground moves it faster there
+    than in the source (a correction c smoothstepped over B frames adds up to 1.5 c / B
+    per frame), a skate the lock made; held, the foot moves as the unlocked one while
+    it is low and the correction changes in the air, where a fast foot is a swing."""
+    low = np.asarray(low, dtype=bool)
+    count = len(low)
+    held = np.zeros(count, dtype=bool)
+    if len(intervals) == 0:
+        return held
+    intervals = np.asarray(intervals, dtype=np.int64).reshape(-1, 2)
+    before, after = _adjacent_runs(intervals, low & ~contacts_module.mask_of(intervals, count))
+    limit = HOLD_BLENDS * max(blend, 1)
+    before, after = np.minimum(before, limit), np.minimum(after, limit)
+    starts, ends = intervals[:, 0], intervals[:, 1]
+    if len(intervals) > 1:
+        room = np.maximum(starts[1:] - ends[:-1] - 1 - blend, 0)
+        total = after[:-1] + before[1:]
+        factor = np.where(total > room, room / np.maximum(total, 1), 1.0)
+        after[:-1] = np.floor(after[:-1] * factor)
+        before[1:] = np.floor(before[1:] * factor)
+    runs = np.concatenate(
+        (np.stack((starts - before, starts - 1), 1), np.stack((ends + 1, ends + after), 1))
+    )
+    return contacts_module.mask_of(runs[runs[:, 1] >= runs[:, 0]], count)
+
+
+def _frame_weights(
+    intervals: np.ndarray, count: int, blend: int, hold_before=None, hold_after=None
+) -> dict:
     """Contact and blend frames with their contacts and weights (vectorized over frames).
 
-    A frame ``d`` frames after a contact ends gets ``smoothstep(1 - d / (blend + 1))`` of
-    that contact's end correction, likewise before the next contact starts; where both
+    A frame ``d`` frames after a contact ends gets ``smoothstep(1 - (d - h) / (blend +
+    1))`` of that contact's end correction (``h``: its ``hold_after``, frames held
+    whole), likewise before the next contact starts (``hold_before``); where both
     overlap the two weights are scaled to sum to at most 1.
     """
     frames = np.arange(count)
     starts, ends = intervals[:, 0], intervals[:, 1]
+    zero = np.zeros(len(intervals), dtype=np.int64)
+    hold_before = zero if hold_before is None else np.asarray(hold_before)
+    hold_after = zero if hold_after is None else np.asarray(hold_after)
     last = np.searchsorted(starts, frames, side="right") - 1
     previous = np.maximum(last, 0)
     following = np.minimum(last + 1, len(intervals) - 1)
     inside = (last >= 0) & (frames <= ends[previous])
     weight_before = np.where(
-        last >= 0, smoothstep(1.0 - (frames - ends[previous]) / (blend + 1.0)), 0.0
+        last >= 0,
+        smoothstep(1.0 - (frames - ends[previous] - hold_after[previous]) / (blend + 1.0)),
+        0.0,
     )
     weight_after = np.where(
         last + 1 < len(intervals),
-        smoothstep(1.0 - (starts[following] - frames) / (blend + 1.0)),
+        smoothstep(1.0 - (starts[following] - frames - hold_before[following]) / (blend + 1.0)),
         0.0,
     )
     scale = np.maximum(weight_before + weight_after, 1.0)
@@ -278,7 +362,8 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
         source.ankle, source.toe, source.rotation, intervals, middle, leg.leg_length
     )
     if len(intervals):
-        weights = _frame_weights(intervals, count, blend)
+        holds = (None, None) if source.held is None else _adjacent_runs(intervals, source.held)
+        weights = _frame_weights(intervals, count, blend, *holds)
     else:
         none = np.zeros(0, dtype=np.int64)
         weights = {
@@ -307,14 +392,37 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
     )
 
 
+def _group_medians(values: np.ndarray, groups: np.ndarray, count: int) -> np.ndarray:
+    """Per-column medians (count, C) of the rows of ``values`` (n, C) in each of
+    ``count`` groups (``groups`` (n,) in 0..count-1; an empty group gets 0)."""
+    medians = np.zeros((count, values.shape[1]))
+    if len(values) == 0:
+        return medians
+    sizes = np.bincount(groups, minlength=count)
+    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    present = sizes > 0
+    low = (starts + (sizes - 1) // 2)[present]
+    high = (starts + sizes // 2)[present]
+    for column in range(values.shape[1]):
+        ordered = values[np.lexsort((values[:, column], groups)), column]
+        medians[present, column] = 0.5 * (ordered[low] + ordered[high])
+    return medians
+
+
 def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -> LegPlan:
     """``plan`` without the contact frames where the unlocked ankle (N, 3) jumps further
-    than ``step`` from the frame before: the contacts split there, each part anchored
+    than ``step`` from the frame before, beyond the contact's median step (its steady
+    motion): the contacts split there, each part anchored
     on its own, and the jump is blended over instead of stretched toward a far anchor.
     Parts of a single frame are dropped. The same plan when nothing jumps."""
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
+    # A jump departs from the contact's steady motion (its median step): the unlocked
+    # foot of a root that runs fast and evenly along the path (TIME on a longer path, a
+    # run) moves far each frame without jumping, and its contact stays whole.
+    which = plan.which[inside > 0]
+    moved = moved - _group_medians(moved, which, len(plan.intervals))[which]
     jumps = later[np.einsum("ni,ni->n", moved, moved) > step * step]
     if len(jumps) == 0:
         return plan
@@ -393,8 +501,9 @@ def plan_foot_lock(
     further than this in one frame within a contact (the re-solved root jumps or swings
     fast: a sharp bend, a wandering fit), those frames leave the contact, which splits
     into parts anchored on their own; the foot follows the jump, blended, instead of
-    stretching the leg toward a far anchor. ``release`` (leg lengths): a correction
-    larger than ``release[0]`` fades the lock out, completely at ``release[1]``.
+    stretching the leg toward a far anchor. ``release`` (leg lengths): a contact whose
+    targets lie more than ``release[0]`` beyond the leg's reach from the unlocked hip
+    fades its lock out, completely at ``release[1]``.
     """
     source_world = np.asarray(source_world, dtype=float)
     count = len(source_world)
@@ -434,6 +543,8 @@ def plan_foot_lock(
             toe=None if leg.toe is None else source_world[:, leg.toe, :3, 3].copy(),
             path=source_path,
         )
+        low = near_ground(source.ankle, source.toe, leg.leg_length)
+        source = replace(source, held=hold_mask(intervals, low, blend))
         hinge = hinge_axis(
             _unit_rotations(source_world[:, leg.hip]),
             source_world[:, leg.hip, :3, 3],
@@ -506,9 +617,47 @@ class _LegState:
     released: int = 0  # contacts locked only partly or not at all (``release``)
 
 
+ANCHOR_STEPS = (0.25, 0.5, 0.75, 1.0)  # shares of the way to the hip track's centre tried
+
+
+def _reachable_anchors(which, first, away, limit, hip, anchor, largest, leg_length, root_reach):
+    """Anchors (K, 3) moved toward the centre of their contact's hip track where a
+    target lies beyond the leg's reach, and the contacts' new overreach (K,) (legs),
+    or None when no move helps.
+
+    ``away`` (Mc, 3): targets minus the unlocked hip on the contact frames; ``limit``
+    (Mc,): the leg's reach there; ``first``: where each contact's run of frames starts.
+    A contact whose foot stays within reach keeps its anchor (the edited ankle at the
+    middle). One that does not (the root runs past a planted foot faster than the
+    legs step: Time progress on a longer path) tries the shares ``ANCHOR_STEPS`` of
+    the way from its anchor to the centre of its hip's horizontal track (the middle of
+    its extent) and keeps the one that reaches furthest: the foot lands where the body
+    passes over it, not where the unlocked foot was at the middle of the contact."""
+    contacts = which[first]
+    centre = 0.5 * (np.minimum.reduceat(hip[:, :2], first) + np.maximum.reduceat(hip[:, :2], first))
+    toward = np.zeros((len(anchor), 2))
+    toward[contacts] = centre - anchor[contacts, :2]
+    toward[largest <= root_reach] = 0.0
+    best, best_share = largest.copy(), np.zeros(len(anchor))
+    for share in ANCHOR_STEPS:
+        trial = away.copy()
+        trial[:, :2] += share * toward[which]
+        over = np.maximum(np.sqrt(np.einsum("ni,ni->n", trial, trial)) - limit, 0.0)
+        worst = np.zeros(len(anchor))
+        worst[contacts] = np.maximum.reduceat(over / leg_length, first)
+        better = worst < best - 1e-12
+        best = np.where(better, worst, best)
+        best_share = np.where(better, share, best_share)
+    if not np.any(best_share > 0.0):
+        return None
+    anchor = anchor.copy()
+    anchor[:, :2] += best_share[:, None] * toward
+    return anchor, best
+
+
 def _leg_targets(
     plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
-    only: tuple[int, int] | None = None,
+    only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
 ) -> _LegState:
     """Lock targets of one leg on its frames (ankle position and foot orientation).
 
@@ -559,15 +708,34 @@ def _leg_targets(
     orientation = np.empty((len(frames), 3, 3))
     target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
     orientation[contact_at] = turn[which[contact_at]] @ plan.contact_rotation[contact_at]
-    # Release: a contact whose correction reaches release[0] leg lengths is locked only
-    # partly, not at all from release[1] on (a broken re-solve: keep the unlocked motion
-    # rather than stretch and pop). One factor per contact, so the release is smooth.
+    # Release: a contact whose targets lie release[0] leg lengths or more beyond the
+    # leg's reach from the unlocked hip is locked only partly, not at all from
+    # release[1] on (a broken re-solve: keep the unlocked motion rather than stretch and
+    # pop). One factor per contact, so the release is smooth. Measured as overreach, not
+    # as the correction's size: on a long contact while the path turns (a dancer
+    # pivoting through a bend) the unlocked foot swings far with the path frame, yet the
+    # planted target stays within the leg's reach.
+    offset = ankle - hip
+    natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
+    limit = np.maximum(reach * leg.leg_length, natural_distance)
     shift = target[:inside] - ankle[:inside]
-    size = np.sqrt(np.einsum("ni,ni->n", shift, shift)) / leg.leg_length
+    away = target[:inside] - hip[:inside]
+    size = np.maximum(
+        np.sqrt(np.einsum("ni,ni->n", away, away)) - limit[:inside], 0.0
+    ) / leg.leg_length
     largest = np.zeros(len(middle))
     if inside:
         first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
         largest[which[first]] = np.maximum.reduceat(size, first)
+        if np.any(largest > root_reach):
+            moved = _reachable_anchors(
+                which, first, away, limit[:inside], hip[:inside], anchor, largest,
+                leg.leg_length, root_reach,
+            )
+            if moved is not None:
+                anchor, largest = moved
+                target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
+                shift = target[:inside] - ankle[:inside]
     keep = smoothstep((release[1] - largest) / (release[1] - release[0]))
     weight = plan.weight
     if np.any(keep < 1.0):
@@ -616,8 +784,6 @@ def _leg_targets(
             weight[inside:] = (
                 plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
             )
-    offset = ankle - hip
-    natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
     return _LegState(
         plan=plan,
         frames=frames,
@@ -631,7 +797,7 @@ def _leg_targets(
         ankle_rotation=ankle_rotation,
         inverse_scale=inverse_scale,
         weight=weight,
-        reach=np.maximum(reach * leg.leg_length, natural_distance),
+        reach=limit,
         released=int(np.sum(keep[np.unique(which)] < 1.0)) if inside else 0,
     )
 
@@ -750,8 +916,9 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     A frame's lock depends on its own contact, whole (anchored at its middle, released
     and split at jumps as one), on the contacts it blends between (up to ``blend_frames``
     B away) and, through the root offsets (spread twice over B frames), on every leg's
-    targets up to 2B away. So each leg keeps its contacts that come within B of
-    ``first - 2B .. last + 2B``, and the window spans them with their blend frames.
+    targets up to 2B away. So each leg keeps its contacts whose hold and blend frames
+    (up to ``(1 + HOLD_BLENDS) B``) come within ``first - 2B .. last + 2B``, and the
+    window spans them with their hold and blend frames.
     Outside ``first..last`` the window's lock may differ from the whole plan's.
     """
     count = plan.frame_count
@@ -759,17 +926,18 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     if last < first:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
+    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
     low, high = first - 2 * blend, last + 2 * blend
     kept = []
     start, stop = max(0, low), min(count - 1, high)
     for leg_plan in plan.legs:
         intervals = leg_plan.intervals
-        near = (intervals[:, 0] - blend <= high) & (intervals[:, 1] + blend >= low)
+        near = (intervals[:, 0] - reach <= high) & (intervals[:, 1] + reach >= low)
         intervals = intervals[near]
         kept.append(intervals)
         if len(intervals):  # a frame before each contact: the jump test steps from it
-            start = min(start, max(0, int(intervals[0, 0]) - max(blend, 1)))
-            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + blend))
+            start = min(start, max(0, int(intervals[0, 0]) - reach - 1))
+            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + reach + 1))
     span = slice(start, stop + 1)
     legs = []
     for leg_plan, intervals in zip(plan.legs, kept):
@@ -779,6 +947,7 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
             rotation=whole.rotation[span],
             toe=None if whole.toe is None else whole.toe[span],
             path=whole.path[span],
+            held=None if whole.held is None else whole.held[span],
         )
         legs.append(_leg_plan(leg_plan.leg, intervals - start, source, leg_plan.hinge, blend))
     part = replace(plan, legs=tuple(legs), frame_count=stop - start + 1)
@@ -861,8 +1030,8 @@ def lock_feet_changes(
 
     Report: per leg (``legs``) the contacts (after splits at jumps; ``source_contacts``
     before), ``locked_contacts``, ``released_contacts`` (of those, locked only partly or
-    not at all: the re-solved foot moved ``release[0]`` leg lengths or more from its
-    target), ``contact_frames``, ``locked_frames`` (with blends),
+    not at all: a target lay ``release[0]`` leg lengths or more beyond the leg's reach
+    from the re-solved hip), ``contact_frames``, ``locked_frames`` (with blends),
     ``max_miss`` / ``max_miss_pct`` (ankle short of its target, scene units / % leg),
     ``clamped_frames`` (soft reach limit used); ``root_offset_frames``,
     ``max_root_offset`` / ``max_root_offset_pct``; ``time_ms``.
@@ -899,7 +1068,9 @@ def lock_feet_changes(
             for leg_plan in leg_plans
         ]
     states = [
-        _leg_targets(leg_plan, world, edited_path, plan.reach, plan.release, only)
+        _leg_targets(
+            leg_plan, world, edited_path, plan.reach, plan.release, only, plan.max_root_offset
+        )
         for leg_plan in leg_plans
         if len(leg_plan.frames)
     ]

@@ -6,6 +6,7 @@ import textwrap
 
 import bpy
 
+from ..blender import binding
 from ..operators.common import active_armature
 
 
@@ -23,6 +24,17 @@ class SidebarPanel:
     bl_space_type = "VIEW_3D"
     bl_region_type = "UI"
     bl_category = "Mocap Path"
+
+
+class BoundSubPanel(SidebarPanel):
+    """A sub-panel of the main one, shown once the active armature has a path."""
+
+    bl_parent_id = "MOCAP_PATH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        ob = active_armature(context)
+        return ob is not None and ob.mocap_path.is_bound
 
 
 class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
@@ -43,7 +55,9 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
         column.prop(settings, "control_points")
         column.prop(settings, "curve_type")
         text = "Refit Path" if settings.is_bound else "Fit Path"
-        layout.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row = layout.row(align=True)
+        row.operator("mocap_path.fit_path", text=text, icon="CURVE_PATH")
+        row.operator("mocap_path.follow_curve", text="Follow Curve", icon="CURVE_BEZCURVE")
         column = layout.column()
         column.prop(settings, "progress")
         column.prop(settings, "orientation")
@@ -55,6 +69,8 @@ class MOCAP_PATH_PT_main(SidebarPanel, bpy.types.Panel):
             box.label(text=settings.status_message)
         else:
             box.label(text=f"Live on {settings.fitted_bone}", icon="CHECKMARK")
+        if binding.is_user_curve(settings.curve):
+            box.label(text=f"Follows your curve {settings.curve.name}", icon="CURVE_BEZCURVE")
         unit = context.scene.unit_settings
         fmt = bpy.utils.units.to_string
         system = unit.system if unit.system != "NONE" else "METRIC"
@@ -134,14 +150,8 @@ def _slide_table(box, scene, settings) -> None:
         box.label(text=pending, icon="TIME")
 
 
-class MOCAP_PATH_PT_feet(SidebarPanel, bpy.types.Panel):
+class MOCAP_PATH_PT_feet(BoundSubPanel, bpy.types.Panel):
     bl_label = "Feet"
-    bl_parent_id = "MOCAP_PATH_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        ob = active_armature(context)
-        return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
         layout = _split_layout(self)
@@ -178,14 +188,8 @@ def timing_problem(settings) -> list[str]:
     return textwrap.wrap(settings.status_message, 60)
 
 
-class MOCAP_PATH_PT_timing(SidebarPanel, bpy.types.Panel):
+class MOCAP_PATH_PT_timing(BoundSubPanel, bpy.types.Panel):
     bl_label = "Length and Timing"
-    bl_parent_id = "MOCAP_PATH_PT_main"
-
-    @classmethod
-    def poll(cls, context):
-        ob = active_armature(context)
-        return ob is not None and ob.mocap_path.is_bound
 
     def draw(self, context):
         layout = _split_layout(self)
