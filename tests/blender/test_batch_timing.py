@@ -331,3 +331,26 @@ def test_blend_output_keeps_a_live_timed_binding(walk, tmp_path):
     assert data["markers"] == [at, end]
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["timing"]["end_frame"] == end
+
+
+def test_a_curve_only_file_with_length_curve_walks_to_its_end_on_both_routes(walk, tmp_path):
+    """A drawn Poly curve alone (no fit section), ``"length": "curve"`` in the file: the
+    character walks from its start to its end, and both routes write the same clip."""
+    from tests.blender.test_batch_follow import curve_only, drawn_points
+
+    path_file = curve_only(tmp_path, {"type": "POLY", "points": drawn_points()})
+    document = json.loads(path_file.read_text())
+    path_file.write_text(json.dumps(dict(document, length="curve")))
+    for via in ("core", "blender"):
+        check_ok(run_cli(tmp_path, "apply", walk["clip"], "--path", path_file, "--out",
+                         f"{via}.bvh", "--via", via, "--report", f"{via}.json"))
+    end = np.array(drawn_points()[-1])
+    roots = [root_positions(tmp_path / f"{via}.bvh", walk["scale"]) for via in ("core", "blender")]
+    assert len(roots[0]) == len(roots[1]) > walk["frames"]  # 7.1 m drawn, 5 m walked
+    assert np.linalg.norm(roots[0][-1, :2] - end[:2]) / walk["leg"] <= END_TOLERANCE
+    assert np.abs(roots[0] - roots[1]).max() < 1e-3
+    from tests.blender.test_batch_core import same_document
+
+    reports = [json.loads((tmp_path / f"{via}.json").read_text()) for via in ("core", "blender")]
+    assert reports[0]["timing"]["length"] == "CURVE"
+    assert same_document(reports[0], reports[1]) == []
