@@ -666,6 +666,7 @@ def apply_clip(input_path: Path, path_file: Path, out: Path, args) -> str:
     if timed is not None:
         timed = solver.cached_binding(ob).timed.timed  # the TimedMotion written
         clip = _timed_layout(clip, ob, timed)
+        scene.frame_end = timed.end_frame  # the baked exports' range, a .blend's playback
     if args.report:
         try:
             slides = {"source": report.foot_slides(ob, source_bag, fps),

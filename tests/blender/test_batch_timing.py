@@ -354,3 +354,25 @@ def test_a_curve_only_file_with_length_curve_walks_to_its_end_on_both_routes(wal
     reports = [json.loads((tmp_path / f"{via}.json").read_text()) for via in ("core", "blender")]
     assert reports[0]["timing"]["length"] == "CURVE"
     assert same_document(reports[0], reports[1]) == []
+
+
+@pytest.mark.parametrize("suffix", [".fbx", ".glb"])
+def test_baked_exports_hold_the_timed_frames(walk, tmp_path, suffix, clean_scene):
+    """A timed clip longer than the source is baked over its own frames, not the
+    source's (the scene's end frame is the timed one's)."""
+    import bpy
+
+    check_ok(apply(walk, tmp_path, "--length", "curve", path="long.json", out=f"out{suffix}"))
+    end = json.loads((tmp_path / "report.json").read_text())["timing"]["end_frame"]
+    assert end > 1.6 * walk["frames"]
+    path = str(tmp_path / f"out{suffix}")
+    if suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=path)
+    else:
+        bpy.ops.import_scene.gltf(filepath=path)
+    ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    first, last = ob.animation_data.action.frame_range
+    # seconds: the glTF importer keys at its own scene's rate (24 fps here, the clip 30)
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    frame_time = bvh.parse_bvh(walk["clip"]).frame_time
+    assert (last - first) / fps == pytest.approx((end - 1) * frame_time, abs=1.5 / fps)
