@@ -125,18 +125,18 @@ def _timing_options(apply: argparse.ArgumentParser) -> None:
                        help="clip: the clip walks its own distance; curve: loops added or "
                        "dropped (strides stretched up to 10%%) to walk the curve to its end "
                        "(default: the path file's \"length\", else clip)")
-    apply.add_argument("--cycle", default="auto",
+    apply.add_argument("--cycle", default="auto", metavar="auto|A:B",
                        help="auto: the clip's best loop; A:B: the loop from frame A to frame "
                        "B (both played; B+1 should match A), with --length curve "
                        "(default: auto)")
-    apply.add_argument("--end-frame", type=int,
+    apply.add_argument("--end-frame", type=int, metavar="F",
                        help="arrive at the curve's end on this scene frame (a mark there) "
                        "(default: none, the clip's own pace)")
     apply.add_argument("--mark", action="append", metavar="DIST@FRAME",
                        help="be DIST metres along the curve on scene FRAME; repeatable; "
                        "--mark and --end-frame replace the path file's \"timing\" list "
                        "(default: the path file's, else none)")
-    apply.add_argument("--speed", type=float,
+    apply.add_argument("--speed", type=float, metavar="S",
                        help="playback speed, x the clip's, above 0 (default: the path "
                        "file's \"speed\", else 1)")
 
