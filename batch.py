@@ -726,7 +726,14 @@ def _set_timing(ob, request, curve, input_path: Path):
     settings["length"] = [item[0] for item in timing.LENGTH_ITEMS].index(request.length)
     settings["speed"] = request.speed
     settings.marks.clear()
+    closed = request.length == timing.CURVE and bool(getattr(stored_curve(curve), "cyclic",
+                                                                 False))
+    if closed:  # walked round to the end frame: --end-frame's, else the clip's last
+        ends = [frame for distance, frame in request.marks if distance == END]
+        ob.users_scene[0].frame_end = int(ends[0]) if ends else int(settings.fitted_frame_end)
     for distance, frame in request.marks:
+        if closed and distance == END:
+            continue  # the scene's end frame, which the closed curve is walked round to
         mark = settings.marks.add()
         mark["distance"] = length if distance == END else distance
         mark["frame"] = int(frame)

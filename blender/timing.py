@@ -44,7 +44,7 @@ from ..core.skeleton import (
 from ..core.solve import bind, solve
 from ..core.timing import CLIP, CURVE, BuildCache, Mark, fit_timing
 from ..core.timing_path import (
-    lap_distance,
+    closed_walk,
     stretched_curve,
     stretched_distances,
     timed_root_arrays,
@@ -274,20 +274,6 @@ def marks_now(settings, curve_length: float) -> np.ndarray:
                      frames), axis=1).reshape(-1, 2)
 
 
-def closed_walk(settings, curve, source) -> tuple[float, int] | None:
-    """Length: Curve on a closed (cyclic) curve, which has no end: the distance to walk
-    round it (``core.timing_path.lap_distance``, the clip's own pace) and the frame to
-    arrive on, the scene's end frame. None for an open curve or Length: Clip."""
-    if settings.length != CURVE or not getattr(curve, "cyclic", False):
-        return None
-    last = int(bpy.context.scene.frame_end)
-    if last < source.first_frame + 2:
-        raise ValueError(f"a closed curve is walked round through the scene's frame range: "
-                         f"its end frame ({last}) must come after the clip's first frame "
-                         f"({source.first_frame}) by at least 2")
-    return lap_distance(source.motion, last - source.first_frame), last
-
-
 def walks_to_another_end(ob) -> bool:
     """Whether ``ob`` walks round a closed curve to a scene end frame other than the
     scene's now (the end frame was changed since the solve: re-solve)."""
@@ -300,12 +286,12 @@ def walks_to_another_end(ob) -> bool:
 
 
 def _timing_key(ob, curve_length: float, marks: np.ndarray, speed, samples,
-                laps: tuple[float, int] | None = None) -> str:
+                walk_end: int | None = None) -> str:
     settings = ob.mocap_path
     shares = marks[:, 0] / curve_length if curve_length > 0 else marks[:, 0]
     parts = (round(curve_length, 9), np.round(shares, 9).tobytes(), marks[:, 1].tobytes(),
              speed, None if samples is None else np.asarray(samples).tobytes(),
-             settings.length, settings.set_scene_end, laps)
+             settings.length, settings.set_scene_end, walk_end)
     return hashlib.sha1(repr(parts).encode()).hexdigest()
 
 
@@ -322,16 +308,20 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     length = table.length
     marks = marks_now(settings, length)
     speed, samples = speed_of(ob, source.first_frame)
-    laps = closed_walk(settings, curve, source)
-    key = _timing_key(ob, length, marks, speed, samples, laps)
+    timing_marks = [Mark(float(d), int(f)) for d, f in marks]
+    laps = closed_walk(source.motion, curve, settings.length, timing_marks,
+                       source.first_frame, bpy.context.scene.frame_end)
+    # walked round to the scene's end frame (no end mark): a new end frame re-solves
+    walk_end = (laps[2] if laps is not None and not any(m.is_end for m in timing_marks)
+                else None)
+    key = _timing_key(ob, length, marks, speed, samples, walk_end)
     if entry.timed is not None and entry.timed.key == key:
         entry.timed.curve_table = (curve, table)
         return entry.timed
     if settings.length == CURVE and source.loop_error is not None:
         raise source.loop_error
-    timing_marks = [Mark(float(d), int(f)) for d, f in marks]
-    if laps is not None and not any(mark.is_end for mark in timing_marks):
-        timing_marks.append(Mark.end(laps[1]))
+    if laps is not None:
+        timing_marks = laps[1]
     timed = fit_timing(
         source.motion, length if laps is None else laps[0], timing_marks,
         first_frame=source.first_frame, speed=speed, speed_curve=samples,
@@ -360,7 +350,7 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         key, bone, frames, slice(0, len(frames)), world, from_object,
         source.channels[bone].euler_reference if bone in source.channels else None, None)
     te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
-                    curve_table=(curve, table), walk_end=None if laps is None else laps[1])
+                    curve_table=(curve, table), walk_end=walk_end)
     if settings.lock_feet:
         te.feet = timed_feet(source, timed, te.binding(), fitted_curve)
     entry.timed = te

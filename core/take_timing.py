@@ -37,7 +37,7 @@ from .rotations import quat_from_linear
 from .solve import bind, solve
 from .take import Take, stored_curve
 from .timing import CLIP, CURVE, END, Mark, TimedMotion, closest_distances, fit_timing
-from .timing_path import motion_joint_arrays, timing_fit
+from .timing_path import closed_walk, motion_joint_arrays, timing_fit
 from .track import RootTrack
 
 
@@ -183,7 +183,12 @@ def time_take(take: Take, fit, curve, request: TimingRequest, progress: str,
     length = ArcLengthTable.for_curve(stored).length
     loop, candidates = loop_choice(source, request, length)
     del loop  # the window is the only candidate: fit_timing plans with it as Blender's
-    timed = fit_timing(source.motion, length, request.timing_marks(),
+    marks = request.timing_marks()
+    laps = closed_walk(source.motion, stored, request.length, marks, source.first,
+                       int(take.frames[fit.fitted.stop - 1]))  # the fitted range's end
+    if laps is not None:  # a closed curve: walked round to the end frame
+        length, marks, _ = laps
+    timed = fit_timing(source.motion, length, marks,
                        first_frame=source.first, speed=request.speed, length=request.length,
                        candidates=candidates, distances=closest_distances(source.fit))
     motion = timed.motion

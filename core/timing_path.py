@@ -125,3 +125,26 @@ def lap_distance(motion: Motion, frames: float) -> float:
     character walks this far round it, through the scene's frame range."""
     walked = float(path_distances(motion.root_track(), motion.fps)[-1])
     return walked * float(frames) / max(len(motion) - 1, 1)
+
+
+def closed_walk(motion: Motion, curve, length: str, marks, first_frame: int,
+                last_frame: int) -> tuple[float, list, int] | None:
+    """Length: Curve on a closed (cyclic) curve, which has no end to walk to: ``(distance,
+    marks, end frame)`` to time ``motion`` by — the distance walked round the curve at the
+    clip's own pace (``lap_distance``) from ``first_frame`` to the end mark's frame, or
+    to ``last_frame`` (the scene's end) with an end mark added there. None for an open
+    curve or Length: Clip (the curve's own length is walked then)."""
+    from .timing import CURVE, Mark  # core.timing reaches this module through length
+
+    if length != CURVE or not getattr(curve, "cyclic", False):
+        return None
+    marks = list(marks)
+    ends = [mark.frame for mark in marks if mark.is_end]
+    last = int(ends[0]) if ends else int(last_frame)
+    if last < first_frame + 2:
+        raise ValueError(f"a closed curve is walked round through the scene's frame range: "
+                         f"its end frame ({last}) must come after the clip's first frame "
+                         f"({first_frame}) by at least 2")
+    if not ends:
+        marks.append(Mark.end(last))
+    return lap_distance(motion, last - first_frame), marks, last

@@ -379,3 +379,30 @@ def test_baked_exports_hold_the_timed_frames(walk, tmp_path, suffix, clean_scene
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
     frame_time = bvh.parse_bvh(walk["clip"]).frame_time
     assert (last - first) / fps == pytest.approx((end - 1) * frame_time, abs=1.5 / fps)
+
+
+@pytest.mark.parametrize("end", [None, 400])
+def test_length_curve_walks_round_a_closed_curve_to_the_end_frame(walk, tmp_path, end):
+    """A closed curve has no end: `--length curve` walks it round at the clip's own pace
+    to `--end-frame` (else to the clip's last frame), the same on both routes."""
+    side = 1.5
+    ring = {"format": "mocap-path/1", "curve": {
+        "type": "POLY", "cyclic": True,
+        "points": [[0, 0, 0], [side, 0, 0], [side, side, 0], [0, side, 0]]}}
+    (tmp_path / "ring.json").write_text(json.dumps(ring))
+    options = ["--length", "curve"] + ([] if end is None else ["--end-frame", str(end)])
+    outputs = {}
+    for via in ("core", "blender"):
+        check_ok(run_cli(tmp_path, "apply", walk["clip"], "--path", "ring.json", "--out",
+                         f"{via}.bvh", "--via", via, *options))
+        outputs[via] = root_positions(tmp_path / f"{via}.bvh", walk["scale"])
+    frames = walk["frames"] if end is None else end
+    assert len(outputs["core"]) == len(outputs["blender"]) == frames
+    np.testing.assert_allclose(outputs["core"], outputs["blender"], atol=1e-3)
+    ground = outputs["core"][:, :2]
+    assert np.all((ground > -0.4) & (ground < side + 0.4))  # round the ring, never off it
+    walked = np.linalg.norm(np.diff(ground, axis=0), axis=1).sum()
+    pace = walk["length"] / (walk["frames"] - 1)  # the clip's own, per frame
+    assert walked == pytest.approx(pace * (frames - 1), rel=0.25)
+    if end is not None:
+        assert walked > 1.5 * 4 * side  # more than once round (1.7 laps)

@@ -7,12 +7,16 @@ import numpy as np
 import pytest
 
 from core.arc_length import ArcLengthTable
+from core.curves import PolyCurve
+from core.length import path_distances
 from core.loop import loop_candidates
 from core.motion import Motion
 from core.sample_clip import make_walk_clip
 from core.solve import bind, solve
-from core.timing import CURVE, closest_distances, fit_timing
+from core.timing import CLIP, CURVE, Mark, closest_distances, fit_timing
 from core.timing_path import (
+    closed_walk,
+    lap_distance,
     motion_joint_arrays,
     stretched_distances,
     timing_fit,
@@ -77,3 +81,23 @@ def test_a_timed_motion_bound_to_its_timing_fit_ends_at_the_curve_end(walk):
     gap = np.linalg.norm(solved.positions[-1, :2] - end[:2])
     assert gap <= source_gap + 0.25 * walk.leg_length
     np.testing.assert_allclose(world[:, :3, 3], track.positions)
+
+
+RING = np.array([[0.0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0]])
+
+
+def test_a_closed_curve_is_walked_round_at_the_clips_pace_to_the_end_frame(walk):
+    """Length: Curve on a closed curve: the distance the clip walks at its own pace from
+    its first frame to the end (an end mark's, else the scene's), an end mark added."""
+    ring = PolyCurve(RING, cyclic=True)
+    pace = path_distances(walk.root_track(), walk.fps)[-1] / (len(walk) - 1)
+    assert lap_distance(walk, 300) == pytest.approx(300 * pace)
+    distance, marks, last = closed_walk(walk, ring, CURVE, [Mark(1.0, 50)], 1, 401)
+    assert last == 401 and distance == pytest.approx(400 * pace)
+    assert marks[0] == Mark(1.0, 50) and marks[-1].is_end and marks[-1].frame == 401
+    distance, marks, last = closed_walk(walk, ring, CURVE, [Mark.end(201)], 1, 401)
+    assert last == 201 and len(marks) == 1 and distance == pytest.approx(200 * pace)
+    assert closed_walk(walk, PolyCurve(RING), CURVE, [], 1, 401) is None  # open: its end
+    assert closed_walk(walk, ring, CLIP, [], 1, 401) is None  # the clip's own distance
+    with pytest.raises(ValueError, match="end frame"):
+        closed_walk(walk, ring, CURVE, [], 10, 11)
