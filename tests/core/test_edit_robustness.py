@@ -116,3 +116,36 @@ def test_no_everyday_edit_makes_the_generated_walk_jump(edit):
 @given(st.sampled_from([path.name for path in SHARED] or ["-"]), everyday_edit())
 def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
     check(name, edit)
+
+
+def drag_point(index: int, sideways: float, along: float):
+    """The ``everyday_edit`` drag written down: control point ``index`` moved ``sideways``
+    legs left of the first-to-last chord and ``along`` legs along it."""
+
+    def edit(points, leg):
+        moved = np.array(points, dtype=float)
+        left = edits._sideways(points)
+        ahead = np.array([left[1], -left[0], 0.0])
+        moved[index] += leg * (sideways * left + along * ahead)
+        return moved
+
+    return f"drag point {index} {sideways:.2f}/{along:.2f}", edit
+
+
+LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / LONG_DANCE).is_file(),
+                    reason=f"{LONG_DANCE} not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 12: a drag flips the turning sense of a reversal (the long dance walks "
+    "backwards to x=0.97 and back; the Auto curve doubles back there). The windowed chord "
+    "heading then turns +180 degrees where the bound one turned -180: the body spins a "
+    "whole turn relative to the source over the heading window (1.8 m). Not fixed yet."))
+@pytest.mark.parametrize("index", [18, 19])
+def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index):
+    """Found by ``test_no_everyday_edit_makes_a_shared_clip_jump``: 'drag 0.00/1.00' at
+    point 18 (19) of the 30-point Auto curve gave PROJECTED 1.466 (1.472) at the left
+    shoulder, frame 2124; ARC_LENGTH 1.345 (1.431), TIME 1.309 (1.431)."""
+    check(LONG_DANCE, drag_point(index, 0.0, 1.0))
