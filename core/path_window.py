@@ -27,6 +27,16 @@ along that line. A closed (cyclic) curve is not continued but wraps: its samples
 either end are the curve's own points round the loop, and arc lengths are taken modulo
 its length (``core.curves.is_closed``).
 
+Where the path doubles back within the window (the chord shorter than
+``REVERSAL_CHORD`` of the arc it spans), the sense its heading swings through the
+reversal (half a turn left or right) rests on a sideways offset far smaller than the
+window, and an edit can flip it: the frame would then turn a whole turn relative to the
+bound one, and the body with it. Given the bound curve's path as a ``reference``, each
+such reversal swings the way the bound curve's swings at the same curve parameter (by
+the nearest whole turn; the angles through the reversal are then spread evenly between
+its two ends, the chord being too short to say more): continuous along the path, the
+same directions at either end, unchanged where the senses agree.
+
 Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of the shorter window from
 the start (an edit near the end leaves the samples before it bit for bit unchanged),
 and interpolated linearly per frame. Units: scene units; radians.
@@ -39,9 +49,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .arc_length import ArcLengthTable
+from .contacts import intervals_of
 from .curves import is_closed
 
 SAMPLES_PER_WINDOW = 8
+REVERSAL_CHORD = 0.3  # a chord shorter than this x the arc it spans: the path doubles back
 _MAX_SAMPLES = 65536
 
 
@@ -74,6 +86,34 @@ def _means(values: np.ndarray, half: int) -> np.ndarray:
     return (total[2 * half:] - total[: len(total) - 2 * half]) / (2 * half)
 
 
+def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, span: float,
+                  origin: float, spacing: float, table: ArcLengthTable) -> np.ndarray:
+    """Unwrapped chord angles ``angle`` (M,) whose reversals (runs of chords ``flat``
+    shorter than ``REVERSAL_CHORD`` x ``span``) swing as ``reference``'s do at the same
+    curve parameter: where the swing across a run differs from the reference's by about
+    a whole turn ``2 pi k``, the angles after it gain ``2 pi k`` and those inside are
+    spread evenly from the run's start to its (moved) end. One pass per reversal."""
+    angle = np.array(angle, dtype=float)
+    runs = intervals_of(flat < REVERSAL_CHORD * span)
+    runs = runs[(runs[:, 0] > 0) & (runs[:, 1] < len(angle) - 1)]
+    if not len(runs):
+        return angle
+    ends = np.stack((runs[:, 0] - 1, runs[:, 1] + 1), axis=1)  # the chords either side
+    centre = origin + spacing * ends.ravel()
+    inside = np.clip(centre, 0.0, table.length)
+    bound = reference.chord_angle_at(table.u_of_s(inside), centre - inside).reshape(-1, 2)
+    turns = np.round(((bound[:, 1] - bound[:, 0]) - (angle[ends[:, 1]] - angle[ends[:, 0]]))
+                     / (2.0 * np.pi))
+    for (before, after), k in zip(ends, turns, strict=True):
+        if k == 0.0:
+            continue
+        swing = angle[after] + 2.0 * np.pi * k - angle[before]
+        angle[after:] += 2.0 * np.pi * k
+        angle[before + 1:after] = angle[before] + swing * (
+            np.arange(1, after - before) / (after - before))
+    return angle
+
+
 @dataclass(frozen=True)
 class WindowedPath:
     """Frames every ``spacing`` of arc length from ``origin``: ``samples`` (M, 6) hold
@@ -88,12 +128,24 @@ class WindowedPath:
     steps: np.ndarray
     ends: np.ndarray
     period: float = 0.0  # a closed curve's length: arc lengths wrap modulo it (0: open)
+    chord_angles: np.ndarray | None = None  # unwrapped chord angles every spacing, radians
+    chord_origin: float = 0.0  # the arc length of the first chord's centre
+    table: ArcLengthTable | None = None  # the curve's, to find its parameter's arc length
+
+    def chord_angle_at(self, u: np.ndarray, beyond: np.ndarray) -> np.ndarray:
+        """Unwrapped chord angles (radians) at curve parameters ``u`` plus ``beyond`` arc
+        length past an end (held at the first and last sample)."""
+        s = self.table.s_of_u(u) + beyond
+        grid = self.chord_origin + self.spacing * np.arange(len(self.chord_angles))
+        return np.interp(s, grid, self.chord_angles)
 
     @classmethod
     def of(cls, curve, table: ArcLengthTable, window: float,
-           point_window: float | None = None) -> WindowedPath:
+           point_window: float | None = None,
+           reference: WindowedPath | None = None) -> WindowedPath:
         """The frames of ``curve`` (with its arc-length ``table``): headings over
-        ``window``, origins over ``point_window`` (default and at most ``window``)."""
+        ``window``, origins over ``point_window`` (default and at most ``window``); its
+        reversals swing the way ``reference``'s (the bound curve's path) do."""
         length = table.length
         point_window = window if point_window is None else min(point_window, window)
         spacing = max(point_window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
@@ -118,7 +170,12 @@ class WindowedPath:
         elif not valid.all():  # no horizontal travel: keep the heading before
             index = np.maximum.accumulate(np.where(valid, np.arange(len(chord)), -1))
             angle = angle[np.where(index < 0, int(np.argmax(valid)), index)]
-        heading = _means(np.unwrap(angle), half)  # at samples 2 half ..
+        angle = np.unwrap(angle)
+        chord_origin = float(s[half])
+        if reference is not None and not is_closed(curve):
+            angle = _reversals_as(reference, angle, flat, 2 * half * spacing,
+                                  chord_origin, spacing, table)
+        heading = _means(angle, half)  # at samples 2 half ..
         slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
         level = np.sqrt(1.0 - slope * slope)
         samples = np.empty((len(heading), 6))
@@ -128,7 +185,7 @@ class WindowedPath:
         samples[:, 4] = level * np.sin(heading)
         samples[:, 5] = slope
         return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends,
-                   length if is_closed(curve) else 0.0)
+                   length if is_closed(curve) else 0.0, angle, chord_origin, table)
 
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:

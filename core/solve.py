@@ -52,6 +52,7 @@ class PathBinding:
     original_length: float
     heading_window: float = 0.0
     point_window: float | None = None  # the frame origins' window (None: heading_window)
+    path: WindowedPath | None = None  # the bound curve's path: edited reversals swing as its
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,8 @@ class SolvedMotion:
 
 
 def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: float,
-                 point_window: float | None = None):
+                 point_window: float | None = None, reference: WindowedPath | None = None,
+                 path: WindowedPath | None = None):
     """Frame origins, frame directions and parameters at arc lengths ``distance`` (N,).
 
     With a ``window`` (scene units of path), the path seen at that scale, its origins at
@@ -74,13 +76,16 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
     doubles back, the frame turns over that length instead of flipping at a point. With
     ``window`` 0, the curve point and its tangent. Past either end the path continues
     straight along the direction at the end; a closed curve wraps (``distance`` modulo
-    its length).
+    its length). ``reference``: the bound curve's windowed path, whose reversals the
+    path's keep the turning sense of (``core.path_window``); ``path``: this curve's, when
+    already made.
     """
+    if path is None:
+        path = _windowed(curve, table, window, point_window, reference)
     if is_closed(curve):
         distance = np.mod(distance, table.length)
     u = table.u_of_s(distance)
-    if window > 0.0:
-        path = WindowedPath.of(curve, table, window, point_window)
+    if path is not None:
         point, direction = path.at(distance)
         return point, direction, u
     point, direction = curve.evaluate(u, derivatives=1)
@@ -91,6 +96,14 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
     return point, direction, u
+
+
+def _windowed(curve, table: ArcLengthTable, window: float, point_window: float | None,
+              reference: WindowedPath | None = None) -> WindowedPath | None:
+    """The curve's ``WindowedPath`` (None with ``window`` 0: the tangent frame)."""
+    if window <= 0.0:
+        return None
+    return WindowedPath.of(curve, table, window, point_window, reference)
 
 
 def root_height(track: RootTrack, curve) -> float:
@@ -252,10 +265,13 @@ def bind(
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
         frame_numbers, positions = frame_numbers[frames], positions[frames]
         root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
+    path = _windowed(curve, table, float(heading_window), point_window)
     if progress == TIME:
-        point, tangent = _time_points(curve, table, u_time, heading_window, point_window)
+        point, tangent = _time_points(curve, table, u_time, heading_window, point_window,
+                                      path=path)
     else:
-        point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window)
+        point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window,
+                                         path=path)
     rotation, frame_rotation = path_frames(tangent, orientation)
     residual = np.einsum("nji,nj->ni", rotation, positions - point)
     residual_rotation = quat_multiply(quat_conjugate(frame_rotation), root_rotations)
@@ -270,15 +286,18 @@ def bind(
         original_length=table.length,
         heading_window=float(heading_window),
         point_window=point_window,
+        path=path,
     )
 
 
 def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
-                 point_window: float | None = None):
+                 point_window: float | None = None, reference: WindowedPath | None = None,
+                 path: WindowedPath | None = None):
     """Points and frame directions at curve parameters ``u`` (TIME progress)."""
     if window <= 0.0:
         return curve.evaluate(u, derivatives=1)
-    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window, point_window)
+    point, direction, _ = _path_points(curve, table, table.s_of_u(u), window, point_window,
+                                       reference, path)
     return point, direction
 
 
@@ -303,10 +322,11 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
     window = binding.heading_window
     if binding.progress == TIME:
         u = binding.u_time
-        point, tangent = _time_points(curve, table, u, window, binding.point_window)
+        point, tangent = _time_points(curve, table, u, window, binding.point_window,
+                                      binding.path)
     else:
         point, tangent, u = _path_points(curve, table, binding.distance, window,
-                                         binding.point_window)
+                                         binding.point_window, binding.path)
     if binding.orientation == HEADING:
         positions, rotations, frames = _compose_heading(tangent, point, binding)
         return SolvedMotion(positions, rotations, u, table.length, frames)

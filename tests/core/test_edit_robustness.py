@@ -138,14 +138,13 @@ LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
 @pytest.mark.shared
 @pytest.mark.skipif(not (SHARED_MOCAP_DIR / LONG_DANCE).is_file(),
                     reason=f"{LONG_DANCE} not found at {SHARED_MOCAP_DIR}")
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 12: a drag flips the turning sense of a reversal (the long dance walks "
-    "backwards to x=0.97 and back; the Auto curve doubles back there). The windowed chord "
-    "heading then turns +180 degrees where the bound one turned -180: the body spins a "
-    "whole turn relative to the source over the heading window (1.8 m). Not fixed yet."))
 @pytest.mark.parametrize("index", [18, 19])
 def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index):
     """Found by ``test_no_everyday_edit_makes_a_shared_clip_jump``: 'drag 0.00/1.00' at
     point 18 (19) of the 30-point Auto curve gave PROJECTED 1.466 (1.472) at the left
-    shoulder, frame 2124; ARC_LENGTH 1.345 (1.431), TIME 1.309 (1.431)."""
+    shoulder, frame 2124; ARC_LENGTH 1.345 (1.431), TIME 1.309 (1.431). The dancer walks
+    backwards to x = 0.97 and back: the curve doubles back there, and the drag flips the
+    sense its chord heading swings through the reversal (-180 degrees bound, +180
+    edited), a whole turn of the body relative to the source. Edited reversals now swing
+    as the bound curve's do (``core.path_window``)."""
     check(LONG_DANCE, drag_point(index, 0.0, 1.0))

@@ -167,3 +167,45 @@ def test_the_window_grows_with_the_roots_distance_from_the_path(shared_clip):
     height = root_height(clip.track, curve)
     assert binding.point_window == pytest.approx(OFFSET_WINDOWS * offset)
     assert default_point_window(height, table) == pytest.approx(0.5 * height)
+
+
+def hairpin(side):
+    """Out 3 m along +X and back 3 m, the return ``side`` (+1 left, -1 right) 0.1 m off:
+    a reversal whose turning sense is the sign of that small offset."""
+    points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0.05 * side, 0],
+                       [2, 0.1 * side, 0], [1, 0.1 * side, 0], [0, 0.1 * side, 0]], float)
+    return NurbsCurve(points, order=4)
+
+
+def headings(path, distance):
+    direction = path.at(distance)[1]
+    return np.unwrap(np.arctan2(direction[:, 1], direction[:, 0]))
+
+
+def test_an_edit_that_flips_a_reversals_side_keeps_the_bound_turning_sense():
+    """The bound path turns right through its reversal (half a turn), the edited one's
+    return lies left: on its own its heading turns left, a whole turn away from the bound
+    heading after the reversal; given the bound path it turns right as well, so the
+    frame never strays far from the bound one and ends the same way."""
+    window = 1.0
+    bound, edited = hairpin(-1.0), hairpin(1.0)
+    bound_table, edited_table = ArcLengthTable.for_curve(bound), ArcLengthTable.for_curve(edited)
+    bound_path = WindowedPath.of(bound, bound_table, window)
+    distance = np.linspace(0.0, min(bound_table.length, edited_table.length), 400)
+    reference = headings(bound_path, distance)
+    assert reference[-1] - reference[0] == pytest.approx(-np.pi, abs=0.3)  # turns right
+    alone = headings(WindowedPath.of(edited, edited_table, window), distance)
+    assert np.abs(alone - reference).max() > 1.5 * np.pi  # a whole turn apart: the spin
+    kept = headings(WindowedPath.of(edited, edited_table, window, reference=bound_path),
+                    distance)
+    assert np.abs(kept - reference).max() < 0.5 * np.pi
+    assert abs(kept[-1] - reference[-1]) < 0.1
+
+
+def test_the_bound_path_as_its_own_reference_changes_nothing():
+    window = 1.0
+    curve = hairpin(-1.0)
+    table = ArcLengthTable.for_curve(curve)
+    path = WindowedPath.of(curve, table, window)
+    again = WindowedPath.of(curve, table, window, reference=path)
+    np.testing.assert_array_equal(again.samples, path.samples)
