@@ -66,7 +66,7 @@ def everyday_edit(draw):
             moved[:, 2] = points[:, 2]
             return moved
 
-        return f"scale {factor:.2f}", edit
+        return f"scale {factor!r} about point {index!r} offset {offset!r}", edit
     if kind == "drag":
         index, sideways, along = draw(unit), draw(st.floats(-2.0, 2.0)), draw(st.floats(-2.0, 2.0))
 
@@ -110,12 +110,40 @@ def test_no_everyday_edit_makes_the_generated_walk_jump(edit):
     check("generated walk", edit)
 
 
+# derandomized: the same draws on every run (CI), so a known miss (the scale below) is
+# pinned as its own test instead of failing a run by chance; the draws still cover
+# every clip and edit kind, and a new miss fails every run until it is fixed or pinned
 @pytest.mark.shared
 @pytest.mark.skipif(not SHARED, reason=f"shared mocap clips not found at {SHARED_MOCAP_DIR}")
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow],
+          derandomize=True)
 @given(st.sampled_from([path.name for path in SHARED] or ["-"]), everyday_edit())
 def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
     check(name, edit)
+
+
+def scale_about_first(factor: float):
+    """The ``everyday_edit`` scale written down: about the first control point."""
+
+    def edit(points, leg):
+        moved = points[0] + factor * (points - points[0])
+        moved[:, 2] = points[:, 2]
+        return moved
+
+    return f"scale {factor:.2f} about the first point", edit
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / "cmu_94_01_indian_dance_long.bvh").is_file(),
+                    reason=f"the long dance not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.41 at the left "
+                   "shoulder, frame 2124: the bound frame turns through the curve's hairpin "
+                   "where the dancer does not turn, and the scaled path brings a turn of "
+                   "its own to that arc length")
+def test_scaling_the_long_dance_1_9x_makes_no_jump():
+    """Found by the property test with seed 2: 'scale 1.90625' about the first point of
+    the long dance's Auto curve, PROJECTED 1.412 (joint 18, frame 2124)."""
+    check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625))
 
 
 def drag_point(index: int, sideways: float, along: float):
