@@ -107,13 +107,9 @@ def fit(input_path: Path, args, frames) -> tuple[dict, str]:
     return document, fit_line(fitted.quality)
 
 
-def apply(input_path: Path, path_file: Path, args, request=None):
-    """``input_path`` bent onto the path file's curve: ``(clip, report, message,
-    timings)``; ``report(timings)`` (None without ``--report``) is the report document
-    with the timings up to the write, ``core.report_document``'s as the Blender route
-    writes it. ``request``: a ``core.take_timing.TimingRequest`` (``apply_timed``)."""
-    if request is not None and request.active:
-        return apply_timed(input_path, path_file, args, request)
+def _read_apply_inputs(input_path: Path, path_file: Path, args):
+    """What ``apply`` and ``apply_timed`` read first: ``(curve, fit section, take, foot
+    bones, timings)``, the path file, clip, fit section and ``--foot-bones`` checked."""
     timings: dict[str, float] = {}
     started = time.perf_counter()
     try:
@@ -127,6 +123,17 @@ def apply(input_path: Path, path_file: Path, args, request=None):
     missing = [name for name in foot_bones if name not in take.names]
     if missing:
         raise InputError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
+    return curve, fit, take, foot_bones, timings
+
+
+def apply(input_path: Path, path_file: Path, args, request=None):
+    """``input_path`` bent onto the path file's curve: ``(clip, report, message,
+    timings)``; ``report(timings)`` (None without ``--report``) is the report document
+    with the timings up to the write, ``core.report_document``'s as the Blender route
+    writes it. ``request``: a ``core.take_timing.TimingRequest`` (``apply_timed``)."""
+    if request is not None and request.active:
+        return apply_timed(input_path, path_file, args, request)
+    curve, fit, take, foot_bones, timings = _read_apply_inputs(input_path, path_file, args)
     root = ROOT_MOTION if args.root_motion else IN_PLACE if args.in_place else ""
     settings = ApplySettings(progress_mode(args.progress), args.orientation.upper(),
                              args.feet == "lock", foot_bones, root)
@@ -153,19 +160,7 @@ def apply_timed(input_path: Path, path_file: Path, args, request):
     """``apply`` of a timed request (``core.take_timing``): the clip with the timed frame
     count, its report with the ``timing`` section; the Blender route's checks and
     messages (``TimingError``, ``LoopError``: exit 2)."""
-    timings: dict[str, float] = {}
-    started = time.perf_counter()
-    try:
-        curve, fit = path_json.read_path_file(path_file)
-    except path_json.PathFileError as error:
-        raise InputError(str(error)) from error
-    take = read_take(input_path, float(fit.get("scale", 0.0) or 0.0))
-    timings["import"] = time.perf_counter() - started
-    check_fit(fit, take.names, take.frame_count, f"{path_file} (fit section, for {input_path})")
-    foot_bones = tuple(name.strip() for name in args.foot_bones.split(",") if name.strip())
-    missing = [name for name in foot_bones if name not in take.names]
-    if missing:
-        raise InputError(f"{input_path}: --foot-bones: no bone {missing[0]!r}")
+    curve, fit, take, foot_bones, timings = _read_apply_inputs(input_path, path_file, args)
     settings = ApplySettings(progress_mode(args.progress), args.orientation.upper(), False,
                              foot_bones, "")
     fit_settings = FitSettings.of_section(fit)

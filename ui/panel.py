@@ -150,6 +150,18 @@ def _slide_table(box, scene, settings) -> None:
         box.label(text=pending, icon="TIME")
 
 
+def _row_list(layout, settings, collection: str, row: str, shown: int):
+    """The binding's ``collection`` as a list of ``shown`` rows (``MOCAP_PATH_UL_<collection>``,
+    active ``<row>_index``), its Add and Remove buttons beside it; returns their column."""
+    line = layout.row()
+    line.template_list(f"MOCAP_PATH_UL_{collection}", "", settings, collection, settings,
+                       f"{row}_index", rows=shown)
+    column = line.column(align=True)
+    column.operator(f"mocap_path.{row}_add", icon="ADD", text="")
+    column.operator(f"mocap_path.{row}_remove", icon="REMOVE", text="")
+    return column
+
+
 class MOCAP_PATH_PT_feet(BoundSubPanel, bpy.types.Panel):
     bl_label = "Feet"
 
@@ -160,12 +172,7 @@ class MOCAP_PATH_PT_feet(BoundSubPanel, bpy.types.Panel):
         layout.prop(settings, "foot_bones")
         if settings.lock_feet:
             _slide_table(layout.box(), context.scene, settings)
-        row = layout.row()
-        row.template_list("MOCAP_PATH_UL_contacts", "", settings, "contacts", settings,
-                          "contact_index", rows=4)
-        column = row.column(align=True)
-        column.operator("mocap_path.contact_add", icon="ADD", text="")
-        column.operator("mocap_path.contact_remove", icon="REMOVE", text="")
+        column = _row_list(layout, settings, "contacts", "contact", 4)
         column.separator()
         column.operator("mocap_path.contacts_to_markers", icon="MARKER_HLT", text="")
 
@@ -199,12 +206,7 @@ class MOCAP_PATH_PT_timing(BoundSubPanel, bpy.types.Panel):
         layout.prop(settings, "set_scene_end")
         for number, line in enumerate(timing_problem(settings)):
             layout.label(text=line, icon="ERROR" if number == 0 else "BLANK1")
-        row = layout.row()
-        row.template_list("MOCAP_PATH_UL_marks", "", settings, "marks", settings,
-                          "mark_index", rows=3)
-        column = row.column(align=True)
-        column.operator("mocap_path.mark_add", icon="ADD", text="")
-        column.operator("mocap_path.mark_remove", icon="REMOVE", text="")
+        _row_list(layout, settings, "marks", "mark", 3)
 
 
 class MOCAP_PATH_PT_advanced(SidebarPanel, bpy.types.Panel):
