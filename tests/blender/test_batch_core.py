@@ -20,8 +20,9 @@ float32 (the core reads the file's numbers exactly), so
   the verdicts word for word), their real numbers to ``tolerance``: lengths, seconds
   and frames to 1e-6 in the fit section (as the points) and 1e-5 in the report, speeds
   1e-4 m/s, slides and skating ratios 1e-4 % of a leg (a micrometre on a metre-long
-  leg), the fit's % of a leg 1e-3 (written to 3 decimals: a float32 step may carry it
-  over the rounding); the timings' stages the same, not their seconds.
+  leg), a contact's largest drift 1e-3 % of a leg (10 micrometres), the fit's % of a
+  leg 1e-3 (written to 3 decimals: a float32 step may carry it over the rounding); the
+  timings' stages the same, not their seconds.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ POSITION_TOLERANCE = 1e-3  # metres, any joint
 ROTATION_TOLERANCE = 0.25  # degrees, any joint's world rotation
 MOTION_ROTATION_TOLERANCE = 0.01  # degrees, the motion joint's local rotation
 SLIDE_TOLERANCE = 1e-4  # % of a leg per frame (a micrometre on a metre-long leg)
+DRIFT_TOLERANCE = 1e-3  # % of a leg over a contact (10 micrometres on a metre-long leg)
 
 
 def tolerance(key: str, metres: float) -> float:
@@ -51,6 +53,11 @@ def tolerance(key: str, metres: float) -> float:
     (``metres``: for lengths, seconds and frames)."""
     if key.endswith("_pct_leg"):
         return 1e-3 + 1e-9
+    if key.endswith("max_drift_pct"):
+        # a distance over a whole contact, not a per-frame slide: as close as the two
+        # routes' joint positions, which agree to micrometres (a timed clip on bpy 4.5:
+        # 1.0e-4 % of a leg apart, from the float32 keys the Blender route reads back)
+        return DRIFT_TOLERANCE
     if key.endswith(("_pct", "skating_ratio")):
         return SLIDE_TOLERANCE
     if key.endswith("_per_s"):
