@@ -4,7 +4,9 @@ A shared clip (``cmu_94_01_indian_dance_long``, 3,602 frames; the generated walk
 shared clips are absent) is tiled, its root's floor travel chained tile to tile, into a
 100,000-frame take (10,000 with ``--quick``) in a temporary folder. Each command runs as
 a user runs it, in its own process, timed from start to exit (Python start-up included);
-peak memory is the child's maximum resident set (``wait4``). Side by side in one run:
+peak memory is the child's own peak resident set (``VmHWM``, written by
+``bench.peak_child`` at its exit: ``wait4``'s ``ru_maxrss`` carries the bench process's own
+peak into every child, see there). Side by side in one run:
 
 * ``bpy.ops.import_anim.bvh`` of the take alone (the operator call, timed inside a bpy
   process, with the options ``blender.bvh_import`` uses), once;
@@ -29,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.peak_child import PEAK_FILE
 from bench.report import Section, Table, verdict
 
 REPO = Path(__file__).resolve().parent.parent
@@ -76,21 +79,30 @@ def tiled_take(source: Path, frames: int, target: Path) -> str:
 
 
 def run_child(command: list[str], cwd: Path) -> tuple[float, float, str]:
-    """Wall seconds and peak resident memory (bytes) of one child process, its stdout."""
-    environment = {**os.environ, "PYTHONPATH": str(REPO)}
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        started = time.perf_counter()
-        process = subprocess.Popen(command, cwd=cwd, stdout=out, stderr=err, env=environment)
-        _pid, status, usage = os.wait4(process.pid, 0)
-        elapsed = time.perf_counter() - started
-        process.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
-        stdout, stderr = out.read().decode(errors="replace"), err.read().decode(errors="replace")
-    if process.returncode != 0:
-        raise RuntimeError(f"{' '.join(map(str, command))} exited {process.returncode}:\n"
-                           f"{stderr[-2000:]}")
-    return elapsed, usage.ru_maxrss * 1024.0, stdout
+    """Wall seconds and peak resident memory (bytes) of one Python child, its stdout.
+
+    ``command`` is ``[python, SCRIPT | -c CODE, ARGS...]``; it runs under
+    ``bench.peak_child``, which writes the child's own peak."""
+    with tempfile.TemporaryDirectory(prefix="mocap_bench_peak_") as scratch:
+        peak_file = Path(scratch) / "peak"
+        environment = {**os.environ, "PYTHONPATH": str(REPO), PEAK_FILE: str(peak_file)}
+        wrapped = [command[0], "-m", "bench.peak_child", *command[1:]]
+        with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+            started = time.perf_counter()
+            process = subprocess.Popen(wrapped, cwd=cwd, stdout=out, stderr=err,
+                                       env=environment)
+            process.wait()
+            elapsed = time.perf_counter() - started
+            out.seek(0)
+            err.seek(0)
+            stdout = out.read().decode(errors="replace")
+            stderr = err.read().decode(errors="replace")
+        if process.returncode != 0:
+            raise RuntimeError(f"{' '.join(map(str, command))} exited {process.returncode}:\n"
+                               f"{stderr[-2000:]}")
+        if not peak_file.is_file():
+            raise RuntimeError(f"{' '.join(map(str, command))} did not report its peak memory")
+        return elapsed, float(peak_file.read_text()), stdout
 
 
 def _bent_path(folder: Path) -> Path:
@@ -161,8 +173,8 @@ def run(quick: bool) -> Section:
         f"Core-route times are the best of {rounds} rounds, each a whole process run "
         "(Python start-up, reading, fitting or solving and locking, writing); the import "
         "is the operator call alone, once, in a bpy process (its start-up and the add-on "
-        "not counted). Peak memory: the process's largest resident set. Ratios come from "
-        "this one run, so the machine's load hits every row alike.",
+        "not counted). Peak memory: the process's own largest resident set (VmHWM). "
+        "Ratios come from this one run, so the machine's load hits every row alike.",
     ]
     section.tables.append(table)
     section.text = [
