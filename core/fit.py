@@ -42,6 +42,7 @@ BSPLINE = "BSPLINE"
 METHODS = (AUTO, POLYNOMIAL, BSPLINE)
 MAX_CONTROL_POINTS = 64  # the add-on's and the CLI's Control Points limit
 AUTO_EXTRA_POINTS = 6  # Auto: at most one control point per leg of travel plus these
+AUTO_SEARCH_FRAMES = 8192  # Auto tries counts on at most this many evenly spaced frames
 NURBS = "NURBS"
 BEZIER = "BEZIER"
 CURVE_TYPES = (NURBS, BEZIER)
@@ -78,6 +79,7 @@ class PathFit:
     warnings: tuple[str, ...] = field(default=())
     control_points: int = 0  # of the B-spline fitted (a Bezier path shows fewer points)
     quality: FitQuality | None = None  # errors in % of a leg, gaps at the ends, verdict
+    choice: AutoChoice | None = None  # Auto's search (cap, count that hugs), when it ran
 
 
 def _check_degree(degree: int, frame_count: int) -> tuple[int, list[str]]:
@@ -131,29 +133,50 @@ class BSplineSystem:
     values: np.ndarray
     normal: np.ndarray
     well_conditioned: bool
+    span_starts: np.ndarray | None = None  # first sample of each span (u sorted), else None
+    span_first_columns: np.ndarray | None = None  # each such span's first control point
 
     @classmethod
     def of(cls, u: np.ndarray, control_points: int, order: int,
            smoothing: float) -> BSplineSystem:
         """Built from the k non-zero basis values per sample (O(N k^2), no dense N x K
         matrix); ``D`` is the second difference of the control points, ``s = smoothing N
-        / K``."""
+        / K``. With ``u`` sorted (a track's times) the samples of one knot span lie
+        together: their k x k products are summed per span (``np.add.reduceat``) and the
+        few span blocks added into ``B^T B``."""
         knots = bspline.clamped_uniform_knots(control_points, order)
         spans, values = bspline.basis_functions(knots, order, u)
         columns = spans[:, None] - order + 1 + np.arange(order)
-        pairs = columns[:, :, None] * control_points + columns[:, None, :]
         products = values[:, :, None] * values[:, None, :]
-        normal = np.bincount(pairs.ravel(), products.ravel(), control_points**2)
-        normal = normal.reshape(control_points, control_points)
+        starts = first = None
+        if len(spans) and bool(np.all(spans[1:] >= spans[:-1])):
+            starts = np.flatnonzero(np.concatenate(([True], spans[1:] != spans[:-1])))
+            first = spans[starts] - order + 1
+            blocks = np.add.reduceat(products, starts, axis=0)  # (spans, k, k)
+            normal = np.zeros((control_points, control_points))
+            for row in range(order):  # each span once: its indices are distinct
+                for column in range(order):
+                    normal[first + row, first + column] += blocks[:, row, column]
+        else:
+            pairs = columns[:, :, None] * control_points + columns[:, None, :]
+            normal = np.bincount(pairs.ravel(), products.ravel(), control_points**2)
+            normal = normal.reshape(control_points, control_points)
         if smoothing > 0.0 and control_points >= 3:
             second_difference = np.diff(np.eye(control_points), n=2, axis=0)
             normal += smoothing * len(u) / control_points * (
                 second_difference.T @ second_difference)
         return cls(np.asarray(u, dtype=float), control_points, order, smoothing, columns,
-                   values, normal, bool(np.linalg.cond(normal) < 1e10))
+                   values, normal, bool(np.linalg.cond(normal) < 1e10), starts, first)
 
     def right(self, target: np.ndarray) -> np.ndarray:
-        """``B^T target`` (K, D) of ``target`` (N, D)."""
+        """``B^T target`` (K, D) of ``target`` (N, D) (per span, as ``normal``)."""
+        if self.span_starts is not None:
+            blocks = np.add.reduceat(self.values[:, :, None] * target[:, None, :],
+                                     self.span_starts, axis=0)  # (spans, k, D)
+            result = np.zeros((self.control_points, target.shape[1]))
+            for row in range(self.order):
+                result[self.span_first_columns + row] += blocks[:, row]
+            return result
         return np.stack([np.bincount(self.columns.ravel(),
                                      (self.values * target[:, None, axis]).ravel(),
                                      self.control_points) for axis in range(target.shape[1])],
@@ -267,7 +290,14 @@ def fit_through_ends(
     The first position is that of ``track.motion_start()`` (a leading frame that jumps is
     left out of the fit). Ends on the ground plane without ``follow_height``.
     """
-    moving = track.from_motion_start()
+    return _fit_moving_through_ends(track.from_motion_start(), control_points, order,
+                                    follow_height, floor_height, smoothing)
+
+
+def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
+                             follow_height: bool, floor_height: float,
+                             smoothing: float) -> NurbsCurve:
+    """``fit_through_ends`` of a track already from its motion start (``moving``)."""
     bspline.check_order(order, control_points)
     if control_points > len(moving):
         raise ValueError(
@@ -316,6 +346,11 @@ def auto_fit(
 ) -> AutoChoice:
     """The fewest control points whose fit through the ends hugs the root (``BOUNDS``).
 
+    A track longer than ``AUTO_SEARCH_FRAMES`` is searched on that many evenly spaced
+    frames (``_search_track``); a count found there, and the cap, are fitted again on all
+    frames and a found count is kept only when that fit hugs too (else the search goes on),
+    so the curve returned is always the fit on all frames.
+
     Counts are tried from the order up, so every smaller count misses a bound (errors do
     not fall strictly with the count on uniform knots: no bisection). When the cap misses
     too, the count that would hug is looked for up to 64 (for the verdict's advice) and the
@@ -327,16 +362,40 @@ def auto_fit(
     moving = track.from_motion_start()
     cap = auto_point_cap(track, leg, order)
     limit = max(cap, min(MAX_CONTROL_POINTS, len(moving)))
+    searched = _search_track(moving)
+
+    def fitted(frames: RootTrack, count: int) -> NurbsCurve:
+        return _fit_moving_through_ends(frames, count, order, follow_height, floor_height,
+                                        1e-6)
+
+    def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
+        rms, worst = fit_error(frames, curve, follow_height)
+        return rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg
+
     capped = None
     for count in range(order, limit + 1):
-        curve = fit_through_ends(track, count, order, follow_height, floor_height)
-        rms, worst = fit_error(moving, curve, follow_height)
-        if rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg:
+        curve = fitted(searched, count)
+        found = hugs(searched, curve)
+        if searched is not moving and (found or count == cap):  # confirmed on all frames
+            curve = fitted(moving, count)
+            found = found and hugs(moving, curve)
+        if found:
             return AutoChoice(count, curve, cap, count) if count <= cap else \
                 AutoChoice(cap, capped, cap, count)
         if count == cap:
             capped = curve
     return AutoChoice(cap, capped, cap, 0)
+
+
+def _search_track(moving: RootTrack) -> RootTrack:
+    """The frames Auto tries counts on: all of them up to ``AUTO_SEARCH_FRAMES``, else that
+    many evenly spaced, the first and last kept (the ends the fit passes through, the same
+    normalized times ``u``). At 120 fps a 100,000-frame take is sampled every ~0.1 s, in
+    which a walking root moves ~0.15 m, far below a bound (3% RMS, 10% max of a leg)."""
+    if len(moving) <= AUTO_SEARCH_FRAMES:
+        return moving
+    keep = np.unique(np.linspace(0, len(moving) - 1, AUTO_SEARCH_FRAMES).round().astype(int))
+    return RootTrack(moving.frames[keep], moving.positions[keep], moving.rotations[keep])
 
 
 BSPLINE_CONTROL_POINTS = 16  # the benchmark's pick for direct fits (bench/RESULTS.md)
@@ -423,8 +482,8 @@ def fit_path(
             "the root does not travel across the floor: the path would have zero length "
             "(fit with Follow Height, or use a clip that travels)"
         )
-    quality = _quality(track, path, method, len(curve.points), leg_length, follow_height,
-                       floor_height, order, choice)
+    quality, choice = _quality(track, path, method, len(curve.points), leg_length,
+                               follow_height, floor_height, order, choice)
     if quality is not None:
         rms, worst = quality.rms, quality.max
     else:
@@ -432,19 +491,20 @@ def fit_path(
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
-                   len(curve.points), quality)
+                   len(curve.points), quality, choice)
 
 
 def _quality(track, path, method, count, leg_length, follow_height, floor_height, order,
-             choice: AutoChoice | None) -> FitQuality | None:
-    """The fit's quality; None when no leg is given and the root's height gives none."""
+             choice: AutoChoice | None) -> tuple[FitQuality | None, AutoChoice | None]:
+    """The fit's quality (None when no leg is given and the root's height gives none) and
+    Auto's search when it ran (given, or run for the advice)."""
     if leg_length is None and method != AUTO:
         try:
             leg_length = estimated_leg_length(track, floor_height)
         except ValueError:
-            return None
-    return path_quality(track, path, method, count, leg_length, follow_height, floor_height,
-                        order, choice)
+            return None, choice
+    return _quality_and_choice(track, path, method, count, leg_length, follow_height,
+                               floor_height, order, choice)
 
 
 def path_quality(
@@ -464,14 +524,22 @@ def path_quality(
     that would hug (from ``choice`` when at hand, else searched): the verdict's advice.
     ``leg_length`` None: the root's height above ``floor_height``.
     """
+    return _quality_and_choice(track, curve, method, control_points, leg_length,
+                               follow_height, floor_height, order, choice)[0]
+
+
+def _quality_and_choice(track, curve, method, control_points, leg_length, follow_height,
+                        floor_height, order,
+                        choice: AutoChoice | None) -> tuple[FitQuality, AutoChoice | None]:
+    """``path_quality`` and the Auto search it used (``choice``, or the one it ran)."""
     quality = measure(track, curve, method, control_points, leg_length, follow_height,
                       floor_height)
     if method != AUTO:
-        return quality
+        return quality, choice
     cap = choice.cap if choice is not None else auto_point_cap(track, quality.leg_length, order)
     needed = 0
     if not quality.hugs and control_points >= cap:
         if choice is None:
             choice = auto_fit(track, quality.leg_length, order, follow_height, floor_height)
         needed = 0 if choice.hugs else choice.needed
-    return replace(quality, point_cap=cap, points_needed=needed)
+    return replace(quality, point_cap=cap, points_needed=needed), choice

@@ -129,7 +129,7 @@ def fit_take(take: Take, settings: FitSettings) -> TakeFit:
         notes.append("the first frame is a T-pose: left out of the fitted range")
     curve = stored_curve(path.curve)
     quality = path_quality(track, curve, settings.method, path.control_points, leg,
-                           settings.follow_height, 0.0, order)
+                           settings.follow_height, 0.0, order, path.choice)
     return TakeFit(joint, fitted, world, track, path, curve, quality, tuple(notes))
 
 
