@@ -90,3 +90,26 @@ def tmp_out(tmp_path: Path) -> Path:
     out = tmp_path / "out"
     out.mkdir()
     return out
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    session.config.stash[_EXIT_STATUS] = int(exitstatus)
+
+
+_EXIT_STATUS = pytest.StashKey[int]()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """With the bpy 4.5 module loaded, end the process once pytest has reported, after
+    the ``atexit`` clean-ups, skipping the interpreter's teardown: Blender 4.5's exit
+    handlers can deadlock there (its global state's destructor waits on its
+    delayed-close thread; seen with bpy 4.5.17 after the whole suite passed), as
+    ``batch._exit`` does for the CLI. bpy 5.0 exits normally."""
+    bpy = sys.modules.get("bpy")
+    if bpy is None or tuple(bpy.app.version) >= (5, 0, 0):
+        return
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(config.stash.get(_EXIT_STATUS, 0))
