@@ -19,9 +19,11 @@ from bpy_extras import anim_utils
 
 from core.arc_length import ArcLengthTable
 from tests.blender.test_live_drag import (  # noqa: F401 - live_drags is a fixture
+    action_keys,
     assert_same_keys,
     drag,
     live_drags,
+    output_keys,
     pose_now,
     whole_solve,
 )
@@ -45,27 +47,6 @@ def bound_walk(path: Path):
 
 def channelbag(action, slot_identifier: str):
     return anim_utils.action_get_channelbag_for_slot(action, action.slots[slot_identifier])
-
-
-def action_keys(action, slot_identifier: str) -> dict:
-    """(data_path, index) -> every key's co, handles and interpolation."""
-    keys = {}
-    for fcurve in channelbag(action, slot_identifier).fcurves:
-        points = fcurve.keyframe_points
-        parts = []
-        for attribute in ("co", "handle_left", "handle_right"):
-            values = np.empty(2 * len(points), dtype=np.float32)
-            points.foreach_get(attribute, values)
-            parts.append(values)
-        interpolation = np.empty(len(points), dtype=np.int32)
-        points.foreach_get("interpolation", interpolation)
-        keys[fcurve.data_path, fcurve.array_index] = np.concatenate(
-            parts + [interpolation.astype(np.float32)])
-    return keys
-
-
-def output_keys(ob) -> dict:
-    return action_keys(ob.mocap_path.output_action, ob.mocap_path.source_slot)
 
 
 def key_range(keys: dict) -> tuple[float, float]:
@@ -292,34 +273,6 @@ def test_lock_feet_with_length_curve_removed_restores_the_source(mp, sample_walk
     assert len(bpy.data.actions) == 1
 
 
-def test_lock_feet_with_length_curve_undo(mp, sample_walk_bvh):
-    ob = bound_walk(sample_walk_bvh)
-    name = ob.name
-    ob.mocap_path.lock_feet = True
-    ob.mocap_path.length = "CURVE"
-    bpy.ops.ed.undo_push(message="locked, curve length")
-    bpy.ops.ed.undo_push(message="locked, curve length")
-    short = output_keys(ob)
-    scale_curve(ob, 2.0)
-    bpy.ops.ed.undo_push(message="stretched")
-    assert last_frame(ob) > key_range(short)[1]
-    assert bpy.ops.ed.undo() == {"FINISHED"}
-    ob = bpy.data.objects[name]
-    got = output_keys(ob)
-    assert got.keys() == short.keys()
-    assert all(np.array_equal(got[k], short[k]) for k in short)
-    assert ob.mocap_path.status == "LIVE" and ob.mocap_path.lock_feet
-    scale_curve(ob, 2.0)  # live again after undo, still locked
-    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
-    assert last_frame(ob) > key_range(short)[1]
-    assert ob.mocap_path.slide_after <= 2.0 * ob.mocap_path.slide_before
-
-
-# ---------------------------------------------------------------------------------------
-# Marks and Speed
-# ---------------------------------------------------------------------------------------
-
-
 def test_add_mark_then_move_it_is_met_and_shown_on_the_timeline(mp, sample_walk_bvh):
     ob = bound_walk(sample_walk_bvh)
     settings = ob.mocap_path
@@ -449,9 +402,11 @@ def test_bake_keeps_the_timed_clip(mp, sample_walk_bvh):
     assert all(np.array_equal(got[k], keys[k]) for k in keys)
 
 
-def test_undo_brings_back_the_shorter_clip(mp, sample_walk_bvh):
+@pytest.mark.parametrize("lock_feet", [False, True], ids=["unlocked", "feet locked"])
+def test_undo_brings_back_the_shorter_clip(mp, sample_walk_bvh, lock_feet):
     ob = bound_walk(sample_walk_bvh)
     name = ob.name
+    ob.mocap_path.lock_feet = lock_feet
     ob.mocap_path.length = "CURVE"
     bpy.ops.ed.undo_push(message="curve length")
     bpy.ops.ed.undo_push(message="curve length")
@@ -464,9 +419,12 @@ def test_undo_brings_back_the_shorter_clip(mp, sample_walk_bvh):
     got = output_keys(ob)
     assert got.keys() == short.keys()
     assert all(np.array_equal(got[k], short[k]) for k in short)
-    assert ob.mocap_path.status == "LIVE"
+    assert ob.mocap_path.status == "LIVE" and ob.mocap_path.lock_feet == lock_feet
     scale_curve(ob, 2.0)  # live again after undo
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
     assert last_frame(ob) > key_range(short)[1]
+    if lock_feet:  # still locked
+        assert ob.mocap_path.slide_after <= 2.0 * ob.mocap_path.slide_before
 
 
 def test_save_and_reload_stay_timed_and_live(mp, sample_walk_bvh, tmp_path):
