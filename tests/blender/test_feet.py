@@ -30,6 +30,7 @@ import pytest
 from bpy_extras import anim_utils
 
 from core.sample_clip import walk_contacts
+from tests.blender.test_live_drag import clip_keyed_on_twos
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 BANDAI_TURN = "bandai2_walk_turn_left_normal_007.bvh"
@@ -837,24 +838,7 @@ def test_a_state_stored_half_locked_is_locked_whole_after_undo_or_load(
 def _eased_clip_on_twos(sample_walk_bvh):
     """The sample walk keyed on every other frame (30 fps into a 60 fps scene) with
     eased (Bezier, auto-clamped) keys: a frame between two keys shows their handles."""
-    scene = bpy.context.scene
-    scene.render.fps = 60
-    before = set(bpy.data.objects)
-    bpy.ops.import_anim.bvh(filepath=str(sample_walk_bvh), global_scale=0.01,
-                            use_fps_scale=True, update_scene_fps=False,
-                            update_scene_duration=False)
-    (ob,) = set(bpy.data.objects) - before
-    bpy.context.view_layer.objects.active = ob
-    action = ob.animation_data.action
-    bag = anim_utils.action_get_channelbag_for_slot(action, ob.animation_data.action_slot)
-    for fcurve in bag.fcurves:
-        for point in fcurve.keyframe_points:
-            point.interpolation = "BEZIER"
-            point.handle_left_type = point.handle_right_type = "AUTO_CLAMPED"
-        fcurve.update()
-    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
-    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
-    return ob
+    return clip_keyed_on_twos(sample_walk_bvh, "BEZIER", "AUTO_CLAMPED")
 
 
 @pytest.mark.parametrize("eased", [False, True])

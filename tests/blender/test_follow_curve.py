@@ -83,6 +83,18 @@ def drawn_poly(name="Drawn"):
     return curve_object
 
 
+def square_ring(side: float):
+    """A closed Poly square of ``side`` metres from START, counter-clockwise."""
+    data = bpy.data.curves.new("Ring", "CURVE")
+    spline = data.splines.new("POLY")
+    corners = [START, START + (side, 0, 0), START + (side, side, 0), START + (0, side, 0)]
+    spline.points.add(3)
+    for point, co in zip(spline.points, corners, strict=True):
+        point.co = (*co, 1.0)
+    spline.use_cyclic_u = True
+    return link("Ring", data)
+
+
 def select_for_follow(ob, curve_object) -> None:
     for other in bpy.context.view_layer.objects:
         other.select_set(False)
@@ -244,14 +256,7 @@ def test_fit_path_after_follow_goes_back_to_the_fitted_path(clean_scene, sample_
 
 def test_a_closed_curve_keeps_the_character_walking_round_it(clean_scene, sample_walk_bvh):
     ob = import_walk(sample_walk_bvh)
-    data = bpy.data.curves.new("Ring", "CURVE")
-    spline = data.splines.new("POLY")
-    corners = [START, START + (1, 0, 0), START + (1, 1, 0), START + (0, 1, 0)]
-    spline.points.add(3)
-    for point, co in zip(spline.points, corners, strict=True):
-        point.co = (*co, 1.0)
-    spline.use_cyclic_u = True
-    ring = link("Ring", data)
+    ring = square_ring(1)
     settings = follow(ob, ring)
     assert settings.edited_length == pytest.approx(4.0, rel=1e-5)
     assert settings.original_length > 4.5  # the clip walks further than once round
@@ -435,14 +440,7 @@ def test_length_curve_walks_round_a_closed_curve_through_the_scene(clean_scene,
     round it, at the clip's own pace, until the scene's end frame (moved later: it walks
     on)."""
     ob = import_walk(sample_walk_bvh)
-    data = bpy.data.curves.new("Ring", "CURVE")
-    spline = data.splines.new("POLY")
-    corners = [START, START + (1.5, 0, 0), START + (1.5, 1.5, 0), START + (0, 1.5, 0)]
-    spline.points.add(3)
-    for point, co in zip(spline.points, corners, strict=True):
-        point.co = (*co, 1.0)
-    spline.use_cyclic_u = True
-    ring = link("Ring", data)
+    ring = square_ring(1.5)
     settings = follow(ob, ring)
     first, clip_end = int(settings.fitted_frame_start), int(settings.fitted_frame_end)
     scene = bpy.context.scene

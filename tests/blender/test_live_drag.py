@@ -175,21 +175,7 @@ def test_a_drag_between_keys_or_on_a_subframe_shows_their_blend(sample_walk_bvh,
     """A clip keyed on twos (30 fps keys in a 60 fps scene): between two keys the pose is
     their segment's, linear or constant, and the subframes of a drag show it too."""
     mp = live_drags
-    scene = bpy.context.scene
-    scene.render.fps = 60
-    before = set(bpy.data.objects)
-    bpy.ops.import_anim.bvh(filepath=str(sample_walk_bvh), global_scale=0.01,
-                            use_fps_scale=True, update_scene_fps=False,
-                            update_scene_duration=False)
-    (ob,) = set(bpy.data.objects) - before
-    bpy.context.view_layer.objects.active = ob
-    action = ob.animation_data.action
-    bag = anim_utils.action_get_channelbag_for_slot(action, ob.animation_data.action_slot)
-    for fcurve in bag.fcurves:
-        for point in fcurve.keyframe_points:
-            point.interpolation = interpolation
-        fcurve.update()
-    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    ob = clip_keyed_on_twos(sample_walk_bvh, interpolation)
     settings = ob.mocap_path
     assert settings.status == "LIVE", settings.status_message
     first, last = round(settings.fitted_frame_start), round(settings.fitted_frame_end)
@@ -205,6 +191,29 @@ def test_a_drag_between_keys_or_on_a_subframe_shows_their_blend(sample_walk_bvh,
         np.testing.assert_allclose(live_pose, whole_solve(mp, ob)[1], atol=1e-4,
                                    err_msg=f"frame {frame}")
     assert_settles_to_the_whole_solve(mp, ob)
+
+
+def clip_keyed_on_twos(bvh_path: Path, interpolation: str, handle_type: str | None = None):
+    """The clip keyed on every other frame (its 30 fps into a 60 fps scene), every key
+    set to ``interpolation`` (and ``handle_type`` handles), then fitted: Live."""
+    bpy.context.scene.render.fps = 60
+    before = set(bpy.data.objects)
+    bpy.ops.import_anim.bvh(filepath=str(bvh_path), global_scale=0.01,
+                            use_fps_scale=True, update_scene_fps=False,
+                            update_scene_duration=False)
+    (ob,) = set(bpy.data.objects) - before
+    bpy.context.view_layer.objects.active = ob
+    action = ob.animation_data.action
+    bag = anim_utils.action_get_channelbag_for_slot(action, ob.animation_data.action_slot)
+    for fcurve in bag.fcurves:
+        for point in fcurve.keyframe_points:
+            point.interpolation = interpolation
+            if handle_type is not None:
+                point.handle_left_type = point.handle_right_type = handle_type
+        fcurve.update()
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    assert ob.mocap_path.status == "LIVE", ob.mocap_path.status_message
+    return ob
 
 
 def assert_settles_to_the_whole_solve(mp, ob) -> None:

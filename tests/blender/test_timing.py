@@ -45,6 +45,25 @@ def bound_walk(path: Path):
     return ob
 
 
+def walk_fitted_after_reading_its_source(path: Path):
+    """The walk imported, its source action's keys read, then fitted: (armature, keys)."""
+    assert bpy.ops.mocap_path.import_bvh(filepath=str(path), fit=False) == {"FINISHED"}
+    ob = bpy.context.active_object
+    source_keys = action_keys(ob.animation_data.action, ob.animation_data.action_slot.identifier)
+    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    return ob, source_keys
+
+
+def assert_remove_restores(ob, source_keys: dict) -> None:
+    """Remove puts the source action back on the armature with exactly its keys."""
+    source, slot = ob.mocap_path.source_action, ob.mocap_path.source_slot
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert ob.animation_data.action == source
+    got = action_keys(source, slot)
+    assert got.keys() == source_keys.keys()
+    assert all(np.array_equal(got[k], source_keys[k]) for k in got)
+
+
 def channelbag(action, slot_identifier: str):
     return anim_utils.action_get_channelbag_for_slot(action, action.slots[slot_identifier])
 
@@ -253,23 +272,13 @@ def test_lock_feet_with_length_curve_keeps_planted_feet_planted(mp, sample_walk_
 
 
 def test_lock_feet_with_length_curve_removed_restores_the_source(mp, sample_walk_bvh):
-    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == \
-        {"FINISHED"}
-    ob = bpy.context.active_object
-    source = ob.animation_data.action
-    slot = ob.animation_data.action_slot.identifier
-    source_keys = action_keys(source, slot)
-    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    ob, source_keys = walk_fitted_after_reading_its_source(sample_walk_bvh)
     settings = ob.mocap_path
     settings.lock_feet = True
     settings.length = "CURVE"
     scale_curve(ob, 2.0)
     assert settings.status == "LIVE", settings.status_message
-    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
-    assert ob.animation_data.action == source
-    got = action_keys(source, slot)
-    assert got.keys() == source_keys.keys()
-    assert all(np.array_equal(got[k], source_keys[k]) for k in got)
+    assert_remove_restores(ob, source_keys)
     assert len(bpy.data.actions) == 1
 
 
@@ -365,24 +374,14 @@ def test_keyed_speed_changes_the_timing(mp, sample_walk_bvh):
 
 
 def test_remove_restores_the_source_exactly(mp, sample_walk_bvh):
-    assert bpy.ops.mocap_path.import_bvh(filepath=str(sample_walk_bvh), fit=False) == \
-        {"FINISHED"}
-    ob = bpy.context.active_object
-    source = ob.animation_data.action
-    slot = ob.animation_data.action_slot.identifier
-    source_keys = action_keys(source, slot)
-    assert bpy.ops.mocap_path.fit_path() == {"FINISHED"}
+    ob, source_keys = walk_fitted_after_reading_its_source(sample_walk_bvh)
     settings = ob.mocap_path
     settings.length = "CURVE"
     scale_curve(ob, 2.0)
     bpy.context.scene.frame_set(60)
     assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
     assert settings.status == "LIVE", settings.status_message
-    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
-    assert ob.animation_data.action == source
-    got = action_keys(source, slot)
-    assert got.keys() == source_keys.keys()
-    assert all(np.array_equal(got[k], source_keys[k]) for k in got)
+    assert_remove_restores(ob, source_keys)
     assert not settings.is_bound and len(settings.marks) == 0
     assert not [m for m in bpy.context.scene.timeline_markers
                 if m.name.startswith("mocap_path")]
