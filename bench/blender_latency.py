@@ -27,7 +27,8 @@
   its start (loops added), dragged as the take-length rows are (the middle control point
   1 cm and back: the frame count stays) and pulled (the end point 1 cm further each
   step: a new length every step, a new frame count every few), the scene on the output's
-  middle frame; beside it the same take with Length: Clip, and the completion. Target:
+  middle frame; beside it the same take with Length: Clip, the completion, and the drag
+  with Lock Feet on (the walk's contacts). Target:
   the drag targets met at the clip's own length, 10 ms (issue 14: a curve 3x the
   clip's path stays within them).
 
@@ -490,6 +491,17 @@ def _curve_rows(folder: Path, repeats: int) -> list[dict]:
                 if length == "CURVE":
                     measured["pull"] = median_ms(pull, repeats)
                     measured["completion"] = median_ms(completion, min(repeats, SLOW_REPEATS))
+                    handlers.complete_pending()
+                    solver.LIVE_DRAGS = None
+                    settings.lock_feet = bool(settings.contacts)
+                    solver.resolve(take.ob)
+                    solver.LIVE_DRAGS = True
+                    take.drag(0)
+                    measured["locked"] = (median_ms(step, repeats) if settings.lock_feet
+                                          else "-")
+                    handlers.complete_pending()
+                    solver.LIVE_DRAGS = None
+                    settings.lock_feet = False
                 handlers.complete_pending()
             curve_frames, curve_ms = measured["CURVE"]
             rows.append({
@@ -501,8 +513,11 @@ def _curve_rows(folder: Path, repeats: int) -> list[dict]:
                 "pulled, Length: Curve (ms)": measured["pull"],
                 "Curve / Clip": round(curve_ms / max(measured["CLIP"][1], 1e-9), 2),
                 "completion, Length: Curve (ms)": round(measured["completion"], 1),
+                "drag, Length: Curve, feet locked (ms)": measured["locked"],
                 "target": f"≤ {DRAG_TARGET_MS:g} ms: "
-                          f"{_verdict(max(curve_ms, measured['pull']) <= DRAG_TARGET_MS)}",
+                          f"{_verdict(max(curve_ms, measured['pull']) <= DRAG_TARGET_MS)}"
+                          + ("" if measured["locked"] == "-" else
+                             f"; feet locked: {_verdict(measured['locked'] <= DRAG_TARGET_MS)}"),
             })
     finally:
         solver.LIVE_DRAGS = None
