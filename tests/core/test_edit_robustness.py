@@ -176,3 +176,43 @@ def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index)
     edited), a whole turn of the body relative to the source. Edited reversals now swing
     as the bound curve's do (``core.path_window``)."""
     check(LONG_DANCE, drag_point(index, 0.0, 1.0))
+
+
+MODERN_DANCE = "cmu_05_20_modern_dance_mb.bvh"
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
+                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.48 at the right "
+                   "knee, frame 796: the edit moves the curve's to-and-fro stretch to other "
+                   "arc lengths, where the frame origin (mean over the short point window) "
+                   "runs backwards against a heading that holds")
+def test_dragging_the_modern_dances_first_point_back_makes_no_jump():
+    """Found by the grid of edits (issue 12): control point 0 of the 10-point Auto curve
+    dragged two legs back along the chord, ARC_LENGTH 1.480 (joint 8, RightLeg, frame
+    796), PROJECTED 1.378. The start grows 1.8 m, so every frame sits 1.8 m earlier
+    along the curve's features: at frame 796 the source's origin steps 0.010 forward along its
+    heading, the edited one 0.0087 backward (the curve there is one of the to-and-fro
+    legs of x = 0.1, y = -1.8 .. -0.5), a 0.019 m difference a frame on a joint whose
+    largest source step is 0.034 m. With the origins over the whole heading window
+    (1.82 m) the drag gives 1.17, but on the long dance's hairpins the slower origin
+    then misses its edited speed instead (PROJECTED up to 1.58): see the issue."""
+    check(MODERN_DANCE, drag_point(0, 0.0, -2.0))
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
+                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.47 at the left "
+                   "arm, frame 746: the drag ties a loop into the curve there, and the frame "
+                   "turns with it where the source's holds")
+def test_dragging_the_modern_dances_point_4_along_makes_no_jump():
+    """Found by the grid of edits: control point 4 dragged two legs along, PROJECTED
+    1.466 (joint 18, LeftArm, 0.35 m from the root, frame 746). The edited curve's
+    chord heading (over the 1.82 m window) swings from 84 to -72 degrees by s = 1.6 and
+    on to -263 by s = 3.5, a whole clockwise turn, where the bound curve's goes from 109
+    to 80; the edited frame turns 0.049 rad a frame at frame 746 (the source's 0.0035),
+    0.016 m a frame on the arm, whose largest source step is 0.023 m. The first swing
+    is shorter than a half turn, so the reversal matching (whole turns) leaves it."""
+    check(MODERN_DANCE, drag_point(4, 0.0, 2.0))
