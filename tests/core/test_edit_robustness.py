@@ -142,7 +142,15 @@ def scale_about_first(factor: float):
                    "its own to that arc length")
 def test_scaling_the_long_dance_1_9x_makes_no_jump():
     """Found by the property test with seed 2: 'scale 1.90625' about the first point of
-    the long dance's Auto curve, PROJECTED 1.412 (joint 18, frame 2124)."""
+    the long dance's Auto curve, PROJECTED 1.412 (joint 18, LeftArm, frame 2124).
+    Measured: there the bound frame turns -0.0265 rad a frame (the curve's hairpin, the
+    heading's half turn spread over the 1.82 m window at 2 m/s) and the edited one
+    +0.0238 (the scaled curve's own turn at that arc length); 0.05 rad a frame on the
+    arm 0.31 m from the root is 0.016 m, against its largest source step of 0.0186 m.
+    The root's step keeps its length (the residual is under 1 cm, the origin moves the
+    progress step in both) but its direction relative to the body, and the body's turn,
+    are the other curve's. Origins over a longer window make this hairpin worse in
+    PROJECTED: they slow through it, the projected progress does not."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625))
 
 
