@@ -36,7 +36,7 @@ from core.progress import PROGRESS_MODES, TIME
 from core.sample_clip import make_walk_clip
 from core.solve import bind, solve
 
-BOUND = 1.35
+BOUND = 1.3  # issue 12: a joint moves in one frame at most this x its largest in the source
 DRIFT_MARGIN = 0.5  # % of a leg beyond the source's own drift
 FOOT_EDITS = ("bend 90°", "scale 1.7")
 QUICK_EDITS = ("scale 0.6", "scale 1.7", "bend 90°", "drag middle point", "turn whole")

@@ -3,13 +3,14 @@
 Hypothesis draws edits of the kinds an animator makes (scale the path 0.5-2x about a
 point, drag one control point up to two legs sideways or along, bend it 90 degrees at
 a control point, turn or move the whole path) and checks, for every progress mode, that
-no joint at or below the motion joint moves in one frame more than ``BOUND`` x its
+no joint at or below the motion joint moves in one frame more than ``TARGET`` x its
 largest one-frame move in the source (``bench.edits.one_frame_ratio``: the bones below
 the motion joint carried by the re-solved root; a joint that barely moves measured
 against 0.1 leg lengths a second). TIME progress speeds the motion up where the edit
 stretches the path, by definition: its ratio is taken over that speed-up. On the
 generated walk (``core.sample_clip``) always; on the shared clips when ``../shared``
-is there. The path is Gleicher's cubic polynomial fit at the default control points.
+is there, to ``SHARED_BOUND``, with their known misses of ``TARGET`` pinned as strict
+xfails. The path is Gleicher's cubic polynomial fit at the default control points.
 """
 
 from __future__ import annotations
@@ -30,9 +31,12 @@ from core.progress import PROGRESS_MODES
 from core.sample_clip import make_walk_clip
 from core.solve import bind, solve
 
-# Measured: at most 1.31 over 1,500 draws; 1.36 in TIME where the first point is dragged
-# two legs both sideways and along (the start both stretches and turns).
-BOUND = 1.4
+TARGET = 1.3  # issue 12's bound; the generated walk: at most 1.12 over every drag of its
+# 4 points by -2..2 legs sideways x -2..2 along and 150 scales 0.5-2x about points near it
+# The dances miss TARGET (the grid of edits of issue 12: 1.48 at worst, cmu_05_20 and
+# cmu_94_01; the jump clip 1.30): this holds on the shared clips but for the pinned
+# misses below (the draws are derandomized, so they do not find those by chance).
+SHARED_BOUND = 1.4
 SHARED_MOCAP_DIR = clip_io.DEFAULT_DIR
 SHARED = sorted(SHARED_MOCAP_DIR.glob("*.bvh")) if SHARED_MOCAP_DIR.is_dir() else []
 
@@ -94,20 +98,20 @@ def everyday_edit(draw):
     return f"move {dx:.1f},{dy:.1f}", lambda points, leg: points + np.array([dx, dy, 0.0]) * leg
 
 
-def check(name: str, edit) -> None:
+def check(name: str, edit, bound: float = SHARED_BOUND) -> None:
     clip, body, curve, bindings = prepared(name)
     edited = NurbsCurve(edit[1](curve.points, clip.leg_length), order=curve.order)
     for mode, binding in bindings.items():
         solved = solve(binding, edited)
         allowance = edits.stretch(curve, edited, binding.u_time) if mode == "TIME" else None
         jump = edits.one_frame_ratio(body, solved.positions, solved.rotations, allowance)
-        assert jump.ratio <= BOUND, (name, edit[0], mode, jump)
+        assert jump.ratio <= bound, (name, edit[0], mode, jump)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(everyday_edit())
 def test_no_everyday_edit_makes_the_generated_walk_jump(edit):
-    check("generated walk", edit)
+    check("generated walk", edit, TARGET)
 
 
 # derandomized: the same draws on every run (CI), so a known miss (the scale below) is
@@ -151,7 +155,7 @@ def test_scaling_the_long_dance_1_9x_makes_no_jump():
     progress step in both) but its direction relative to the body, and the body's turn,
     are the other curve's. Origins over a longer window make this hairpin worse in
     PROJECTED: they slow through it, the projected progress does not."""
-    check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625))
+    check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
 def drag_point(index: int, sideways: float, along: float):
@@ -206,7 +210,7 @@ def test_dragging_the_modern_dances_first_point_back_makes_no_jump():
     largest source step is 0.034 m. With the origins over the whole heading window
     (1.82 m) the drag gives 1.17, but on the long dance's hairpins the slower origin
     then misses its edited speed instead (PROJECTED up to 1.58): see the issue."""
-    check(MODERN_DANCE, drag_point(0, 0.0, -2.0))
+    check(MODERN_DANCE, drag_point(0, 0.0, -2.0), TARGET)
 
 
 @pytest.mark.shared
@@ -223,4 +227,30 @@ def test_dragging_the_modern_dances_point_4_along_makes_no_jump():
     to 80; the edited frame turns 0.049 rad a frame at frame 746 (the source's 0.0035),
     0.016 m a frame on the arm, whose largest source step is 0.023 m. The first swing
     is shorter than a half turn, so the reversal matching (whole turns) leaves it."""
-    check(MODERN_DANCE, drag_point(4, 0.0, 2.0))
+    check(MODERN_DANCE, drag_point(4, 0.0, 2.0), TARGET)
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
+                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 796, "
+                   "the cause of the drag of the first point back")
+def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
+    """Found by the grid of edits: control point 2 dragged two legs right, ARC_LENGTH
+    1.424 (joint 8, RightLeg, frame 796): the edited origin steps (-0.0035, 0.0087) in
+    its frame (back and sideways, along one of the curve's to-and-fro legs), the
+    source's (0.0100, 0)."""
+    check(MODERN_DANCE, drag_point(2, -2.0, 0.0), TARGET)
+
+
+@pytest.mark.shared
+@pytest.mark.skipif(not (SHARED_MOCAP_DIR / LONG_DANCE).is_file(),
+                    reason=f"{LONG_DANCE} not found at {SHARED_MOCAP_DIR}")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 2995, "
+                   "the cause of the 1.9x scale: the frames turn opposite ways")
+def test_dragging_the_long_dances_point_22_right_makes_no_jump():
+    """Found by the grid of edits: control point 22 of the 30-point Auto curve dragged
+    two legs right, ARC_LENGTH 1.422 (joint 2, LeftUpLeg, frame 2995): the bound frame
+    turns -0.023 rad a frame there (a hairpin), the edited one +0.025, with the root
+    0.18 m from the frame origin."""
+    check(LONG_DANCE, drag_point(22, -2.0, 0.0), TARGET)
