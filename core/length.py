@@ -5,11 +5,13 @@ The motion's *distance along its path* (``measure``) must match the target arc l
 ``N`` chosen from the distances of those parts along the source's path:
 ``D(N) = D_in + N D_loop + D_out``. What whole loops cannot match is absorbed by a
 uniform time warp ``w = L / D(N)`` within ``1 +- max_warp``: the motion is resampled to
-``w`` times as many frames (``core.retime``) and its ground travel stretched by the same
-factor about its start, so it walks as fast as the source, in ``w`` times longer
-strides, and on the last frame it is at distance ``L``: the path point at the curve's
-end. A clip that starts or ends standing still does so (the stop is resampled, not
-moved across the ground).
+``w`` times as many frames (``core.retime``) and its ground travel stretched by about the
+same factor, so it walks as fast as the source, in ``w`` times longer strides, and on
+the last frame it is at distance ``L``: the path point at the curve's end. Longer
+strides are taken where no foot touches down or lifts off (``core.stride``: a uniform
+stretch slides those feet, which Lock Feet does not pin); shorter ones uniformly, about
+the start. A clip that starts or ends standing still does so (the stop is resampled,
+not moved across the ground).
 
 Choosing the loop and ``N``: of ``N = 1`` (the source, warped) and the clip's loop
 (``core.loop.find_loop``) with the ``N`` that needs the least warp, the one within the
@@ -23,8 +25,10 @@ strides kept should walk at the clip's pace), the error at most ``MAX_DROP_ERROR
 scene units. The default is the length of the root's ground path smoothed over one
 second (``path_distances``). Pass the pipeline's own measure (``fitted_measure``: the
 fitted curve and ``core.solve.bind``'s progress on it) and the last frame lands on
-the curve's end exactly: a fit is linear in the points, so stretching the travel by
-``s`` stretches the fitted path and the distances by ``s``.
+the curve's end: a fit is linear in the points, so stretching the travel uniformly by
+``s`` stretches the fitted path and the distances by ``s``; the stride stretch, not
+uniform, is measured again and its factor corrected (secant steps, ``STRETCH_PASSES``)
+until it measures ``L`` to ``STRETCH_TOLERANCE``.
 """
 
 from __future__ import annotations
@@ -46,13 +50,16 @@ from .loop import (
 )
 from .motion import Motion
 from .progress import PROJECTED, progress_distances
-from .retime import retime, scale_travel, uniform_times
+from .retime import retime, uniform_times
 from .solve import bind
+from .stride import stretch_strides
 from .track import RootTrack
 
 MAX_WARP = 0.10  # the uniform time warp stays within 1 +- this
 SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over this long
 WARP_COST = 30.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
+STRETCH_TOLERANCE = 1e-12  # of the target: the stretched motion measures it
+STRETCH_PASSES = 6  # secant steps on the stretch at most
 
 Measure = Callable[[RootTrack], float]
 Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance along the path
@@ -298,6 +305,26 @@ def _whole_frames(frames: int, warp: float, max_warp: float) -> float:
     return min(max(count, low), high) / span if span > 0 else 1.0
 
 
+def _stretched_to(motion: Motion, target: float, measure: Measure) -> tuple[float, Motion]:
+    """(``s``, ``core.stride.stretch_strides(motion, s)``) that measures ``target``: ``s =
+    target / measure(motion)`` (exact for the uniform stretch, a measure linear in the
+    travel), then secant steps on ``s`` while the stride stretch, which is not uniform,
+    measures off by more than ``STRETCH_TOLERANCE`` of the target."""
+    scale = target / measure(motion.root_track())
+    result = stretch_strides(motion, scale)
+    got = measure(result.root_track())
+    previous = (1.0, measure(motion.root_track()))
+    for _ in range(STRETCH_PASSES):
+        if abs(got - target) <= STRETCH_TOLERANCE * target:
+            break
+        slope = (got - previous[1]) / (scale - previous[0]) if scale != previous[0] else 0.0
+        previous = (scale, got)
+        scale = scale * target / got if not slope > 0.0 else scale + (target - got) / slope
+        result = stretch_strides(motion, scale)
+        got = measure(result.root_track())
+    return scale, result
+
+
 def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
                candidates: list[LoopWindow] | None = None, measure: Measure | None = None,
                max_warp: float = MAX_WARP, max_error: float = MAX_SEAM_ERROR) -> CurveLength:
@@ -327,8 +354,7 @@ def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
         )
     times = uniform_times(len(built.motion), _whole_frames(len(built.motion), warp, max_warp))
     warped = retime(built.motion, times)
-    scale = target / measure(warped.root_track())
-    result = scale_travel(warped, scale)
+    scale, result = _stretched_to(warped, target, measure)
     return CurveLength(
         motion=result,
         source_frames=source_times(built.source_frames, times),

@@ -10,15 +10,20 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench import clips as clip_io
+from bench import cycle as bench_cycle
 from core import bvh
+from core.arc_length import ArcLengthTable
 from core.curves import NurbsCurve
 from core.cycle import build_cycle
 from core.fit import fit_path
 from core.length import MAX_WARP, fit_length, fitted_measure, path_distances, plan_length
 from core.loop import find_loop
 from core.motion import Motion
+from core.retime import retime, uniform_times
 from core.sample_clip import make_walk
 from core.solve import bind, solve
+from core.stride import free_frames
 
 
 @pytest.fixture(scope="module")
@@ -176,3 +181,44 @@ def test_a_loop_beats_stretching_every_stride(long_walk) -> None:
     assert plan.count == 2 and abs(plan.warp - 1.0) < 0.02
     same = plan_length(motion, 1.02 * total)  # a 2% stretch is cheaper than any seam
     assert same.count == 1
+
+
+def test_longer_strides_leave_the_feet_touching_down_as_played(long_walk) -> None:
+    """A stretch of the travel (warp > 1) is taken where no foot is free near the ground
+    (``core.stride``): on the steps from or to a frame where a foot touches down or lifts
+    off, the root (and every foot with it) moves as the warped clip does, unstretched; the
+    last frame still measures the target."""
+    _, motion = long_walk
+    target = 1.04 * distance(motion)
+    result = fit_length(motion, target)
+    assert result.travel_scale > 1.02
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    built = build_cycle(motion, result.loop, result.count).motion
+    played = retime(built, uniform_times(len(built), result.warp))
+    free = free_frames(played)
+    still = free[:-1] | free[1:]
+    assert still.sum() > 10
+    for joint in [motion.motion_joint] + [leg.ankle for leg in motion.legs]:
+        got = np.diff(result.motion.world[:, joint, :2, 3], axis=0)
+        want = np.diff(played.world[:, joint, :2, 3], axis=0)
+        np.testing.assert_allclose(got[still], want[still], atol=1e-9)
+        assert np.abs(got[~still] - want[~still]).max() > 1e-3  # the stretch went there
+
+
+@pytest.mark.shared
+def test_shared_run_on_a_shorter_curve_skates_no_more_than_the_target(shared_clip) -> None:
+    """bench/cycle.py's row bandai2_run_normal_040, "fitted 0.6x" (issue 14): 0 loops of a
+    window, the travel stretched 9%; a uniform stretch slid the feet touching down and
+    lifting off (+2.9 points of skating over the source, target <= 2)."""
+    clip = clip_io.load(shared_clip("bandai2_run_normal_040"))
+    motion = bench_cycle.load_motion(clip)
+    leg = motion.leg_length
+    reference = bench_cycle.source_reference(motion)
+    curve = bench_cycle._targets(motion, reference["curve"])["fitted 0.6x"]
+    measure = fitted_measure(lambda track: bench_cycle.fit_curve(track, leg, motion.fps),
+                             motion.fps, bench_cycle.PROGRESS)
+    result = fit_length(motion, ArcLengthTable.for_curve(curve).length, measure=measure)
+    assert result.count == 0 and result.warp > 1.05
+    row = bench_cycle.measure_row(motion, reference, result, curve)
+    assert bench_cycle.missed(row) == []
+    assert row["skate"] <= bench_cycle.TARGETS["skate"]
