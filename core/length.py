@@ -5,7 +5,8 @@ The motion's *distance along its path* (``measure``) must match the target arc l
 ``N`` chosen from the distances of those parts along the source's path:
 ``D(N) = D_in + N D_loop + D_out``. What whole loops cannot match is absorbed by a
 uniform time warp ``w = L / D(N)`` within ``1 +- max_warp``: the motion is resampled to
-``w`` times as many frames (``core.retime``) and its ground travel stretched by about the
+``w`` times as many frames (``core.retime``; played faster, a run takes the speed-up in
+its flights, ``core.pacing``) and its ground travel stretched by about the
 same factor, so it walks as fast as the source, in ``w`` times longer strides, and on
 the last frame it is at distance ``L``: the path point at the curve's end. Longer
 strides are taken where no foot touches down or lifts off (``core.stride``: a uniform
@@ -49,6 +50,7 @@ from .loop import (
     find_loop,
 )
 from .motion import Motion
+from .pacing import pace_times
 from .progress import PROJECTED, progress_distances
 from .retime import retime, uniform_times
 from .solve import bind
@@ -353,6 +355,8 @@ def fit_length(motion: Motion, target: float, loop: LoopWindow | None = None,
             f"a time warp of {warp:.3f} for {target:.3g} units: beyond 1 +- {max_warp:g}"
         )
     times = uniform_times(len(built.motion), _whole_frames(len(built.motion), warp, max_warp))
+    rates = np.full(len(times), (len(built.motion) - 1) / (len(times) - 1))
+    times, _ = pace_times(times, rates, built.motion, np.array([0, len(times) - 1]))
     warped = retime(built.motion, times)
     scale, result = _stretched_to(warped, target, measure)
     return CurveLength(

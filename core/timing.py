@@ -20,9 +20,12 @@ the rate ``v_i m_i`` (source frames per output frame): ``v`` the speed (the glob
 factor times the per-frame speed curve, the last sample held), ``m`` the marks'
 multiplier, a level per segment between marks eased over ``EASE_SECONDS`` either side
 of each mark (no rate step) and ``1 / w`` after the last mark (the source's speed, as
-Length: Curve walks). Poses are resampled by slerp and contacts carried
-(``core.retime``). The warped motion's distances are measured again and the marks'
-aims corrected until every mark is met (``MEET_TOLERANCE`` of the curve's length).
+Length: Curve walks). A run played faster than its own rate is then paced
+(``core.pacing``: its planted frames slower, its flights faster, every output frame of a
+mark on its time, so every segment keeps its mean rate). Poses are resampled by slerp
+and contacts carried (``core.retime``). The warped (and paced) motion's distances are
+measured again and the marks' aims corrected until every mark is met (``MEET_TOLERANCE``
+of the curve's length).
 
 The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every segment's mean
 playback rate (speed and level; eased, each level at its segment's mean speed) must lie
@@ -59,6 +62,7 @@ from .length import (
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
+from .pacing import pace_times
 from .retime import (
     carried_contacts,
     played_bases,
@@ -685,33 +689,35 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
             if best is None:
                 raise timed.problem
             break  # the marks are met as closely as the passes within it did
+        paced = pace_times(timed.warp.times, timed.warp.rates, build.motion,
+                           np.concatenate(([0], frames, [len(timed.warp.times) - 1])))
         if scale_free:  # measured unstretched (the same for every stretch), multiplied
-            played, track = cache.played(build.motion, timed.warp.times)
+            played, track = cache.played(build.motion, paced[0])
             got = scale * distances(track)
             played = _stretched(played, scale)
         else:
-            played, track = _played_track(build.motion, timed.warp.times, scale)
+            played, track = _played_track(build.motion, paced[0], scale)
             got = distances(track)
         errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
         worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
         if best is None or worst < best[0]:
-            best = (worst, timed, got, scale, played, track)
+            best = (worst, timed, paced, got, scale, played, track)
         if worst <= tolerance:
             break
         aims, previous = _corrected(aims, errors, got[frames], previous, tolerance), (
             aims, got[frames])
         if length == CURVE:
             scale *= curve_length / got[-1]
-    _, timed, got, scale, played, track = best  # the pass nearest the marks
+    _, timed, (played_times, played_rates), got, scale, played, track = best  # the nearest
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
     return TimedMotion(
         built=build.motion,
-        source_frames=source_times(build.source_frames, warp.times),
-        times=warp.times,
-        rates=warp.rates,
+        source_frames=source_times(build.source_frames, played_times),
+        times=played_times,
+        rates=played_rates,
         marks=tuple(Mark(float(d), m.frame) for d, m in zip(targets, marks)),
         mark_times=times,
         mark_distances=got[frames] if len(frames) else np.zeros(0),

@@ -12,6 +12,9 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
+from bench import clips as clip_io
+from bench import cycle as bench_cycle
+from bench import timing as bench_timing
 from core import bvh
 from core.arc_length import ArcLengthTable
 from core.contacts import mask_of
@@ -364,3 +367,37 @@ def test_shared_walks_arrive_on_their_marks(shared_clip, name) -> None:
     offset = np.linalg.norm(track.positions[-1, :2] - curve_end[:2])
     assert np.linalg.norm(solved.positions[-1, :2] - curve_end[:2]) <= offset + 0.25 * leg
     assert MIN_RATE <= timed.levels.min() and timed.levels.max() <= MAX_RATE
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("length", ["CURVE", "CLIP"])
+def test_shared_run_timed_faster_skates_no_more_than_the_target(shared_clip, length) -> None:
+    """bench/timing.py's row bandai2_run_normal_040 (issue 15): the run plays 1.26x to
+    its mark, 1.1x after; played uniformly faster its feet touching down and lifting off
+    skated +2.06 points over the source (target <= 2). Paced (``core.pacing``: the
+    speed-up taken in the flights), it meets the target, and the speed each segment
+    demands within 8%."""
+    clip = clip_io.load(shared_clip("bandai2_run_normal_040"))
+    motion = bench_cycle.load_motion(clip)
+    leg, fps = motion.leg_length, motion.fps
+    track = motion.root_track()
+    curve = bench_cycle.fit_curve(track, leg, fps)
+    total = ArcLengthTable.for_curve(curve).length
+    n = len(motion)
+    mark, end = round(0.42 * (n - 1)), round(0.85 * (n - 1))
+    timed = fit_timing(motion, total, [Mark(0.5 * total, mark), Mark.end(end)], length=length,
+                       candidates=loop_candidates(motion),
+                       distances=closest_distances(
+                           lambda t: bench_cycle.fit_curve(t, leg, fps)))
+    assert timed.levels[0] > 1.2  # played faster
+    world = bench_cycle.follow(timed.motion, curve, leg)[0]
+    skate = (bench_cycle.skating_share(world, timed.motion)
+             - bench_cycle.skating_share(motion.world, motion))
+    assert skate <= bench_timing.TARGETS["skate"]
+    root = world[:, motion.motion_joint, :3, 3]
+    demanded = bench_timing.demanded_speeds(track.positions, bind(track, curve, "PROJECTED")
+                                            .distance, fps, [0.5 * total, total], [mark, end])
+    speeds = [bench_timing.median_moving_speed(root, fps, slice(0, mark + 1)),
+              bench_timing.median_moving_speed(root, fps, slice(mark, end + 1))]
+    for got, want in zip(speeds, demanded):
+        assert abs(got / want - 1.0) <= bench_timing.TARGETS["speed"]
