@@ -159,7 +159,7 @@ def clip_rows(clip: clip_io.Clip, lengths: tuple[str, ...], tables: dict[str, Ta
                 timed = fit_timing(motion, length, marks, length=mode, candidates=candidates,
                                    distances=distances)
         except (TimingError, ValueError) as error:
-            tables["timing"].add(clip.short, mode.lower(), length, *([None] * 13),
+            tables["timing"].add(clip.short, mode.lower(), length, *([None] * 12),
                                  f"refused: {error}")
             misses.append(["refused"])
             continue
