@@ -2,8 +2,9 @@
 
 Per clip: ``core.motion.Motion`` of the BVH (legs, contacts), its loop
 (``core.loop.find_loop``) and per target curve of arc length ``L``:
-``core.length.fit_length(motion, L, measure=...)`` (loops and a uniform time warp; the
-measure is the pipeline's own: the fitted path and PROJECTED progress), then the core
+``core.length.fit_length(motion, L, measure=...)`` (loops and a uniform time warp, the
+strides stretched off the feet touching down, ``core.stride``; the measure is the
+pipeline's own: the fitted path and PROJECTED progress), then the core
 pipeline as the add-on runs it: ``fit_path`` on the built motion, ``bind`` (PROJECTED),
 ``solve`` on the target, ``foot_lock.with_root_motion`` and ``lock_feet``.
 

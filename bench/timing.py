@@ -231,7 +231,8 @@ def run(quick: bool) -> Section:
         "result bent but not locked; uniform warp: the source played uniformly to the end "
         "frame (no mark), locked: what the speed-up alone costs under this metric (its "
         "speed threshold is absolute: swing and lift-off samples that were just under it "
-        "in the source pass it when played faster); Lock Feet alone: the source locked on "
+        "in the source pass it when played faster; the timing paces a run played faster, "
+        "`core.pacing`, this uniform warp does not); Lock Feet alone: the source locked on "
         "its own curve, no timing (what `core.foot_lock` adds with no edit). Timing: "
         "`core.timing.fit_timing` with the pipeline's distances (loop search cached per "
         "clip). Definitions in `bench/timing.py`."]
