@@ -312,10 +312,11 @@ def _stretched_to(motion: Motion, target: float, measure: Measure) -> tuple[floa
     target / measure(motion)`` (exact for the uniform stretch, a measure linear in the
     travel), then secant steps on ``s`` while the stride stretch, which is not uniform,
     measures off by more than ``STRETCH_TOLERANCE`` of the target."""
-    scale = target / measure(motion.root_track())
+    unstretched = measure(motion.root_track())
+    scale = target / unstretched
     result = stretch_strides(motion, scale)
     got = measure(result.root_track())
-    previous = (1.0, measure(motion.root_track()))
+    previous = (1.0, unstretched)
     for _ in range(STRETCH_PASSES):
         if abs(got - target) <= STRETCH_TOLERANCE * target:
             break

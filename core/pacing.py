@@ -66,7 +66,7 @@ def pace_times(times: np.ndarray, rates: np.ndarray, motion: Motion,
                fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(times (M,), rates (M,)) of the warp ``times`` (built frames of ``motion`` per
     output frame; ``rates`` its playback rates) paced (module docstring); the output frames
-    ``fixed`` (whole, increasing, the first and the last among them) keep their times.
+    ``fixed`` (whole; the first and the last always) keep their times.
     The same arrays when no frame plays faster than the source or the clip has no
     flight."""
     times = np.asarray(times, dtype=float)
@@ -84,7 +84,8 @@ def pace_times(times: np.ndarray, rates: np.ndarray, motion: Motion,
     density = 1.0 + slope * share
     density /= _moving_mean(density, int(round(0.5 * WINDOW_SECONDS * motion.fps)))
     clock = np.concatenate(([0.0], np.cumsum(0.5 * (density[1:] + density[:-1]))))
-    fixed = np.unique(np.clip(np.asarray(fixed, dtype=np.int64), 0, len(times) - 1))
+    fixed = np.unique(np.clip(np.concatenate(([0], np.asarray(fixed, dtype=np.int64).ravel(),
+                                              [len(times) - 1])), 0, len(times) - 1))
     edges = times[fixed]
     segment = np.clip(np.searchsorted(edges, times, side="right") - 1, 0, len(edges) - 2)
     start, stop = edges[segment], edges[segment + 1]
