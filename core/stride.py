@@ -12,8 +12,11 @@ made (a run at 3.4 legs a second stretched 9% slides it 0.3 leg/s).
 air instead: the root's ground step ``d_i`` from frame ``i`` to ``i + 1`` becomes ``(1 +
 e w_i) d_i``, ``w_i = 0`` on a step from or to a free frame and 1 elsewhere, ``e = (s - 1)
 sum |d| / sum w |d|``: the ground path (the sum of the steps' lengths) is ``s`` times as
-long, the root's track keeps its shape step by step. A shorter stride (``s < 1``), or one
-with no step to take it (every step free, or the root still), is the uniform stretch:
+long, the root's track keeps its shape step by step. Where the free steps carry more than
+``1 - 1 / MAX_CONCENTRATION`` of the travel, they take a share too (``w`` between 0 and 1,
+the same on each), so no step takes more than ``MAX_CONCENTRATION (s - 1)``: the root
+does not lurch on the few steps left. A shorter stride (``s < 1``), or one with no step
+to take it (every step free, or the root still), is the uniform stretch:
 the travel taken off a free foot's frames slows that foot (it moves forward with the
 travel near the ground), it skates less. With no free frame both are the uniform stretch.
 """
@@ -27,6 +30,8 @@ from .foot_lock import near_ground
 from .motion import Motion
 from .retime import scale_travel
 from .skeleton import inverse_similarity
+
+MAX_CONCENTRATION = 3.0  # a step takes at most this x the uniform stretch's extra travel
 
 
 def free_frames(motion: Motion) -> np.ndarray:
@@ -74,10 +79,15 @@ def stretch_strides(motion: Motion, factor: float) -> Motion:
     steps = np.diff(world[:, :2, 3], axis=0)
     lengths = np.sqrt(np.einsum("ni,ni->n", steps, steps))
     weights = stride_weights(motion)
+    total = float(lengths.sum())
     taken = float(np.sum(weights * lengths))
-    if not taken > 1e-12 * max(float(lengths.sum()), 1e-300):
+    if not taken > 1e-12 * max(total, 1e-300):
         return scale_travel(motion, factor)
-    extra = (factor - 1.0) * float(lengths.sum()) / taken
+    if total > MAX_CONCENTRATION * taken:  # few steps to take it: the rest take a share
+        weights = weights + (total / MAX_CONCENTRATION - taken) / (total - taken) * (
+            1.0 - weights)
+        taken = total / MAX_CONCENTRATION
+    extra = (factor - 1.0) * total / taken
     moved = np.cumsum(steps * (1.0 + extra * weights)[:, None], axis=0)
     world[1:, :2, 3] = world[0, :2, 3] + moved
     basis = motion.basis.copy()

@@ -10,7 +10,7 @@ import pytest
 from core.motion import Motion
 from core.retime import scale_travel
 from core.sample_clip import make_walk
-from core.stride import free_frames, stretch_strides, stride_weights
+from core.stride import MAX_CONCENTRATION, free_frames, stretch_strides, stride_weights
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +66,28 @@ def test_a_longer_stride_leaves_the_free_feet_moving_as_in_the_source(walk) -> N
 def test_a_shorter_stride_is_the_uniform_stretch(walk, factor) -> None:
     np.testing.assert_allclose(stretch_strides(walk, factor).basis,
                                scale_travel(walk, factor).basis, atol=1e-12)
+
+
+def test_few_steps_left_to_take_the_stretch_take_at_most_their_share(walk) -> None:
+    """Contacts cut to their middle frames leave most steps free: the extra travel on a
+    step is capped at ``MAX_CONCENTRATION`` times the uniform stretch's, the free steps
+    take the rest alike, and the path is still ``factor`` times as long."""
+    short = []
+    for runs in walk.contacts:
+        middle = (runs[:, 0] + runs[:, 1]) // 2
+        short.append(np.stack((middle - 1, middle + 1), axis=1).clip(0, len(walk) - 1))
+    cut = Motion(walk.skeleton, walk.basis, walk.object_matrix, walk.motion_joint, walk.fps,
+                 walk.legs, tuple(short))
+    steps = np.diff(ground(cut, cut.motion_joint), axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    weights = stride_weights(cut)
+    assert lengths.sum() > MAX_CONCENTRATION * np.sum(weights * lengths)  # the cap applies
+    factor = 1.1
+    stretched = stretch_strides(cut, factor)
+    assert path_length(stretched) == pytest.approx(factor * path_length(cut), rel=1e-9)
+    new = np.linalg.norm(np.diff(ground(stretched, cut.motion_joint), axis=0), axis=1)
+    moving = lengths > 1e-9
+    gain = new[moving] / lengths[moving] - 1.0
+    assert gain.max() <= MAX_CONCENTRATION * (factor - 1.0) + 1e-9
+    free_gain = gain[(weights == 0.0)[moving]]
+    assert free_gain.min() > 0.0 and np.ptp(free_gain) < 1e-9  # a share, the same on each
