@@ -37,12 +37,13 @@ import numpy as np
 from .arc_length import ArcLengthTable
 from .cycle import build_cycle
 from .loop import (
+    LOOPS,
     MAX_DROP_ERROR,
     MAX_SEAM_ERROR,
-    PACE_COST,
     LoopWindow,
     best_window,
     find_loop,
+    moving_speed_sums,
 )
 from .motion import Motion
 from .progress import PROJECTED, progress_distances
@@ -53,6 +54,8 @@ from .track import RootTrack
 MAX_WARP = 0.10  # the uniform time warp stays within 1 +- this
 SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over this long
 WARP_COST = 30.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
+SPEED_COST = WARP_COST  # % of a leg per unit |log pace|: a walk sped up reads as strides stretched
+PACE_TOLERANCE = 0.05  # the clip's loop repeated may walk this far off the clip's pace
 
 Measure = Callable[[RootTrack], float]
 Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance along the path
@@ -62,13 +65,15 @@ Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance alon
 class LengthPlan:
     """The loop, its count and the warp expected (``warp = target / estimate``);
     ``estimate``: the distance ``D(count)`` along the path before the warp (scene
-    units); ``target``: the arc length asked for."""
+    units); ``target``: the arc length asked for; ``pace``: the built walk's mean moving
+    speed over the clip's (``built_pace``; the warp keeps it)."""
 
     loop: LoopWindow
     count: int
     warp: float
     estimate: float
     target: float
+    pace: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,6 +206,23 @@ def length_plans(motion: Motion, target: float, loop: LoopWindow | None = None,
     return _plans(motion, target, loop, candidates, measure, max_warp, max_error)[0]
 
 
+PaceTable = tuple[np.ndarray, np.ndarray, float]  # ``core.loop.moving_speed_sums``
+
+
+def built_pace(table: PaceTable, start, stop, count) -> np.ndarray:
+    """The mean moving speed of lead-in ``[0, start)``, ``count`` loops ``[start, stop)``
+    and lead-out ``[stop, end]`` over the clip's pace (``table``:
+    ``core.loop.moving_speed_sums``; arrays broadcast). 1 for the source once
+    (``count = 1``); standing frames count in neither, so a stop kept or dropped does
+    not change it. What the built walk's speed is to the source's: the warp stretches
+    time and travel alike and keeps it."""
+    speed, moving, pace = table
+    start, stop, count = np.asarray(start), np.asarray(stop), np.asarray(count)
+    travelled = speed[start] + count * (speed[stop] - speed[start]) + speed[-1] - speed[stop]
+    frames = moving[start] + count * (moving[stop] - moving[start]) + moving[-1] - moving[stop]
+    return travelled / np.maximum(frames, 1) / pace
+
+
 def _plans(motion: Motion, target: float, loop: LoopWindow | None,
            candidates: list[LoopWindow] | None, measure: Measure | None, max_warp: float,
            max_error: float) -> tuple[list[LengthPlan], LoopWindow, float]:
@@ -213,18 +235,38 @@ def _plans(motion: Motion, target: float, loop: LoopWindow | None,
     given = loop is not None
     if loop is None:
         loop = find_loop(motion, max_error, candidates=candidates)
-    parts = _parts(motion, loop, total)
+    table = moving_speed_sums(motion)
     plans = [LengthPlan(loop, 1, target / total, total, target)]
-    count, estimate = _best_count(parts, target)
-    plans.append(LengthPlan(loop, count, target / estimate, estimate, target))
-    plans += [LengthPlan(loop, n, target / d, d, target) for n, d in _counts_within(
-        parts, target, max_warp) if n not in (1, count)]
+    plans += _loop_plans(motion, loop, target, total, max_warp, table, exclude=(1,))
     plans = sorted((plan for plan in plans if abs(plan.warp - 1.0) <= max_warp), key=_cost)
+    if (not given and plans and plans[0].count > 1
+            and abs(np.log(plans[0].pace)) > np.log1p(PACE_TOLERANCE)):
+        paced = _paced_loop(motion, target, total, max_warp, max_error, table)
+        if paced is not None and (paced.start, paced.stop) != (loop.start, loop.stop):
+            plans = sorted(plans + [plan for plan in _loop_plans(
+                motion, paced, target, total, max_warp, table, exclude=(0, 1))
+                if abs(plan.warp - 1.0) <= max_warp], key=_cost)
     if not plans and not given and target < total:
-        drop = _drop(motion, target, total, max_warp)
+        drop = _drop(motion, target, total, max_warp, table)
         if drop is not None:
             plans = [drop]
     return plans, loop, total
+
+
+def _loop_plans(motion: Motion, loop: LoopWindow, target: float, total: float,
+                max_warp: float, table: PaceTable, exclude=()) -> list[LengthPlan]:
+    """The plans of ``loop``: the count needing the least warp and every count within
+    the warp (not those in ``exclude``), each with its ``built_pace``."""
+    parts = _parts(motion, loop, total)
+    counts = [_best_count(parts, target)] + _counts_within(parts, target, max_warp)
+    plans, seen = [], set(exclude)
+    for count, estimate in counts:
+        if count in seen:
+            continue
+        seen.add(count)
+        pace = float(built_pace(table, loop.start, loop.stop, count))
+        plans.append(LengthPlan(loop, count, target / estimate, estimate, target, pace))
+    return plans
 
 
 def _counts_within(parts: tuple[float, float, float], target: float,
@@ -240,29 +282,71 @@ def _counts_within(parts: tuple[float, float, float], target: float,
     return [(n, lead_in + n * loop + lead_out) for n in counts]
 
 
+def pace_cost(pace: float) -> float:
+    """``SPEED_COST`` per unit ``|log pace|``, % of a leg."""
+    return SPEED_COST * abs(float(np.log(max(pace, 1e-300))))
+
+
 def _cost(plan: LengthPlan) -> float:
     """What a plan costs, in % of a leg: its loop's seam error (none when the clip plays
     once, as it is) plus ``WARP_COST`` per unit ``|log warp|`` (the warp stretches every
-    stride)."""
+    stride) plus ``pace_cost`` of its built pace (repeated or dropped strides walk
+    faster or slower than the clip)."""
     seam = 0.0 if plan.count == 1 else plan.loop.error_pct
-    return seam + WARP_COST * abs(float(np.log(plan.warp)))
+    return seam + WARP_COST * abs(float(np.log(plan.warp))) + pace_cost(plan.pace)
 
 
-def _drop(motion: Motion, target: float, total: float, max_warp: float) -> LengthPlan | None:
-    """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
-    error plus ``WARP_COST`` per unit of ``|log warp|`` and ``PACE_COST`` per unit of
-    ``|log pace|`` (the rest's mean speed over the clip's: dropping the fast strides of
-    a clip would slow it down), its error at most ``MAX_DROP_ERROR``."""
+def _scaled_distances(motion: Motion, total: float) -> np.ndarray:
+    """``path_distances`` of the source scaled to end at ``total``."""
     s = path_distances(motion.root_track(), motion.fps)
-    s = s * (total / s[-1]) if s[-1] > 0.0 else s
-    last = len(s) - 1
+    return s * (total / s[-1]) if s[-1] > 0.0 else s
+
+
+def _paced_loop(motion: Motion, target: float, total: float, max_warp: float,
+                max_error: float, table: PaceTable) -> LoopWindow | None:
+    """The loop (any number of gait cycles, ``core.loop.LOOPS``) that repeated to
+    ``target`` costs least: its seam error plus ``WARP_COST`` per unit ``|log warp|``
+    and ``pace_cost`` of the built walk, with the count (2 or more) that needs the least
+    warp; None when none is within the warp and ``max_error``. For a clip whose best
+    loop walks off the clip's pace (a start-walk-stop whose easiest seam is in its
+    fastest strides): repeated many times, the loop's pace is the walk's."""
+    s = _scaled_distances(motion, total)
+
+    def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+        lead_in = s[starts][:, None]
+        lead_out = s[-1] - s[stops][None, :]
+        one = s[stops][None, :] - lead_in
+        safe = np.where(one > 0.0, one, 1.0)
+        low = np.maximum(np.floor((target - lead_in - lead_out) / safe), 0.0)
+        warps = [np.abs(np.log(target / np.maximum(lead_in + n * one + lead_out, 1e-300)))
+                 for n in (low, low + 1.0)]
+        count = np.where(warps[0] <= warps[1], low, low + 1.0)
+        warp = np.minimum(*warps)
+        pace = built_pace(table, starts[:, None], stops[None, :], count)
+        cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
+        allowed = (one > 0.0) & (count >= 2) & (warp <= np.log1p(max_warp))
+        return np.where(allowed, cost, np.inf)
+
+    window = best_window(motion, penalty, kind=LOOPS)
+    if window is None or window.problem(max_error):
+        return None
+    return window
+
+
+def _drop(motion: Motion, target: float, total: float, max_warp: float,
+          table: PaceTable) -> LengthPlan | None:
+    """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
+    error plus ``WARP_COST`` per unit of ``|log warp|`` and ``pace_cost`` of the rest's
+    pace (``built_pace``: its mean moving speed over the clip's; dropping the fast
+    strides of a clip would slow it down, and a stop kept does not), its error at most
+    ``MAX_DROP_ERROR``."""
+    s = _scaled_distances(motion, total)
 
     def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
         kept = s[starts][:, None] + (s[-1] - s[stops])[None, :]
-        frames = starts[:, None] + (last - stops)[None, :]
-        pace = kept * last / np.maximum(frames, 1) / max(s[-1], 1e-300)
+        pace = built_pace(table, starts[:, None], stops[None, :], 0)
         warp = np.abs(np.log(target / np.maximum(kept, 1e-300)))
-        cost = WARP_COST * warp + PACE_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
+        cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
         return np.where(warp <= np.log1p(max_warp), cost, np.inf)
 
     window = best_window(motion, penalty)
@@ -272,7 +356,8 @@ def _drop(motion: Motion, target: float, total: float, max_warp: float) -> Lengt
     warp = target / kept
     if abs(warp - 1.0) > max_warp:  # the refinement moved it out: rare, one frame
         return None
-    return LengthPlan(window, 0, warp, kept, target)
+    return LengthPlan(window, 0, warp, kept, target,
+                      float(built_pace(table, window.start, window.stop, 0)))
 
 
 def _default_measure(fps: float) -> Measure:

@@ -220,6 +220,21 @@ def _speed_sums(motion: Motion) -> tuple[np.ndarray, float]:
     return np.concatenate(([0.0], np.cumsum(speed))), max(pace, 1e-300)
 
 
+def moving_speed_sums(motion: Motion) -> tuple[np.ndarray, np.ndarray, float]:
+    """Cumulative sums (N + 1,) of the root's horizontal speed (central differences,
+    scene units a second) over the moving frames only (a standing frame adds 0), the
+    cumulative count (N + 1,) of moving frames, and the clip's pace (their mean speed,
+    ``_speed_sums``'s). The mean moving speed of frames ``[a, b)`` is
+    ``(speed[b] - speed[a]) / (count[b] - count[a])``: a stop in a window or a part of
+    the clip does not slow its pace."""
+    root = motion.world[:, motion.motion_joint, :2, 3]
+    speed = np.linalg.norm(np.gradient(root, axis=0), axis=1) * motion.fps
+    moving = np.diff(_standing_counts(motion, np.arange(len(motion) + 1))) == 0
+    pace = float(np.mean(speed[moving])) if moving.any() else float(np.mean(speed))
+    return (np.concatenate(([0.0], np.cumsum(np.where(moving, speed, 0.0)))),
+            np.concatenate(([0], np.cumsum(moving))), max(pace, 1e-300))
+
+
 def _pace_cost(pace: np.ndarray) -> np.ndarray:
     """The seam-error worth (% of a leg) of a loop whose mean speed is ``pace`` times the
     clip's."""
