@@ -10,12 +10,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench.metrics import horizontal_speed, standing_mask
 from core import bvh
 from core.curves import NurbsCurve
 from core.cycle import build_cycle
 from core.fit import fit_path
-from core.length import MAX_WARP, fit_length, fitted_measure, path_distances, plan_length
-from core.loop import find_loop
+from core.length import (
+    MAX_WARP,
+    PACE_TOLERANCE,
+    built_pace,
+    fit_length,
+    fitted_measure,
+    path_distances,
+    plan_length,
+)
+from core.loop import find_loop, moving_speed_sums
 from core.motion import Motion
 from core.sample_clip import make_walk
 from core.solve import bind, solve
@@ -176,3 +185,54 @@ def test_a_loop_beats_stretching_every_stride(long_walk) -> None:
     assert plan.count == 2 and abs(plan.warp - 1.0) < 0.02
     same = plan_length(motion, 1.02 * total)  # a 2% stretch is cheaper than any seam
     assert same.count == 1
+
+
+def test_the_built_pace_counts_moving_frames_alone(long_walk) -> None:
+    """``built_pace``: the source once walks at its own pace, a loop repeated at the
+    loop's, and dropping a stop does not speed the walk up (standing frames count in
+    neither the speed nor the frames)."""
+    sample, motion = long_walk
+    table = moving_speed_sums(motion)
+    loop = find_loop(motion)
+    assert built_pace(table, loop.start, loop.stop, 1) == pytest.approx(1.0, rel=1e-12)
+    speed, moving, pace = table
+    own = (speed[loop.stop] - speed[loop.start]) / (moving[loop.stop] - moving[loop.start])
+    assert built_pace(table, loop.start, loop.stop, 10 ** 6) == pytest.approx(own / pace,
+                                                                               rel=1e-4)
+    first, last = sample.pause
+    inner = first + 5, last - 5  # inside the pause: standing frames only
+    assert moving[inner[1]] == moving[inner[0]]
+    assert built_pace(table, *inner, 0) == pytest.approx(1.0, rel=1e-12)
+
+
+def _moving_speed(motion: Motion) -> float:
+    """The bench's speed: median horizontal root speed over moving frames."""
+    positions = motion.root_track().positions
+    moving = ~standing_mask(positions, motion.fps)
+    return float(np.median(horizontal_speed(positions, motion.fps)[moving]))
+
+
+@pytest.fixture
+def start_walk_stop(shared_clip):
+    clip = bvh.parse_bvh(shared_clip("cmu_131_02_start_walk_stop"))
+    return Motion.from_bvh(clip, 0.056444)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("factor", [0.6, 5.0])
+def test_a_start_walk_stop_keeps_its_pace(start_walk_stop, factor) -> None:
+    """cmu_131_02: the clip's easiest seam (530-638) is in its fastest strides (8% over
+    its mean moving speed, 13% over its median): 28 of them walked 5x the clip 13% too
+    fast; and 0.6x dropped the fast middle (567-816), the slow start and end left walked
+    18% too slow. The plans cost the built walk's pace: 5x repeats a loop at the clip's
+    pace, 0.6x drops a window whose rest walks at it."""
+    motion = start_walk_stop
+    target = factor * distance(motion)
+    plan = plan_length(motion, target)
+    assert abs(np.log(plan.pace)) <= np.log1p(PACE_TOLERANCE)
+    result = fit_length(motion, target)
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    assert _moving_speed(result.motion) == pytest.approx(_moving_speed(motion), rel=0.08)
+    # it starts standing and ends standing, all of each stop played
+    assert result.source_frames[0] == 0.0
+    assert result.source_frames[-1] == pytest.approx(len(motion) - 1)
