@@ -28,7 +28,8 @@ The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every segment's
 playback rate (speed and level; eased, each level at its segment's mean speed) must lie
 in that range; a speed curve shapes the rate within a segment as the animator keyed it.
 Of the plans, the one whose levels fit and that costs least: its own cost
-(``core.length``: seam error and ``WARP_COST`` per unit ``|log w|``) plus ``RATE_COST``
+(``core.length``: seam error, ``WARP_COST`` per unit ``|log w|`` and the pace's cost,
+``core.length.pace_cost``: a loop repeated walks the clip's pace) plus ``RATE_COST``
 per unit ``|log m|`` over the marks' frames (a loop fewer and longer strides can save a
 faster playback). When no plan fits, ``TimingError`` names the mark and the speed it
 would need, and the frames where it could be.
@@ -52,6 +53,7 @@ from .length import (
     WARP_COST,
     Distances,
     length_plans,
+    pace_cost,
     path_distances,
     plan_length,
     projected_distances,
@@ -445,8 +447,9 @@ def _builds(motion: Motion, target: float, length: str, loop: LoopWindow | None,
         if abs(scale - 1.0) > max_warp:
             continue  # the estimate was off: this count walks beyond the stretch
         seam = 0.0 if plan.count == 1 else plan.loop.error_pct
-        builds.append(_Build(built.motion, built.source_frames, s, float(scale),
-                             seam + WARP_COST * abs(math.log(scale)), plan.loop, plan.count))
+        cost = seam + WARP_COST * abs(math.log(scale)) + pace_cost(plan.pace)
+        builds.append(_Build(built.motion, built.source_frames, s, float(scale), cost,
+                             plan.loop, plan.count))
     if not builds:
         raise ValueError(f"no loop count of the plans ({plans[0].loop.describe()}) walks "
                          f"{target:.3g} units within the {100 * max_warp:g}% stride stretch")

@@ -364,3 +364,26 @@ def test_shared_walks_arrive_on_their_marks(shared_clip, name) -> None:
     offset = np.linalg.norm(track.positions[-1, :2] - curve_end[:2])
     assert np.linalg.norm(solved.positions[-1, :2] - curve_end[:2]) <= offset + 0.25 * leg
     assert MIN_RATE <= timed.levels.min() and timed.levels.max() <= MAX_RATE
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("factor", [0.6, 5.0])
+def test_a_start_walk_stop_timed_to_a_curve_keeps_its_pace(shared_clip, factor) -> None:
+    """Length: Curve through Timing (the add-on's route), no marks, on cmu_131_02: the
+    builds cost their pace as ``core.length``'s plans do, so 5x repeats a loop at the
+    clip's pace, not its fastest strides (1.125x the source's median moving speed
+    before), and 0.6x keeps strides at it (0.769x before)."""
+    from bench.metrics import horizontal_speed, standing_mask
+
+    def moving_speed(m: Motion) -> float:
+        positions = m.root_track().positions
+        moving = ~standing_mask(positions, m.fps)
+        return float(np.median(horizontal_speed(positions, m.fps)[moving]))
+
+    clip = bvh.parse_bvh(shared_clip("cmu_131_02_start_walk_stop"))
+    motion = Motion.from_bvh(clip, 0.056444)
+    length = factor * ArcLengthTable.for_curve(fit(motion.root_track())).length
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        timed = fit_timing(motion, length, [], distances=closest_distances(fit))
+    assert moving_speed(timed.motion) == pytest.approx(moving_speed(motion), rel=0.08)
