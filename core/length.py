@@ -30,7 +30,7 @@ the curve's end exactly: a fit is linear in the points, so stretching the travel
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,9 +41,9 @@ from .loop import (
     MAX_DROP_ERROR,
     MAX_SEAM_ERROR,
     LoopWindow,
-    best_window,
+    best_windows,
     find_loop,
-    moving_speed_sums,
+    moving_speeds,
 )
 from .motion import Motion
 from .progress import PROJECTED, progress_distances
@@ -65,8 +65,8 @@ Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance alon
 class LengthPlan:
     """The loop, its count and the warp expected (``warp = target / estimate``);
     ``estimate``: the distance ``D(count)`` along the path before the warp (scene
-    units); ``target``: the arc length asked for; ``pace``: the built walk's mean moving
-    speed over the clip's (``built_pace``; the warp keeps it)."""
+    units); ``target``: the arc length asked for; ``pace``: the built walk's median
+    moving speed over the clip's (``built_pace``; the warp keeps it)."""
 
     loop: LoopWindow
     count: int
@@ -206,21 +206,64 @@ def length_plans(motion: Motion, target: float, loop: LoopWindow | None = None,
     return _plans(motion, target, loop, candidates, measure, max_warp, max_error)[0]
 
 
-PaceTable = tuple[np.ndarray, np.ndarray, float]  # ``core.loop.moving_speed_sums``
+@dataclass(frozen=True, eq=False)
+class Speeds:
+    """The clip's root speeds for pacing plans: ``speed`` (N,) horizontal, scene units a
+    second, and ``moving`` (N,) bool (``core.loop.moving_speeds``); ``sums``, ``counts``
+    (N + 1,) their cumulative sums over the moving frames (a standing frame adds 0);
+    ``mean`` the clip's mean moving speed, ``median`` its median (its pace)."""
+
+    speed: np.ndarray
+    moving: np.ndarray
+    sums: np.ndarray
+    counts: np.ndarray
+    order: np.ndarray  # the moving frames, slowest first
+    mean: float
+    median: float
+
+    @classmethod
+    def of(cls, motion: Motion) -> Speeds:
+        speed, moving = moving_speeds(motion)
+        if not moving.any():  # no stride: every frame counts
+            moving = np.ones_like(moving)
+        frames = np.flatnonzero(moving)
+        order = frames[np.argsort(speed[frames], kind="stable")]
+        sums = np.concatenate(([0.0], np.cumsum(np.where(moving, speed, 0.0))))
+        counts = np.concatenate(([0], np.cumsum(moving)))
+        table = cls(speed, moving, sums, counts, order, max(float(sums[-1] / counts[-1]),
+                                                            1e-300), 1.0)
+        return replace(table, median=max(table.weighted_median(0, 0, 1), 1e-300))
+
+    def weighted_median(self, start: int, stop: int, count: float) -> float:
+        """The median moving speed of lead-in ``[0, start)``, ``count`` copies of
+        ``[start, stop)`` and the lead-out: each moving frame weighted by how often it
+        plays (the lower median)."""
+        frames = self.order
+        weights = np.where((frames >= start) & (frames < stop), float(count), 1.0)
+        total = np.cumsum(weights)
+        if not total[-1] > 0.0:
+            return float(self.speed[frames[len(frames) // 2]])
+        return float(self.speed[frames[np.searchsorted(total, 0.5 * total[-1])]])
 
 
-def built_pace(table: PaceTable, start, stop, count) -> np.ndarray:
-    """The mean moving speed of lead-in ``[0, start)``, ``count`` loops ``[start, stop)``
-    and lead-out ``[stop, end]`` over the clip's pace (``table``:
-    ``core.loop.moving_speed_sums``; arrays broadcast). 1 for the source once
-    (``count = 1``); standing frames count in neither, so a stop kept or dropped does
-    not change it. What the built walk's speed is to the source's: the warp stretches
-    time and travel alike and keeps it."""
-    speed, moving, pace = table
+def built_pace(speeds: Speeds, start: int, stop: int, count: int) -> float:
+    """The built walk's pace: its median moving speed (lead-in ``[0, start)``, ``count``
+    loops ``[start, stop)``, lead-out) over the clip's median moving speed (the speed
+    issue 14 keeps: the warp stretches time and travel alike and keeps it). 1 for the
+    source once (``count = 1``); standing frames count in neither, so a stop kept or
+    dropped does not change it."""
+    return speeds.weighted_median(start, stop, count) / speeds.median
+
+
+def mean_pace(speeds: Speeds, start, stop, count) -> np.ndarray:
+    """``built_pace`` by the mean moving speed instead of the median, for every window at
+    once (arrays broadcast): what the window searches rank by (a median per pair of
+    frames would be a sort each)."""
     start, stop, count = np.asarray(start), np.asarray(stop), np.asarray(count)
-    travelled = speed[start] + count * (speed[stop] - speed[start]) + speed[-1] - speed[stop]
-    frames = moving[start] + count * (moving[stop] - moving[start]) + moving[-1] - moving[stop]
-    return travelled / np.maximum(frames, 1) / pace
+    sums, counts = speeds.sums, speeds.counts
+    travelled = sums[start] + count * (sums[stop] - sums[start]) + sums[-1] - sums[stop]
+    frames = counts[start] + count * (counts[stop] - counts[start]) + counts[-1] - counts[stop]
+    return travelled / np.maximum(frames, 1) / speeds.mean
 
 
 def _plans(motion: Motion, target: float, loop: LoopWindow | None,
@@ -235,26 +278,27 @@ def _plans(motion: Motion, target: float, loop: LoopWindow | None,
     given = loop is not None
     if loop is None:
         loop = find_loop(motion, max_error, candidates=candidates)
-    table = moving_speed_sums(motion)
+    speeds = Speeds.of(motion)
     plans = [LengthPlan(loop, 1, target / total, total, target)]
-    plans += _loop_plans(motion, loop, target, total, max_warp, table, exclude=(1,))
+    plans += _loop_plans(motion, loop, target, total, max_warp, speeds, exclude=(1,))
     plans = sorted((plan for plan in plans if abs(plan.warp - 1.0) <= max_warp), key=_cost)
     if (not given and plans and plans[0].count > 1
             and abs(np.log(plans[0].pace)) > np.log1p(PACE_TOLERANCE)):
-        paced = _paced_loop(motion, target, total, max_warp, max_error, table)
-        if paced is not None and (paced.start, paced.stop) != (loop.start, loop.stop):
-            plans = sorted(plans + [plan for plan in _loop_plans(
-                motion, paced, target, total, max_warp, table, exclude=(0, 1))
-                if abs(plan.warp - 1.0) <= max_warp], key=_cost)
+        for paced in _paced_loop(motion, target, total, max_warp, max_error, speeds):
+            if (paced.start, paced.stop) != (loop.start, loop.stop):
+                plans += [plan for plan in _loop_plans(motion, paced, target, total, max_warp,
+                                                       speeds, exclude=(0, 1))
+                          if abs(plan.warp - 1.0) <= max_warp]
+        plans.sort(key=_cost)
     if not plans and not given and target < total:
-        drop = _drop(motion, target, total, max_warp, table)
+        drop = _drop(motion, target, total, max_warp, speeds)
         if drop is not None:
             plans = [drop]
     return plans, loop, total
 
 
 def _loop_plans(motion: Motion, loop: LoopWindow, target: float, total: float,
-                max_warp: float, table: PaceTable, exclude=()) -> list[LengthPlan]:
+                max_warp: float, speeds: Speeds, exclude=()) -> list[LengthPlan]:
     """The plans of ``loop``: the count needing the least warp and every count within
     the warp (not those in ``exclude``), each with its ``built_pace``."""
     parts = _parts(motion, loop, total)
@@ -264,7 +308,7 @@ def _loop_plans(motion: Motion, loop: LoopWindow, target: float, total: float,
         if count in seen:
             continue
         seen.add(count)
-        pace = float(built_pace(table, loop.start, loop.stop, count))
+        pace = built_pace(speeds, loop.start, loop.stop, count)
         plans.append(LengthPlan(loop, count, target / estimate, estimate, target, pace))
     return plans
 
@@ -303,11 +347,13 @@ def _scaled_distances(motion: Motion, total: float) -> np.ndarray:
 
 
 def _paced_loop(motion: Motion, target: float, total: float, max_warp: float,
-                max_error: float, table: PaceTable) -> LoopWindow | None:
+                max_error: float, speeds: Speeds) -> list[LoopWindow]:
     """The loop (any number of gait cycles, ``core.loop.LOOPS``) that repeated to
     ``target`` costs least: its seam error plus ``WARP_COST`` per unit ``|log warp|``
     and ``pace_cost`` of the built walk, with the count (2 or more) that needs the least
-    warp; None when none is within the warp and ``max_error``. For a clip whose best
+    warp, per stride count (``core.loop.best_windows``; the search ranks by the mean
+    moving speed, the plans then by the median), those within ``max_error``. For a
+    clip whose best
     loop walks off the clip's pace (a start-walk-stop whose easiest seam is in its
     fastest strides): repeated many times, the loop's pace is the walk's."""
     s = _scaled_distances(motion, total)
@@ -322,42 +368,40 @@ def _paced_loop(motion: Motion, target: float, total: float, max_warp: float,
                  for n in (low, low + 1.0)]
         count = np.where(warps[0] <= warps[1], low, low + 1.0)
         warp = np.minimum(*warps)
-        pace = built_pace(table, starts[:, None], stops[None, :], count)
+        pace = mean_pace(speeds, starts[:, None], stops[None, :], count)
         cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
         allowed = (one > 0.0) & (count >= 2) & (warp <= np.log1p(max_warp))
         return np.where(allowed, cost, np.inf)
 
-    window = best_window(motion, penalty, kind=LOOPS)
-    if window is None or window.problem(max_error):
-        return None
-    return window
+    return [window for window in best_windows(motion, penalty, kind=LOOPS)
+            if not window.problem(max_error)]
 
 
 def _drop(motion: Motion, target: float, total: float, max_warp: float,
-          table: PaceTable) -> LengthPlan | None:
+          speeds: Speeds) -> LengthPlan | None:
     """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
     error plus ``WARP_COST`` per unit of ``|log warp|`` and ``pace_cost`` of the rest's
-    pace (``built_pace``: its mean moving speed over the clip's; dropping the fast
-    strides of a clip would slow it down, and a stop kept does not), its error at most
-    ``MAX_DROP_ERROR``."""
+    pace (dropping the fast strides of a clip would slow it down; a stop kept does not),
+    its error at most ``MAX_DROP_ERROR``. The search ranks by ``mean_pace``, its best
+    window of each stride count then by the plan's cost (``built_pace``, the median)."""
     s = _scaled_distances(motion, total)
 
     def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
         kept = s[starts][:, None] + (s[-1] - s[stops])[None, :]
-        pace = built_pace(table, starts[:, None], stops[None, :], 0)
+        pace = mean_pace(speeds, starts[:, None], stops[None, :], 0)
         warp = np.abs(np.log(target / np.maximum(kept, 1e-300)))
         cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
         return np.where(warp <= np.log1p(max_warp), cost, np.inf)
 
-    window = best_window(motion, penalty)
-    if window is None or window.error_pct > MAX_DROP_ERROR:
-        return None
-    kept = s[window.start] + s[-1] - s[window.stop]
-    warp = target / kept
-    if abs(warp - 1.0) > max_warp:  # the refinement moved it out: rare, one frame
-        return None
-    return LengthPlan(window, 0, warp, kept, target,
-                      float(built_pace(table, window.start, window.stop, 0)))
+    plans = []
+    for window in best_windows(motion, penalty):  # one per stride count
+        kept = s[window.start] + s[-1] - s[window.stop]
+        warp = target / kept
+        if window.error_pct > MAX_DROP_ERROR or abs(warp - 1.0) > max_warp:
+            continue  # (the refinement can move the warp out: rare, one frame)
+        plans.append(LengthPlan(window, 0, warp, kept, target,
+                                built_pace(speeds, window.start, window.stop, 0)))
+    return min(plans, key=_cost, default=None)
 
 
 def _default_measure(fps: float) -> Measure:

@@ -220,19 +220,13 @@ def _speed_sums(motion: Motion) -> tuple[np.ndarray, float]:
     return np.concatenate(([0.0], np.cumsum(speed))), max(pace, 1e-300)
 
 
-def moving_speed_sums(motion: Motion) -> tuple[np.ndarray, np.ndarray, float]:
-    """Cumulative sums (N + 1,) of the root's horizontal speed (central differences,
-    scene units a second) over the moving frames only (a standing frame adds 0), the
-    cumulative count (N + 1,) of moving frames, and the clip's pace (their mean speed,
-    ``_speed_sums``'s). The mean moving speed of frames ``[a, b)`` is
-    ``(speed[b] - speed[a]) / (count[b] - count[a])``: a stop in a window or a part of
-    the clip does not slow its pace."""
+def moving_speeds(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """The root's horizontal speed per frame (N,) (central differences, scene units a
+    second, as ``_speed_sums``) and which frames move (N,) bool: not in a stand
+    (``_standing_counts``)."""
     root = motion.world[:, motion.motion_joint, :2, 3]
     speed = np.linalg.norm(np.gradient(root, axis=0), axis=1) * motion.fps
-    moving = np.diff(_standing_counts(motion, np.arange(len(motion) + 1))) == 0
-    pace = float(np.mean(speed[moving])) if moving.any() else float(np.mean(speed))
-    return (np.concatenate(([0.0], np.cumsum(np.where(moving, speed, 0.0)))),
-            np.concatenate(([0], np.cumsum(moving))), max(pace, 1e-300))
+    return speed, np.diff(_standing_counts(motion, np.arange(len(motion) + 1))) == 0
 
 
 def _pace_cost(pace: np.ndarray) -> np.ndarray:
@@ -418,6 +412,14 @@ def best_window(motion: Motion, penalty: Penalty, kind: str = STRIDES) -> LoopWi
         return None
     a, b, _ = min(pairs.values(), key=lambda pair: pair[2])
     return _refined(motion, a, b, kind != ANY)
+
+
+def best_windows(motion: Motion, penalty: Penalty, kind: str = STRIDES) -> list[LoopWindow]:
+    """``best_window`` per stride count: each count's window of least seam error plus
+    ``penalty``, refined, least first (none for counts the penalty rules out). For a
+    caller that ranks them by more than the penalty can hold."""
+    pairs = sorted(_best_pairs(motion, kind, penalty).values(), key=lambda pair: pair[2])
+    return [_refined(motion, a, b, kind != ANY) for a, b, _ in pairs]
 
 
 def find_loop(motion: Motion, max_error: float = MAX_SEAM_ERROR,

@@ -18,14 +18,16 @@ from core.fit import fit_path
 from core.length import (
     MAX_WARP,
     PACE_TOLERANCE,
+    Speeds,
     built_pace,
     fit_length,
     fitted_measure,
     path_distances,
     plan_length,
 )
-from core.loop import find_loop, moving_speed_sums
+from core.loop import find_loop
 from core.motion import Motion
+from core.retime import retime
 from core.sample_clip import make_walk
 from core.solve import bind, solve
 
@@ -189,20 +191,40 @@ def test_a_loop_beats_stretching_every_stride(long_walk) -> None:
 
 def test_the_built_pace_counts_moving_frames_alone(long_walk) -> None:
     """``built_pace``: the source once walks at its own pace, a loop repeated at the
-    loop's, and dropping a stop does not speed the walk up (standing frames count in
-    neither the speed nor the frames)."""
+    loop's (its median moving speed over the clip's), and dropping a stop does not
+    speed the walk up (standing frames count in neither)."""
     sample, motion = long_walk
-    table = moving_speed_sums(motion)
+    speeds = Speeds.of(motion)
     loop = find_loop(motion)
-    assert built_pace(table, loop.start, loop.stop, 1) == pytest.approx(1.0, rel=1e-12)
-    speed, moving, pace = table
-    own = (speed[loop.stop] - speed[loop.start]) / (moving[loop.stop] - moving[loop.start])
-    assert built_pace(table, loop.start, loop.stop, 10 ** 6) == pytest.approx(own / pace,
-                                                                               rel=1e-4)
+    assert built_pace(speeds, loop.start, loop.stop, 1) == 1.0
+    own = speeds.speed[loop.start:loop.stop][speeds.moving[loop.start:loop.stop]]
+    assert built_pace(speeds, loop.start, loop.stop, 10 ** 6) == pytest.approx(
+        np.median(own) / speeds.median, rel=0.02)
     first, last = sample.pause
     inner = first + 5, last - 5  # inside the pause: standing frames only
-    assert moving[inner[1]] == moving[inner[0]]
-    assert built_pace(table, *inner, 0) == pytest.approx(1.0, rel=1e-12)
+    assert not speeds.moving[inner[0]:inner[1]].any()
+    assert built_pace(speeds, *inner, 0) == 1.0
+
+
+def _two_paced_walk(fast: float) -> Motion:
+    """The generated walk (8 s around a 1.5 s stop) whose first walk plays ``fast``
+    times as fast: a clip with two paces, the second's the more frames."""
+    sample = make_walk(seed=0, walk_seconds=8.0, pause_seconds=1.5)
+    motion = Motion.from_bvh(sample.clip, 0.01)
+    rate = np.where(np.arange(len(motion)) < sample.pause[0], fast, 1.0)
+    times = np.concatenate(([0.0], np.cumsum(rate)))
+    return retime(motion, times[times <= len(motion) - 1])
+
+
+def test_a_window_dropped_keeps_the_walk_at_its_pace() -> None:
+    """A clip that walks fast (1.3x) then, after a stop, at its usual pace (the median):
+    0.6x its length drops a window whose rest walks at the clip's median pace. Ranked
+    by the mean moving speed alone (between the two paces), the window kept the fast
+    walk: 1.3x the clip's median speed."""
+    motion = _two_paced_walk(1.3)
+    result = fit_length(motion, 0.6 * distance(motion))
+    assert result.count == 0
+    assert _moving_speed(result.motion) == pytest.approx(_moving_speed(motion), rel=0.08)
 
 
 def _moving_speed(motion: Motion) -> float:
