@@ -14,10 +14,19 @@ moved across the ground).
 Choosing the loop and ``N``: of ``N = 1`` (the source, warped) and the clip's loop
 (``core.loop.find_loop``) with the ``N`` that needs the least warp, the one within the
 warp that costs least: its seam error (none for ``N = 1``) plus ``WARP_COST |log w|``
-(the warp stretches every stride). Else, to drop more than one loop can, a longer
-window of whole strides played no times (``N = 0``: one seam, ``core.loop.best_window``):
-the least seam error (% of a leg) plus ``WARP_COST |log w|`` and the pace's cost (the
-strides kept should walk at the clip's pace), the error at most ``MAX_DROP_ERROR``.
+(the warp stretches every stride) plus ``SPEED_COST |log p|``, ``p`` the built walk's
+pace (``built_pace``: its median moving speed, each source frame counted as often as it
+plays, over the source's; the warp keeps it, so the loops and strides played set it).
+When the cheapest walks more than ``PACE_TOLERANCE`` off the clip's pace (a
+start-walk-stop whose easiest seam is in its fastest strides: repeated many times, the
+loop's pace is the walk's), the loops of any number of gait cycles that walk the target
+at the clip's pace are searched (``core.loop.best_windows``) and planned too. Else, to
+drop more than one loop can, a longer window of whole strides played no times (``N =
+0``: one seam): the least seam error (% of a leg) plus ``WARP_COST |log w|`` and
+``SPEED_COST |log p|`` (the strides kept should walk at the clip's pace; a stop kept
+does not slow it), the error at most ``MAX_DROP_ERROR``. The searches rank every window
+by the mean moving speed (``mean_pace``), their best of each stride count then by the
+median.
 
 ``measure(track) -> float``: the last frame's distance along the motion's own path,
 scene units. The default is the length of the root's ground path smoothed over one
