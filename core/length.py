@@ -17,10 +17,19 @@ not moved across the ground).
 Choosing the loop and ``N``: of ``N = 1`` (the source, warped) and the clip's loop
 (``core.loop.find_loop``) with the ``N`` that needs the least warp, the one within the
 warp that costs least: its seam error (none for ``N = 1``) plus ``WARP_COST |log w|``
-(the warp stretches every stride). Else, to drop more than one loop can, a longer
-window of whole strides played no times (``N = 0``: one seam, ``core.loop.best_window``):
-the least seam error (% of a leg) plus ``WARP_COST |log w|`` and the pace's cost (the
-strides kept should walk at the clip's pace), the error at most ``MAX_DROP_ERROR``.
+(the warp stretches every stride) plus ``SPEED_COST |log p|``, ``p`` the built walk's
+pace (``built_pace``: its median moving speed, each source frame counted as often as it
+plays, over the source's; the warp keeps it, so the loops and strides played set it).
+When the cheapest walks more than ``PACE_TOLERANCE`` off the clip's pace (a
+start-walk-stop whose easiest seam is in its fastest strides: repeated many times, the
+loop's pace is the walk's), the loops of any number of gait cycles that walk the target
+at the clip's pace are searched (``core.loop.best_windows``) and planned too. Else, to
+drop more than one loop can, a longer window of whole strides played no times (``N =
+0``: one seam): the least seam error (% of a leg) plus ``WARP_COST |log w|`` and
+``SPEED_COST |log p|`` (the strides kept should walk at the clip's pace; a stop kept
+does not slow it), the error at most ``MAX_DROP_ERROR``. The searches rank every window
+by the mean moving speed (``mean_pace``), their best of each stride count then by the
+median.
 
 ``measure(track) -> float``: the last frame's distance along the motion's own path,
 scene units. The default is the length of the root's ground path smoothed over one
@@ -35,19 +44,20 @@ until it measures ``L`` to ``STRETCH_TOLERANCE``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .arc_length import ArcLengthTable
 from .cycle import build_cycle
 from .loop import (
+    LOOPS,
     MAX_DROP_ERROR,
     MAX_SEAM_ERROR,
-    PACE_COST,
     LoopWindow,
-    best_window,
+    best_windows,
     find_loop,
+    moving_speeds,
 )
 from .motion import Motion
 from .pacing import pace_times
@@ -62,6 +72,8 @@ SMOOTH_SECONDS = 1.0  # the default measure smooths the root's ground path over 
 WARP_COST = 30.0  # % of a leg of seam error a window to drop may cost per unit |log warp|
 STRETCH_TOLERANCE = 1e-12  # of the target: the stretched motion measures it
 STRETCH_PASSES = 6  # secant steps on the stretch at most
+SPEED_COST = WARP_COST  # % of a leg per unit |log pace|: a walk sped up reads as strides stretched
+PACE_TOLERANCE = 0.05  # the clip's loop repeated may walk this far off the clip's pace
 
 Measure = Callable[[RootTrack], float]
 Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance along the path
@@ -71,13 +83,15 @@ Distances = Callable[[RootTrack], np.ndarray]  # (N,) each frame's distance alon
 class LengthPlan:
     """The loop, its count and the warp expected (``warp = target / estimate``);
     ``estimate``: the distance ``D(count)`` along the path before the warp (scene
-    units); ``target``: the arc length asked for."""
+    units); ``target``: the arc length asked for; ``pace``: the built walk's median
+    moving speed over the clip's (``built_pace``; the warp keeps it)."""
 
     loop: LoopWindow
     count: int
     warp: float
     estimate: float
     target: float
+    pace: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,6 +224,66 @@ def length_plans(motion: Motion, target: float, loop: LoopWindow | None = None,
     return _plans(motion, target, loop, candidates, measure, max_warp, max_error)[0]
 
 
+@dataclass(frozen=True, eq=False)
+class Speeds:
+    """The clip's root speeds for pacing plans: ``speed`` (N,) horizontal, scene units a
+    second, and ``moving`` (N,) bool (``core.loop.moving_speeds``); ``sums``, ``counts``
+    (N + 1,) their cumulative sums over the moving frames (a standing frame adds 0);
+    ``mean`` the clip's mean moving speed, ``median`` its median (its pace)."""
+
+    speed: np.ndarray
+    moving: np.ndarray
+    sums: np.ndarray
+    counts: np.ndarray
+    order: np.ndarray  # the moving frames, slowest first
+    mean: float
+    median: float
+
+    @classmethod
+    def of(cls, motion: Motion) -> Speeds:
+        speed, moving = moving_speeds(motion)
+        if not moving.any():  # no stride: every frame counts
+            moving = np.ones_like(moving)
+        frames = np.flatnonzero(moving)
+        order = frames[np.argsort(speed[frames], kind="stable")]
+        sums = np.concatenate(([0.0], np.cumsum(np.where(moving, speed, 0.0))))
+        counts = np.concatenate(([0], np.cumsum(moving)))
+        table = cls(speed, moving, sums, counts, order, max(float(sums[-1] / counts[-1]),
+                                                            1e-300), 1.0)
+        return replace(table, median=max(table.weighted_median(0, 0, 1), 1e-300))
+
+    def weighted_median(self, start: int, stop: int, count: float) -> float:
+        """The median moving speed of lead-in ``[0, start)``, ``count`` copies of
+        ``[start, stop)`` and the lead-out: each moving frame weighted by how often it
+        plays (the lower median)."""
+        frames = self.order
+        weights = np.where((frames >= start) & (frames < stop), float(count), 1.0)
+        total = np.cumsum(weights)
+        if not total[-1] > 0.0:
+            return float(self.speed[frames[len(frames) // 2]])
+        return float(self.speed[frames[np.searchsorted(total, 0.5 * total[-1])]])
+
+
+def built_pace(speeds: Speeds, start: int, stop: int, count: int) -> float:
+    """The built walk's pace: its median moving speed (lead-in ``[0, start)``, ``count``
+    loops ``[start, stop)``, lead-out) over the clip's median moving speed (the speed
+    issue 14 keeps: the warp stretches time and travel alike and keeps it). 1 for the
+    source once (``count = 1``); standing frames count in neither, so a stop kept or
+    dropped does not change it."""
+    return speeds.weighted_median(start, stop, count) / speeds.median
+
+
+def mean_pace(speeds: Speeds, start, stop, count) -> np.ndarray:
+    """``built_pace`` by the mean moving speed instead of the median, for every window at
+    once (arrays broadcast): what the window searches rank by (a median per pair of
+    frames would be a sort each)."""
+    start, stop, count = np.asarray(start), np.asarray(stop), np.asarray(count)
+    sums, counts = speeds.sums, speeds.counts
+    travelled = sums[start] + count * (sums[stop] - sums[start]) + sums[-1] - sums[stop]
+    frames = counts[start] + count * (counts[stop] - counts[start]) + counts[-1] - counts[stop]
+    return travelled / np.maximum(frames, 1) / speeds.mean
+
+
 def _plans(motion: Motion, target: float, loop: LoopWindow | None,
            candidates: list[LoopWindow] | None, measure: Measure | None, max_warp: float,
            max_error: float) -> tuple[list[LengthPlan], LoopWindow, float]:
@@ -222,18 +296,39 @@ def _plans(motion: Motion, target: float, loop: LoopWindow | None,
     given = loop is not None
     if loop is None:
         loop = find_loop(motion, max_error, candidates=candidates)
-    parts = _parts(motion, loop, total)
+    speeds = Speeds.of(motion)
     plans = [LengthPlan(loop, 1, target / total, total, target)]
-    count, estimate = _best_count(parts, target)
-    plans.append(LengthPlan(loop, count, target / estimate, estimate, target))
-    plans += [LengthPlan(loop, n, target / d, d, target) for n, d in _counts_within(
-        parts, target, max_warp) if n not in (1, count)]
+    plans += _loop_plans(motion, loop, target, total, max_warp, speeds, exclude=(1,))
     plans = sorted((plan for plan in plans if abs(plan.warp - 1.0) <= max_warp), key=_cost)
+    if (not given and plans and plans[0].count > 1
+            and abs(np.log(plans[0].pace)) > np.log1p(PACE_TOLERANCE)):
+        for paced in _paced_loop(motion, target, total, max_warp, max_error, speeds):
+            if (paced.start, paced.stop) != (loop.start, loop.stop):
+                plans += [plan for plan in _loop_plans(motion, paced, target, total, max_warp,
+                                                       speeds, exclude=(0, 1))
+                          if abs(plan.warp - 1.0) <= max_warp]
+        plans.sort(key=_cost)
     if not plans and not given and target < total:
-        drop = _drop(motion, target, total, max_warp)
+        drop = _drop(motion, target, total, max_warp, speeds)
         if drop is not None:
             plans = [drop]
     return plans, loop, total
+
+
+def _loop_plans(motion: Motion, loop: LoopWindow, target: float, total: float,
+                max_warp: float, speeds: Speeds, exclude=()) -> list[LengthPlan]:
+    """The plans of ``loop``: the count needing the least warp and every count within
+    the warp (not those in ``exclude``), each with its ``built_pace``."""
+    parts = _parts(motion, loop, total)
+    counts = [_best_count(parts, target)] + _counts_within(parts, target, max_warp)
+    plans, seen = [], set(exclude)
+    for count, estimate in counts:
+        if count in seen:
+            continue
+        seen.add(count)
+        pace = built_pace(speeds, loop.start, loop.stop, count)
+        plans.append(LengthPlan(loop, count, target / estimate, estimate, target, pace))
+    return plans
 
 
 def _counts_within(parts: tuple[float, float, float], target: float,
@@ -249,39 +344,82 @@ def _counts_within(parts: tuple[float, float, float], target: float,
     return [(n, lead_in + n * loop + lead_out) for n in counts]
 
 
+def pace_cost(pace: float) -> float:
+    """``SPEED_COST`` per unit ``|log pace|``, % of a leg."""
+    return SPEED_COST * abs(float(np.log(max(pace, 1e-300))))
+
+
 def _cost(plan: LengthPlan) -> float:
     """What a plan costs, in % of a leg: its loop's seam error (none when the clip plays
     once, as it is) plus ``WARP_COST`` per unit ``|log warp|`` (the warp stretches every
-    stride)."""
+    stride) plus ``pace_cost`` of its built pace (repeated or dropped strides walk
+    faster or slower than the clip)."""
     seam = 0.0 if plan.count == 1 else plan.loop.error_pct
-    return seam + WARP_COST * abs(float(np.log(plan.warp)))
+    return seam + WARP_COST * abs(float(np.log(plan.warp))) + pace_cost(plan.pace)
 
 
-def _drop(motion: Motion, target: float, total: float, max_warp: float) -> LengthPlan | None:
-    """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
-    error plus ``WARP_COST`` per unit of ``|log warp|`` and ``PACE_COST`` per unit of
-    ``|log pace|`` (the rest's mean speed over the clip's: dropping the fast strides of
-    a clip would slow it down), its error at most ``MAX_DROP_ERROR``."""
+def _scaled_distances(motion: Motion, total: float) -> np.ndarray:
+    """``path_distances`` of the source scaled to end at ``total``."""
     s = path_distances(motion.root_track(), motion.fps)
-    s = s * (total / s[-1]) if s[-1] > 0.0 else s
-    last = len(s) - 1
+    return s * (total / s[-1]) if s[-1] > 0.0 else s
+
+
+def _paced_loop(motion: Motion, target: float, total: float, max_warp: float,
+                max_error: float, speeds: Speeds) -> list[LoopWindow]:
+    """The loop (any number of gait cycles, ``core.loop.LOOPS``) that repeated to
+    ``target`` costs least: its seam error plus ``WARP_COST`` per unit ``|log warp|``
+    and ``pace_cost`` of the built walk, with the count (2 or more) that needs the least
+    warp, per stride count (``core.loop.best_windows``; the search ranks by the mean
+    moving speed, the plans then by the median), those within ``max_error``. For a
+    clip whose best
+    loop walks off the clip's pace (a start-walk-stop whose easiest seam is in its
+    fastest strides): repeated many times, the loop's pace is the walk's."""
+    s = _scaled_distances(motion, total)
+
+    def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
+        lead_in = s[starts][:, None]
+        lead_out = s[-1] - s[stops][None, :]
+        one = s[stops][None, :] - lead_in
+        safe = np.where(one > 0.0, one, 1.0)
+        low = np.maximum(np.floor((target - lead_in - lead_out) / safe), 0.0)
+        warps = [np.abs(np.log(target / np.maximum(lead_in + n * one + lead_out, 1e-300)))
+                 for n in (low, low + 1.0)]
+        count = np.where(warps[0] <= warps[1], low, low + 1.0)
+        warp = np.minimum(*warps)
+        pace = mean_pace(speeds, starts[:, None], stops[None, :], count)
+        cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
+        allowed = (one > 0.0) & (count >= 2) & (warp <= np.log1p(max_warp))
+        return np.where(allowed, cost, np.inf)
+
+    return [window for window in best_windows(motion, penalty, kind=LOOPS)
+            if not window.problem(max_error)]
+
+
+def _drop(motion: Motion, target: float, total: float, max_warp: float,
+          speeds: Speeds) -> LengthPlan | None:
+    """The window of whole strides to drop (``N = 0``) for ``target``: the least seam
+    error plus ``WARP_COST`` per unit of ``|log warp|`` and ``pace_cost`` of the rest's
+    pace (dropping the fast strides of a clip would slow it down; a stop kept does not),
+    its error at most ``MAX_DROP_ERROR``. The search ranks by ``mean_pace``, its best
+    window of each stride count then by the plan's cost (``built_pace``, the median)."""
+    s = _scaled_distances(motion, total)
 
     def penalty(starts: np.ndarray, stops: np.ndarray) -> np.ndarray:
         kept = s[starts][:, None] + (s[-1] - s[stops])[None, :]
-        frames = starts[:, None] + (last - stops)[None, :]
-        pace = kept * last / np.maximum(frames, 1) / max(s[-1], 1e-300)
+        pace = mean_pace(speeds, starts[:, None], stops[None, :], 0)
         warp = np.abs(np.log(target / np.maximum(kept, 1e-300)))
-        cost = WARP_COST * warp + PACE_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
+        cost = WARP_COST * warp + SPEED_COST * np.abs(np.log(np.maximum(pace, 1e-300)))
         return np.where(warp <= np.log1p(max_warp), cost, np.inf)
 
-    window = best_window(motion, penalty)
-    if window is None or window.error_pct > MAX_DROP_ERROR:
-        return None
-    kept = s[window.start] + s[-1] - s[window.stop]
-    warp = target / kept
-    if abs(warp - 1.0) > max_warp:  # the refinement moved it out: rare, one frame
-        return None
-    return LengthPlan(window, 0, warp, kept, target)
+    plans = []
+    for window in best_windows(motion, penalty):  # one per stride count
+        kept = s[window.start] + s[-1] - s[window.stop]
+        warp = target / kept
+        if window.error_pct > MAX_DROP_ERROR or abs(warp - 1.0) > max_warp:
+            continue  # (the refinement can move the warp out: rare, one frame)
+        plans.append(LengthPlan(window, 0, warp, kept, target,
+                                built_pace(speeds, window.start, window.stop, 0)))
+    return min(plans, key=_cost, default=None)
 
 
 def _default_measure(fps: float) -> Measure:

@@ -220,6 +220,15 @@ def _speed_sums(motion: Motion) -> tuple[np.ndarray, float]:
     return np.concatenate(([0.0], np.cumsum(speed))), max(pace, 1e-300)
 
 
+def moving_speeds(motion: Motion) -> tuple[np.ndarray, np.ndarray]:
+    """The root's horizontal speed per frame (N,) (central differences, scene units a
+    second, as ``_speed_sums``) and which frames move (N,) bool: not in a stand
+    (``_standing_counts``)."""
+    root = motion.world[:, motion.motion_joint, :2, 3]
+    speed = np.linalg.norm(np.gradient(root, axis=0), axis=1) * motion.fps
+    return speed, np.diff(_standing_counts(motion, np.arange(len(motion) + 1))) == 0
+
+
 def _pace_cost(pace: np.ndarray) -> np.ndarray:
     """The seam-error worth (% of a leg) of a loop whose mean speed is ``pace`` times the
     clip's."""
@@ -403,6 +412,14 @@ def best_window(motion: Motion, penalty: Penalty, kind: str = STRIDES) -> LoopWi
         return None
     a, b, _ = min(pairs.values(), key=lambda pair: pair[2])
     return _refined(motion, a, b, kind != ANY)
+
+
+def best_windows(motion: Motion, penalty: Penalty, kind: str = STRIDES) -> list[LoopWindow]:
+    """``best_window`` per stride count: each count's window of least seam error plus
+    ``penalty``, refined, least first (none for counts the penalty rules out). For a
+    caller that ranks them by more than the penalty can hold."""
+    pairs = sorted(_best_pairs(motion, kind, penalty).values(), key=lambda pair: pair[2])
+    return [_refined(motion, a, b, kind != ANY) for a, b, _ in pairs]
 
 
 def find_loop(motion: Motion, max_error: float = MAX_SEAM_ERROR,

@@ -12,12 +12,22 @@ from hypothesis import strategies as st
 
 from bench import clips as clip_io
 from bench import cycle as bench_cycle
+from bench.metrics import horizontal_speed, standing_mask
 from core import bvh
 from core.arc_length import ArcLengthTable
 from core.curves import NurbsCurve
 from core.cycle import build_cycle
 from core.fit import fit_path
-from core.length import MAX_WARP, fit_length, fitted_measure, path_distances, plan_length
+from core.length import (
+    MAX_WARP,
+    PACE_TOLERANCE,
+    Speeds,
+    built_pace,
+    fit_length,
+    fitted_measure,
+    path_distances,
+    plan_length,
+)
 from core.loop import find_loop
 from core.motion import Motion
 from core.retime import retime, uniform_times
@@ -222,3 +232,72 @@ def test_shared_run_on_a_shorter_curve_skates_no_more_than_the_target(shared_cli
     row = bench_cycle.measure_row(motion, reference, result, curve)
     assert bench_cycle.missed(row) == []
     assert row["skate"] <= bench_cycle.TARGETS["skate"]
+def test_the_built_pace_counts_moving_frames_alone(long_walk) -> None:
+    """``built_pace``: the source once walks at its own pace, a loop repeated at the
+    loop's (its median moving speed over the clip's), and dropping a stop does not
+    speed the walk up (standing frames count in neither)."""
+    sample, motion = long_walk
+    speeds = Speeds.of(motion)
+    loop = find_loop(motion)
+    assert built_pace(speeds, loop.start, loop.stop, 1) == 1.0
+    own = speeds.speed[loop.start:loop.stop][speeds.moving[loop.start:loop.stop]]
+    assert built_pace(speeds, loop.start, loop.stop, 10 ** 6) == pytest.approx(
+        np.median(own) / speeds.median, rel=0.02)
+    first, last = sample.pause
+    inner = first + 5, last - 5  # inside the pause: standing frames only
+    assert not speeds.moving[inner[0]:inner[1]].any()
+    assert built_pace(speeds, *inner, 0) == 1.0
+
+
+def _two_paced_walk(fast: float) -> Motion:
+    """The generated walk (8 s around a 1.5 s stop) whose first walk plays ``fast``
+    times as fast: a clip with two paces, the second's the more frames."""
+    sample = make_walk(seed=0, walk_seconds=8.0, pause_seconds=1.5)
+    motion = Motion.from_bvh(sample.clip, 0.01)
+    rate = np.where(np.arange(len(motion)) < sample.pause[0], fast, 1.0)
+    times = np.concatenate(([0.0], np.cumsum(rate)))
+    return retime(motion, times[times <= len(motion) - 1])
+
+
+def test_a_window_dropped_keeps_the_walk_at_its_pace() -> None:
+    """A clip that walks fast (1.3x) then, after a stop, at its usual pace (the median):
+    0.6x its length drops a window whose rest walks at the clip's median pace. Ranked
+    by the mean moving speed alone (between the two paces), the window kept the fast
+    walk: 1.3x the clip's median speed."""
+    motion = _two_paced_walk(1.3)
+    result = fit_length(motion, 0.6 * distance(motion))
+    assert result.count == 0
+    assert _moving_speed(result.motion) == pytest.approx(_moving_speed(motion), rel=0.08)
+
+
+def _moving_speed(motion: Motion) -> float:
+    """The bench's speed: median horizontal root speed over moving frames."""
+    positions = motion.root_track().positions
+    moving = ~standing_mask(positions, motion.fps)
+    return float(np.median(horizontal_speed(positions, motion.fps)[moving]))
+
+
+@pytest.fixture
+def start_walk_stop(shared_clip):
+    clip = bvh.parse_bvh(shared_clip("cmu_131_02_start_walk_stop"))
+    return Motion.from_bvh(clip, 0.056444)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("factor", [0.6, 5.0])
+def test_a_start_walk_stop_keeps_its_pace(start_walk_stop, factor) -> None:
+    """cmu_131_02: the clip's easiest seam (530-638) is in its fastest strides (8% over
+    its mean moving speed, 13% over its median): 28 of them walked 5x the clip 13% too
+    fast; and 0.6x dropped the fast middle (567-816), the slow start and end left walked
+    18% too slow. The plans cost the built walk's pace: 5x repeats a loop at the clip's
+    pace, 0.6x drops a window whose rest walks at it."""
+    motion = start_walk_stop
+    target = factor * distance(motion)
+    plan = plan_length(motion, target)
+    assert abs(np.log(plan.pace)) <= np.log1p(PACE_TOLERANCE)
+    result = fit_length(motion, target)
+    assert distance(result.motion) == pytest.approx(target, rel=1e-9)
+    assert _moving_speed(result.motion) == pytest.approx(_moving_speed(motion), rel=0.08)
+    # it starts standing and ends standing, all of each stop played
+    assert result.source_frames[0] == 0.0
+    assert result.source_frames[-1] == pytest.approx(len(motion) - 1)

@@ -401,3 +401,23 @@ def test_shared_run_timed_faster_skates_no_more_than_the_target(shared_clip, len
               bench_timing.median_moving_speed(root, fps, slice(mark, end + 1))]
     for got, want in zip(speeds, demanded):
         assert abs(got / want - 1.0) <= bench_timing.TARGETS["speed"]
+@pytest.mark.parametrize("factor", [0.6, 5.0])
+def test_a_start_walk_stop_timed_to_a_curve_keeps_its_pace(shared_clip, factor) -> None:
+    """Length: Curve through Timing (the add-on's route), no marks, on cmu_131_02: the
+    builds cost their pace as ``core.length``'s plans do, so 5x repeats a loop at the
+    clip's pace, not its fastest strides (1.125x the source's median moving speed
+    before), and 0.6x keeps strides at it (0.769x before)."""
+    from bench.metrics import horizontal_speed, standing_mask
+
+    def moving_speed(m: Motion) -> float:
+        positions = m.root_track().positions
+        moving = ~standing_mask(positions, m.fps)
+        return float(np.median(horizontal_speed(positions, m.fps)[moving]))
+
+    clip = bvh.parse_bvh(shared_clip("cmu_131_02_start_walk_stop"))
+    motion = Motion.from_bvh(clip, 0.056444)
+    length = factor * ArcLengthTable.for_curve(fit(motion.root_track())).length
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        timed = fit_timing(motion, length, [], distances=closest_distances(fit))
+    assert moving_speed(timed.motion) == pytest.approx(moving_speed(motion), rel=0.08)
