@@ -41,9 +41,12 @@ the ankle's local rotation set so the foot takes the target orientation. Where a
 lies beyond ``reach`` of the leg's extension (or the unlocked pose's own extension, if
 straighter), the motion joint is moved toward the targets, spread and smoothed over
 the blend frames and capped at ``max_root_offset`` leg lengths (as Kovar et al. 2002
-do), instead of over-stretching; what remains is absorbed by the IK's soft reach limit
-(the foot then falls short of its target, reported as ``max_miss``). Only the legs'
-hip, knee and ankle rotations and the motion joint's translation change.
+do), instead of over-stretching; where that is not enough (the body runs past a
+planted foot: Time progress on a longer path), a pelvis offset moves it further toward
+the targets, just enough to reach, eased in and out (``core.pelvis_reach``); what
+remains is absorbed by the IK's soft reach limit (the foot then falls short of its
+target, reported as ``max_miss``). Only the legs' hip, knee and ankle rotations and
+the motion joint's translation change.
 
 Transforms may carry the object's uniform scale; bones carry no scale.
 """
@@ -56,6 +59,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import contacts as contacts_module
+from . import pelvis_reach
 from .easing import smoothstep
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
 from .rotations import quat_from_matrix, quat_to_matrix
@@ -916,9 +920,11 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     A frame's lock depends on its own contact, whole (anchored at its middle, released
     and split at jumps as one), on the contacts it blends between (up to ``blend_frames``
     B away) and, through the root offsets (spread twice over B frames), on every leg's
-    targets up to 2B away. So each leg keeps its contacts whose hold and blend frames
-    (up to ``(1 + HOLD_BLENDS) B``) come within ``first - 2B .. last + 2B``, and the
-    window spans them with their hold and blend frames.
+    targets up to 2B away, and through the pelvis offset (``core.pelvis_reach``, eased
+    over R frames) on the root offsets up to R away. So each leg keeps its contacts
+    whose hold and blend frames (up to ``(1 + HOLD_BLENDS) B``) come within
+    ``first - 2B - R .. last + 2B + R``, and the window spans them with their hold and
+    blend frames.
     Outside ``first..last`` the window's lock may differ from the whole plan's.
     """
     count = plan.frame_count
@@ -927,7 +933,8 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
     reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
-    low, high = first - 2 * blend, last + 2 * blend
+    margin = 2 * blend + pelvis_reach.ease_radius(blend)  # root and pelvis offsets
+    low, high = first - margin, last + margin
     kept = []
     start, stop = max(0, low), min(count - 1, high)
     for leg_plan in plan.legs:
@@ -1033,8 +1040,11 @@ def lock_feet_changes(
     not at all: a target lay ``release[0]`` leg lengths or more beyond the leg's reach
     from the re-solved hip), ``contact_frames``, ``locked_frames`` (with blends),
     ``max_miss`` / ``max_miss_pct`` (ankle short of its target, scene units / % leg),
-    ``clamped_frames`` (soft reach limit used); ``root_offset_frames``,
-    ``max_root_offset`` / ``max_root_offset_pct``; ``time_ms``.
+    ``clamped_frames`` (soft reach limit used); ``root_offset_frames`` (frames the motion
+    joint moves), ``max_root_offset`` / ``max_root_offset_pct`` (the offset toward the
+    targets, capped at ``max_root_offset`` legs), ``pelvis_offset_frames``,
+    ``max_pelvis_offset`` / ``max_pelvis_offset_pct`` (what ``core.pelvis_reach`` adds
+    where that cap is not enough); ``time_ms``.
     """
     started = time.perf_counter()
     skeleton = plan.skeleton
@@ -1080,6 +1090,17 @@ def lock_feet_changes(
         if states
         else None
     )
+    pelvis = (
+        pelvis_reach.pelvis_offsets(
+            states, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
+            pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
+        )
+        if states
+        else None
+    )
+    root = np.zeros(1) if shift is None else np.sqrt(np.einsum("ni,ni->n", shift, shift))
+    if pelvis is not None:
+        shift = pelvis if shift is None else shift + pelvis
     changes: dict = {}
     leg_reports = []
     moved = np.zeros(0, dtype=np.int64)
@@ -1170,12 +1191,15 @@ def lock_feet_changes(
                     "clamped_frames": 0,
                 }
             )
-    root = np.zeros(1) if shift is None else np.sqrt(np.einsum("ni,ni->n", shift, shift))
+    extra = np.zeros(1) if pelvis is None else np.sqrt(np.einsum("ni,ni->n", pelvis, pelvis))
     report = {
         "legs": leg_reports,
         "root_offset_frames": int(len(moved)),
         "max_root_offset": float(root.max(initial=0.0)),
         "max_root_offset_pct": float(root.max(initial=0.0)) * 100.0 / mean_leg,
+        "pelvis_offset_frames": int(np.count_nonzero(extra)) if pelvis is not None else 0,
+        "max_pelvis_offset": float(extra.max(initial=0.0)),
+        "max_pelvis_offset_pct": float(extra.max(initial=0.0)) * 100.0 / mean_leg,
         "time_ms": (time.perf_counter() - started) * 1e3,
     }
     return changes, report
