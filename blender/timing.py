@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core import foot_lock, rotations
+from ..core import foot_lock, rotations, timed_lock
 from ..core.arc_length import ArcLengthTable
 from ..core.fit_quality import mean_leg_length
 from ..core.loop import LoopError, loop_candidates
@@ -97,12 +97,14 @@ class TimedEntry:
     timed: object
     cached: object
     marks: np.ndarray  # (K,) the marks' distances on the curve as solved
-    feet: object = None  # feet.FeetCache of the timed motion when Lock Feet is on
+    feet: object = None  # feet.FeetCache of the whole timed motion, once a whole lock made it
     curve_length: float = 0.0  # the curve's arc length, scene units
     bind_inputs: tuple = ()  # core.solve.bind's arguments for the timed root
     whole: object = None  # the timed root's whole PathBinding, once a whole solve made it
     curve_table: tuple = (None, None)  # the curve last asked for and its ArcLengthTable
     walk_end: int | None = None  # a closed curve walked round: the scene end frame solved for
+    lock: bool = False  # Lock Feet is on
+    keys_bound: tuple | None = None  # (keys, the timed root bound on them alone)
 
     def binding(self):
         """The timed root bound to its fitted path (``core.solve.bind``), every frame."""
@@ -111,16 +113,42 @@ class TimedEntry:
             self.whole = bind(track, curve, **kwargs)
         return self.whole
 
+    def keys_binding(self, keys: np.ndarray):
+        """``(binding, keys for solve)`` of output keys ``keys``: the whole binding, or
+        until a whole solve made it, those keys bound alone (kept for the next call on the
+        same keys: a drag step's lock and solve share it; the keys for solve then None)."""
+        if self.whole is not None:
+            return self.whole, keys
+        if self.keys_bound is not None and np.array_equal(self.keys_bound[0], keys):
+            return self.keys_bound[1], None
+        track, fitted, kwargs = self.bind_inputs
+        binding = bind(track, fitted, frames=keys, **kwargs)
+        self.keys_bound = (np.array(keys), binding)
+        return binding, None
+
+    def fitted_table(self) -> ArcLengthTable:
+        """The arc-length table of the timed root's fitted path (the one bind measured)."""
+        stats = self.bind_inputs[2].get("stats")
+        return stats.table if stats is not None else ArcLengthTable.for_curve(
+            self.bind_inputs[1])
+
+    def path_frames(self, keys: np.ndarray | None = None) -> np.ndarray:
+        """The timed root's path frames (K, 4) on its own fitted path, on output keys
+        ``keys`` (every frame by default)."""
+        if keys is None:
+            binding, at = self.binding(), None
+        else:
+            binding, at = self.keys_binding(keys)
+        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table()).frame_rotations
+
     def solved(self, curve, keys: np.ndarray | None = None):
         """``solve`` of the timed root on ``curve`` (on output keys ``keys`` alone, when
         given: until a whole solve bound every frame, those frames are bound alone)."""
         table = self.curve_table[1] if self.curve_table[0] is curve else None
         if keys is None:
             return solve(self.binding(), curve, table=table)
-        if self.whole is not None:
-            return solve(self.whole, curve, keys, table=table)
-        track, fitted, kwargs = self.bind_inputs
-        return solve(bind(track, fitted, frames=keys, **kwargs), curve, table=table)
+        binding, at = self.keys_binding(keys)
+        return solve(binding, curve, at, table=table)
 
 
 def speed_fcurve(ob):
@@ -238,24 +266,19 @@ def _source_contacts(settings, skeleton, legs, frames: np.ndarray, world: np.nda
     return tuple(contacts)
 
 
-def timed_feet(source: TimingSource, timed, path_binding, fitted_curve) -> feet_io.FeetCache:
+def timed_feet(source: TimingSource, timed, path: np.ndarray) -> feet_io.FeetCache:
     """What Lock Feet needs to lock the timed motion (``timed.contacts``: carried through
     the loops and the warp), as ``feet.build`` for the source: the plan of
-    ``core.foot_lock`` on the timed motion unbent (its legs and motion bone played alone:
-    ``TimedMotion.played_joints``), its path frames those of its own fitted path
-    (``fitted_curve``)."""
+    ``core.timed_lock`` on the timed motion unbent (its legs and motion bone played alone:
+    ``TimedMotion.played_joints``), ``path`` (M, 4) its path frames on its own fitted
+    path (``TimedEntry.path_frames``)."""
     built = timed.built
-    legs = built.legs
-    if not legs:
-        raise io.MotionError("Lock Feet found no legs below the motion bone")
+    legs = _timed_legs(timed)
     skeleton, joint = built.skeleton, built.motion_joint
-    basis, world = timed.played_joints(
-        [j for leg in legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe) if j is not None])
+    basis, world = timed.played_joints(_leg_joints(legs))
     feet_io.check_leg_scale(skeleton, legs, world)
     contacts = timed.contacts
-    path = foot_lock.path_rotations(path_binding, fitted_curve)
-    plan = foot_lock.plan_foot_lock(skeleton, legs, world, path, contacts, fps=built.fps,
-                                    motion_joint=joint)
+    plan = timed_lock.timed_plan(timed, world, path)
     leg_names = {j: skeleton.names[j] for leg in legs for j in (leg.hip, leg.knee, leg.ankle)}
     joint_major = np.ascontiguousarray(basis.transpose(1, 0, 2, 3)).transpose(1, 0, 2, 3)
     below = [j for j in plan.joints if j != joint and joint in ancestors(skeleton, j)]
@@ -263,6 +286,17 @@ def timed_feet(source: TimingSource, timed, path_binding, fitted_curve) -> feet_
     return feet_io.FeetCache(skeleton, list(legs), joint, joint_major, leg_names, {}, plan,
                              rows, built.fps, source.source_slide,
                              local_transforms(skeleton, joint_major, below))
+
+
+def _timed_legs(timed) -> list:
+    legs = list(timed.built.legs)
+    if not legs:
+        raise io.MotionError("Lock Feet found no legs below the motion bone")
+    return legs
+
+
+def _leg_joints(legs) -> list[int]:
+    return [j for leg in legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe) if j is not None]
 
 
 def marks_now(settings, curve_length: float) -> np.ndarray:
@@ -352,7 +386,8 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
                     curve_table=(curve, table), walk_end=walk_end)
     if settings.lock_feet:
-        te.feet = timed_feet(source, timed, te.binding(), fitted_curve)
+        _timed_legs(timed)  # a clip without legs is refused before anything is written
+        te.lock = True
     entry.timed = te
     return te
 
@@ -372,11 +407,12 @@ def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):
     return basis, solved
 
 
-def _lock_whole(ob, te: TimedEntry, basis: np.ndarray, solved) -> list[dict]:
+def _lock_whole(ob, te: TimedEntry, source: TimingSource, basis: np.ndarray,
+                solved) -> list[dict]:
     """Lock Feet on every frame of the timed solve ``basis`` (M, J, 4, 4), in place (the
     legs' hip, knee and ankle, the motion bone where the lock moves it); the locked
     foot slide per leg (``feet.slide``'s figures)."""
-    feet = te.feet
+    feet = _whole_feet(te, source)
     object_matrix = np.array(ob.matrix_world)
     locked = feet.fitted_basis  # the timed motion's, but for the motion bone's column
     locked[:, feet.motion] = basis[:, feet.motion]
@@ -387,20 +423,38 @@ def _lock_whole(ob, te: TimedEntry, basis: np.ndarray, solved) -> list[dict]:
     return feet_io.locked_slide(feet, locked, changes, object_matrix)
 
 
+def _whole_feet(te: TimedEntry, source: TimingSource) -> feet_io.FeetCache:
+    """The lock's arrays for every frame of the timed motion (made once per timing)."""
+    if te.feet is None:
+        te.feet = timed_feet(source, te.timed, te.path_frames())
+    return te.feet
+
+
 def _locked_at(ob, te: TimedEntry, curve, key: int) -> np.ndarray:
-    """Every bone's bases (J, 4, 4) on output key ``key`` with the feet locked: the
-    motion bone solved on the lock window's span of keys alone
-    (``core.foot_lock.lock_window``: equal to the whole lock on that key)."""
-    feet = te.feet
-    window = feet_io.window(feet, key, key)
-    span = np.arange(window.start, window.start + window.plan.frame_count)
-    basis, solved = _bases(ob, te, curve, span)
-    feet.fitted_basis[span, feet.motion] = basis[:, feet.motion]
-    changes = foot_lock.lock_window_changes(window, feet.fitted_basis, solved.frame_rotations,
-                                            np.array(ob.matrix_world), feet.leg_local)
-    shown = basis[key - window.start]
+    """Every bone's bases (J, 4, 4) on output key ``key`` with the feet locked, planned
+    and solved on the lock window's span of keys alone (``core.timed_lock``: equal to
+    the whole lock on that key, without playing or planning the other frames)."""
+    from . import solver
+
+    timed = te.timed
+    skeleton, motion = timed.built.skeleton, timed.built.motion_joint
+    _kept, start, stop = timed_lock.window_frames(timed, key, key)
+    span = np.arange(start, stop + 1)
+    basis, world = timed.played_joints(_leg_joints(_timed_legs(timed)), span)
+    window = timed_lock.timed_window(timed, key, key, world, te.path_frames(span))
+    solved = te.solved(curve, span)
+    motion_world = solver._world_of(te.cached, solved.rotations, solved.positions, span)
+    basis[:, motion] = te.cached.basis_from_armature[span] @ (
+        np.array(ob.matrix_world.inverted()) @ motion_world)
+    below = [j for j in window.plan.joints if j != motion and motion in ancestors(skeleton, j)]
+    local = foot_lock.LockWindow(window.plan, 0, window.first - start, window.last - start)
+    changes = foot_lock.lock_window_changes(local, basis, solved.frame_rotations,
+                                            np.array(ob.matrix_world),
+                                            local_transforms(skeleton, basis, below))
+    shown = timed.basis_at(np.array([key]))[0]  # every bone, the lock's and motion's below
+    shown[motion] = basis[key - start, motion]
     for joint, (frames, values) in changes.items():
-        at = np.flatnonzero(frames == key)
+        at = np.flatnonzero(frames == key - start)
         if len(at):
             shown[joint] = values[at[0]]
     return shown
@@ -414,8 +468,9 @@ def write_whole(ob, entry, te: TimedEntry, output_bag, curve) -> None:
     source = entry.timing
     basis, solved = _bases(ob, te, curve)
     settings = ob.mocap_path
-    if te.feet is not None:
-        solver._store_slide(settings, te.feet.source_slide, _lock_whole(ob, te, basis, solved))
+    if te.lock:
+        slide = _lock_whole(ob, te, source, basis, solved)
+        solver._store_slide(settings, source.source_slide, slide)
     frames = te.cached.frames
     played = te.timed.source_frames
     writer = entry.writer
@@ -451,7 +506,7 @@ def show_live(ob, entry, te: TimedEntry, curve) -> bool:
     if abs(key - round(key)) > 1e-4 or not 0 <= round(key) < len(frames):
         return False
     key = int(round(key))
-    if te.feet is None:
+    if not te.lock:
         basis = _bases(ob, te, curve, np.array([key]))[0][0]
     else:
         basis = _locked_at(ob, te, curve, key)

@@ -51,6 +51,7 @@ Transforms may carry the object's uniform scale; bones carry no scale.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -474,6 +475,13 @@ def _edited_only(
     return replace(plan, **fields)
 
 
+def leg_hinge(world: np.ndarray, leg: Leg) -> np.ndarray:
+    """The knee's bend axis (3,) in the thigh's frame over a motion's world transforms
+    (N, J, 4, 4) (``leg_ik.hinge_axis``)."""
+    return hinge_axis(_unit_rotations(world[:, leg.hip]), world[:, leg.hip, :3, 3],
+                      world[:, leg.knee, :3, 3], world[:, leg.ankle, :3, 3])
+
+
 def plan_foot_lock(
     skeleton: Skeleton,
     legs,
@@ -487,6 +495,8 @@ def plan_foot_lock(
     max_root_offset: float = MAX_ROOT_OFFSET,
     split_step: float = SPLIT_STEP,
     release: tuple[float, float] = RELEASE,
+    held: Sequence[np.ndarray] | None = None,
+    hinges: Sequence[np.ndarray] | None = None,
 ) -> FootLockPlan:
     """Everything ``lock_feet`` needs from the source, computed once (at bind time).
 
@@ -504,6 +514,11 @@ def plan_foot_lock(
     stretching the leg toward a far anchor. ``release`` (leg lengths): a contact whose
     targets lie more than ``release[0]`` beyond the leg's reach from the unlocked hip
     fades its lock out, completely at ``release[1]``.
+    ``held`` (per leg, (N,) bool) and ``hinges`` (per leg, (3,)): the frames each leg's
+    boundary corrections hold (``hold_mask``) and its knee's bend axis
+    (``leg_ik.hinge_axis``), when they come from elsewhere than ``source_world`` (a
+    timed motion takes them from its build: ``core.timed_lock``); by default computed
+    from it.
     """
     source_world = np.asarray(source_world, dtype=float)
     count = len(source_world)
@@ -530,7 +545,7 @@ def plan_foot_lock(
         motion = skeleton.index(motion_joint)
     blend = default_blend_frames(fps) if blend_frames is None else max(0, int(blend_frames))
     leg_plans = []
-    for leg, contact in zip(legs, contacts):
+    for index, (leg, contact) in enumerate(zip(legs, contacts)):
         if motion not in ancestors(skeleton, leg.hip):
             raise ValueError(f"leg {leg.side} is not below the motion joint")
         raw = contact.intervals if hasattr(contact, "intervals") else contact
@@ -543,14 +558,12 @@ def plan_foot_lock(
             toe=None if leg.toe is None else source_world[:, leg.toe, :3, 3].copy(),
             path=source_path,
         )
-        low = near_ground(source.ankle, source.toe, leg.leg_length)
-        source = replace(source, held=hold_mask(intervals, low, blend))
-        hinge = hinge_axis(
-            _unit_rotations(source_world[:, leg.hip]),
-            source_world[:, leg.hip, :3, 3],
-            source_world[:, leg.knee, :3, 3],
-            source.ankle,
-        )
+        if held is None:
+            low = near_ground(source.ankle, source.toe, leg.leg_length)
+            source = replace(source, held=hold_mask(intervals, low, blend))
+        else:
+            source = replace(source, held=np.asarray(held[index], dtype=bool))
+        hinge = leg_hinge(source_world, leg) if hinges is None else np.asarray(hinges[index])
         leg_plans.append(_leg_plan(leg, intervals, source, hinge, blend))
     parent = int(skeleton.parents[motion])
     joints = [motion] + ([parent] if parent >= 0 else [])
@@ -910,6 +923,26 @@ class LockWindow:
     last: int
 
 
+def window_span(intervals: Sequence[np.ndarray], count: int, blend: int, first: int,
+                last: int) -> tuple[list[np.ndarray], int, int]:
+    """Which contacts decide the lock on frames ``first..last`` of ``count`` (see
+    ``lock_window``) and the frames they need: (per leg, the sorted, disjoint (K, 2)
+    ``intervals`` kept; the span's first and last frame)."""
+    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
+    low, high = first - 2 * blend, last + 2 * blend
+    kept = []
+    start, stop = max(0, low), min(count - 1, high)
+    for leg_intervals in intervals:
+        leg_intervals = np.asarray(leg_intervals, dtype=np.int64).reshape(-1, 2)
+        near = (leg_intervals[:, 0] - reach <= high) & (leg_intervals[:, 1] + reach >= low)
+        leg_intervals = leg_intervals[near]
+        kept.append(leg_intervals)
+        if len(leg_intervals):  # a frame before each contact: the jump test steps from it
+            start = min(start, max(0, int(leg_intervals[0, 0]) - reach - 1))
+            stop = max(stop, min(count - 1, int(leg_intervals[-1, 1]) + reach + 1))
+    return kept, start, stop
+
+
 def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     """The part of ``plan`` that decides the lock on frames ``first..last`` (inclusive).
 
@@ -926,18 +959,8 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     if last < first:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
-    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
-    low, high = first - 2 * blend, last + 2 * blend
-    kept = []
-    start, stop = max(0, low), min(count - 1, high)
-    for leg_plan in plan.legs:
-        intervals = leg_plan.intervals
-        near = (intervals[:, 0] - reach <= high) & (intervals[:, 1] + reach >= low)
-        intervals = intervals[near]
-        kept.append(intervals)
-        if len(intervals):  # a frame before each contact: the jump test steps from it
-            start = min(start, max(0, int(intervals[0, 0]) - reach - 1))
-            stop = max(stop, min(count - 1, int(intervals[-1, 1]) + reach + 1))
+    kept, start, stop = window_span([leg.intervals for leg in plan.legs], count, blend,
+                                    first, last)
     span = slice(start, stop + 1)
     legs = []
     for leg_plan, intervals in zip(plan.legs, kept):

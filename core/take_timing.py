@@ -29,13 +29,14 @@ import numpy as np
 from . import bvh
 from .arc_length import ArcLengthTable
 from .contacts import foot_slide, mask_of
-from .foot_lock import lock_feet, path_rotations, plan_foot_lock, with_root_motion
+from .foot_lock import lock_feet, path_rotations, with_root_motion
 from .length import length_plans, plan_length
 from .loop import LoopError, find_loop, loop_candidates
 from .motion import Motion
 from .rotations import quat_from_linear
 from .solve import bind, solve
 from .take import Take, stored_curve
+from .timed_lock import timed_plan
 from .timing import CLIP, CURVE, END, Mark, TimedMotion, closest_distances, fit_timing
 from .timing_path import closed_walk, motion_joint_arrays, timing_fit
 from .track import RootTrack
@@ -208,9 +209,7 @@ def time_take(take: Take, fit, curve, request: TimingRequest, progress: str,
         if not any(len(c) for c in motion.contacts):
             raise ValueError("no foot contacts found: --feet lock needs planted feet (try "
                              "--foot-bones)")
-        plan = plan_foot_lock(motion.skeleton, motion.legs, motion.world,
-                              path_rotations(binding, path), motion.contacts, fps=take.fps,
-                              motion_joint=motion.motion_joint)
+        plan = timed_plan(timed, motion.world, path_rotations(binding, path))
         basis, _ = lock_feet(plan, unlocked, solved.frame_rotations, top)
         timings["feet"] = time.perf_counter() - mark
     root = _motion_world(motion, basis)

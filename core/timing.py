@@ -182,21 +182,22 @@ class TimedMotion:
         """``motion.contacts`` (each leg's, carried from the build) without playing it."""
         return carried_contacts(self.built, self.times)
 
-    def played_joints(self, joints) -> tuple[np.ndarray, np.ndarray]:
+    def played_joints(self, joints, frames: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
         """``motion.basis`` and ``motion.world`` (M, J, 4, 4) on ``joints``, the motion
         joint and their ancestors alone (the other joints' bases the identity, their
         world transforms zero): what Lock Feet reads of its legs, without playing the
-        rest of the skeleton."""
+        rest of the skeleton. ``frames`` (K,): those output frames alone (K rows)."""
         built = self.built
         skeleton, joint = built.skeleton, built.motion_joint
         needed = closure(skeleton, [*joints, joint])
-        count = len(self)
-        basis = np.zeros((count, skeleton.joint_count, 4, 4))
+        frames = np.arange(len(self)) if frames is None else np.asarray(frames)
+        basis = np.zeros((len(frames), skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
-        basis[:, needed] = retimed_bases(built, self.times, needed)
+        basis[:, needed] = retimed_bases(built, self.times[frames], needed)
         if self.travel_scale != 1.0:
-            root, frames = self.root
-            basis[:, joint] = inverse_similarity(frames) @ root
+            root, parents = self.root
+            basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]
         world = np.zeros_like(basis)
         for index, matrices in world_transforms(skeleton, basis, built.object_matrix,
                                                 needed).items():

@@ -1,0 +1,100 @@
+"""Lock Feet on a timed motion (``core.timing.TimedMotion``): its plan, whole or in a
+window of frames.
+
+A timed motion plays its build (the lead-in, loops and lead-out, ``TimedMotion.built``)
+at warped times. What the lock's plan takes from the whole motion rather than from a
+frame, the frames where a foot is near the ground (``foot_lock.near_ground``: against
+the foot's own floor, a percentile over the clip) and each knee's hinge
+(``foot_lock.leg_hinge``), are the build's, carried to the output frames by the time
+each plays, as its contacts are (``core.retime.carried_contacts``). The warp does not
+change them, so a window of the output (what a drag step shows) is planned on its own
+frames exactly as the whole output is on those frames.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+
+from .foot_lock import (
+    FootLockPlan,
+    LockWindow,
+    default_blend_frames,
+    hold_mask,
+    leg_hinge,
+    near_ground,
+    plan_foot_lock,
+    window_span,
+)
+from .motion import Motion
+
+_BUILD_GROUND: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_HELD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def build_ground(built: Motion) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Per leg, the build's near-ground frames (N,) bool and the knee's hinge (3,)
+    (cached with the build: the loops of one count are built once)."""
+    cached = _BUILD_GROUND.get(built)
+    if cached is None:
+        world = built.world
+        lows = tuple(near_ground(world[:, leg.ankle, :3, 3],
+                                 None if leg.toe is None else world[:, leg.toe, :3, 3],
+                                 leg.leg_length)
+                     for leg in built.legs)
+        hinges = tuple(leg_hinge(world, leg) for leg in built.legs)
+        cached = _BUILD_GROUND[built] = (lows, hinges)
+    return cached
+
+
+def held_frames(timed) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """Per leg, the output frames (M,) bool a contact's boundary correction holds over
+    (``foot_lock.hold_mask`` of the carried contacts and near-ground frames), and the
+    knee hinges: ``plan_foot_lock``'s ``held`` and ``hinges`` for ``timed``."""
+    cached = _HELD.get(timed)
+    if cached is None:
+        built = timed.built
+        lows, hinges = build_ground(built)
+        nearest = np.clip(np.rint(timed.times).astype(np.int64), 0, len(built) - 1)
+        blend = default_blend_frames(built.fps)
+        held = tuple(hold_mask(intervals, low[nearest], blend)
+                     for intervals, low in zip(timed.contacts, lows, strict=True))
+        cached = _HELD[timed] = (held, hinges)
+    return cached
+
+
+def timed_plan(timed, world: np.ndarray, path: np.ndarray) -> FootLockPlan:
+    """The lock's plan on every output frame: ``world`` (M, J, 4, 4) the output's world
+    transforms (at least its legs' and motion joint's), ``path`` (M, 4) its path frames
+    on its own fitted path."""
+    built = timed.built
+    held, hinges = held_frames(timed)
+    return plan_foot_lock(built.skeleton, built.legs, world, path, timed.contacts,
+                          fps=built.fps, motion_joint=built.motion_joint, held=held,
+                          hinges=hinges)
+
+
+def window_frames(timed, first: int, last: int) -> tuple[list[np.ndarray], int, int]:
+    """The contacts that decide the lock on output frames ``first..last`` and the span of
+    frames they need (``foot_lock.window_span``)."""
+    blend = default_blend_frames(timed.built.fps)
+    return window_span(timed.contacts, len(timed), blend, first, last)
+
+
+def timed_window(timed, first: int, last: int, world: np.ndarray,
+                 path: np.ndarray) -> LockWindow:
+    """The lock on output frames ``first..last`` planned on the span of
+    ``window_frames`` alone: ``world`` (S, J, 4, 4) and ``path`` (S, 4) on that span.
+    Its lock equals ``timed_plan``'s there (``foot_lock.lock_window`` of it)."""
+    built = timed.built
+    kept, start, stop = window_frames(timed, first, last)
+    if len(world) != stop - start + 1 or len(path) != len(world):
+        raise ValueError(f"the window spans frames {start}..{stop}: got {len(world)} "
+                         f"transforms and {len(path)} path frames")
+    held, hinges = held_frames(timed)
+    plan = plan_foot_lock(built.skeleton, built.legs, world, path,
+                          [intervals - start for intervals in kept], fps=built.fps,
+                          motion_joint=built.motion_joint,
+                          held=[mask[start:stop + 1] for mask in held], hinges=hinges)
+    return LockWindow(plan, start, max(first, start), min(last, stop))
