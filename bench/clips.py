@@ -112,6 +112,20 @@ def from_bvh(name: str, clip: bvh.BvhClip, scale: float | None = None) -> Clip:
     )
 
 
+def generated_walks(quick: bool = False) -> list[Clip]:
+    """Walks not in ``../shared``, made by ``core.sample_clip`` (seed 0, 30 fps): the
+    sample walk (2.5 s of walking each side of a 1.2 s stop) and, unless ``quick``, a 6 s
+    one (6 s each side): the issues' targets are measured on clips outside the shared
+    set too."""
+    from core.sample_clip import make_walk_clip
+
+    walks = [from_bvh("generated walk (2.5 s, stop, 2.5 s)", make_walk_clip(), scale=0.01)]
+    if not quick:
+        walks.append(from_bvh("generated walk (6 s, stop, 6 s)",
+                              make_walk_clip(walk_seconds=6.0), scale=0.01))
+    return walks
+
+
 def available(quick: bool, folder: Path = DEFAULT_DIR) -> tuple[list[Path], str | None]:
     """Clip files to use, and a note when some or all are missing."""
     if not folder.is_dir():

@@ -201,9 +201,7 @@ def run(quick: bool) -> Section:
     folder = clip_io.DEFAULT_DIR
     names = QUICK_WALKS if quick else WALKS
     paths = [folder / name for name in names if (folder / name).is_file()]
-    if not paths:
-        section.text = [f"Not measured: the shared walks are not in {folder}."]
-        return section
+    clips = [clip_io.load(path) for path in paths] + clip_io.generated_walks(quick)
     lengths = (CURVE,) if quick else (CURVE, CLIP)
     tables = {
         "timing": Table(
@@ -220,9 +218,11 @@ def run(quick: bool) -> Section:
             ["clip", "frames", "mark error leg", "off the curve's end on the end frame, leg"]),
     }
     misses: list[list[str]] = []
-    for path in paths:
-        clip_rows(clip_io.load(path), lengths, tables, misses)
+    for clip in clips:
+        clip_rows(clip, lengths, tables, misses)
     section.text = [targets_summary(misses, "clip × length", 15)]
+    if not paths:
+        section.text.append(f"The shared walks are not in {folder}: the generated ones alone.")
     tables["timing"].notes = [
         "Speed: the root's median moving speed over the speed the timing demands (the "
         "source's over the frames it walks that stretch in, times those frames over the "
