@@ -67,6 +67,46 @@ def stride_weights(motion: Motion) -> np.ndarray:
     return (~(free[:-1] | free[1:])).astype(float)
 
 
+def carried_weights(free: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(M - 1,) ``stride_weights`` of a motion played at ``times`` (its frames per output
+    frame), from its own ``free_frames`` (N,) carried to the output by nearest frame (a
+    foot slower than the root stays so at any playback rate)."""
+    free = np.asarray(free, dtype=bool)
+    index = np.clip(np.rint(np.asarray(times, dtype=float)).astype(np.int64), 0,
+                    len(free) - 1)
+    played = free[index]
+    return (~(played[:-1] | played[1:])).astype(float)
+
+
+def stretched_path(ground: np.ndarray, weights: np.ndarray, factor: float) -> np.ndarray:
+    """(N, 2) the ground positions ``ground`` (N, 2) with the path ``factor`` (> 1) times
+    as long, step ``i`` taking the share ``weights[i]`` (N - 1,) of the extra travel
+    (module docstring: ``(1 + e w_i) d_i``, the shares evened out up to
+    ``MAX_CONCENTRATION``), about the first position; the uniform stretch when no step
+    can take it."""
+    factor = float(factor)
+    ground = np.asarray(ground, dtype=float)
+    start = ground[0]
+    if len(ground) < 2:
+        return ground.copy()
+    steps = np.diff(ground, axis=0)
+    lengths = np.sqrt(np.einsum("ni,ni->n", steps, steps))
+    weights = np.asarray(weights, dtype=float)
+    total = float(lengths.sum())
+    taken = float(np.sum(weights * lengths))
+    if factor <= 1.0 or not taken > 1e-12 * max(total, 1e-300):
+        return start + factor * (ground - start)
+    if total > MAX_CONCENTRATION * taken:  # few steps to take it: the rest take a share
+        weights = weights + (total / MAX_CONCENTRATION - taken) / (total - taken) * (
+            1.0 - weights)
+        taken = total / MAX_CONCENTRATION
+    extra = (factor - 1.0) * total / taken
+    result = np.empty_like(ground)
+    result[0] = start
+    result[1:] = start + np.cumsum(steps * (1.0 + extra * weights)[:, None], axis=0)
+    return result
+
+
 def stretch_strides(motion: Motion, factor: float) -> Motion:
     """``motion`` with its motion joint's ground path ``factor`` times as long, the extra
     travel taken on the steps where no foot is free near the ground (module docstring);
@@ -76,20 +116,7 @@ def stretch_strides(motion: Motion, factor: float) -> Motion:
         return scale_travel(motion, factor)
     joint = motion.motion_joint
     world = motion.world[:, joint].copy()
-    steps = np.diff(world[:, :2, 3], axis=0)
-    lengths = np.sqrt(np.einsum("ni,ni->n", steps, steps))
-    weights = stride_weights(motion)
-    total = float(lengths.sum())
-    taken = float(np.sum(weights * lengths))
-    if not taken > 1e-12 * max(total, 1e-300):
-        return scale_travel(motion, factor)
-    if total > MAX_CONCENTRATION * taken:  # few steps to take it: the rest take a share
-        weights = weights + (total / MAX_CONCENTRATION - taken) / (total - taken) * (
-            1.0 - weights)
-        taken = total / MAX_CONCENTRATION
-    extra = (factor - 1.0) * total / taken
-    moved = np.cumsum(steps * (1.0 + extra * weights)[:, None], axis=0)
-    world[1:, :2, 3] = world[0, :2, 3] + moved
+    world[:, :2, 3] = stretched_path(world[:, :2, 3], stride_weights(motion), factor)
     basis = motion.basis.copy()
     basis[:, joint] = inverse_similarity(motion.parent_frames()) @ world
     return Motion(motion.skeleton, basis, motion.object_matrix, joint, motion.fps,

@@ -76,6 +76,7 @@ from .retime import (
 from .rotations import quat_from_linear
 from .skeleton import closure, inverse_similarity, world_transforms
 from .solve import BindStats, bind_stats
+from .stride import carried_weights, free_frames, stretched_path
 from .track import RootTrack
 from .warp import Warp, segment_speeds, speed_samples, time_warp
 
@@ -87,6 +88,7 @@ MAX_STRETCH = 20.0  # the output is at most this x the motion's frames (a tiny s
 MEET_ITERATIONS = 5  # measure-and-correct passes that meet the marks
 MEET_TOLERANCE = 1e-4  # of the curve's length: a mark met
 BUILDS_KEPT = 4  # built motions a BuildCache keeps (a curve's length asks for 1-3 counts)
+STRIDE_STEP = 0.01  # the longer strides' share of a stretch is a whole number of these
 END = math.inf  # a mark's distance: the curve's end (Length: Clip: the clip's own end)
 CURVE, CLIP = "CURVE", "CLIP"  # Length
 
@@ -160,6 +162,8 @@ class TimedMotion:
     played: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     track: RootTrack | None = field(default=None, repr=False)  # the root track measured
     track_scale: float = 1.0  # its measures times this are the result's (scale_free)
+    stride_scale: float = 1.0  # of travel_scale, the part taken in longer strides
+    stride_free: np.ndarray | None = field(default=None, repr=False)  # the build's free frames
 
     def __len__(self) -> int:
         return len(self.times)
@@ -172,7 +176,8 @@ class TimedMotion:
     @cached_property
     def motion(self) -> Motion:
         """The whole result: ``built`` played at ``times``, its travel stretched."""
-        return _play(self.built, self.times, self.travel_scale)
+        return _play(self.built, self.times, self.travel_scale, self.stride_scale,
+                     self.stride_free)
 
     @cached_property
     def root(self) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +186,8 @@ class TimedMotion:
         ``motion``'s, to rounding)."""
         if self.played is not None:
             return self.played
-        return played_root(self.built, self.times, self.travel_scale)
+        return _played_root(self.built, self.times, self.travel_scale, self.stride_scale,
+                            self.stride_free)
 
     @property
     def contacts(self) -> tuple[np.ndarray, ...]:
@@ -201,7 +207,7 @@ class TimedMotion:
         basis = np.zeros((len(frames), skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
         basis[:, needed] = retimed_bases(built, self.times[frames], needed)
-        if self.travel_scale != 1.0:
+        if self.travel_scale != 1.0 or self.stride_scale != 1.0:
             root, parents = self.root
             basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]
         world = np.zeros_like(basis)
@@ -213,7 +219,13 @@ class TimedMotion:
     def basis_at(self, keys: np.ndarray) -> np.ndarray:
         """The result's bases (K, J, 4, 4) on output frames ``keys``: ``motion.basis[keys]``
         without playing the other frames."""
-        return played_bases(self.built, self.times, self.travel_scale, keys)
+        if self.stride_scale == 1.0:
+            return played_bases(self.built, self.times, self.travel_scale, keys)
+        keys = np.asarray(keys, dtype=np.int64).reshape(-1)
+        bases = retimed_bases(self.built, self.times[keys])
+        root, parents = self.root
+        bases[:, self.built.motion_joint] = inverse_similarity(parents[keys]) @ root[keys]
+        return bases
 
 
 @dataclass(frozen=True, eq=False)
@@ -280,6 +292,7 @@ class BuildCache:
         self._cycles: OrderedDict[tuple, tuple] = OrderedDict()
         self._fits: OrderedDict[bytes, object] = OrderedDict()
         self._played: OrderedDict[tuple, tuple] = OrderedDict()
+        self._free: OrderedDict[int, tuple] = OrderedDict()
         self._stats: OrderedDict[tuple, BindStats] = OrderedDict()
         self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
 
@@ -294,13 +307,21 @@ class BuildCache:
         built, distances = _remembered(self._cycles, key, self._builds, make)
         return built, distances.copy()
 
-    def played(self, motion: Motion, times: np.ndarray):
-        """``_played_track(motion, times, 1.0)``: the motion joint of ``motion`` (a build)
-        played at ``times``, unstretched, and its root track, played once per times."""
+    def played(self, motion: Motion, times: np.ndarray, stride: float = 1.0,
+               free: np.ndarray | None = None):
+        """``_played_track(motion, times, stride, stride, free)``: the motion joint of
+        ``motion`` (a build) played at ``times``, its strides ``stride`` times as long
+        (``free``: its free frames) and not stretched further, and its root track, played
+        once per times and stride."""
         digest = hashlib.sha1(np.ascontiguousarray(times, dtype=float).tobytes())
-        key = (id(motion), digest.digest())
-        return _remembered(self._played, key, self._size,
-                           lambda: (motion, _played_track(motion, times, 1.0)))[1]
+        key = (id(motion), digest.digest(), float(stride))
+        return _remembered(self._played, key, self._size, lambda: (
+            motion, _played_track(motion, times, stride, stride, free)))[1]
+
+    def free(self, motion: Motion) -> np.ndarray:
+        """``core.stride.free_frames(motion)`` of a build, found once."""
+        return _remembered(self._free, id(motion), self._builds,
+                           lambda: (motion, free_frames(motion)))[1]
 
     def fitted(self, track: RootTrack):
         """``fit(track)``, fitted once per track."""
@@ -680,6 +701,9 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     build = choice.build
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     aims, scale = targets.copy(), build.scale
+    stride, free = stride_share(build.scale) if length == CURVE else 1.0, None
+    if stride != 1.0:
+        free = cache.free(build.motion) if cache is not None else free_frames(build.motion)
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
     best, previous = None, None
@@ -695,12 +719,12 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
             break  # the marks are met as closely as the passes within it did
         paced = pace_times(timed.warp.times, timed.warp.rates, build.motion,
                            np.concatenate(([0], frames, [len(timed.warp.times) - 1])))
-        if scale_free:  # measured unstretched (the same for every stretch), multiplied
-            played, track = cache.played(build.motion, paced[0])
-            got = scale * distances(track)
-            played = _stretched(played, scale)
+        if scale_free:  # measured with the strides alone (the same for every stretch)
+            played, track = cache.played(build.motion, paced[0], stride, free)
+            got = (scale / stride) * distances(track)
+            played = _stretched(played, scale / stride)
         else:
-            played, track = _played_track(build.motion, paced[0], scale)
+            played, track = _played_track(build.motion, paced[0], scale, stride, free)
             got = distances(track)
         errors = np.where(ends, 0.0, targets - got[frames])
         end_error = curve_length - got[-1] if length == CURVE else 0.0
@@ -735,7 +759,9 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         reached=warp.reached,
         played=played,
         track=track,
-        track_scale=scale if scale_free else 1.0,
+        track_scale=scale / stride if scale_free else 1.0,
+        stride_scale=stride,
+        stride_free=free,
     )
 
 
@@ -755,11 +781,40 @@ def _corrected(aims: np.ndarray, errors: np.ndarray, reached: np.ndarray,
     return aims + errors / slope
 
 
-def _played_track(motion: Motion, times: np.ndarray, scale: float):
-    """``played_root`` of ``_play(motion, times, scale)`` (its motion joint alone played)
-    and its root track."""
+def stride_share(scale: float) -> float:
+    """The part ``k`` of a travel stretch ``scale`` taken in longer strides
+    (``core.stride``: the extra travel on the steps where no foot touches down or lifts
+    off), the rest ``scale / k`` a uniform stretch about the first frame: ``scale``
+    rounded to a whole number of ``STRIDE_STEP`` above 1, 1 for ``scale`` below 1 + half
+    of it (a shorter stride is uniform). Fixed while the stretch moves within a step (a
+    drag, the marks' passes), the measure of the strides is then stretched by
+    ``scale / k``, a similarity (``BuildCache.scale_free``), and the uniform rest slides
+    a free foot by at most half a step of the travel."""
+    scale = float(scale)
+    if not scale > 1.0:
+        return 1.0
+    return 1.0 + STRIDE_STEP * round((scale - 1.0) / STRIDE_STEP)
+
+
+def _played_root(motion: Motion, times: np.ndarray, scale: float, stride: float = 1.0,
+                 free: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``played_root(motion, times, scale)`` with the strides ``stride`` times as long
+    (``core.stride.stretched_path``, the weights of the build's free frames ``free``
+    carried to ``times``) and the rest of the stretch, ``scale / stride``, uniform about
+    output frame 0."""
+    if stride == 1.0 or free is None:
+        return played_root(motion, times, scale)
+    world, frames = played_root(motion, np.asarray(times, dtype=float), 1.0)
+    world[:, :2, 3] = stretched_path(world[:, :2, 3], carried_weights(free, times), stride)
+    return _stretched((world, frames), scale / stride)
+
+
+def _played_track(motion: Motion, times: np.ndarray, scale: float, stride: float = 1.0,
+                  free: np.ndarray | None = None):
+    """``_played_root`` of ``_play(motion, times, scale, stride, free)`` (its motion joint
+    alone played) and its root track."""
     _check_frames(times)
-    played = played_root(motion, times, scale)
+    played = _played_root(motion, times, scale, stride, free)
     world = played[0]
     return played, RootTrack(np.arange(len(times), dtype=float), world[:, :3, 3],
                              quat_from_linear(world[:, :3, :3]))
@@ -783,8 +838,16 @@ def _check_frames(times: np.ndarray) -> None:
                           "(a later end frame)")
 
 
-def _play(motion: Motion, times: np.ndarray, scale: float) -> Motion:
-    """``motion`` played at ``times``, its ground travel stretched by ``scale``."""
+def _play(motion: Motion, times: np.ndarray, scale: float, stride: float = 1.0,
+          free: np.ndarray | None = None) -> Motion:
+    """``motion`` played at ``times``, its ground travel stretched by ``scale``, the part
+    ``stride`` of it in longer strides (``_played_root``)."""
     _check_frames(times)
     played = retime(motion, times)
-    return played if scale == 1.0 else scale_travel(played, scale)
+    if stride == 1.0 or free is None:
+        return played if scale == 1.0 else scale_travel(played, scale)
+    world, frames = _played_root(motion, times, scale, stride, free)
+    basis = played.basis.copy()
+    basis[:, motion.motion_joint] = inverse_similarity(frames) @ world
+    return Motion(played.skeleton, basis, played.object_matrix, played.motion_joint,
+                  played.fps, played.legs, played.contacts)
