@@ -1,11 +1,15 @@
 """Walk any curve to its end (issue 14): Length: Curve on the shared walks and runs.
 
 Per clip: ``core.motion.Motion`` of the BVH (legs, contacts), its loop
-(``core.loop.find_loop``) and per target curve of arc length ``L``:
-``core.length.fit_length(motion, L, measure=...)`` (loops and a uniform time warp, the
-strides stretched off the feet touching down, ``core.stride``; the measure is the
-pipeline's own: the fitted path and PROJECTED progress), then the core
-pipeline as the add-on runs it: ``fit_path`` on the built motion, ``bind`` (PROJECTED),
+(``core.loop.find_loop``) and per target curve of arc length ``L`` the route the add-on
+and the batch run: ``core.timing.fit_timing(motion, L, length=CURVE)`` with no marks
+(loops, a time warp, the strides stretched off the feet touching down,
+``core.stride``), its distances the pipeline's as ``blender/timing.py`` passes them (a
+``BuildCache`` of ``closest_distances`` on ``core.timing_path.timing_fit``, scale-free,
+one per clip as the add-on keeps one per source); beside it
+``core.length.fit_length(motion, L, measure=...)`` (the measure the fitted path and
+PROJECTED progress). Each then goes through the core pipeline as the add-on runs it:
+``fit_path`` on the built motion, ``bind`` (PROJECTED),
 ``solve`` on the target, ``foot_lock.with_root_motion`` and ``lock_feet``.
 
 Fit: direct B-spline (``BSPLINE``), one control point per 1.2 legs of travel or 1.5 a
@@ -64,6 +68,8 @@ from core.length import fit_length, fitted_measure
 from core.loop import LoopError, find_loop, loop_candidates
 from core.motion import Motion
 from core.solve import bind, solve
+from core.timing import CURVE, BuildCache, fit_timing
+from core.timing_path import timing_fit
 
 WALKS = (
     "cmu_02_01_walk_straight.bvh",
@@ -343,26 +349,45 @@ def clip_rows(clip: clip_io.Clip, tables: dict[str, Table], misses: list[list[st
                         reference["lock skate"] - reference["skate"], "")
     measure = fitted_measure(lambda track: fit_curve(track, leg, motion.fps), motion.fps,
                              PROGRESS)
+    cache = BuildCache(motion, fit=timing_fit(leg, motion.fps), scale_free=True)
     for name, curve in _targets(motion, reference["curve"]).items():
         target = ArcLengthTable.for_curve(curve).length
         tables["before"].add(clip.short, name, *clip_length_row(motion, reference, curve))
-        started = time.perf_counter()
-        try:
-            result = fit_length(motion, target, candidates=candidates, measure=measure)
-        except ValueError as error:
-            tables["curve"].add(clip.short, name, target, *([None] * 10), f"refused: {error}")
-            misses.append(["refused"])
-            continue
-        build_ms = 1e3 * (time.perf_counter() - started)
-        row = measure_row(motion, reference, result, curve)
-        misses.append(missed(row))
-        tables["curve"].add(
-            clip.short, name, target, row["end gap"], row["speed"], 100 * row["lateral"],
-            row["step"], row["skate"], row["facing"],
-            None if row["stop drift"] is None else 100 * row["stop drift"],
-            f"{result.count} × {result.loop.start}-{result.loop.stop - 1}", result.warp,
-            build_ms, "met" if not misses[-1] else "missed: " + ", ".join(misses[-1]),
-        )
+        routes = {"curve": lambda target=target: fit_timing(
+            motion, target, length=CURVE, candidates=candidates, cache=cache)}
+        if "length" in tables:
+            routes["length"] = lambda target=target: fit_length(
+                motion, target, candidates=candidates, measure=measure)
+        for table, build in routes.items():
+            _route_row(tables[table], clip.short, name, target, build, motion, reference,
+                       curve, misses if table == "curve" else [])
+
+
+def _route_row(table: Table, clip: str, name: str, target: float, build, motion: Motion,
+               reference: dict, curve, misses: list[list[str]]) -> None:
+    """One row of ``table``: ``build()`` (a ``fit_timing`` or ``fit_length`` result) bent
+    onto ``curve`` and measured; its misses appended to ``misses``."""
+    started = time.perf_counter()
+    try:
+        result = build()
+    except ValueError as error:
+        table.add(clip, name, target, *([None] * 10), f"refused: {error}")
+        misses.append(["refused"])
+        return
+    build_ms = 1e3 * (time.perf_counter() - started)
+    row = measure_row(motion, reference, result, curve)
+    missing = missed(row)
+    misses.append(missing)
+    warp = getattr(result, "warp", None)
+    if warp is None:  # a timing: output frames per built frame
+        warp = (len(result) - 1) / max(len(result.built) - 1, 1)
+    table.add(
+        clip, name, target, row["end gap"], row["speed"], 100 * row["lateral"],
+        row["step"], row["skate"], row["facing"],
+        None if row["stop drift"] is None else 100 * row["stop drift"],
+        f"{result.count} × {result.loop.start}-{result.loop.stop - 1}", warp,
+        build_ms, "met" if not missing else "missed: " + ", ".join(missing),
+    )
 
 
 def run(quick: bool) -> Section:
@@ -373,6 +398,10 @@ def run(quick: bool) -> Section:
     if not paths:
         section.text = [f"Not measured: the shared walks are not in {folder}."]
         return section
+    columns = ["clip", "curve", "length m", "end gap leg (≤ 0.25)", "speed ratio (±12%)",
+               "lateral p95 +% leg (≤ 5)", "worst 1-frame ratio (≤ 1.35)",
+               "skating +points (≤ 2)", "facing err ° (≤ 10)",
+               "final-stop drift +% leg (≤ 1)", "loops", "time warp", "build ms", "targets"]
     tables = {
         "loops": Table(
             "The loop of each walk and run (`core.loop.find_loop`)",
@@ -380,11 +409,10 @@ def run(quick: bool) -> Section:
              "search ms", "Lock Feet alone: skating +points", "refused"]),
         "curve": Table(
             "Length: Curve along an S-curve (5x) and the fitted path scaled 0.6x / 1.7x "
-            f"({PROGRESS}, Lock Feet)",
-            ["clip", "curve", "length m", "end gap leg (≤ 0.25)", "speed ratio (±12%)",
-             "lateral p95 +% leg (≤ 5)", "worst 1-frame ratio (≤ 1.35)",
-             "skating +points (≤ 2)", "facing err ° (≤ 10)", "final-stop drift +% leg (≤ 1)",
-             "loops", "time warp", "build ms", "targets"]),
+            f"({PROGRESS}, Lock Feet): `core.timing.fit_timing`, the add-on's and the "
+            "batch's route", columns),
+        "length": Table(
+            "The same with `core.length.fit_length` (the core's Length alone)", columns),
         "before": Table(
             "Before: Length: Clip (today) on the same curves, unlocked",
             ["clip", "curve", "end gap leg", "worst 1-frame ratio",
@@ -401,7 +429,12 @@ def run(quick: bool) -> Section:
     tables["curve"].notes = [
         "End gap, lateral, skating and final-stop drift are the result minus the source on "
         "its own fitted path (the final stop over the frames that play the source's); "
-        "definitions in `bench/cycle.py`. Build: `core.length.fit_length` with the "
-        "pipeline's measure (loop search cached per clip)."]
-    section.tables += [tables["loops"], tables["curve"], tables["before"]]
+        "definitions in `bench/cycle.py`. Build: `core.timing.fit_timing` (Length: "
+        "Curve, no marks) with the add-on's distances and build cache (one per clip: "
+        "the first curve builds, the others reuse its builds; loop search cached per "
+        "clip); time warp: output frames per built frame."]
+    tables["length"].notes = [
+        "Build: `core.length.fit_length` with the pipeline's measure; the targets "
+        "summary counts the table above (the route users get)."]
+    section.tables += [tables["loops"], tables["curve"], tables["length"], tables["before"]]
     return section

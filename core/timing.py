@@ -9,10 +9,12 @@ the mark's distance.
 The motion played: with Length: Curve, lead-in, ``N`` loops and lead-out (every plan of
 ``core.length.length_plans``: the source once, each count within the stride stretch, a
 window dropped), its ground travel stretched by ``w = L / D(N)`` to walk the curve's
-length ``L``; with Length: Clip the clip as it is (its own distance ``D``). Its
-distances ``s(t)`` along its path (``distances``: the pipeline's, ``closest_distances``,
-or by default the smoothed ground path) give each
-mark's source time ``T_k``: the earliest that reaches ``d_k`` (in a stop: the time in it
+length ``L`` (a longer stride taken where no foot touches down or lifts off,
+``core.stride``: ``stride_share(w)``, a whole number of ``STRIDE_STEP``, in the strides,
+the rest uniform about the first frame); with Length: Clip the clip as it is (its own
+distance ``D``). Its distances ``s(t)`` along its path (``distances``: the pipeline's,
+``closest_distances``, or by default the smoothed ground path) give each mark's source
+time ``T_k``: the earliest that reaches ``d_k`` (in a stop: the time in it
 the source's pace comes to; the curve's end: the last frame, so a final stop plays out).
 
 The time warp (``core.warp``) through ``(f_k, T_k)`` plays, on output frame ``i``, at
@@ -270,7 +272,9 @@ class BuildCache:
     measures.
 
     ``scale_free``: the measure stretches with the travel (a track whose ground travel is
-    stretched by ``f`` about its first frame measures ``f`` times the distances): true of
+    stretched by ``f`` about its first frame measures ``f`` times the distances; the
+    longer strides, ``stride_share``, are played before and measured, the uniform rest
+    multiplies): true of
     ``closest_distances`` with a fit linear in the points that lays the path on the floor
     (``core.timing_path.timing_fit`` without Follow Height: the projection is horizontal)
     and of the smoothed ground path. The warp's passes then measure the motion played but
@@ -701,9 +705,14 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     build = choice.build
     frames = np.array([m.frame - first for m in marks], dtype=np.int64)
     aims, scale = targets.copy(), build.scale
-    stride, free = stride_share(build.scale) if length == CURVE else 1.0, None
-    if stride != 1.0:
-        free = cache.free(build.motion) if cache is not None else free_frames(build.motion)
+    stride, moved = stride_share(build.scale) if length == CURVE else 1.0, False
+
+    def free_of(stride: float) -> np.ndarray | None:
+        if stride == 1.0:
+            return None
+        return cache.free(build.motion) if cache is not None else free_frames(build.motion)
+
+    free = free_of(stride)
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
     best, previous = None, None
@@ -730,14 +739,17 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         end_error = curve_length - got[-1] if length == CURVE else 0.0
         worst = max(np.abs(errors).max(initial=0.0), abs(end_error))
         if best is None or worst < best[0]:
-            best = (worst, timed, paced, got, scale, played, track)
+            best = (worst, timed, paced, got, scale, played, track, stride, free)
         if worst <= tolerance:
             break
         aims, previous = _corrected(aims, errors, got[frames], previous, tolerance), (
             aims, got[frames])
         if length == CURVE:
             scale *= curve_length / got[-1]
-    _, timed, (played_times, played_rates), got, scale, played, track = best  # the nearest
+            if not moved and stride_share(scale) != stride:  # the stretch left its step:
+                stride, moved = stride_share(scale), True  # its share follows, once
+                free = free_of(stride)
+    _, timed, (played_times, played_rates), got, scale, played, track, stride, free = best
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans
@@ -787,9 +799,10 @@ def stride_share(scale: float) -> float:
     off), the rest ``scale / k`` a uniform stretch about the first frame: ``scale``
     rounded to a whole number of ``STRIDE_STEP`` above 1, 1 for ``scale`` below 1 + half
     of it (a shorter stride is uniform). Fixed while the stretch moves within a step (a
-    drag, the marks' passes), the measure of the strides is then stretched by
-    ``scale / k``, a similarity (``BuildCache.scale_free``), and the uniform rest slides
-    a free foot by at most half a step of the travel."""
+    drag; the marks' passes, which move it to the next step once at most), the measure
+    of the strides is then stretched by ``scale / k``, a similarity
+    (``BuildCache.scale_free``: measured once per playing and share), and the uniform
+    rest slides a free foot by at most half a step of the travel."""
     scale = float(scale)
     if not scale > 1.0:
         return 1.0

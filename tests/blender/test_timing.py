@@ -153,6 +153,33 @@ def test_length_curve_walks_a_curve_twice_as_long_to_its_end(mp, sample_walk_bvh
     assert action_keys(source, settings.source_slot).keys() == source_keys.keys()
 
 
+def test_length_curve_takes_longer_strides_and_meets_a_mark(mp, sample_walk_bvh):
+    """A curve about three times as long: the stretch is above 1, its stride share taken in
+    longer strides (``core.timing.stride_share``, off the feet touching down); the
+    add-on's scale-free cache measures it exactly: the end is reached and a mark met
+    to the timing's tolerance."""
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.length = "CURVE"
+    scale_curve(ob, 3.12)  # ten loops, their strides 3% longer
+    assert settings.status == "LIVE", settings.status_message
+    timed = mp.blender.solver.cached_binding(ob).timed.timed
+    assert timed.stride_scale > 1.0 and timed.travel_scale > 1.0
+    assert timed.track_scale * timed.stride_scale == pytest.approx(timed.travel_scale)
+    leg = settings.fit_leg_length
+    gap = np.linalg.norm(root_on(ob, last_frame(ob))[:2] - curve_end(ob)[:2])
+    assert gap <= settings.fit_end_gap + 0.25 * leg
+    bpy.context.scene.frame_set(60)
+    assert bpy.ops.mocap_path.mark_add() == {"FINISHED"}
+    settings.marks[0].frame = 56  # sooner: a faster segment, still longer strides
+    assert settings.status == "LIVE", settings.status_message
+    timed = mp.blender.solver.cached_binding(ob).timed.timed
+    assert timed.stride_scale > 1.0
+    assert abs(timed.mark_distances[0] - settings.marks[0].distance) <= (
+        1e-4 * settings.edited_length)
+    assert abs(distance_along(ob, root_on(ob, 56)) - settings.marks[0].distance) < 0.15 * leg
+
+
 def test_length_curve_shrinks_with_the_curve_and_clip_is_todays(mp, sample_walk_bvh):
     ob = bound_walk(sample_walk_bvh)
     settings = ob.mocap_path

@@ -148,3 +148,28 @@ def test_what_the_lock_and_the_keys_read_are_the_whole_result(walk):
     np.testing.assert_allclose(world[:, needed], whole.world[:, needed], atol=1e-9)
     keys = np.array([0, 57, len(timed) - 1])
     np.testing.assert_allclose(timed.basis_at(keys), whole.basis[keys], atol=1e-9)
+
+
+@pytest.mark.shared
+def test_shared_run_on_a_shorter_curve_through_the_timing_skates_within_target(
+        shared_clip) -> None:
+    """bench/cycle.py's row bandai2_run_normal_040, "fitted 0.6x" (issue 14) through the
+    add-on's route (``fit_timing``, Length: Curve, no marks, the add-on's scale-free build
+    cache): 0 loops of a window, the travel stretched about 9%; the uniform stretch slid
+    the feet touching down and lifting off (+2.95 points of skating over the source,
+    target <= 2)."""
+    from bench import clips as clip_io
+    from bench import cycle as bench_cycle
+
+    clip = clip_io.load(shared_clip("bandai2_run_normal_040"))
+    motion = bench_cycle.load_motion(clip)
+    reference = bench_cycle.source_reference(motion)
+    curve = bench_cycle._targets(motion, reference["curve"])["fitted 0.6x"]
+    cache = BuildCache(motion, fit=timing_fit(motion.leg_length, motion.fps),
+                       scale_free=True)
+    timed = fit_timing(motion, ArcLengthTable.for_curve(curve).length, length=CURVE,
+                       candidates=loop_candidates(motion), cache=cache)
+    assert timed.count == 0 and timed.travel_scale > 1.05 and timed.stride_scale > 1.05
+    row = bench_cycle.measure_row(motion, reference, timed, curve)
+    assert bench_cycle.missed(row) == []
+    assert row["skate"] <= bench_cycle.TARGETS["skate"]
