@@ -104,6 +104,22 @@ def test_marks_are_met_on_the_longer_strides_with_or_without_a_cache(walk):
             assert measured[-1] == pytest.approx(target, rel=2 * MEET_TOLERANCE)
 
 
+def test_the_stride_share_follows_the_stretch_the_marks_passes_settle_on(walk):
+    """A mark moves the stretch the passes settle on (1.0256 here) a step above the
+    build's own (1.0241): the strides' share follows it (1.03, not 1.02), the mark and
+    the end still met."""
+    motion, candidates, fit, length = walk
+    target = 3.023 * length
+    marks = [Mark(0.4 * target, 150)]
+    timed = fit_timing(motion, target, marks, length=CURVE, candidates=candidates,
+                       cache=BuildCache(motion, fit=fit, scale_free=True))
+    assert timed.stride_scale == pytest.approx(1.03)
+    assert timed.stride_scale == stride_share(timed.travel_scale)
+    measured = closest_distances(fit)(timed.motion.root_track())
+    assert abs(measured[150] - marks[0].distance) <= 1.01 * MEET_TOLERANCE * target
+    assert measured[-1] == pytest.approx(target, rel=2 * MEET_TOLERANCE)
+
+
 def test_a_scale_free_cache_fits_nothing_new_within_a_stride_step(walk):
     """Two curve lengths whose timings play the same frames and the same stride share: the
     second fits nothing new; its track measures times ``track_scale`` are the result's."""
