@@ -395,9 +395,7 @@ def run(quick: bool) -> Section:
     folder = clip_io.DEFAULT_DIR
     names = QUICK_WALKS if quick else WALKS
     paths = [folder / name for name in names if (folder / name).is_file()]
-    if not paths:
-        section.text = [f"Not measured: the shared walks are not in {folder}."]
-        return section
+    clips = [clip_io.load(path) for path in paths] + clip_io.generated_walks(quick)
     columns = ["clip", "curve", "length m", "end gap leg (≤ 0.25)", "speed ratio (±12%)",
                "lateral p95 +% leg (≤ 5)", "worst 1-frame ratio (≤ 1.35)",
                "skating +points (≤ 2)", "facing err ° (≤ 10)",
@@ -419,10 +417,11 @@ def run(quick: bool) -> Section:
              "final-stop drift +% leg"]),
     }
     misses: list[list[str]] = []
-    for path in paths:
-        clip_rows(clip_io.load(path), tables, misses)
-    if misses:
-        section.text = [targets_summary(misses, "clip × curve", 14)]
+    for clip in clips:
+        clip_rows(clip, tables, misses)
+    section.text = [targets_summary(misses, "clip × curve", 14)] if misses else []
+    if not paths:
+        section.text.append(f"The shared walks are not in {folder}: the generated ones alone.")
     tables["loops"].notes = [
         "Lock Feet alone: the skating share of the source locked on its own fitted path "
         "minus the source's (what `core.foot_lock` adds with no edit at all)."]
