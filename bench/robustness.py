@@ -16,8 +16,8 @@
   the re-solved hip.
 
 The clips: the shared ones the quality section loaded and the generated walk
-(``core.sample_clip``). The fit: Gleicher's cubic polynomial at the default control
-points, as in the other sections.
+(``core.sample_clip``). The fit: the default, Auto (``core.fit.fit_path`` at the count
+``default_control_points`` picks: the fewest points that hug the root).
 """
 
 from __future__ import annotations

@@ -10,7 +10,8 @@ against 0.1 leg lengths a second). TIME progress speeds the motion up where the 
 stretches the path, by definition: its ratio is taken over that speed-up. On the
 generated walk (``core.sample_clip``) always; on the shared clips when ``../shared``
 is there, to ``SHARED_BOUND``, with their known misses of ``TARGET`` pinned as strict
-xfails. The path is Gleicher's cubic polynomial fit at the default control points.
+xfails. The path is the default fit, Auto, at the count it picks
+(``core.fit.default_control_points``).
 """
 
 from __future__ import annotations
