@@ -127,6 +127,19 @@ def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
     check(name, edit)
 
 
+LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
+MODERN_DANCE = "cmu_05_20_modern_dance_mb.bvh"
+
+
+def needs_shared_clip(name: str):
+    """Mark a test ``shared`` and skip it when the clip ``name`` is not in ../shared."""
+    def decorate(test):
+        skip = pytest.mark.skipif(not (SHARED_MOCAP_DIR / name).is_file(),
+                                  reason=f"{name} not found at {SHARED_MOCAP_DIR}")
+        return pytest.mark.shared(skip(test))
+    return decorate
+
+
 def scale_about_first(factor: float):
     """The ``everyday_edit`` scale written down: about the first control point."""
 
@@ -138,9 +151,7 @@ def scale_about_first(factor: float):
     return f"scale {factor:.2f} about the first point", edit
 
 
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / "cmu_94_01_indian_dance_long.bvh").is_file(),
-                    reason=f"the long dance not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(LONG_DANCE)
 @pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.41 at the left "
                    "shoulder, frame 2124: the bound frame turns through the curve's hairpin "
                    "where the dancer does not turn, and the scaled path brings a turn of "
@@ -173,12 +184,8 @@ def drag_point(index: int, sideways: float, along: float):
     return f"drag point {index} {sideways:.2f}/{along:.2f}", edit
 
 
-LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
 
-
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / LONG_DANCE).is_file(),
-                    reason=f"{LONG_DANCE} not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(LONG_DANCE)
 @pytest.mark.parametrize("index", [18, 19])
 def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index):
     """Found by ``test_no_everyday_edit_makes_a_shared_clip_jump``: 'drag 0.00/1.00' at
@@ -191,12 +198,8 @@ def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index)
     check(LONG_DANCE, drag_point(index, 0.0, 1.0))
 
 
-MODERN_DANCE = "cmu_05_20_modern_dance_mb.bvh"
 
-
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
-                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(MODERN_DANCE)
 @pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.48 at the right "
                    "knee, frame 796: the edit moves the curve's to-and-fro stretch to other "
                    "arc lengths, where the frame origin (mean over the short point window) "
@@ -214,9 +217,7 @@ def test_dragging_the_modern_dances_first_point_back_makes_no_jump():
     check(MODERN_DANCE, drag_point(0, 0.0, -2.0), TARGET)
 
 
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
-                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(MODERN_DANCE)
 @pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.47 at the left "
                    "arm, frame 746: the drag ties a loop into the curve there, and the frame "
                    "turns with it where the source's holds")
@@ -231,9 +232,7 @@ def test_dragging_the_modern_dances_point_4_along_makes_no_jump():
     check(MODERN_DANCE, drag_point(4, 0.0, 2.0), TARGET)
 
 
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / MODERN_DANCE).is_file(),
-                    reason=f"{MODERN_DANCE} not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(MODERN_DANCE)
 @pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 796, "
                    "the cause of the drag of the first point back")
 def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
@@ -244,9 +243,7 @@ def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
     check(MODERN_DANCE, drag_point(2, -2.0, 0.0), TARGET)
 
 
-@pytest.mark.shared
-@pytest.mark.skipif(not (SHARED_MOCAP_DIR / LONG_DANCE).is_file(),
-                    reason=f"{LONG_DANCE} not found at {SHARED_MOCAP_DIR}")
+@needs_shared_clip(LONG_DANCE)
 @pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 2995, "
                    "the cause of the 1.9x scale: the frames turn opposite ways")
 def test_dragging_the_long_dances_point_22_right_makes_no_jump():
