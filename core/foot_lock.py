@@ -887,20 +887,7 @@ def _root_offsets(
             need = _violations(states, shift)
             if len(need) == 0:
                 break
-        legs = []
-        for state in states:
-            lookup = np.full(count, -1)
-            lookup[state.frames] = np.arange(len(state.frames))
-            index = lookup[need]
-            present = index >= 0
-            safe = np.maximum(index, 0)
-            legs.append(
-                (
-                    np.where(present[:, None], state.offset[safe], 0.0),
-                    np.where(present, state.weight[safe], 0.0),
-                    np.where(present, state.reach[safe], np.inf),
-                )
-            )
+        legs = [pelvis_reach.state_rows(state, count, need) for state in states]
         base = shift[need]
         moved = base.copy()
         for _ in range(4 if len(legs) > 1 else 1):

@@ -61,19 +61,27 @@ def ease(extra: np.ndarray, radius: int) -> np.ndarray:
     return eased
 
 
+def state_rows(state, count: int, frames: np.ndarray):
+    """One leg's lock state (``foot_lock``'s, rows on ``state.frames`` of ``count``) on
+    ``frames``: offsets (F, 3), weights (F,) and reaches (F,), zero offset and weight
+    and infinite reach where the leg has no target."""
+    lookup = np.full(count, -1)
+    lookup[state.frames] = np.arange(len(state.frames))
+    index = lookup[frames]
+    present = index >= 0
+    safe = np.maximum(index, 0)
+    return (np.where(present[:, None], state.offset[safe], 0.0),
+            np.where(present, state.weight[safe], 0.0),
+            np.where(present, state.reach[safe], np.inf))
+
+
 def _leg_rows(states, count: int, frames: np.ndarray, shift: np.ndarray):
     """Per leg, on ``frames``: offsets minus the weighted shift (F, 3), weights (F,)
     and reaches (F,) (zero weight and infinite reach where the leg has no target)."""
     rows = []
     for state in states:
-        lookup = np.full(count, -1)
-        lookup[state.frames] = np.arange(len(state.frames))
-        index = lookup[frames]
-        present = index >= 0
-        safe = np.maximum(index, 0)
-        weight = np.where(present & (state.weight[safe] > 1e-3), state.weight[safe], 0.0)
-        offset = np.where(present[:, None], state.offset[safe], 0.0)
-        reach = np.where(present, state.reach[safe], np.inf)
+        offset, weight, reach = state_rows(state, count, frames)
+        weight = np.where(weight > 1e-3, weight, 0.0)
         rows.append((offset - weight[:, None] * shift[frames], weight, reach))
     return rows
 
