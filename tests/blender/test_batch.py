@@ -451,6 +451,16 @@ def _turn_degrees(positions: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(cross, early @ late)))
 
 
+def imported_armature(path: Path):
+    """The armature of an exported ``.fbx`` or ``.glb``, imported by Blender's importer
+    (at the scene's frame rate)."""
+    if path.suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=str(path))
+    else:
+        bpy.ops.import_scene.gltf(filepath=str(path))
+    return next(o for o in bpy.data.objects if o.type == "ARMATURE")
+
+
 @pytest.mark.parametrize("suffix", [".fbx", ".glb"])
 def test_baked_exports_carry_the_bent_motion(suffix, work, bent, tmp_path, clean_scene):
     """Read back, the FBX / GLB plays the bent walk (its root turns 90° left), not the
@@ -463,12 +473,7 @@ def test_baked_exports_carry_the_bent_motion(suffix, work, bent, tmp_path, clean
     root = bvh.joint_positions(source)[:, source.skeleton.index(bone)]
     straight = _turn_degrees(to_blender(root, bent["document"]["fit"]["scale"]))
     assert abs(straight) < 20.0  # the source walks straight on
-    path = str(tmp_path / f"walk{suffix}")
-    if suffix == ".fbx":
-        bpy.ops.import_scene.fbx(filepath=path)
-    else:
-        bpy.ops.import_scene.gltf(filepath=path)
-    ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    ob = imported_armature(tmp_path / f"walk{suffix}")
     assert ob.animation_data is not None and ob.animation_data.action is not None
     if suffix == ".glb":
         assert len(bpy.data.actions) == 1, [a.name for a in bpy.data.actions]

@@ -14,7 +14,14 @@ import numpy as np
 import pytest
 
 from core import bvh, path_json
-from tests.blender.test_batch import PYTHON, REPO_ROOT, check_ok, curve_position, run_cli
+from tests.blender.test_batch import (
+    PYTHON,
+    REPO_ROOT,
+    check_ok,
+    curve_position,
+    imported_armature,
+    run_cli,
+)
 
 END_TOLERANCE = 0.25  # legs: the root's last ground position off the curve's end
 MARK_TOLERANCE = 0.15  # legs: the root's closest point on the curve off the mark
@@ -368,12 +375,7 @@ def test_baked_exports_hold_the_timed_frames(walk, tmp_path, suffix, clean_scene
     check_ok(apply(walk, tmp_path, "--length", "curve", path="long.json", out=f"out{suffix}"))
     end = json.loads((tmp_path / "report.json").read_text())["timing"]["end_frame"]
     assert end > 1.6 * walk["frames"]
-    path = str(tmp_path / f"out{suffix}")
-    if suffix == ".fbx":
-        bpy.ops.import_scene.fbx(filepath=path)
-    else:
-        bpy.ops.import_scene.gltf(filepath=path)
-    ob = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    ob = imported_armature(tmp_path / f"out{suffix}")
     first, last = ob.animation_data.action.frame_range
     # seconds: the glTF importer keys at its own scene's rate (24 fps here, the clip 30)
     fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
