@@ -208,10 +208,12 @@ def test_a_preview_cut_short_by_a_full_disk_is_not_committed(work):
     assert hidden(work) == []
 
 
-def _wait_for(condition, timeout: float = 120.0, what: str = "") -> None:
+def _wait_for(condition, timeout: float = 120.0, what="") -> None:
+    """Poll ``condition``; ``what`` (text, or a function giving it at the timeout) names it."""
     deadline = time.monotonic() + timeout
     while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        if time.monotonic() >= deadline:
+            pytest.fail(f"timed out waiting for {what() if callable(what) else what}")
         time.sleep(0.01)
 
 
@@ -234,17 +236,33 @@ def test_a_signal_while_writing_leaves_no_temporaries(signum, work):
     assert snapshot(work) == before
 
 
-def _children(pid: int) -> set[int]:
-    """Pids whose parent is ``pid`` (field 4 of /proc/PID/stat, after the name in parens)."""
+def _worker_children(pid: int) -> set[int]:
+    """Pids whose parent is ``pid`` (field 4 of /proc/PID/stat, after the name in parens)
+    and that run batch.py: Blender's own short-lived helpers are not workers."""
     children = set()
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
+            command = (stat.parent / "cmdline").read_bytes()
         except OSError:
             continue  # ended meanwhile
-        if int(fields[1]) == pid:
+        if int(fields[1]) == pid and BATCH.name.encode() in command:
             children.add(int(stat.parent.name))
     return children
+
+
+def _state(pid: int) -> str:
+    """The state letter of /proc/PID/stat (field 3), or "gone" once it is reaped."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` still runs: an orphan that has ended stays a zombie ("Z") until
+    the container's init reaps it, which may take seconds."""
+    return _state(pid) not in ("gone", "Z", "X")
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -260,15 +278,17 @@ def test_workers_die_with_their_killed_parent_and_commit_nothing(work):
     workers: set[int] = set()
 
     def writing() -> bool:
-        workers.update(_children(parent.pid))
+        workers.update(_worker_children(parent.pid))
         return len(workers) == 2 and bool(hidden(work / "out"))
 
     try:
-        _wait_for(writing, what="two workers, one of them writing")
+        _wait_for(writing, what=lambda: f"two workers, one of them writing: workers "
+                  f"{[(pid, _state(pid)) for pid in workers]}, parent {parent.poll()}, "
+                  f"out {sorted(p.name for p in (work / 'out').rglob('*'))}")
         parent.send_signal(signal.SIGKILL)
         parent.wait(timeout=30)
-        _wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in workers),
-                  timeout=60, what="the workers to end")
+        _wait_for(lambda: not any(_running(pid) for pid in workers), timeout=120,
+                  what=lambda: f"the workers to end: {[_state(pid) for pid in workers]}")
     finally:
         parent.kill()
         for pid in workers:
