@@ -36,8 +36,12 @@ Of the plans, the one whose levels fit and that costs least: its own cost
 (``core.length``: seam error, ``WARP_COST`` per unit ``|log w|`` and the pace's cost,
 ``core.length.pace_cost``: a loop repeated walks the clip's pace) plus ``RATE_COST``
 per unit ``|log m|`` over the marks' frames (a loop fewer and longer strides can save a
-faster playback). When no plan fits, ``TimingError`` names the mark and the speed it
-would need, and the frames where it could be.
+faster playback), of the plans whose stretch carries no stop of the clip across a mark
+(``carries_a_stand``: the stretch moves a stop along the curve by ``(w - 1)`` times its
+distance; past a mark, the mark would be met by walking on where the clip stands and
+standing where it walks, not by the clip's pace; all plans when every one's does). When
+no plan fits, ``TimingError`` names the mark and the speed it would need, and the frames
+where it could be.
 """
 
 from __future__ import annotations
@@ -67,6 +71,7 @@ from .length import (
 from .loop import MAX_SEAM_ERROR, LoopWindow
 from .motion import Motion
 from .pacing import pace_times
+from .progress import standing_runs
 from .retime import (
     carried_contacts,
     played_bases,
@@ -585,6 +590,44 @@ def _choose(builds: list[_Build], marks: tuple[Mark, ...], targets: np.ndarray, 
     return min(fitting, key=lambda c: c.cost)
 
 
+def carries_a_stand(build: _Build, stands: list[tuple[int, int]], aims: np.ndarray) -> bool:
+    """Whether the build's travel stretch carries a stand of the clip across a mark: a
+    run of source frames ``stands`` (start, stop) played by the build whose distances
+    along its path, ``[a, b]`` unstretched (the running maximum: a stand's path point may
+    creep where the fitted path folds back), all lie before a mark's distance in ``aims``
+    and, stretched by ``w``, all after it (``b < d < w a``), or the other way round (``w b
+    < d < a``). A stand dropped with its window is not carried."""
+    if build.scale == 1.0 or not stands or not len(aims):
+        return False
+    running = np.maximum.accumulate(np.asarray(build.distances, dtype=float))
+    played = np.asarray(build.source_frames)
+    for start, stop in stands:  # a few runs per clip
+        inside = np.flatnonzero((played >= start) & (played < stop))
+        if not len(inside):
+            continue
+        low, high = running[inside[0]], running[inside[-1]]
+        ahead = (aims > high) & (aims < build.scale * low)
+        behind = (aims < low) & (aims > build.scale * high)
+        if np.any(ahead | behind):
+            return True
+    return False
+
+
+def _keeping_stands(builds: list[_Build], motion: Motion, aims: np.ndarray) -> list[_Build]:
+    """The builds whose stretch carries no stand of the clip across a mark at ``aims``
+    (``carries_a_stand``; the stands: ``core.progress.standing_runs`` of the root, its
+    height about a leg), or all of them when every build's does (the curve's length
+    leaves no other stretch). Where the clip stops is part of the motion: a stretch that
+    moves the stop past a mark meets the mark by walking on where the clip stands (and
+    standing where it walks), not by its pace."""
+    if not len(aims) or len(builds) < 2:
+        return builds
+    track = motion.root_track()
+    stands = standing_runs(track.positions, motion.fps, motion.leg_length)
+    kept = [build for build in builds if not carries_a_stand(build, stands, aims)]
+    return kept or builds
+
+
 def _excess(rates: np.ndarray, low: float, high: float) -> np.ndarray:
     """How far (log units) each rate lies outside ``[low, high]`` (0 inside)."""
     rates = np.asarray(rates, dtype=float)
@@ -676,6 +719,8 @@ def fit_timing(motion: Motion, curve_length: float, marks=(), *, first_frame: in
     else:
         end_distance = curve_length
     targets = _resolved(marks, end_distance)
+    if length == CURVE:
+        builds = _keeping_stands(builds, motion, targets[[not m.is_end for m in marks]])
     choice = _choose(builds, marks, targets, first, v, motion.fps, rate_range, ease_seconds)
     return _meet(choice, marks, targets, first, v, distances, curve_length, length,
                  rate_range, motion.fps, cache)

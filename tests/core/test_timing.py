@@ -150,16 +150,65 @@ def test_the_pipeline_puts_the_root_on_the_mark(walk) -> None:
 
 
 def test_loops_are_traded_for_a_playback_rate_in_range(walk) -> None:
-    """Half the walk in 5 s: played as it is, the clip would need 1.44x its rate (refused
-    with Length: Clip); with Length: Curve a plan of other strides meets it in range."""
+    """80% of the walk in 230 frames: played as it is, the clip would need 1.38x its rate
+    (refused with Length: Clip); with Length: Curve a plan of other strides meets it in
+    range (its stop, near half the walk, stays before the mark)."""
     motion, candidates, total = walk
-    marks = [Mark(0.5 * total, 150)]
-    with pytest.raises(TimingError, match=r"1\.4\dx its rate"):
+    marks = [Mark(0.8 * total, 230)]
+    with pytest.raises(TimingError, match=r"1\.3[4-9]x its rate"):
         fit_timing(motion, total, marks, length=CLIP)
     timed = fit_timing(motion, total, marks, candidates=candidates)
     assert timed.count != 1 or timed.travel_scale != pytest.approx(1.0)
     assert MIN_RATE <= timed.levels.min() and timed.levels.max() <= MAX_RATE
-    assert ground(timed.motion)[150] == pytest.approx(0.5 * total, abs=2e-4 * total)
+    assert ground(timed.motion)[230] == pytest.approx(0.8 * total, abs=2e-4 * total)
+
+
+def test_a_stretch_does_not_carry_the_stop_across_a_mark(walk) -> None:
+    """Half the walk in 5 s, the clip's stop just before half: played as it is, 1.44x its
+    rate. Dropping the loop and stretching the strides 10% would meet it in range only by
+    carrying the stop past the mark (walking on where the clip stands, standing where it
+    walks): Length: Curve refuses it as Length: Clip does, with the frames that work."""
+    motion, candidates, total = walk
+    marks = [Mark(0.5 * total, 150)]
+    with pytest.raises(TimingError, match=r"1\.4\dx its rate") as clip:
+        fit_timing(motion, total, marks, length=CLIP)
+    with pytest.raises(TimingError, match=r"1\.4\dx its rate") as curve:
+        fit_timing(motion, total, marks, candidates=candidates)
+    assert frames_suggested(str(curve.value)) == frames_suggested(str(clip.value))
+    soonest, _ = frames_suggested(str(curve.value))
+    timed = fit_timing(motion, total, [Mark(0.5 * total, soonest)], candidates=candidates)
+    assert timed.count == 1 and timed.travel_scale == pytest.approx(1.0, abs=0.01)
+
+
+def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
+    """The timing benchmark's row (``bench.timing``): the 6 s generated walk on its own
+    fitted curve (the pipeline's distances), half the curve on 42% of its frames and the
+    end on 85%. The clip reaches half its curve just after its stop, at 1.34x its rate on
+    that frame: refused (the only plan in range drops the loop and stretches the strides
+    9%, carrying the stop past the mark: its segments then walked 0.79x and 1.31x the speed
+    the clip's stop there demands, and the timed path's fold at the moved stop jerked a
+    foot 1.44x). One frame later the clip itself plays, its stop in place."""
+    motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
+    leg, fps = motion.leg_length, motion.fps
+    curve = bench_cycle.fit_curve(motion.root_track(), leg, fps)
+    length = ArcLengthTable.for_curve(curve).length
+    count = len(motion)
+    mark = round(bench_timing.MARK_SHARE * (count - 1))
+    end = round(bench_timing.END_SHARE * (count - 1))
+    distances = closest_distances(lambda track: bench_cycle.fit_curve(track, leg, fps))
+    candidates = loop_candidates(motion)
+
+    def timed(frame: int):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return fit_timing(motion, length, [Mark(0.5 * length, frame), Mark.end(end)],
+                              candidates=candidates, distances=distances)
+
+    with pytest.raises(TimingError, match=r"1\.34x its rate") as refused:
+        timed(mark)
+    assert frames_suggested(str(refused.value))[0] == mark + 1
+    kept = timed(mark + 1)
+    assert kept.count == 1 and kept.travel_scale == pytest.approx(1.0, abs=0.01)
 
 
 def frames_suggested(message: str) -> tuple[int, int]:
