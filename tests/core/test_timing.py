@@ -33,6 +33,8 @@ from core.timing import (
     MIN_RATE,
     Mark,
     TimingError,
+    _Build,
+    carries_a_stand,
     closest_distances,
     fit_timing,
 )
@@ -178,6 +180,30 @@ def test_a_stretch_does_not_carry_the_stop_across_a_mark(walk) -> None:
     soonest, _ = frames_suggested(str(curve.value))
     timed = fit_timing(motion, total, [Mark(0.5 * total, soonest)], candidates=candidates)
     assert timed.count == 1 and timed.travel_scale == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_stand_is_carried_across_a_mark_only_when_the_stretch_moves_it_past() -> None:
+    """A walk to 5 m, a stand there (its path point creeping to 5.1 m, a fold of the
+    fitted path), a walk to 10 m: stretched 10% the stand is at 5.5-5.61 m, so a mark at
+    5.3 m goes from after it to before it; one inside the stand, or beyond either, does
+    not; shortened 10%, a mark at 4.8 m goes from before to after; a stand dropped with
+    its window is not carried."""
+    distances = np.concatenate((np.linspace(0.0, 5.0, 50), np.linspace(5.0, 5.1, 20),
+                                np.linspace(5.1, 10.0, 50)))
+    frames = np.arange(len(distances), dtype=float)
+    stands = [(50, 70)]
+
+    def build(scale: float, played: np.ndarray = frames) -> _Build:
+        return _Build(None, played, distances[played.astype(int)], scale, 0.0, None, 1)
+
+    assert carries_a_stand(build(1.1), stands, np.array([5.3]))
+    assert not carries_a_stand(build(1.1), stands, np.array([5.05]))
+    assert not carries_a_stand(build(1.1), stands, np.array([2.0, 7.0]))
+    assert not carries_a_stand(build(1.0), stands, np.array([5.3]))
+    assert carries_a_stand(build(0.9), stands, np.array([4.8]))
+    assert not carries_a_stand(build(0.9), stands, np.array([4.4]))
+    dropped = np.concatenate((frames[:45], frames[75:]))
+    assert not carries_a_stand(build(1.1, dropped), stands, np.array([5.3]))
 
 
 def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
