@@ -34,8 +34,10 @@ window, and an edit can flip it: the frame would then turn a whole turn relative
 bound one, and the body with it. Given the bound curve's path as a ``reference``, each
 such reversal swings the way the bound curve's swings at the same curve parameter (by
 the nearest whole turn; the angles through the reversal are then spread evenly between
-its two ends, the chord being too short to say more): continuous along the path, the
-same directions at either end, unchanged where the senses agree.
+its two ends, the chord being too short to say more; the whole turns are counted on
+the swing between the chords half a window either side of the reversal, which do not
+span it): continuous along the path, the same directions at either end, unchanged where
+the senses agree.
 
 Sampled once per curve, every ``1 / SAMPLES_PER_WINDOW`` of the shorter window from
 the start (an edit near the end leaves the samples before it bit for bit unchanged),
@@ -90,20 +92,31 @@ def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, 
                   origin: float, spacing: float, table: ArcLengthTable) -> np.ndarray:
     """Unwrapped chord angles ``angle`` (M,) whose reversals (runs of chords ``flat``
     shorter than ``REVERSAL_CHORD`` x ``span``) swing as ``reference``'s do at the same
-    curve parameter: where the swing across a run differs from the reference's by about
-    a whole turn ``2 pi k``, the angles after it gain ``2 pi k`` and those inside are
-    spread evenly from the run's start to its (moved) end. One pass per reversal."""
+    curve parameter: where the whole swing through a run differs from the reference's by
+    about a whole turn ``2 pi k``, the angles after the run gain ``2 pi k`` and those
+    inside are spread evenly from the run's start to its (moved) end. One pass per
+    reversal.
+
+    The whole swing is measured between the chords half a ``span`` before the run and
+    half a ``span`` after it (held at the ends of the samples): a chord centred farther
+    than that from the run does not span it, so the heading has not begun (or has done)
+    its swing there. Across the run alone a wide hairpin's swing is mostly missing (its
+    chords dip under the threshold only near the apex), and the rest of the half turn,
+    taken as the edit's own change, can hide a flipped sense (a drag of the modern
+    dance's point 4 two legs along: PROJECTED 1.47, the frame a whole turn off)."""
     angle = np.array(angle, dtype=float)
     runs = intervals_of(flat < REVERSAL_CHORD * span)
     runs = runs[(runs[:, 0] > 0) & (runs[:, 1] < len(angle) - 1)]
     if not len(runs):
         return angle
     ends = np.stack((runs[:, 0] - 1, runs[:, 1] + 1), axis=1)  # the chords either side
-    centre = origin + spacing * ends.ravel()
+    reach = int(round(0.5 * span / spacing))
+    settled = np.clip(ends + np.array([-reach, reach]), 0, len(angle) - 1)
+    centre = origin + spacing * settled.ravel()
     inside = np.clip(centre, 0.0, table.length)
     bound = reference.chord_angle_at(table.u_of_s(inside), centre - inside).reshape(-1, 2)
-    turns = np.round(((bound[:, 1] - bound[:, 0]) - (angle[ends[:, 1]] - angle[ends[:, 0]]))
-                     / (2.0 * np.pi))
+    turns = np.round(((bound[:, 1] - bound[:, 0])
+                      - (angle[settled[:, 1]] - angle[settled[:, 0]])) / (2.0 * np.pi))
     for (before, after), k in zip(ends, turns, strict=True):
         if k == 0.0:
             continue

@@ -218,17 +218,17 @@ def test_dragging_the_modern_dances_first_point_back_makes_no_jump():
 
 
 @needs_shared_clip(MODERN_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.47 at the left "
-                   "arm, frame 746: the drag ties a loop into the curve there, and the frame "
-                   "turns with it where the source's holds")
 def test_dragging_the_modern_dances_point_4_along_makes_no_jump():
     """Found by the grid of edits: control point 4 dragged two legs along, PROJECTED
     1.466 (joint 18, LeftArm, 0.35 m from the root, frame 746). The edited curve's
-    chord heading (over the 1.82 m window) swings from 84 to -72 degrees by s = 1.6 and
+    chord heading (over the 1.82 m window) swung from 84 to -72 degrees by s = 1.6 and
     on to -263 by s = 3.5, a whole clockwise turn, where the bound curve's goes from 109
-    to 80; the edited frame turns 0.049 rad a frame at frame 746 (the source's 0.0035),
-    0.016 m a frame on the arm, whose largest source step is 0.023 m. The first swing
-    is shorter than a half turn, so the reversal matching (whole turns) leaves it."""
+    to 80; the edited frame turned 0.049 rad a frame at frame 746 (the source's 0.0035),
+    0.016 m a frame on the arm, whose largest source step is 0.023 m. Not a loop the
+    drag ties: a reversal whose sense it flips, its swing across the short chords alone
+    (the apex) under a half turn, so the whole-turn matching left it. Counted between
+    the chords either side that do not span the reversal (``core.path_window``), the
+    swing is matched: PROJECTED 1.171, ARC_LENGTH 1.222."""
     check(MODERN_DANCE, drag_point(4, 0.0, 2.0), TARGET)
 
 

@@ -169,11 +169,11 @@ def test_the_window_grows_with_the_roots_distance_from_the_path(shared_clip):
     assert default_point_window(height, table) == pytest.approx(0.5 * height)
 
 
-def hairpin(side):
-    """Out 3 m along +X and back 3 m, the return ``side`` (+1 left, -1 right) 0.1 m off:
-    a reversal whose turning sense is the sign of that small offset."""
-    points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0.05 * side, 0],
-                       [2, 0.1 * side, 0], [1, 0.1 * side, 0], [0, 0.1 * side, 0]], float)
+def hairpin(side, gap=0.1):
+    """Out 3 m along +X and back 3 m, the return ``side`` (+1 left, -1 right) ``gap`` m
+    off: a reversal whose turning sense is the sign of that offset."""
+    points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0.5 * gap * side, 0],
+                       [2, gap * side, 0], [1, gap * side, 0], [0, gap * side, 0]], float)
     return NurbsCurve(points, order=4)
 
 
@@ -196,6 +196,27 @@ def test_an_edit_that_flips_a_reversals_side_keeps_the_bound_turning_sense():
     assert reference[-1] - reference[0] == pytest.approx(-np.pi, abs=0.3)  # turns right
     alone = headings(WindowedPath.of(edited, edited_table, window), distance)
     assert np.abs(alone - reference).max() > 1.5 * np.pi  # a whole turn apart: the spin
+    kept = headings(WindowedPath.of(edited, edited_table, window, reference=bound_path),
+                    distance)
+    assert np.abs(kept - reference).max() < 0.5 * np.pi
+    assert abs(kept[-1] - reference[-1]) < 0.1
+
+
+def test_a_wide_hairpin_the_edit_flips_keeps_the_bound_turning_sense():
+    """The return 0.4 m off with a 1 m window: the chords dip under the reversal's
+    threshold only near the apex (0.27 of their arc at least), where the heading has
+    swung through only part of its half turn. The whole turn is told on the swing
+    between the chords either side that do not span the reversal: given the bound path
+    the edited heading turns the bound way and ends where it does."""
+    window = 1.0
+    bound, edited = hairpin(-1.0, 0.4), hairpin(1.0, 0.4)
+    bound_table, edited_table = ArcLengthTable.for_curve(bound), ArcLengthTable.for_curve(edited)
+    bound_path = WindowedPath.of(bound, bound_table, window)
+    distance = np.linspace(0.0, min(bound_table.length, edited_table.length), 400)
+    reference = headings(bound_path, distance)
+    assert reference[-1] - reference[0] == pytest.approx(-np.pi, abs=0.3)  # turns right
+    alone = headings(WindowedPath.of(edited, edited_table, window), distance)
+    assert np.abs(alone - reference).max() > 1.5 * np.pi
     kept = headings(WindowedPath.of(edited, edited_table, window, reference=bound_path),
                     distance)
     assert np.abs(kept - reference).max() < 0.5 * np.pi
