@@ -35,7 +35,8 @@ from core.solve import bind, solve
 TARGET = 1.3  # issue 12's bound; the generated walk: at most 1.12 over every drag of its
 # 4 points by -2..2 legs sideways x -2..2 along and 150 scales 0.5-2x about points near it
 # The dances miss TARGET (the grid of edits of issue 12: 1.48 at worst, cmu_05_20 and
-# cmu_94_01; the jump clip 1.30): this holds on the shared clips but for the pinned
+# cmu_94_01, 16 edit x mode cells over; the jump clip 1.30): this holds on the shared
+# clips but for the pinned
 # misses below (the draws are derandomized, so they do not find those by chance).
 SHARED_BOUND = 1.4
 SHARED_MOCAP_DIR = clip_io.DEFAULT_DIR
