@@ -182,13 +182,20 @@ def headings(path, distance):
     return np.unwrap(np.arctan2(direction[:, 1], direction[:, 0]))
 
 
-def test_an_edit_that_flips_a_reversals_side_keeps_the_bound_turning_sense():
+@pytest.mark.parametrize("gap", [None, 0.4], ids=["narrow", "wide"])
+def test_an_edit_that_flips_a_reversals_side_keeps_the_bound_turning_sense(gap):
     """The bound path turns right through its reversal (half a turn), the edited one's
     return lies left: on its own its heading turns left, a whole turn away from the bound
     heading after the reversal; given the bound path it turns right as well, so the
-    frame never strays far from the bound one and ends the same way."""
+    frame never strays far from the bound one and ends the same way.
+
+    Wide (the return 0.4 m off, a 1 m window): the chords dip under the reversal's
+    threshold only near the apex (0.27 of their arc at least), where the heading has
+    swung through only part of its half turn; the whole turn is told on the swing between
+    the chords either side that do not span the reversal."""
     window = 1.0
-    bound, edited = hairpin(-1.0), hairpin(1.0)
+    shape = () if gap is None else (gap,)
+    bound, edited = hairpin(-1.0, *shape), hairpin(1.0, *shape)
     bound_table, edited_table = ArcLengthTable.for_curve(bound), ArcLengthTable.for_curve(edited)
     bound_path = WindowedPath.of(bound, bound_table, window)
     distance = np.linspace(0.0, min(bound_table.length, edited_table.length), 400)
@@ -196,27 +203,6 @@ def test_an_edit_that_flips_a_reversals_side_keeps_the_bound_turning_sense():
     assert reference[-1] - reference[0] == pytest.approx(-np.pi, abs=0.3)  # turns right
     alone = headings(WindowedPath.of(edited, edited_table, window), distance)
     assert np.abs(alone - reference).max() > 1.5 * np.pi  # a whole turn apart: the spin
-    kept = headings(WindowedPath.of(edited, edited_table, window, reference=bound_path),
-                    distance)
-    assert np.abs(kept - reference).max() < 0.5 * np.pi
-    assert abs(kept[-1] - reference[-1]) < 0.1
-
-
-def test_a_wide_hairpin_the_edit_flips_keeps_the_bound_turning_sense():
-    """The return 0.4 m off with a 1 m window: the chords dip under the reversal's
-    threshold only near the apex (0.27 of their arc at least), where the heading has
-    swung through only part of its half turn. The whole turn is told on the swing
-    between the chords either side that do not span the reversal: given the bound path
-    the edited heading turns the bound way and ends where it does."""
-    window = 1.0
-    bound, edited = hairpin(-1.0, 0.4), hairpin(1.0, 0.4)
-    bound_table, edited_table = ArcLengthTable.for_curve(bound), ArcLengthTable.for_curve(edited)
-    bound_path = WindowedPath.of(bound, bound_table, window)
-    distance = np.linspace(0.0, min(bound_table.length, edited_table.length), 400)
-    reference = headings(bound_path, distance)
-    assert reference[-1] - reference[0] == pytest.approx(-np.pi, abs=0.3)  # turns right
-    alone = headings(WindowedPath.of(edited, edited_table, window), distance)
-    assert np.abs(alone - reference).max() > 1.5 * np.pi
     kept = headings(WindowedPath.of(edited, edited_table, window, reference=bound_path),
                     distance)
     assert np.abs(kept - reference).max() < 0.5 * np.pi
