@@ -43,6 +43,7 @@ until it measures ``L`` to ``STRETCH_TOLERANCE``.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -224,6 +225,9 @@ def length_plans(motion: Motion, target: float, loop: LoopWindow | None = None,
     return _plans(motion, target, loop, candidates, measure, max_warp, max_error)[0]
 
 
+_SPEEDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 @dataclass(frozen=True, eq=False)
 class Speeds:
     """The clip's root speeds for pacing plans: ``speed`` (N,) horizontal, scene units a
@@ -241,6 +245,15 @@ class Speeds:
 
     @classmethod
     def of(cls, motion: Motion) -> Speeds:
+        """The speeds of ``motion``, found once per motion (a drag plans one clip again
+        and again)."""
+        table = _SPEEDS.get(motion)
+        if table is None:
+            table = _SPEEDS[motion] = cls._of(motion)
+        return table
+
+    @classmethod
+    def _of(cls, motion: Motion) -> Speeds:
         speed, moving = moving_speeds(motion)
         if not moving.any():  # no stride: every frame counts
             moving = np.ones_like(moving)

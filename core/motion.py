@@ -17,7 +17,7 @@ import numpy as np
 from . import bvh
 from . import contacts as contacts_module
 from .foot_lock import detect_leg_contacts
-from .rotations import quat_from_linear
+from .rotations import quat_from_linear, quat_from_matrix
 from .skeleton import Leg, Skeleton, descendants, find_feet, forward_kinematics, rest_pose
 from .track import RootTrack
 
@@ -128,6 +128,14 @@ class Motion:
     def body_positions(self) -> np.ndarray:
         """(N, B, 3) world positions of ``body_joints``."""
         return self.world[:, self.body_joints][:, :, :3, 3]
+
+    @cached_property
+    def basis_quaternions(self) -> np.ndarray:
+        """(N, J, 4) the rotations of ``basis`` as unit quaternions (``quat_from_matrix``
+        of each matrix on its own, so a row of it equals the conversion of that basis
+        alone): made once, for ``core.retime``'s slerps (a drag plays one build again and
+        again)."""
+        return quat_from_matrix(self.basis[..., :3, :3])
 
     def contact_masks(self) -> np.ndarray:
         """(L, N) bool: each leg's contacts as a per-frame mask."""

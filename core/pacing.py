@@ -25,6 +25,8 @@ own rate when the warp plays it 1.26x, its flights at 1.5x.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from .contacts import intervals_of, mask_of
@@ -48,9 +50,21 @@ def _moving_mean(values: np.ndarray, half: int) -> np.ndarray:
     return (summed[high + 1] - summed[low]) / (high - low + 1)
 
 
+_SHARES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def planted_share(motion: Motion) -> np.ndarray:
     """(N,) ``p``: 1 where some foot is planted or the feet are off the ground for less
-    than ``FLIGHT_SECONDS``, 0 in a flight, averaged over ``RAMP_SECONDS``."""
+    than ``FLIGHT_SECONDS``, 0 in a flight, averaged over ``RAMP_SECONDS``. Found once per
+    motion (a drag paces one build again and again): read-only."""
+    share = _SHARES.get(motion)
+    if share is None:
+        share = _SHARES[motion] = _planted_share(motion)
+        share.flags.writeable = False
+    return share
+
+
+def _planted_share(motion: Motion) -> np.ndarray:
     count = len(motion)
     if not len(motion.legs):
         return np.ones(count)

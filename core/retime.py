@@ -19,7 +19,7 @@ import numpy as np
 
 from .contacts import intervals_of
 from .motion import Motion
-from .rotations import quat_from_matrix, quat_to_matrix
+from .rotations import quat_to_matrix
 from .skeleton import ancestors, inverse_similarity
 
 _NLERP_ANGLE = 1e-6  # rad: below this, slerp's sine ratio is replaced by the linear blend
@@ -89,9 +89,10 @@ def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
     low = np.minimum(np.floor(times).astype(np.int64), last - 1)
     t = times - low
     basis = motion.basis if joints is None else motion.basis[:, joints]
+    quaternions = (motion.basis_quaternions if joints is None
+                   else motion.basis_quaternions[:, joints])
     before, after = basis[low], basis[low + 1]
-    blended = quat_slerp(quat_from_matrix(before[..., :3, :3]),
-                         quat_from_matrix(after[..., :3, :3]), t[:, None])
+    blended = quat_slerp(quaternions[low], quaternions[low + 1], t[:, None])
     translation = before[..., :3, 3]
     moved = translation + t[:, None, None] * (after[..., :3, 3] - translation)
     result = np.zeros((len(times),) + basis.shape[1:])
