@@ -8,6 +8,7 @@ stored binding whenever it is missing or stale.
 from __future__ import annotations
 
 import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import bpy
@@ -46,24 +47,50 @@ class CachedBinding:
 
     def __post_init__(self) -> None:
         source = self.source_world[self.fitted]
-        bound = io.rotations.quat_to_matrix(io.WorldTrack(self.frames[self.fitted], source)
-                                            .quaternions)
-        self.unrotated = np.swapaxes(bound, 1, 2) @ source[:, :3, :3]
         self.end_inverses = affine_inverse(source[[0, -1]])
-        # one matrix broadcast to every frame (a timed root's static parent): checked once
-        shared = self.basis_from_armature.strides[0] == 0
-        linear = self.basis_from_armature[:1 if shared else None, :3, :3]
-        self.rigid = bool(
-            np.allclose(self.unrotated, np.eye(3), atol=1e-5)
-            and np.allclose(linear @ np.swapaxes(linear, 1, 2), np.eye(3), atol=1e-5)
-        )
-        self.basis_quaternions = io.rotations.quat_from_matrix(linear)
-        if shared:
-            self.basis_quaternions = np.broadcast_to(self.basis_quaternions,
-                                                     (len(self.frames), 4))
-        self.basis_constant = shared or bool(
-            np.all(self.basis_from_armature == self.basis_from_armature[:1]))
+        self.unrotated, self.rigid, self.basis_quaternions, self.basis_constant = (
+            _linear_parts(source[:, :3, :3], self.basis_from_armature))
         self.writer = io.KeyWriter()
+
+
+_LINEAR_PARTS: OrderedDict[bytes, tuple] = OrderedDict()
+LINEAR_PARTS_KEPT = 4
+
+
+def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray) -> tuple:
+    """``CachedBinding``'s arrays made of the fitted frames' linear parts ``linear``
+    (M, 3, 3) and ``basis_from_armature`` (N, 4, 4) alone: ``unrotated``, ``rigid``,
+    ``basis_quaternions``, ``basis_constant``. Kept for the last ``LINEAR_PARTS_KEPT``
+    inputs (by their bytes): a Length: Curve drag makes a timed root on every step whose
+    travel stretches but whose rotations stay until the frame count changes."""
+    # one matrix broadcast to every frame (a timed root's static parent): checked once
+    shared = basis_from_armature.strides[0] == 0
+    digest = hashlib.sha1(np.ascontiguousarray(linear).tobytes())
+    digest.update(bytes([shared]))
+    digest.update(np.ascontiguousarray(
+        basis_from_armature[:1] if shared else basis_from_armature).tobytes())
+    key = digest.digest()
+    if key in _LINEAR_PARTS:
+        _LINEAR_PARTS.move_to_end(key)
+        return _LINEAR_PARTS[key]
+    bound = io.rotations.quat_to_matrix(io.rotations.quat_from_linear(linear))
+    unrotated = np.swapaxes(bound, 1, 2) @ linear
+    parent = basis_from_armature[:1 if shared else None, :3, :3]
+    rigid = bool(
+        np.allclose(unrotated, np.eye(3), atol=1e-5)
+        and np.allclose(parent @ np.swapaxes(parent, 1, 2), np.eye(3), atol=1e-5)
+    )
+    basis_quaternions = io.rotations.quat_from_matrix(parent)
+    if shared:
+        basis_quaternions = np.broadcast_to(basis_quaternions,
+                                            (len(basis_from_armature), 4))
+    basis_constant = shared or bool(np.all(basis_from_armature == basis_from_armature[:1]))
+    for array in (unrotated, basis_quaternions):
+        array.flags.writeable = False
+    parts = _LINEAR_PARTS[key] = (unrotated, rigid, basis_quaternions, basis_constant)
+    if len(_LINEAR_PARTS) > LINEAR_PARTS_KEPT:
+        _LINEAR_PARTS.popitem(last=False)
+    return parts
 
 
 _cache: dict[int, CachedBinding] = {}

@@ -139,7 +139,8 @@ class TimedEntry:
             binding, at = self.binding(), None
         else:
             binding, at = self.keys_binding(keys)
-        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table()).frame_rotations
+        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table(),
+                     on_bound=True).frame_rotations
 
     def solved(self, curve, keys: np.ndarray | None = None):
         """``solve`` of the timed root on ``curve`` (on output keys ``keys`` alone, when

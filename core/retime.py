@@ -88,14 +88,17 @@ def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
     last = len(motion) - 1
     low = np.minimum(np.floor(times).astype(np.int64), last - 1)
     t = times - low
-    basis = motion.basis if joints is None else motion.basis[:, joints]
-    quaternions = (motion.basis_quaternions if joints is None
-                   else motion.basis_quaternions[:, joints])
-    before, after = basis[low], basis[low + 1]
-    blended = quat_slerp(quaternions[low], quaternions[low + 1], t[:, None])
+    if joints is None:
+        rows, columns = low, slice(None)
+    else:  # the frames and joints picked at once: no copy of the other frames
+        rows, columns = low[:, None], np.asarray(joints, dtype=np.intp).reshape(-1)
+    basis, quaternions = motion.basis, motion.basis_quaternions
+    before, after = basis[rows, columns], basis[rows + 1, columns]
+    blended = quat_slerp(quaternions[rows, columns], quaternions[rows + 1, columns],
+                         t[:, None])
     translation = before[..., :3, 3]
     moved = translation + t[:, None, None] * (after[..., :3, 3] - translation)
-    result = np.zeros((len(times),) + basis.shape[1:])
+    result = np.zeros(before.shape)
     result[..., :3, :3] = quat_to_matrix(blended)
     result[..., :3, 3] = moved
     result[..., 3, 3] = 1.0

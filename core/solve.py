@@ -302,7 +302,7 @@ def _time_points(curve, table: ArcLengthTable, u: np.ndarray, window: float,
 
 
 def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
-          table: ArcLengthTable | None = None) -> SolvedMotion:
+          table: ArcLengthTable | None = None, on_bound: bool = False) -> SolvedMotion:
     """Root motion of ``binding`` re-solved onto ``curve`` (possibly edited).
 
     ``frames``: indices (not a mask) of the frames to solve (default: all); the arrays
@@ -311,7 +311,10 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
     for) and, with a heading window of 0, frames where the path's tangent vanishes (a
     cusp: they take the heading of the last valid frame before them among those asked
     for, else the first after; "vanishes" is relative to the largest tangent among them).
-    ``table``: ``ArcLengthTable.for_curve(curve)`` when already made.
+    ``table``: ``ArcLengthTable.for_curve(curve)`` when already made. ``on_bound``:
+    ``curve`` is the one ``binding`` was bound to (and ``table`` the table it was bound
+    with): its windowed path is the binding's own (``binding.path``: a path's reversals
+    swing as they do on itself), not made again.
     """
     if frames is not None:
         frames = np.asarray(frames)
@@ -320,13 +323,14 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
         binding = _restricted(binding, frames.astype(np.int64))
     table = ArcLengthTable.for_curve(curve) if table is None else table
     window = binding.heading_window
+    path = binding.path if on_bound and binding.path is not None else None
     if binding.progress == TIME:
         u = binding.u_time
         point, tangent = _time_points(curve, table, u, window, binding.point_window,
-                                      binding.path)
+                                      binding.path, path)
     else:
         point, tangent, u = _path_points(curve, table, binding.distance, window,
-                                         binding.point_window, binding.path)
+                                         binding.point_window, binding.path, path)
     if binding.orientation == HEADING:
         positions, rotations, frames = _compose_heading(tangent, point, binding)
         return SolvedMotion(positions, rotations, u, table.length, frames)

@@ -13,7 +13,9 @@ frames exactly as the whole output is on those frames.
 
 from __future__ import annotations
 
+import hashlib
 import weakref
+from collections import OrderedDict
 
 import numpy as np
 
@@ -30,7 +32,8 @@ from .foot_lock import (
 from .motion import Motion
 
 _BUILD_GROUND: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-_HELD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_HELD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # build -> {times: held}
+HELD_KEPT = 4
 
 
 def build_ground(built: Motion) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
@@ -51,17 +54,28 @@ def build_ground(built: Motion) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarra
 def held_frames(timed) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """Per leg, the output frames (M,) bool a contact's boundary correction holds over
     (``foot_lock.hold_mask`` of the carried contacts and near-ground frames), and the
-    knee hinges: ``plan_foot_lock``'s ``held`` and ``hinges`` for ``timed``."""
-    cached = _HELD.get(timed)
-    if cached is None:
-        built = timed.built
-        lows, hinges = build_ground(built)
-        nearest = np.clip(np.rint(timed.times).astype(np.int64), 0, len(built) - 1)
-        blend = default_blend_frames(built.fps)
-        held = tuple(hold_mask(intervals, low[nearest], blend)
-                     for intervals, low in zip(timed.contacts, lows, strict=True))
-        cached = _HELD[timed] = (held, hinges)
-    return cached
+    knee hinges: ``plan_foot_lock``'s ``held`` and ``hinges`` for ``timed``. They depend
+    on its build and the times it plays alone (not on its travel's stretch): kept per
+    build for the last ``HELD_KEPT`` times (a drag's steps play the same times until the
+    frame count changes)."""
+    built = timed.built
+    kept = _HELD.get(built)
+    if kept is None:
+        kept = _HELD[built] = OrderedDict()
+    times = np.ascontiguousarray(timed.times, dtype=float)
+    key = hashlib.sha1(times.tobytes()).digest()
+    if key in kept:
+        kept.move_to_end(key)
+        return kept[key]
+    lows, hinges = build_ground(built)
+    nearest = np.clip(np.rint(times).astype(np.int64), 0, len(built) - 1)
+    blend = default_blend_frames(built.fps)
+    held = tuple(hold_mask(intervals, low[nearest], blend)
+                 for intervals, low in zip(timed.contacts, lows, strict=True))
+    kept[key] = (held, hinges)
+    if len(kept) > HELD_KEPT:
+        kept.popitem(last=False)
+    return kept[key]
 
 
 def timed_plan(timed, world: np.ndarray, path: np.ndarray) -> FootLockPlan:

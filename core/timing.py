@@ -191,9 +191,10 @@ class TimedMotion:
         return _played_root(self.built, self.times, self.travel_scale, self.stride_scale,
                             self.stride_free)
 
-    @property
+    @cached_property
     def contacts(self) -> tuple[np.ndarray, ...]:
-        """``motion.contacts`` (each leg's, carried from the build) without playing it."""
+        """``motion.contacts`` (each leg's, carried from the build) without playing it:
+        carried once (the lock's plan and window read them several times a step)."""
         return carried_contacts(self.built, self.times)
 
     def played_joints(self, joints, frames: np.ndarray | None = None

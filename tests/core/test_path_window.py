@@ -209,3 +209,20 @@ def test_the_bound_path_as_its_own_reference_changes_nothing():
     path = WindowedPath.of(curve, table, window)
     again = WindowedPath.of(curve, table, window, reference=path)
     np.testing.assert_array_equal(again.samples, path.samples)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_solve_on_the_bound_curve_may_take_the_bindings_own_path(mode):
+    """``solve(..., on_bound=True)`` on the curve the track was bound to reuses the
+    binding's windowed path instead of making it again: the same frames, bit for bit
+    (the whole track and a few frames alone)."""
+    track = out_and_back()
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
+    table = ArcLengthTable.for_curve(fit.curve)
+    binding = bind(track, fit.curve, mode, fps=60)
+    assert binding.path is not None
+    for frames in (None, np.array([0, 100, len(track) - 1])):
+        made = solve(binding, fit.curve, frames, table=table)
+        reused = solve(binding, fit.curve, frames, table=table, on_bound=True)
+        for name in ("positions", "rotations", "parameters", "frame_rotations"):
+            np.testing.assert_array_equal(getattr(reused, name), getattr(made, name))

@@ -3,6 +3,8 @@ its own frames and locks as the whole timed plan does there."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,24 @@ def test_the_plan_takes_held_frames_and_hinges_as_given(timed_walk):
     lows, build_hinges = timed_lock.build_ground(built)
     assert hinges is build_hinges and len(held_timed) == len(lows) == len(built.legs)
     assert all(mask.shape == (len(timed),) and mask.any() for mask in held_timed)
+
+
+def test_held_frames_are_kept_per_build_and_times(timed_walk):
+    """Another timing of the same build playing the same times (a drag step whose
+    stretch moved but not its frame count) is given the held frames already found; other
+    times get their own, as found afresh."""
+    timed = timed_walk[0]
+    held, _ = timed_lock.held_frames(timed)
+    stretched = dataclasses.replace(timed, travel_scale=1.01 * timed.travel_scale,
+                                    played=None, times=timed.times.copy())
+    assert timed_lock.held_frames(stretched)[0] is held
+    later = np.minimum(timed.times + 0.5, len(timed.built) - 1.0)
+    other = dataclasses.replace(timed, times=later, played=None)
+    other_held = timed_lock.held_frames(other)[0]
+    assert other_held is not held
+    lows, _ = timed_lock.build_ground(timed.built)
+    nearest = np.clip(np.rint(later).astype(np.int64), 0, len(timed.built) - 1)
+    blend = foot_lock.default_blend_frames(timed.built.fps)
+    for mask, intervals, low in zip(other_held, other.contacts, lows, strict=True):
+        np.testing.assert_array_equal(mask, foot_lock.hold_mask(intervals, low[nearest],
+                                                                blend))
