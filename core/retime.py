@@ -15,6 +15,10 @@ distance along its path times ``factor``; heights untouched).
 
 from __future__ import annotations
 
+import hashlib
+import weakref
+from collections import OrderedDict
+
 import numpy as np
 
 from .contacts import intervals_of
@@ -103,6 +107,30 @@ def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
     result[..., :3, 3] = moved
     result[..., 3, 3] = 1.0
     return result
+
+
+_KEPT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # motion -> {key: bases}
+KEPT_PLAYS = 4
+
+
+def kept_retimed_bases(motion: Motion, times: np.ndarray, joints) -> np.ndarray:
+    """``retimed_bases(motion, times, joints)``, read-only, kept per motion for the last
+    ``KEPT_PLAYS`` times and joints asked for (by their bytes): a drag's steps play one
+    build at the same times, only its travel stretched, until the frame count changes."""
+    times = np.ascontiguousarray(times, dtype=float).reshape(-1)
+    joints = np.asarray(joints, dtype=np.intp).reshape(-1)
+    key = hashlib.sha1(times.tobytes() + b"|" + joints.tobytes()).digest()
+    kept = _KEPT.get(motion)
+    if kept is None:
+        kept = _KEPT[motion] = OrderedDict()
+    if key in kept:
+        kept.move_to_end(key)
+        return kept[key]
+    bases = kept[key] = retimed_bases(motion, times, joints)
+    bases.flags.writeable = False
+    if len(kept) > KEPT_PLAYS:
+        kept.popitem(last=False)
+    return bases
 
 
 def _chain_world(motion: Motion, times: np.ndarray) -> dict[int, np.ndarray]:

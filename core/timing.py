@@ -69,6 +69,7 @@ from .motion import Motion
 from .pacing import pace_times
 from .retime import (
     carried_contacts,
+    kept_retimed_bases,
     played_bases,
     played_root,
     retime,
@@ -209,7 +210,7 @@ class TimedMotion:
         frames = np.arange(len(self)) if frames is None else np.asarray(frames)
         basis = np.zeros((len(frames), skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
-        basis[:, needed] = retimed_bases(built, self.times[frames], needed)
+        basis[:, needed] = kept_retimed_bases(built, self.times[frames], needed)
         if self.travel_scale != 1.0 or self.stride_scale != 1.0:
             root, parents = self.root
             basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]

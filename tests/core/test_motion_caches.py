@@ -11,7 +11,7 @@ import pytest
 from core.length import Speeds
 from core.motion import Motion
 from core.pacing import _planted_share, planted_share
-from core.retime import retimed_bases
+from core.retime import kept_retimed_bases, retimed_bases
 from core.rotations import quat_from_matrix
 from core.sample_clip import make_walk
 
@@ -52,3 +52,17 @@ def test_speeds_are_found_once(walk) -> None:
     assert Speeds.of(walk) is speeds
     fresh = Speeds._of(walk)
     assert np.array_equal(speeds.speed, fresh.speed) and speeds.median == fresh.median
+
+
+def test_kept_retimed_bases_are_the_play_kept_per_times_and_joints(walk) -> None:
+    times = np.linspace(0.0, len(walk) - 1.0, 2 * len(walk))[10:60]
+    joints = [0, 1, 2]
+    kept = kept_retimed_bases(walk, times, joints)
+    assert kept_retimed_bases(walk, times.copy(), list(joints)) is kept
+    assert not kept.flags.writeable
+    assert np.array_equal(kept, retimed_bases(walk, times, joints))
+    later = kept_retimed_bases(walk, times + 0.25, joints)  # other times: played again
+    assert later is not kept
+    assert np.array_equal(later, retimed_bases(walk, times + 0.25, joints))
+    other = kept_retimed_bases(walk, times, [0, 1])  # other joints too
+    assert np.array_equal(other, retimed_bases(walk, times, [0, 1]))
