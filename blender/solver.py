@@ -44,12 +44,13 @@ class CachedBinding:
     contact_feet: frozenset[str] = frozenset()  # the contact rows' foot names
     timing: object = None  # timing.TimingSource when the binding is timed
     timed: object = None  # timing.TimedEntry: the last timed solve
+    keep_linear: bool = False  # a timed root: its linear parts kept (``_linear_parts``)
 
     def __post_init__(self) -> None:
         source = self.source_world[self.fitted]
         self.end_inverses = affine_inverse(source[[0, -1]])
         self.unrotated, self.rigid, self.basis_quaternions, self.basis_constant = (
-            _linear_parts(source[:, :3, :3], self.basis_from_armature))
+            _linear_parts(source[:, :3, :3], self.basis_from_armature, self.keep_linear))
         self.writer = io.KeyWriter()
 
 
@@ -57,22 +58,26 @@ _LINEAR_PARTS: OrderedDict[bytes, tuple] = OrderedDict()
 LINEAR_PARTS_KEPT = 4
 
 
-def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray) -> tuple:
+def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray,
+                  keep: bool = False) -> tuple:
     """``CachedBinding``'s arrays made of the fitted frames' linear parts ``linear``
     (M, 3, 3) and ``basis_from_armature`` (N, 4, 4) alone: ``unrotated``, ``rigid``,
-    ``basis_quaternions``, ``basis_constant``. Kept for the last ``LINEAR_PARTS_KEPT``
-    inputs (by their bytes): a Length: Curve drag makes a timed root on every step whose
-    travel stretches but whose rotations stay until the frame count changes."""
+    ``basis_quaternions``, ``basis_constant``. ``keep``: kept for the last
+    ``LINEAR_PARTS_KEPT`` inputs (by their bytes): a Length: Curve drag makes a timed
+    root on every step whose travel stretches but whose rotations stay until the frame
+    count changes."""
     # one matrix broadcast to every frame (a timed root's static parent): checked once
     shared = basis_from_armature.strides[0] == 0
-    digest = hashlib.sha1(np.ascontiguousarray(linear).tobytes())
-    digest.update(bytes([shared]))
-    digest.update(np.ascontiguousarray(
-        basis_from_armature[:1] if shared else basis_from_armature).tobytes())
-    key = digest.digest()
-    if key in _LINEAR_PARTS:
-        _LINEAR_PARTS.move_to_end(key)
-        return _LINEAR_PARTS[key]
+    key = None
+    if keep:
+        digest = hashlib.sha1(np.ascontiguousarray(linear).tobytes())
+        digest.update(bytes([shared]))
+        digest.update(np.ascontiguousarray(
+            basis_from_armature[:1] if shared else basis_from_armature).tobytes())
+        key = digest.digest()
+        if key in _LINEAR_PARTS:
+            _LINEAR_PARTS.move_to_end(key)
+            return _LINEAR_PARTS[key]
     bound = io.rotations.quat_to_matrix(io.rotations.quat_from_linear(linear))
     unrotated = np.swapaxes(bound, 1, 2) @ linear
     parent = basis_from_armature[:1 if shared else None, :3, :3]
@@ -85,11 +90,13 @@ def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray) -> tuple:
         basis_quaternions = np.broadcast_to(basis_quaternions,
                                             (len(basis_from_armature), 4))
     basis_constant = shared or bool(np.all(basis_from_armature == basis_from_armature[:1]))
-    for array in (unrotated, basis_quaternions):
-        array.flags.writeable = False
-    parts = _LINEAR_PARTS[key] = (unrotated, rigid, basis_quaternions, basis_constant)
-    if len(_LINEAR_PARTS) > LINEAR_PARTS_KEPT:
-        _LINEAR_PARTS.popitem(last=False)
+    parts = (unrotated, rigid, basis_quaternions, basis_constant)
+    if key is not None:
+        for array in (unrotated, basis_quaternions):
+            array.flags.writeable = False
+        _LINEAR_PARTS[key] = parts
+        if len(_LINEAR_PARTS) > LINEAR_PARTS_KEPT:
+            _LINEAR_PARTS.popitem(last=False)
     return parts
 
 
@@ -109,6 +116,7 @@ def live_drags() -> bool:
 def clear_cache() -> None:
     """Forget every cached binding (file load, undo): they are rebuilt on demand."""
     _cache.clear()
+    _LINEAR_PARTS.clear()
 
 
 def forget(ob) -> None:

@@ -383,7 +383,8 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     bone = settings.fitted_bone
     cached = solver.CachedBinding(  # its path_binding: TimedEntry.binding (bound lazily)
         key, bone, frames, slice(0, len(frames)), world, from_object,
-        source.channels[bone].euler_reference if bone in source.channels else None, None)
+        source.channels[bone].euler_reference if bone in source.channels else None, None,
+        keep_linear=True)
     te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
                     curve_table=(curve, table), walk_end=walk_end)
     if settings.lock_feet:

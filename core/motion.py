@@ -129,13 +129,22 @@ class Motion:
         """(N, B, 3) world positions of ``body_joints``."""
         return self.world[:, self.body_joints][:, :, :3, 3]
 
-    @cached_property
-    def basis_quaternions(self) -> np.ndarray:
-        """(N, J, 4) the rotations of ``basis`` as unit quaternions (``quat_from_matrix``
-        of each matrix on its own, so a row of it equals the conversion of that basis
-        alone): made once, for ``core.retime``'s slerps (a drag plays one build again and
-        again)."""
-        return quat_from_matrix(self.basis[..., :3, :3])
+    def basis_quaternions(self, rows: np.ndarray) -> np.ndarray:
+        """(K, J, 4) the rotations of ``basis[rows]`` (K,) as unit quaternions
+        (``quat_from_matrix`` of each matrix on its own), for ``core.retime``'s slerps:
+        each frame converted once, when first asked for (a drag plays a window of one
+        build again and again; the whole clip converts as it plays)."""
+        store = self.__dict__.get("_quaternions")
+        if store is None:
+            store = (np.empty(self.basis.shape[:2] + (4,)), np.zeros(len(self), dtype=bool))
+            self.__dict__["_quaternions"] = store  # frozen: set as cached_property does
+        quaternions, known = store
+        rows = np.asarray(rows, dtype=np.intp)
+        missing = np.unique(rows[~known[rows]])
+        if len(missing):
+            quaternions[missing] = quat_from_matrix(self.basis[missing, :, :3, :3])
+            known[missing] = True
+        return quaternions[rows]
 
     def contact_masks(self) -> np.ndarray:
         """(L, N) bool: each leg's contacts as a per-frame mask."""

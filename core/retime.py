@@ -96,10 +96,10 @@ def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
         rows, columns = low, slice(None)
     else:  # the frames and joints picked at once: no copy of the other frames
         rows, columns = low[:, None], np.asarray(joints, dtype=np.intp).reshape(-1)
-    basis, quaternions = motion.basis, motion.basis_quaternions
+    basis = motion.basis
     before, after = basis[rows, columns], basis[rows + 1, columns]
-    blended = quat_slerp(quaternions[rows, columns], quaternions[rows + 1, columns],
-                         t[:, None])
+    blended = quat_slerp(motion.basis_quaternions(low)[:, columns],
+                         motion.basis_quaternions(low + 1)[:, columns], t[:, None])
     translation = before[..., :3, 3]
     moved = translation + t[:, None, None] * (after[..., :3, 3] - translation)
     result = np.zeros(before.shape)

@@ -207,10 +207,12 @@ class TimedMotion:
         built = self.built
         skeleton, joint = built.skeleton, built.motion_joint
         needed = closure(skeleton, [*joints, joint])
+        window = frames is not None  # a drag step's window: its play kept (small)
         frames = np.arange(len(self)) if frames is None else np.asarray(frames)
         basis = np.zeros((len(frames), skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
-        basis[:, needed] = kept_retimed_bases(built, self.times[frames], needed)
+        play = kept_retimed_bases if window else retimed_bases
+        basis[:, needed] = play(built, self.times[frames], needed)
         if self.travel_scale != 1.0 or self.stride_scale != 1.0:
             root, parents = self.root
             basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]

@@ -22,13 +22,17 @@ def walk() -> Motion:
 
 
 def test_basis_quaternions_are_each_basis_converted_alone(walk) -> None:
-    quaternions = walk.basis_quaternions
-    assert quaternions is walk.basis_quaternions
-    assert quaternions.shape == (len(walk), walk.skeleton.joint_count, 4)
-    for frame in (0, len(walk) // 2, len(walk) - 1):
+    """Asked for a few frames (some twice), then for every frame: each row is its bases
+    converted alone, whichever call converted it."""
+    rows = np.array([5, 0, 5, len(walk) - 1])
+    few = walk.basis_quaternions(rows)
+    every = walk.basis_quaternions(np.arange(len(walk)))
+    assert few.shape == (len(rows), walk.skeleton.joint_count, 4)
+    np.testing.assert_array_equal(few, every[rows])
+    for frame in (0, 5, len(walk) // 2, len(walk) - 1):
         for joint in (0, walk.skeleton.joint_count - 1):
             alone = quat_from_matrix(walk.basis[frame, joint, :3, :3][None])[0]
-            assert np.array_equal(quaternions[frame, joint], alone)
+            assert np.array_equal(every[frame, joint], alone)
 
 
 def test_retimed_bases_of_a_few_frames_and_joints_equal_the_whole_play(walk) -> None:
