@@ -139,7 +139,8 @@ class TimedEntry:
             binding, at = self.binding(), None
         else:
             binding, at = self.keys_binding(keys)
-        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table()).frame_rotations
+        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table(),
+                     on_bound=True).frame_rotations
 
     def solved(self, curve, keys: np.ndarray | None = None):
         """``solve`` of the timed root on ``curve`` (on output keys ``keys`` alone, when
@@ -382,7 +383,8 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     bone = settings.fitted_bone
     cached = solver.CachedBinding(  # its path_binding: TimedEntry.binding (bound lazily)
         key, bone, frames, slice(0, len(frames)), world, from_object,
-        source.channels[bone].euler_reference if bone in source.channels else None, None)
+        source.channels[bone].euler_reference if bone in source.channels else None, None,
+        keep_linear=True)
     te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
                     curve_table=(curve, table), walk_end=walk_end)
     if settings.lock_feet:

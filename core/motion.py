@@ -17,7 +17,7 @@ import numpy as np
 from . import bvh
 from . import contacts as contacts_module
 from .foot_lock import detect_leg_contacts
-from .rotations import quat_from_linear
+from .rotations import quat_from_linear, quat_from_matrix
 from .skeleton import Leg, Skeleton, descendants, find_feet, forward_kinematics, rest_pose
 from .track import RootTrack
 
@@ -128,6 +128,23 @@ class Motion:
     def body_positions(self) -> np.ndarray:
         """(N, B, 3) world positions of ``body_joints``."""
         return self.world[:, self.body_joints][:, :, :3, 3]
+
+    def basis_quaternions(self, rows: np.ndarray) -> np.ndarray:
+        """(K, J, 4) the rotations of ``basis[rows]`` (K,) as unit quaternions
+        (``quat_from_matrix`` of each matrix on its own), for ``core.retime``'s slerps:
+        each frame converted once, when first asked for (a drag plays a window of one
+        build again and again; the whole clip converts as it plays)."""
+        store = self.__dict__.get("_quaternions")
+        if store is None:
+            store = (np.empty(self.basis.shape[:2] + (4,)), np.zeros(len(self), dtype=bool))
+            self.__dict__["_quaternions"] = store  # frozen: set as cached_property does
+        quaternions, known = store
+        rows = np.asarray(rows, dtype=np.intp)
+        missing = np.unique(rows[~known[rows]])
+        if len(missing):
+            quaternions[missing] = quat_from_matrix(self.basis[missing, :, :3, :3])
+            known[missing] = True
+        return quaternions[rows]
 
     def contact_masks(self) -> np.ndarray:
         """(L, N) bool: each leg's contacts as a per-frame mask."""

@@ -15,11 +15,15 @@ distance along its path times ``factor``; heights untouched).
 
 from __future__ import annotations
 
+import hashlib
+import weakref
+from collections import OrderedDict
+
 import numpy as np
 
 from .contacts import intervals_of
 from .motion import Motion
-from .rotations import quat_from_matrix, quat_to_matrix
+from .rotations import quat_to_matrix
 from .skeleton import ancestors, inverse_similarity
 
 _NLERP_ANGLE = 1e-6  # rad: below this, slerp's sine ratio is replaced by the linear blend
@@ -88,17 +92,45 @@ def retimed_bases(motion: Motion, times: np.ndarray, joints=None) -> np.ndarray:
     last = len(motion) - 1
     low = np.minimum(np.floor(times).astype(np.int64), last - 1)
     t = times - low
-    basis = motion.basis if joints is None else motion.basis[:, joints]
-    before, after = basis[low], basis[low + 1]
-    blended = quat_slerp(quat_from_matrix(before[..., :3, :3]),
-                         quat_from_matrix(after[..., :3, :3]), t[:, None])
+    if joints is None:
+        rows, columns = low, slice(None)
+    else:  # the frames and joints picked at once: no copy of the other frames
+        rows, columns = low[:, None], np.asarray(joints, dtype=np.intp).reshape(-1)
+    basis = motion.basis
+    before, after = basis[rows, columns], basis[rows + 1, columns]
+    blended = quat_slerp(motion.basis_quaternions(low)[:, columns],
+                         motion.basis_quaternions(low + 1)[:, columns], t[:, None])
     translation = before[..., :3, 3]
     moved = translation + t[:, None, None] * (after[..., :3, 3] - translation)
-    result = np.zeros((len(times),) + basis.shape[1:])
+    result = np.zeros(before.shape)
     result[..., :3, :3] = quat_to_matrix(blended)
     result[..., :3, 3] = moved
     result[..., 3, 3] = 1.0
     return result
+
+
+_KEPT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # motion -> {key: bases}
+KEPT_PLAYS = 4
+
+
+def kept_retimed_bases(motion: Motion, times: np.ndarray, joints) -> np.ndarray:
+    """``retimed_bases(motion, times, joints)``, read-only, kept per motion for the last
+    ``KEPT_PLAYS`` times and joints asked for (by their bytes): a drag's steps play one
+    build at the same times, only its travel stretched, until the frame count changes."""
+    times = np.ascontiguousarray(times, dtype=float).reshape(-1)
+    joints = np.asarray(joints, dtype=np.intp).reshape(-1)
+    key = hashlib.sha1(times.tobytes() + b"|" + joints.tobytes()).digest()
+    kept = _KEPT.get(motion)
+    if kept is None:
+        kept = _KEPT[motion] = OrderedDict()
+    if key in kept:
+        kept.move_to_end(key)
+        return kept[key]
+    bases = kept[key] = retimed_bases(motion, times, joints)
+    bases.flags.writeable = False
+    if len(kept) > KEPT_PLAYS:
+        kept.popitem(last=False)
+    return bases
 
 
 def _chain_world(motion: Motion, times: np.ndarray) -> dict[int, np.ndarray]:

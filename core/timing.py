@@ -74,6 +74,7 @@ from .pacing import pace_times
 from .progress import standing_runs
 from .retime import (
     carried_contacts,
+    kept_retimed_bases,
     played_bases,
     played_root,
     retime,
@@ -196,9 +197,10 @@ class TimedMotion:
         return _played_root(self.built, self.times, self.travel_scale, self.stride_scale,
                             self.stride_free)
 
-    @property
+    @cached_property
     def contacts(self) -> tuple[np.ndarray, ...]:
-        """``motion.contacts`` (each leg's, carried from the build) without playing it."""
+        """``motion.contacts`` (each leg's, carried from the build) without playing it:
+        carried once (the lock's plan and window read them several times a step)."""
         return carried_contacts(self.built, self.times)
 
     def played_joints(self, joints, frames: np.ndarray | None = None
@@ -210,10 +212,12 @@ class TimedMotion:
         built = self.built
         skeleton, joint = built.skeleton, built.motion_joint
         needed = closure(skeleton, [*joints, joint])
+        window = frames is not None  # a drag step's window: its play kept (small)
         frames = np.arange(len(self)) if frames is None else np.asarray(frames)
         basis = np.zeros((len(frames), skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
-        basis[:, needed] = retimed_bases(built, self.times[frames], needed)
+        play = kept_retimed_bases if window else retimed_bases
+        basis[:, needed] = play(built, self.times[frames], needed)
         if self.travel_scale != 1.0 or self.stride_scale != 1.0:
             root, parents = self.root
             basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]
