@@ -27,7 +27,8 @@ Length: Curve walks). A run played faster than its own rate is then paced
 mark on its time, so every segment keeps its mean rate). Poses are resampled by slerp
 and contacts carried (``core.retime``). The warped (and paced) motion's distances are
 measured again and the marks' aims corrected until every mark is met (``MEET_TOLERANCE``
-of the curve's length).
+of the curve's length); a correction that pushes a rate out of the range is halved back
+towards the last measured aims (``MEET_BACKTRACKS`` times at most).
 
 The clip plays within ``MIN_RATE``-``MAX_RATE`` of its own rate: every segment's mean
 playback rate (speed and level; eased, each level at its segment's mean speed) must lie
@@ -94,6 +95,7 @@ EASE_SECONDS = 0.5  # the rate eases from one level to the next over +- this at 
 RATE_COST = 15.0  # % of a leg of seam error worth a playback rate off the source's by e
 MAX_STRETCH = 20.0  # the output is at most this x the motion's frames (a tiny speed)
 MEET_ITERATIONS = 5  # measure-and-correct passes that meet the marks
+MEET_BACKTRACKS = 4  # halvings of a correction that pushed a rate out of the range
 MEET_TOLERANCE = 1e-4  # of the curve's length: a mark met
 BUILDS_KEPT = 4  # built motions a BuildCache keeps (a curve's length asks for 1-3 counts)
 STRIDE_STEP = 0.01  # the longer strides' share of a stretch is a whole number of these
@@ -765,8 +767,9 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
     tolerance = MEET_TOLERANCE * curve_length
     ends = np.array([m.is_end for m in marks], dtype=bool)
     best, previous = None, None
-    for iteration in range(MEET_ITERATIONS):
-        if iteration == 0:
+    measured = backtracks = 0
+    while measured < MEET_ITERATIONS:
+        if measured == 0:
             timed = choice  # the first pass: the choice's own warp (its aims, its stretch)
         else:
             timed = _schedule(build, marks, aims, first, speed, fps, rate_range,
@@ -774,7 +777,11 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         if timed.problem is not None:  # a correction pushed a rate out of the range
             if best is None:
                 raise timed.problem
-            break  # the marks are met as closely as the passes within it did
+            if previous is None or backtracks == MEET_BACKTRACKS:
+                break  # the marks are met as closely as the passes within it did
+            aims, backtracks = 0.5 * (aims + previous[0]), backtracks + 1  # half the step
+            continue
+        measured += 1
         paced = pace_times(timed.warp.times, timed.warp.rates, build.motion,
                            np.concatenate(([0], frames, [len(timed.warp.times) - 1])))
         if scale_free:  # measured with the strides alone (the same for every stretch)

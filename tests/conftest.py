@@ -4,6 +4,7 @@
 - ``shared_mocap_dir``: ``<repo>/../shared/mocap`` (real BVH clips, not in the repo).
 - ``shared_clip(name)``: path of one shared clip; skips the test cleanly if absent.
 - ``tmp_out``: a fresh per-test output directory.
+- Hypothesis profile ``ci`` (``HYPOTHESIS_PROFILE=ci``, set by .ci/run): derandomized.
 
 Tests that use the shared clips should also carry ``@pytest.mark.shared``; the
 ``shared_clip`` fixture adds that marker itself, so ``-m "not shared"`` deselects them
@@ -21,6 +22,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_MOCAP_DIR = REPO_ROOT.parent / "shared" / "mocap"
@@ -46,6 +48,11 @@ def _isolate_blender_user_dirs() -> None:
 
 
 _isolate_blender_user_dirs()
+
+# Property tests draw new examples on every local run (a failure found is pinned with
+# @example); CI (.ci/run) runs them derandomized, so a run there is repeatable.
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture(scope="session")

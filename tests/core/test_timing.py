@@ -390,6 +390,7 @@ def test_contacts_are_carried_along(walk) -> None:
 # the passes swung about the second mark (aim + error overshoots): missed by 5.2e-4 of the
 # length before the secant correction
 @example(fractions=[0.75, 0.48046875], rates=[1.0, 1.15625, 1.0, 1.0], end=False)
+@example(fractions=[0.25, 0.375, 0.48002579500684106], rates=[1.0, 1.0, 1.15625, 1.0], end=False)
 def test_any_marks_within_the_range_are_met(walk, fractions, rates, end) -> None:
     """Marks placed where the clip arrives at a playback rate in 0.85-1.18x: all met, the
     rate within 0.75-1.33x."""
