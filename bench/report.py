@@ -89,10 +89,15 @@ def targets_summary(misses: Sequence[Sequence[str]], rows: str, issue: int) -> s
     """One sentence: how many of the rows (``misses``: per row, the targets it missed)
     meet every target of ``issue``, and which targets were missed how often."""
     counts = {name: sum(name in row for row in misses) for row in misses for name in row}
-    missed = ": missed " + ", ".join(
-        f"{name} ({count})" for name, count in sorted(counts.items())) if counts else ""
+    refused = counts.pop("refused", 0)
+    parts = []
+    if counts:
+        parts.append("missed " + ", ".join(
+            f"{name} ({count})" for name, count in sorted(counts.items())))
+    if refused:
+        parts.append(f"refused with a message ({refused})")
     return (f"{sum(not row for row in misses)} of {len(misses)} {rows} rows meet every "
-            f"target of issue {issue}{missed}.")
+            f"target of issue {issue}" + (": " + "; ".join(parts) if parts else "") + ".")
 
 
 def verdict(met: bool) -> str:
