@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..core.memo import array_digest, remembered
 from ..core.skeleton import affine_inverse
 from ..core.solve import PathBinding, bind, solve
 from . import binding, io, renames, timing
@@ -68,16 +69,22 @@ def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray,
     count changes."""
     # one matrix broadcast to every frame (a timed root's static parent): checked once
     shared = basis_from_armature.strides[0] == 0
-    key = None
-    if keep:
-        digest = hashlib.sha1(np.ascontiguousarray(linear).tobytes())
-        digest.update(bytes([shared]))
-        digest.update(np.ascontiguousarray(
-            basis_from_armature[:1] if shared else basis_from_armature).tobytes())
-        key = digest.digest()
-        if key in _LINEAR_PARTS:
-            _LINEAR_PARTS.move_to_end(key)
-            return _LINEAR_PARTS[key]
+    if not keep:
+        return _made_linear_parts(linear, basis_from_armature, shared)
+
+    def made() -> tuple:
+        parts = _made_linear_parts(linear, basis_from_armature, shared)
+        for array in (parts[0], parts[2]):
+            array.flags.writeable = False
+        return parts
+
+    key = array_digest(linear, np.array([*basis_from_armature.shape, shared]),
+                       basis_from_armature[:1] if shared else basis_from_armature)
+    return remembered(_LINEAR_PARTS, key, LINEAR_PARTS_KEPT, made)
+
+
+def _made_linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray,
+                       shared: bool) -> tuple:
     bound = io.rotations.quat_to_matrix(io.rotations.quat_from_linear(linear))
     unrotated = np.swapaxes(bound, 1, 2) @ linear
     parent = basis_from_armature[:1 if shared else None, :3, :3]
@@ -90,14 +97,7 @@ def _linear_parts(linear: np.ndarray, basis_from_armature: np.ndarray,
         basis_quaternions = np.broadcast_to(basis_quaternions,
                                             (len(basis_from_armature), 4))
     basis_constant = shared or bool(np.all(basis_from_armature == basis_from_armature[:1]))
-    parts = (unrotated, rigid, basis_quaternions, basis_constant)
-    if key is not None:
-        for array in (unrotated, basis_quaternions):
-            array.flags.writeable = False
-        _LINEAR_PARTS[key] = parts
-        if len(_LINEAR_PARTS) > LINEAR_PARTS_KEPT:
-            _LINEAR_PARTS.popitem(last=False)
-    return parts
+    return unrotated, rigid, basis_quaternions, basis_constant
 
 
 _cache: dict[int, CachedBinding] = {}

@@ -15,13 +15,13 @@ distance along its path times ``factor``; heights untouched).
 
 from __future__ import annotations
 
-import hashlib
 import weakref
 from collections import OrderedDict
 
 import numpy as np
 
 from .contacts import intervals_of
+from .memo import array_digest, remembered
 from .motion import Motion
 from .rotations import quat_to_matrix
 from .skeleton import ancestors, inverse_similarity
@@ -119,18 +119,16 @@ def kept_retimed_bases(motion: Motion, times: np.ndarray, joints) -> np.ndarray:
     build at the same times, only its travel stretched, until the frame count changes."""
     times = np.ascontiguousarray(times, dtype=float).reshape(-1)
     joints = np.asarray(joints, dtype=np.intp).reshape(-1)
-    key = hashlib.sha1(times.tobytes() + b"|" + joints.tobytes()).digest()
     kept = _KEPT.get(motion)
     if kept is None:
         kept = _KEPT[motion] = OrderedDict()
-    if key in kept:
-        kept.move_to_end(key)
-        return kept[key]
-    bases = kept[key] = retimed_bases(motion, times, joints)
-    bases.flags.writeable = False
-    if len(kept) > KEPT_PLAYS:
-        kept.popitem(last=False)
-    return bases
+
+    def play() -> np.ndarray:
+        bases = retimed_bases(motion, times, joints)
+        bases.flags.writeable = False
+        return bases
+
+    return remembered(kept, array_digest(times, joints), KEPT_PLAYS, play)
 
 
 def _chain_world(motion: Motion, times: np.ndarray) -> dict[int, np.ndarray]:

@@ -13,7 +13,6 @@ frames exactly as the whole output is on those frames.
 
 from __future__ import annotations
 
-import hashlib
 import weakref
 from collections import OrderedDict
 
@@ -29,6 +28,7 @@ from .foot_lock import (
     plan_foot_lock,
     window_span,
 )
+from .memo import array_digest, remembered
 from .motion import Motion
 
 _BUILD_GROUND: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -63,19 +63,16 @@ def held_frames(timed) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     if kept is None:
         kept = _HELD[built] = OrderedDict()
     times = np.ascontiguousarray(timed.times, dtype=float)
-    key = hashlib.sha1(times.tobytes()).digest()
-    if key in kept:
-        kept.move_to_end(key)
-        return kept[key]
-    lows, hinges = build_ground(built)
-    nearest = np.clip(np.rint(times).astype(np.int64), 0, len(built) - 1)
-    blend = default_blend_frames(built.fps)
-    held = tuple(hold_mask(intervals, low[nearest], blend)
-                 for intervals, low in zip(timed.contacts, lows, strict=True))
-    kept[key] = (held, hinges)
-    if len(kept) > HELD_KEPT:
-        kept.popitem(last=False)
-    return kept[key]
+
+    def hold() -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        lows, hinges = build_ground(built)
+        nearest = np.clip(np.rint(times).astype(np.int64), 0, len(built) - 1)
+        blend = default_blend_frames(built.fps)
+        held = tuple(hold_mask(intervals, low[nearest], blend)
+                     for intervals, low in zip(timed.contacts, lows, strict=True))
+        return held, hinges
+
+    return remembered(kept, array_digest(times), HELD_KEPT, hold)
 
 
 def timed_plan(timed, world: np.ndarray, path: np.ndarray) -> FootLockPlan:

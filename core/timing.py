@@ -47,7 +47,6 @@ where it could be.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from collections import OrderedDict
 from collections.abc import Callable
@@ -70,6 +69,7 @@ from .length import (
     source_times,
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
+from .memo import array_digest, remembered
 from .motion import Motion
 from .pacing import pace_times
 from .progress import standing_runs
@@ -319,7 +319,7 @@ class BuildCache:
             built = build_cycle(self.motion, loop, count)
             return built, self.distances(built.motion.root_track())
 
-        built, distances = _remembered(self._cycles, key, self._builds, make)
+        built, distances = remembered(self._cycles, key, self._builds, make)
         return built, distances.copy()
 
     def played(self, motion: Motion, times: np.ndarray, stride: float = 1.0,
@@ -328,26 +328,25 @@ class BuildCache:
         ``motion`` (a build) played at ``times``, its strides ``stride`` times as long
         (``free``: its free frames) and not stretched further, and its root track, played
         once per times and stride."""
-        digest = hashlib.sha1(np.ascontiguousarray(times, dtype=float).tobytes())
-        key = (id(motion), digest.digest(), float(stride))
-        return _remembered(self._played, key, self._size, lambda: (
+        key = (id(motion), array_digest(times, dtype=float), float(stride))
+        return remembered(self._played, key, self._size, lambda: (
             motion, _played_track(motion, times, stride, stride, free)))[1]
 
     def free(self, motion: Motion) -> np.ndarray:
         """``core.stride.free_frames(motion)`` of a build, found once."""
-        return _remembered(self._free, id(motion), self._builds,
+        return remembered(self._free, id(motion), self._builds,
                            lambda: (motion, free_frames(motion)))[1]
 
     def fitted(self, track: RootTrack):
         """``fit(track)``, fitted once per track."""
         if self._fit is None:
             raise ValueError("this build cache measures without a fit")
-        return _remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
+        return remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
 
     def bind_stats(self, track: RootTrack, fps: float | None) -> BindStats:
         """``core.solve.bind_stats`` of ``track`` on its fit at its distances (what a
         PROJECTED ``bind`` measures before binding the frames), once per track."""
-        return _remembered(self._stats, (_digest(track), fps), self._size,
+        return remembered(self._stats, (_digest(track), fps), self._size,
                            lambda: bind_stats(track, self.fitted(track),
                                               self.distances(track), fps))
 
@@ -355,31 +354,16 @@ class BuildCache:
         """The measure's distances (N,) of ``track`` (``closest_distances`` of the fit),
         measured once per track."""
         if self._fit is not None:
-            measured = _remembered(self._distances, _digest(track), self._size,
+            measured = remembered(self._distances, _digest(track), self._size,
                                    lambda: projected_distances(track, self.fitted(track)))
         else:
-            measured = _remembered(self._distances, _digest(track), self._size,
+            measured = remembered(self._distances, _digest(track), self._size,
                                    lambda: self._measure(track))
         return measured.copy()
 
 
 def _digest(track: RootTrack) -> bytes:
-    digest = hashlib.sha1()
-    for values in (track.frames, track.positions, track.rotations):
-        digest.update(np.ascontiguousarray(values, dtype=float).tobytes())
-    return digest.digest()
-
-
-def _remembered(store: OrderedDict, key, size: int, make):
-    """``store[key]``, made by ``make()`` when missing; the least recently used of more
-    than ``size`` dropped."""
-    if key in store:
-        store.move_to_end(key)
-        return store[key]
-    value = store[key] = make()
-    if len(store) > size:
-        store.popitem(last=False)
-    return value
+    return array_digest(track.frames, track.positions, track.rotations, dtype=float)
 
 
 def _is_whole(value) -> bool:

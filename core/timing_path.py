@@ -11,7 +11,6 @@ timing measures with it on every pass), measures the marks on it
 
 from __future__ import annotations
 
-import hashlib
 from collections import OrderedDict
 from collections.abc import Callable
 
@@ -20,6 +19,7 @@ import numpy as np
 from . import bspline
 from .fit import BSplineSystem, fit_bspline
 from .length import path_distances
+from .memo import array_digest
 from .motion import Motion
 from .skeleton import affine_inverse
 from .track import RootTrack
@@ -57,7 +57,7 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
     def fit(track: RootTrack):
         points = timing_points(track, leg_length, fps)
         u = track.time_parameter
-        key = (points, hashlib.sha1(np.ascontiguousarray(u).tobytes()).digest())
+        key = (points, array_digest(u))
         system = systems.get(key)
         if system is None:
             bspline.check_order(ORDER, points)
