@@ -435,24 +435,26 @@ def _whole_feet(te: TimedEntry, source: TimingSource) -> feet_io.FeetCache:
 def _locked_at(ob, te: TimedEntry, curve, key: int) -> np.ndarray:
     """Every bone's bases (J, 4, 4) on output key ``key`` with the feet locked, planned
     and solved on the lock window's span of keys alone (``core.timed_lock``: equal to
-    the whole lock on that key, without playing or planning the other frames)."""
+    the whole lock on that key, without playing or planning the other frames). What the
+    window reads of the timed motion but its stretch (the legs' played bases, their
+    contacts, held frames, frames and weights) is kept across a drag's steps
+    (``timed_lock.key_window``)."""
     from . import solver
 
     timed = te.timed
-    skeleton, motion = timed.built.skeleton, timed.built.motion_joint
-    _kept, start, stop = timed_lock.window_frames(timed, key, key)
-    span = np.arange(start, stop + 1)
-    basis, world = timed.played_joints(_leg_joints(_timed_legs(timed)), span)
-    window = timed_lock.timed_window(timed, key, key, world, te.path_frames(span))
+    motion = timed.built.motion_joint
+    _timed_legs(timed)
+    window = timed_lock.key_window(timed, key, key)
+    start = window.start
+    span = np.arange(start, window.stop + 1)
+    lock = timed_lock.key_window_lock(timed, window, te.path_frames(span))
     solved = te.solved(curve, span)
     motion_world = solver._world_of(te.cached, solved.rotations, solved.positions, span)
+    basis = window.basis  # the kept played bases; the motion bone's column set here
     basis[:, motion] = te.cached.basis_from_armature[span] @ (
         np.array(ob.matrix_world.inverted()) @ motion_world)
-    below = [j for j in window.plan.joints if j != motion and motion in ancestors(skeleton, j)]
-    local = foot_lock.LockWindow(window.plan, 0, window.first - start, window.last - start)
-    changes = foot_lock.lock_window_changes(local, basis, solved.frame_rotations,
-                                            np.array(ob.matrix_world),
-                                            local_transforms(skeleton, basis, below))
+    changes = foot_lock.lock_window_changes(lock, basis, solved.frame_rotations,
+                                            np.array(ob.matrix_world), window.local)
     shown = timed.basis_at(np.array([key]))[0]  # every bone, the lock's and motion's below
     shown[motion] = basis[key - start, motion]
     for joint, (frames, values) in changes.items():

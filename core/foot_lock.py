@@ -359,23 +359,36 @@ def _roll_offsets(ankle, toe, rotation, intervals, middle, leg_length) -> np.nda
     return roll
 
 
-def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int) -> LegPlan:
-    """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2)."""
+_WEIGHT_FIELDS = ("frames", "contact_count", "which", "before", "after", "weight_before",
+                  "weight_after", "weight")
+
+
+def _leg_weights(intervals: np.ndarray, count: int, blend: int, held) -> dict:
+    """A leg's frames and weights (``_WEIGHT_FIELDS``, ``_frame_weights``) for its
+    contact ``intervals`` (K, 2) and ``held`` frames (N,) (or None) of ``count``."""
+    if len(intervals):
+        holds = (None, None) if held is None else _adjacent_runs(intervals, held)
+        return _frame_weights(intervals, count, blend, *holds)
+    none = np.zeros(0, dtype=np.int64)
+    return {
+        "frames": none, "contact_count": 0, "which": none, "before": none,
+        "after": none, "weight_before": np.zeros(0), "weight_after": np.zeros(0),
+        "weight": np.zeros(0),
+    }  # fmt: skip
+
+
+def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int,
+              weights: dict | None = None) -> LegPlan:
+    """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2). ``weights``:
+    its frames and weights (``_WEIGHT_FIELDS``) when already found for these intervals,
+    the same held frames and frame count (they do not depend on the source's poses)."""
     count = len(source.ankle)
     middle = (intervals[:, 0] + intervals[:, 1]) // 2
     roll = _roll_offsets(
         source.ankle, source.toe, source.rotation, intervals, middle, leg.leg_length
     )
-    if len(intervals):
-        holds = (None, None) if source.held is None else _adjacent_runs(intervals, source.held)
-        weights = _frame_weights(intervals, count, blend, *holds)
-    else:
-        none = np.zeros(0, dtype=np.int64)
-        weights = {
-            "frames": none, "contact_count": 0, "which": none, "before": none,
-            "after": none, "weight_before": np.zeros(0), "weight_after": np.zeros(0),
-            "weight": np.zeros(0),
-        }  # fmt: skip
+    if weights is None:
+        weights = _leg_weights(intervals, count, blend, source.held)
     at = weights["frames"][: weights["contact_count"]]
     bounds = intervals.T  # (2, K): starts, ends
     ankle = source.ankle
@@ -585,6 +598,34 @@ def plan_foot_lock(
         release=(float(release[0]), float(release[1])),
         joints=tuple(dict.fromkeys(joints)),
     )
+
+
+def replanned(plan: FootLockPlan, world: dict, source_path: np.ndarray) -> FootLockPlan:
+    """``plan`` on other poses of the same frames: ``plan_foot_lock`` of the same
+    skeleton, legs, contacts, held frames and hinges on ``world`` (``{joint: (N, 4, 4)}``,
+    at least every leg's ankle and toe) and ``source_path`` (N, 4), without finding the
+    frames and weights again (they depend on the contacts and held frames alone)."""
+    source_path = np.asarray(source_path, dtype=float)
+    if source_path.shape != (plan.frame_count, 4):
+        raise ValueError(f"source_path must be ({plan.frame_count}, 4) quaternions, got "
+                         f"{source_path.shape}")
+    legs = []
+    for leg_plan in plan.legs:
+        leg = leg_plan.leg
+        ankle = world[leg.ankle]
+        if len(ankle) != plan.frame_count:
+            raise ValueError(f"the plan has {plan.frame_count} frames: got {len(ankle)} poses")
+        source = replace(
+            leg_plan.source,
+            ankle=ankle[:, :3, 3].copy(),
+            rotation=_unit_rotations(ankle),
+            toe=None if leg.toe is None else world[leg.toe][:, :3, 3].copy(),
+            path=source_path,
+        )
+        weights = {name: getattr(leg_plan, name) for name in _WEIGHT_FIELDS}
+        legs.append(_leg_plan(leg, leg_plan.intervals, source, leg_plan.hinge,
+                              plan.blend_frames, weights))
+    return replace(plan, legs=tuple(legs))
 
 
 def _rotation_vectors(matrices: np.ndarray) -> np.ndarray:

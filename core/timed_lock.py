@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import weakref
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,14 +27,19 @@ from .foot_lock import (
     leg_hinge,
     near_ground,
     plan_foot_lock,
+    replanned,
     window_span,
 )
 from .memo import array_digest, remembered
 from .motion import Motion
+from .retime import retimed_bases
+from .skeleton import ancestors, closure, local_transforms, world_transforms
 
 _BUILD_GROUND: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _HELD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # build -> {times: held}
 HELD_KEPT = 4
+_KEY_WINDOWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # build -> windows
+KEY_WINDOWS_KEPT = 4
 
 
 def build_ground(built: Motion) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
@@ -109,3 +115,101 @@ def timed_window(timed, first: int, last: int, world: np.ndarray,
                           motion_joint=built.motion_joint,
                           held=[mask[start:stop + 1] for mask in held], hinges=hinges)
     return LockWindow(plan, start, max(first, start), min(last, stop))
+
+
+@dataclass(eq=False)
+class KeyWindow:
+    """What the lock on output frames ``first..last`` of a timed motion reads that does
+    not depend on its travel's stretch (a Length: Curve drag's steps play the same build
+    at the same times; only the stretch, the motion joint's travel, moves): the span
+    ``start..stop`` (``window_frames``) and on it, per leg, the ``contacts`` (K, 2) and
+    ``held`` frames (S,) (renumbered from ``start``); ``basis`` (S, J, 4, 4) the played
+    bases of the legs' joints and their ancestors (the identity elsewhere; the motion
+    joint's column is the caller's to overwrite on every step); ``local`` the local
+    transforms (S, 4, 4) of those below the motion joint (``skeleton.local_transforms``);
+    ``played`` the motion joint's played bases (S, 4, 4) before the stretch;
+    ``relative`` every leg's ankle and toe (S, 4, 4) in the motion joint's frame (its
+    world transform is the motion joint's times this); ``plan`` the window's plan once
+    made (its frames and weights kept: ``foot_lock.replanned``)."""
+
+    start: int
+    stop: int
+    first: int
+    last: int
+    contacts: list[np.ndarray]
+    held: list[np.ndarray]
+    basis: np.ndarray
+    played: np.ndarray
+    local: dict[int, np.ndarray]
+    relative: dict[int, np.ndarray]
+    plan: FootLockPlan | None = None
+
+
+def _leg_points(built: Motion) -> list[int]:
+    """Every leg's ankle and toe (what a plan reads of the poses)."""
+    return [j for leg in built.legs for j in (leg.ankle, leg.toe) if j is not None]
+
+
+def key_window(timed, first: int, last: int) -> KeyWindow:
+    """The ``KeyWindow`` of output frames ``first..last`` of ``timed``: kept per build for
+    the last ``KEY_WINDOWS_KEPT`` times and frames asked for (by the times' bytes: what
+    it holds depends on the build and the times alone)."""
+    built = timed.built
+    kept = _KEY_WINDOWS.get(built)
+    if kept is None:
+        kept = _KEY_WINDOWS[built] = OrderedDict()
+    times = np.ascontiguousarray(timed.times, dtype=float)
+
+    def make() -> KeyWindow:
+        contacts, start, stop = window_frames(timed, first, last)
+        skeleton, motion = built.skeleton, built.motion_joint
+        joints = [j for leg in built.legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
+                  if j is not None]
+        needed = closure(skeleton, [*joints, motion])
+        basis = np.zeros((stop - start + 1, skeleton.joint_count, 4, 4))
+        basis[:, :] = np.eye(4)
+        basis[:, needed] = retimed_bases(built, times[start:stop + 1], needed)
+        below = [j for j in needed if j != motion and motion in ancestors(skeleton, j)]
+        local = local_transforms(skeleton, basis, below)
+        relative: dict[int, np.ndarray] = {}
+        for joint in below:  # parents first (``closure`` sorts, parents come first)
+            parent = int(skeleton.parents[joint])
+            relative[joint] = local[joint] if parent == motion else relative[parent] @ local[joint]
+        points = set(_leg_points(built))
+        held = [mask[start:stop + 1] for mask in held_frames(timed)[0]]
+        return KeyWindow(start, stop, max(first, start), min(last, stop),
+                         [intervals - start for intervals in contacts], held, basis,
+                         basis[:, motion].copy(), local,
+                         {j: m for j, m in relative.items() if j in points})
+
+    return remembered(kept, (array_digest(times), int(first), int(last)), KEY_WINDOWS_KEPT,
+                      make)
+
+
+def key_window_lock(timed, window: KeyWindow, path: np.ndarray) -> LockWindow:
+    """The lock on the window's frames of ``timed`` (``timed_window``'s, renumbered from
+    the span's start: ``LockWindow(plan, 0, first - start, last - start)``): its legs'
+    poses the motion joint's played world transforms (``TimedMotion.motion_basis``, the
+    travel stretched) times ``window.relative``, ``path`` (S, 4) its path frames on its own
+    fitted path on the span. The frames and weights of the first plan are kept. (It
+    sets ``window.basis``'s motion joint column.)"""
+    built = timed.built
+    skeleton, motion = built.skeleton, built.motion_joint
+    start, stop = window.start, window.stop
+    basis = window.basis  # its motion joint's column: the caller's to overwrite
+    basis[:, motion] = timed.motion_basis(np.arange(start, stop + 1), window.played)
+    root = world_transforms(skeleton, basis, built.object_matrix, [motion])[motion]
+    world = {joint: root @ relative for joint, relative in window.relative.items()}
+    if window.plan is None:
+        poses = np.zeros((len(root), built.skeleton.joint_count, 4, 4))
+        for joint, matrices in world.items():
+            poses[:, joint] = matrices
+        _held, hinges = held_frames(timed)
+        window.plan = plan_foot_lock(built.skeleton, built.legs, poses, path,
+                                     window.contacts, fps=built.fps,
+                                     motion_joint=built.motion_joint, held=window.held,
+                                     hinges=hinges)
+        plan = window.plan
+    else:
+        plan = replanned(window.plan, world, path)
+    return LockWindow(plan, 0, window.first - start, window.last - start)

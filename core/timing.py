@@ -220,14 +220,21 @@ class TimedMotion:
         basis[:, :] = np.eye(4)
         play = kept_retimed_bases if window else retimed_bases
         basis[:, needed] = play(built, self.times[frames], needed)
-        if self.travel_scale != 1.0 or self.stride_scale != 1.0:
-            root, parents = self.root
-            basis[:, joint] = inverse_similarity(parents[frames]) @ root[frames]
+        basis[:, joint] = self.motion_basis(frames, basis[:, joint])
         world = np.zeros_like(basis)
         for index, matrices in world_transforms(skeleton, basis, built.object_matrix,
                                                 needed).items():
             world[:, index] = matrices
         return basis, world
+
+    def motion_basis(self, frames: np.ndarray, played: np.ndarray) -> np.ndarray:
+        """The motion joint's bases (K, 4, 4) on output ``frames`` (K,), ``played`` its
+        bases the build plays there (``retimed_bases``): those, or with the travel
+        stretched, the stretched root's in its parent frames (``root``)."""
+        if self.travel_scale == 1.0 and self.stride_scale == 1.0:
+            return played
+        root, parents = self.root
+        return inverse_similarity(parents[frames]) @ root[frames]
 
     def basis_at(self, keys: np.ndarray) -> np.ndarray:
         """The result's bases (K, J, 4, 4) on output frames ``keys``: ``motion.basis[keys]``

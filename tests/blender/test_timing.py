@@ -513,6 +513,41 @@ def test_a_drag_shows_the_timed_pose_and_writes_no_key(live_timed):
     np.testing.assert_allclose(shown, whole_pose, atol=1e-4)
 
 
+def test_locked_drag_steps_show_the_whole_lock_as_the_stretch_and_loops_change(
+        sample_walk_bvh, live_drags):
+    """With Lock Feet on, the drag steps that keep the timing's times reuse what the lock
+    window read of them (``core.timed_lock.key_window``), the stretch moving: each step
+    shows the whole lock's pose on that frame, also after a step that changes the loop
+    count (other times: a window of its own) and back, and as a re-solve from nothing."""
+    mp = live_drags
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    assert mp.blender.handlers._on_settled() is None
+    bpy.context.scene.frame_set(150)
+    windows = mp.core.timed_lock._KEY_WINDOWS
+    windows.clear()
+    frame_counts, made = [], []
+    for factor in (1.0005, 0.9995, 1.35, 1.0005, 0.75, 1.0 / 0.75):
+        scale_curve(ob, factor)  # a drag step
+        assert settings.feet_pending and settings.status == "LIVE", settings.status_message
+        shown = pose_now(ob)
+        frame_counts.append(len(mp.blender.solver.cached_binding(ob).timed.cached.frames))
+        made.append({id(w) for store in windows.values() for w in store.values()})
+        _whole, whole_pose = whole_solve(mp, ob)  # the whole lock (no window)
+        np.testing.assert_allclose(shown, whole_pose, atol=1e-4, err_msg=f"x{factor}")
+    assert len(set(frame_counts)) >= 3  # the loops and frame count changed on the way
+    assert frame_counts[1] == frame_counts[0] and made[1] == made[0]  # the window kept
+    assert frame_counts[-1] == frame_counts[-3] and made[-1] == made[-2]  # and kept back
+    mp.blender.solver.clear_cache()  # and from nothing kept of the drag
+    windows.clear()
+    scale_curve(ob, 1.002)
+    shown = pose_now(ob)
+    np.testing.assert_allclose(shown, whole_solve(mp, ob)[1], atol=1e-4)
+
+
 @pytest.mark.parametrize("how", ["settle", "frame_change", "save"])
 def test_the_whole_timed_clip_follows_a_drag_that_stretches_it(live_timed, tmp_path, how):
     mp, ob = live_timed

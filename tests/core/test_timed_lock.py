@@ -121,3 +121,108 @@ def test_held_frames_are_kept_per_build_and_times(timed_walk):
     for mask, intervals, low in zip(other_held, other.contacts, lows, strict=True):
         np.testing.assert_array_equal(mask, foot_lock.hold_mask(intervals, low[nearest],
                                                                 blend))
+
+
+def _leg_joints(built) -> list[int]:
+    return [j for leg in built.legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
+            if j is not None]
+
+
+def _assert_same_plan(got: foot_lock.FootLockPlan, expected: foot_lock.FootLockPlan) -> None:
+    """Every array of every leg's plan equal (to rounding: the poses come by other products)."""
+    assert got.frame_count == expected.frame_count and got.joints == expected.joints
+    for a, b in zip(got.legs, expected.legs, strict=True):
+        for field in dataclasses.fields(foot_lock.LegPlan):
+            x, y = getattr(a, field.name), getattr(b, field.name)
+            if field.name == "leg":
+                assert x is y
+            elif field.name == "source":
+                for name in ("ankle", "rotation", "toe", "path", "held"):
+                    u, v = getattr(x, name), getattr(y, name)
+                    assert (u is None) == (v is None), name
+                    if u is not None:
+                        np.testing.assert_allclose(u, v, rtol=0, atol=1e-12, err_msg=name)
+            else:
+                np.testing.assert_allclose(x, y, rtol=0, atol=1e-12, err_msg=field.name)
+
+
+def _turned(path: np.ndarray, angle: float) -> np.ndarray:
+    """Path frames (N, 4) turned ``angle`` radians about the vertical more each frame."""
+    half = 0.5 * angle * np.arange(len(path))
+    turn = np.stack((np.cos(half), 0 * half, 0 * half, np.sin(half)), axis=1)
+    w1, v1 = turn[:, :1], turn[:, 1:]
+    w2, v2 = path[:, :1], path[:, 1:]
+    return np.concatenate((w1 * w2 - np.sum(v1 * v2, 1, keepdims=True),
+                           w1 * v2 + w2 * v1 + np.cross(v1, v2)), axis=1)
+
+
+def test_replanned_is_the_plan_of_the_other_poses(timed_walk):
+    """``foot_lock.replanned``: a plan put on other poses and path frames of the same
+    frames (a drag step's stretched travel) is the plan made afresh on them."""
+    timed, world, own_path, *_ = timed_walk
+    plan = timed_lock.timed_plan(timed, world, own_path)
+    stretched = dataclasses.replace(timed, travel_scale=1.04 * timed.travel_scale,
+                                    played=None, times=timed.times.copy())
+    other_world = stretched.played_joints(_leg_joints(timed.built))[1]
+    other_path = _turned(own_path, 1e-3)
+    fresh = timed_lock.timed_plan(stretched, other_world, other_path)
+    legs = timed.built.legs
+    poses = {j: other_world[:, j] for leg in legs for j in (leg.ankle, leg.toe) if j is not None}
+    got = foot_lock.replanned(plan, poses, other_path)
+    _assert_same_plan(got, fresh)
+    assert not np.allclose(got.legs[0].contact_roll, plan.legs[0].contact_roll)  # it moved
+    with pytest.raises(ValueError, match="source_path"):
+        foot_lock.replanned(plan, poses, other_path[1:])
+
+
+def _window_lock(window: foot_lock.LockWindow, basis: np.ndarray, path: np.ndarray,
+                 key: int, start: int) -> np.ndarray:
+    """The bases (J, 4, 4) ``window`` (renumbered from ``start``) locks on ``key``."""
+    changes = foot_lock.lock_window_changes(window, basis, path)
+    shown = basis[key - start].copy()
+    for joint, (frames, values) in changes.items():
+        at = np.flatnonzero(frames == key - start)
+        if len(at):
+            shown[joint] = values[at[0]]
+    return shown
+
+
+def test_a_kept_key_window_locks_as_a_fresh_one_after_the_stretch_or_times_change(
+        timed_walk):
+    """``key_window`` keeps what does not depend on the travel's stretch (a Length: Curve
+    drag's steps): a timing of the same build and times stretched further gets the same
+    window, and its lock is the one planned afresh on the stretched motion (no pose of
+    the earlier stretch kept); other times (another frame count) get their own window."""
+    timed, world, own_path, bent, bent_path = timed_walk
+    contact = timed.contacts[0][len(timed.contacts[0]) // 2]
+    key = int(contact.mean())
+    joints = _leg_joints(timed.built)
+
+    def fresh_and_kept(timing, path):
+        _kept, start, stop = timed_lock.window_frames(timing, key, key)
+        span = slice(start, stop + 1)
+        played = timing.played_joints(joints, np.arange(start, stop + 1))[1]
+        fresh = timed_lock.timed_window(timing, key, key, played, path[span])
+        window = timed_lock.key_window(timing, key, key)
+        assert (window.start, window.stop) == (start, stop)
+        kept = timed_lock.key_window_lock(timing, window, path[span])
+        assert (kept.first, kept.last) == (key - start, key - start)
+        _assert_same_plan(kept.plan, fresh.plan)
+        local = foot_lock.LockWindow(fresh.plan, 0, key - start, key - start)
+        expected = _window_lock(local, bent[span], bent_path[span], key, start)
+        got = _window_lock(kept, bent[span], bent_path[span], key, start)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+        assert not np.allclose(got, bent[key])  # a real lock
+        return window, kept
+
+    first, first_lock = fresh_and_kept(timed, own_path)
+    stretched = dataclasses.replace(timed, travel_scale=1.05 * timed.travel_scale,
+                                    played=None, times=timed.times.copy())
+    again, again_lock = fresh_and_kept(stretched, _turned(own_path, 1e-3))
+    assert again is first  # kept: the same build and times
+    assert not np.allclose(again_lock.plan.legs[0].contact_roll,
+                           first_lock.plan.legs[0].contact_roll)  # yet planned on its poses
+    later = np.minimum(timed.times + 0.5, len(timed.built) - 1.0)
+    other, _ = fresh_and_kept(dataclasses.replace(timed, times=later, played=None),
+                              own_path)
+    assert other is not first
