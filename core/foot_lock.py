@@ -955,24 +955,55 @@ class LockWindow:
     last: int
 
 
+def contact_holds(intervals: np.ndarray, held: np.ndarray | None) -> tuple | None:
+    """The held frames (``hold_mask``) just before and after each contact (K, 2): two
+    (K,) run lengths, what ``_frame_weights`` holds each boundary correction over (None
+    for no held frames: ``window_span`` then takes the longest hold)."""
+    if held is None:
+        return None
+    return _adjacent_runs(np.asarray(intervals, dtype=np.int64).reshape(-1, 2),
+                          np.asarray(held, dtype=bool))
+
+
 def window_span(intervals: Sequence[np.ndarray], count: int, blend: int, first: int,
-                last: int) -> tuple[list[np.ndarray], int, int]:
+                last: int, holds: Sequence[tuple | None] | None = None,
+                ) -> tuple[list[np.ndarray], int, int]:
     """Which contacts decide the lock on frames ``first..last`` of ``count`` (see
     ``lock_window``) and the frames they need: (per leg, the sorted, disjoint (K, 2)
-    ``intervals`` kept; the span's first and last frame)."""
-    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
+    ``intervals`` kept; the span's first and last frame). ``holds``: per leg, the
+    ``contact_holds`` of its intervals (or None: the longest hold, ``HOLD_BLENDS``
+    blends).
+
+    The lock on ``first..last`` reads every leg's targets, weights and reaches on
+    ``low..high = first - 2B - R .. last + 2B + R`` (B the blend, R the pelvis' ease
+    radius) and nothing else but the contacts weighted there. A contact ``s..e`` held
+    ``h0`` frames before and ``h1`` after weighs on ``s - h0 - B .. e + h1 + B``; one that
+    reaches ``low..high`` is kept whole with the frame before it (the jump test steps
+    from it), and with its hold's frames where its blend reaches ``low..high`` on that
+    side (the window finds the hold's length again from them)."""
     margin = 2 * blend + pelvis_reach.ease_radius(blend)  # root and pelvis offsets
     low, high = first - margin, last + margin
     kept = []
     start, stop = max(0, low), min(count - 1, high)
-    for leg_intervals in intervals:
+    for index, leg_intervals in enumerate(intervals):
         leg_intervals = np.asarray(leg_intervals, dtype=np.int64).reshape(-1, 2)
-        near = (leg_intervals[:, 0] - reach <= high) & (leg_intervals[:, 1] + reach >= low)
-        leg_intervals = leg_intervals[near]
-        kept.append(leg_intervals)
-        if len(leg_intervals):  # a frame before each contact: the jump test steps from it
-            start = min(start, max(0, int(leg_intervals[0, 0]) - reach - 1))
-            stop = max(stop, min(count - 1, int(leg_intervals[-1, 1]) + reach + 1))
+        held = None if holds is None else holds[index]
+        if held is None:
+            longest = np.full(len(leg_intervals), HOLD_BLENDS * max(blend, 1))
+            held = (longest, longest)
+        starts, ends = leg_intervals[:, 0], leg_intervals[:, 1]
+        reach_before, reach_after = starts - held[0] - blend, ends + held[1] + blend
+        near = (reach_before <= high) & (reach_after >= low)
+        kept.append(leg_intervals[near])
+        if not np.any(near):
+            continue
+        starts, ends = starts[near], ends[near]
+        before = (reach_before[near] <= high) & (starts - 1 >= low)
+        after = (ends + 1 <= high) & (reach_after[near] >= low)
+        lows = np.where(before, starts - np.maximum(held[0][near], 1), starts - 1)
+        highs = np.where(after, ends + held[1][near], ends)
+        start = min(start, max(0, int(lows.min())))
+        stop = max(stop, min(count - 1, int(highs.max())))
     return kept, start, stop
 
 
@@ -984,9 +1015,8 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     B away) and, through the root offsets (spread twice over B frames), on every leg's
     targets up to 2B away, and through the pelvis offset (``core.pelvis_reach``, eased
     over R frames) on the root offsets up to R away. So each leg keeps its contacts
-    whose hold and blend frames (up to ``(1 + HOLD_BLENDS) B``) come within
-    ``first - 2B - R .. last + 2B + R``, and the window spans them with their hold and
-    blend frames.
+    whose hold and blend frames come within ``first - 2B - R .. last + 2B + R``, and the
+    window spans them with the holds that reach there (``window_span``).
     Outside ``first..last`` the window's lock may differ from the whole plan's.
     """
     count = plan.frame_count
@@ -994,8 +1024,9 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     if last < first:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
-    kept, start, stop = window_span([leg.intervals for leg in plan.legs], count, blend,
-                                    first, last)
+    kept, start, stop = window_span(
+        [leg.intervals for leg in plan.legs], count, blend, first, last,
+        [contact_holds(leg.intervals, leg.source.held) for leg in plan.legs])
     span = slice(start, stop + 1)
     legs = []
     for leg_plan, intervals in zip(plan.legs, kept):

@@ -22,6 +22,7 @@ import numpy as np
 from .foot_lock import (
     FootLockPlan,
     LockWindow,
+    contact_holds,
     default_blend_frames,
     hold_mask,
     leg_hinge,
@@ -94,9 +95,13 @@ def timed_plan(timed, world: np.ndarray, path: np.ndarray) -> FootLockPlan:
 
 def window_frames(timed, first: int, last: int) -> tuple[list[np.ndarray], int, int]:
     """The contacts that decide the lock on output frames ``first..last`` and the span of
-    frames they need (``foot_lock.window_span``)."""
+    frames they need (``foot_lock.window_span``, with the held frames each contact's
+    corrections hold over: ``held_frames``)."""
     blend = default_blend_frames(timed.built.fps)
-    return window_span(timed.contacts, len(timed), blend, first, last)
+    held, _hinges = held_frames(timed)
+    holds = [contact_holds(intervals, mask)
+             for intervals, mask in zip(timed.contacts, held, strict=True)]
+    return window_span(timed.contacts, len(timed), blend, first, last, holds)
 
 
 def timed_window(timed, first: int, last: int, world: np.ndarray,
