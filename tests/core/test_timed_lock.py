@@ -226,3 +226,29 @@ def test_a_kept_key_window_locks_as_a_fresh_one_after_the_stretch_or_times_chang
     other, _ = fresh_and_kept(dataclasses.replace(timed, times=later, played=None),
                               own_path)
     assert other is not first
+
+
+def test_a_window_spans_the_holds_that_reach_its_frame_and_locks_every_frame_exactly(
+        timed_walk):
+    """The window takes a contact as far as its own hold and blend reach (the held runs
+    the whole plan finds), not the longest hold: a smaller span, and every frame's lock
+    from its own window is still the whole plan's."""
+    timed, world, own_path, bent, bent_path = timed_walk
+    whole = timed_lock.timed_plan(timed, world, own_path)
+    locked, _ = foot_lock.lock_feet(whole, bent, bent_path)
+    blend = whole.blend_frames
+    tight, longest = [], []
+    for key in range(0, len(timed), 3):
+        _kept, start, stop = timed_lock.window_frames(timed, key, key)
+        tight.append(stop - start + 1)
+        _, wide_start, wide_stop = foot_lock.window_span(timed.contacts, len(timed), blend,
+                                                         key, key)
+        longest.append(wide_stop - wide_start + 1)
+        assert wide_start <= start and stop <= wide_stop
+        span = slice(start, stop + 1)
+        window = timed_lock.timed_window(timed, key, key, world[span], own_path[span])
+        local = foot_lock.LockWindow(window.plan, 0, key - start, key - start)
+        got = _window_lock(local, bent[span], bent_path[span], key, start)
+        np.testing.assert_allclose(got, locked[key], rtol=0, atol=1e-9, err_msg=f"frame {key}")
+    assert np.mean(np.less(tight, longest)) > 0.25  # a share of the frames' windows...
+    assert np.sum(tight) < 0.95 * np.sum(longest)  # ...are smaller
