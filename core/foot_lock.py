@@ -955,6 +955,13 @@ class LockWindow:
     last: int
 
 
+def offset_reach(blend: int) -> int:
+    """How far (frames) a leg's target moves the root and pelvis offsets: ``2B + R``,
+    the root offsets spread twice over the blend B, the pelvis' eased over R
+    (``pelvis_reach.ease_radius``)."""
+    return 2 * blend + pelvis_reach.ease_radius(blend)
+
+
 def contact_holds(intervals: np.ndarray, held: np.ndarray | None) -> tuple | None:
     """The held frames (``hold_mask``) just before and after each contact (K, 2): two
     (K,) run lengths, what ``_frame_weights`` holds each boundary correction over (None
@@ -981,7 +988,7 @@ def window_span(intervals: Sequence[np.ndarray], count: int, blend: int, first: 
     reaches ``low..high`` is kept whole with the frame before it (the jump test steps
     from it), and with its hold's frames where its blend reaches ``low..high`` on that
     side (the window finds the hold's length again from them)."""
-    margin = 2 * blend + pelvis_reach.ease_radius(blend)  # root and pelvis offsets
+    margin = offset_reach(blend)
     low, high = first - margin, last + margin
     kept = []
     start, stop = max(0, low), min(count - 1, high)
@@ -1109,9 +1116,10 @@ def lock_feet_changes(
     """``lock_feet`` without the copy: ``{joint: (frames (M,), bases (M, 4, 4))}`` of the
     changed joints and the report (for callers that write only what changed).
 
-    ``only``: return the changes on frames ``only[0]..only[1]`` alone (the targets and
-    root offsets are still found on every frame; the legs are solved on those frames
-    only, and the report's misses and clamps count them alone).
+    ``only``: return the changes on frames ``only[0]..only[1]`` alone (the targets are
+    still found on every frame, the root and pelvis offsets from the targets up to
+    ``offset_reach`` frames away, all that moves them there; the legs are solved on those
+    frames only, and the report's misses, clamps and offsets count them alone).
 
     ``leg_local``: ``skeleton.local_transforms`` of the plan's joints below the motion
     joint, made from this ``basis`` (a caller re-locking after each root edit passes
@@ -1167,14 +1175,18 @@ def lock_feet_changes(
         if len(leg_plan.frames)
     ]
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
+    near = states
+    if only is not None:  # the offsets there read the targets up to 2B + R away alone
+        margin = offset_reach(plan.blend_frames)
+        near = [_state_within(state, only[0] - margin, only[1] + margin) for state in states]
     shift = (
-        _root_offsets(states, count, plan.blend_frames, plan.max_root_offset * mean_leg)
+        _root_offsets(near, count, plan.blend_frames, plan.max_root_offset * mean_leg)
         if states
         else None
     )
     pelvis = (
         pelvis_reach.pelvis_offsets(
-            states, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
+            near, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
             pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
         )
         if states

@@ -65,6 +65,8 @@ def state_rows(state, count: int, frames: np.ndarray):
     """One leg's lock state (``foot_lock``'s, rows on ``state.frames`` of ``count``) on
     ``frames``: offsets (F, 3), weights (F,) and reaches (F,), zero offset and weight
     and infinite reach where the leg has no target."""
+    if len(state.frames) == 0:  # no target on any frame (a window's leg out of reach)
+        return np.zeros((len(frames), 3)), np.zeros(len(frames)), np.full(len(frames), np.inf)
     lookup = np.full(count, -1)
     lookup[state.frames] = np.arange(len(state.frames))
     index = lookup[frames]

@@ -134,6 +134,20 @@ def test_pelvis_offsets_reach_just_enough_and_only_where_needed():
     np.testing.assert_allclose(np.linalg.norm(capped, axis=1).max(), 0.1)
 
 
+def test_a_leg_without_targets_moves_nothing():
+    """A leg with no target on any frame (a window's leg whose contacts lie beyond the
+    frames that move the offsets) adds no row to the offsets: the other leg's as alone."""
+    frames = np.arange(10, 31)
+    offset = np.tile([0.8, 0.0, -0.5], (len(frames), 1))
+    offset[10] = (1.3, 0.0, 0.0)
+    leg = _Leg(frames, offset, np.ones(len(frames)), np.ones(len(frames)))
+    empty = _Leg(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    offsets, weights, reaches = pelvis_reach.state_rows(empty, 40, np.array([3, 20]))
+    assert not np.any(offsets) and not np.any(weights) and np.all(np.isinf(reaches))
+    np.testing.assert_array_equal(pelvis_offsets([leg, empty], 40, None, 4, 1.0),
+                                  pelvis_offsets([leg], 40, None, 4, 1.0))
+
+
 def test_the_batch_route_writes_the_pelvis_offset_on_the_output_root():
     """core.take_apply (the batch route): with Lock Feet on Time progress and the path
     scaled 1.8x, the output clip's hips move beyond the root offset's cap (0.15 legs)
