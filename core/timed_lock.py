@@ -9,6 +9,12 @@ the foot's own floor, a percentile over the clip) and each knee's hinge
 each plays, as its contacts are (``core.retime.carried_contacts``). The warp does not
 change them, so a window of the output (what a drag step shows) is planned on its own
 frames exactly as the whole output is on those frames.
+
+A Length: Curve drag re-times the motion at every step, yet its steps play the same
+build at the same times until the frame count changes: only the travel's stretch (the
+motion joint's ground travel) moves. What the window reads but that stretch is kept per
+build and times (``key_window``); a step puts the legs on the stretched root and
+re-plans their poses on the frames and weights kept (``key_window_lock``).
 """
 
 from __future__ import annotations
