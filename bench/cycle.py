@@ -106,7 +106,7 @@ def fit_curve(track, leg: float, fps: float):
     points = int(min(len(track), points))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return fit_path(track, 3, points, 4, method="BSPLINE").curve
+        return fit_path(track, 3, points, 4, method="BSPLINE", leg_length=leg, fps=fps).curve
 
 
 def scaled_curve(curve: NurbsCurve, factor: float) -> NurbsCurve:

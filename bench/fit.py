@@ -57,10 +57,10 @@ def shared(quick: bool) -> tuple[list[tuple[str, RootTrack, float, float]], str 
     return rows, note
 
 
-def _fit(track: RootTrack, leg: float, method: str, points: int | None):
+def _fit(track: RootTrack, leg: float, method: str, points: int | None, fps: float):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return fit_path(track, 3, points, ORDER, method=method, leg_length=leg)
+        return fit_path(track, 3, points, ORDER, method=method, leg_length=leg, fps=fps)
 
 
 def _status(quality: FitQuality) -> str:
@@ -95,7 +95,7 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
     poor = []
     for name, track, leg, fps in clips:
         start = time.perf_counter()
-        auto = _fit(track, leg, "AUTO", None)
+        auto = _fit(track, leg, "AUTO", None, fps)
         elapsed = 1e3 * (time.perf_counter() - start)
         quality = auto.quality
         after.add(name, leg, auto.control_points, quality.point_cap, *_cells(quality),
@@ -106,7 +106,7 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
         for method, _label in BEFORE:
             points = default_control_points(track, ORDER, units_per_metre=1.0, fps=fps,
                                             method=method)
-            fit = _fit(track, leg, method, points)
+            fit = _fit(track, leg, method, points, fps)
             cells.append(_summary(fit.quality))
             rows.append(_row(name, fit.quality))
         cells.append(_summary(quality))

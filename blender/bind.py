@@ -89,6 +89,7 @@ def fit(ob, scene=None) -> list[str]:
             follow_height=settings.follow_height,
             floor_height=float(object_matrix[2, 3]),
             leg_length=leg_length(ob, bone, object_matrix),
+            fps=fps,
         )
     notes = [str(w.message) for w in caught]
     created = []

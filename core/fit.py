@@ -25,6 +25,7 @@ closest point near the frame's time): horizontal on the ground plane, 3D with
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -33,6 +34,7 @@ from . import bspline
 from .arc_length import ArcLengthTable
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
 from .fit_quality import BOUNDS, FitQuality, estimated_leg_length, fit_error, measure
+from .progress import STANDING_SPEED, STANDING_WINDOW, standing_runs
 from .track import RootTrack
 
 MAX_DEGREE = 12
@@ -205,8 +207,10 @@ def _least_squares_control(
     order: int,
     smoothing: float,
     ends: np.ndarray | None = None,
+    stands: Stands | None = None,
 ) -> np.ndarray:
-    """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2.
+    """Control points (K, 3) minimizing |B P - target|^2 + smoothing |D2 P|^2
+    (+ the standing rows of ``stands``, ``_still_normal``).
 
     Normal equations ``(B^T B + s D^T D) P = B^T target`` (``BSplineSystem``): K x K,
     well conditioned for a B-spline basis sampled densely (each row is a partition of
@@ -218,17 +222,118 @@ def _least_squares_control(
     with the ends' columns moved to the right-hand side.
     """
     system = BSplineSystem.of(u, control_points, order, smoothing)
-    if ends is None:
+    held = _still_normal(stands, control_points, order)
+    if held is not None:  # as many position rows as the stands' track has (Auto's search)
+        held = held * (len(u) / stands.count)
+    if ends is None and held is None:
         return system.solve(target)
     normal, right = system.normal, system.right(target)
+    if held is not None:
+        normal = normal + held
+    if ends is None:
+        return _solve_normal(normal, right)
     inner = slice(1, control_points - 1)
     right = right[inner] - normal[inner][:, [0, -1]] @ ends
     normal = normal[inner, inner]
-    if len(normal) and np.linalg.cond(normal) < 1e10:
-        right = np.linalg.solve(normal, right)
-    elif len(normal):
-        right = np.linalg.lstsq(normal, right, rcond=None)[0]
+    if len(normal):
+        right = _solve_normal(normal, right)
     return np.vstack((ends[:1], right, ends[1:]))
+
+
+def _solve_normal(normal: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """``normal X = right``: directly when well conditioned, else least squares."""
+    if np.linalg.cond(normal) < 1e10:
+        return np.linalg.solve(normal, right)
+    return np.linalg.lstsq(normal, right, rcond=None)[0]
+
+
+STILL_WEIGHT = 100.0  # a standing frame's no-step row against a position row (a frame's)
+FOLD_SHARE = 0.02  # heights: a curve doubling back more than this over a stand is held
+FOLD_SAMPLES = 64  # samples of the curve over a stand to measure its arc length
+
+
+@dataclass(frozen=True)
+class Stands:
+    """Where the root of a fitted track stands: the normalized times ``u`` (S,) of the
+    frames in a standing run's core (``standing_frames``), the run each is in (``runs``,
+    (S,) ascending ids), the track's frame count (the curve's step a frame is
+    ``dC/du / (count - 1)``) and the root's height (scene units) the stands are measured in."""
+
+    u: np.ndarray
+    runs: np.ndarray
+    count: int
+    height: float
+
+    def folding(self, curve: NurbsCurve) -> Stands | None:
+        """The runs over which ``curve`` doubles back: its horizontal arc length over the
+        run's frames exceeds its chord by more than ``FOLD_SHARE`` heights (a curve
+        that overshoots the stop by ``d`` and comes back has ``2 d`` more); None if none."""
+        ids, first = np.unique(self.runs, return_index=True)
+        last = np.append(first[1:], len(self.u)) - 1
+        grid = np.linspace(0.0, 1.0, FOLD_SAMPLES)
+        u = self.u[first, None] + grid * (self.u[last] - self.u[first])[:, None]  # (R, Q)
+        points = curve.evaluate(u.ravel(), 0)[0][:, :2].reshape(len(ids), FOLD_SAMPLES, 2)
+        arc = np.linalg.norm(np.diff(points, axis=1), axis=2).sum(axis=1)
+        chord = np.linalg.norm(points[:, -1] - points[:, 0], axis=1)
+        folded = ids[arc - chord > FOLD_SHARE * self.height]
+        if not len(folded):
+            return None
+        keep = np.isin(self.runs, folded)
+        return Stands(self.u[keep], self.runs[keep], self.count, self.height)
+
+
+def standing_frames(track: RootTrack, fps: float | None,
+                    height: float | None) -> Stands | None:
+    """The ``Stands`` of ``track``: frames of a ``core.progress.standing_runs`` run whose
+    own centred ``STANDING_WINDOW`` is slow too (net travel under ``STANDING_SPEED``
+    heights a second; a run reaches a window into the walk beside it, where the root
+    speeds up). ``height``: the root's above the floor (a leg). None without ``fps`` or
+    ``height`` or a stand."""
+    if fps is None or height is None or not fps > 0.0 or not height > 0.0:
+        return None
+    runs = standing_runs(track.positions, fps, height)
+    if not runs:
+        return None
+    frames = np.concatenate([np.arange(start, stop) for start, stop in runs])
+    ids = np.concatenate([np.full(stop - start, number)
+                          for number, (start, stop) in enumerate(runs)])
+    half = max(int(round(0.5 * STANDING_WINDOW * fps)), 1)
+    ahead = np.minimum(frames + half, len(track) - 1)
+    behind = np.maximum(frames - half, 0)
+    travel = np.linalg.norm(track.positions[ahead, :2] - track.positions[behind, :2], axis=1)
+    slow = travel * fps < STANDING_SPEED * height * np.maximum(ahead - behind, 1)
+    if not slow.any():
+        return None
+    return Stands(track.time_parameter[frames[slow]], ids[slow], len(track), float(height))
+
+
+def _holding_folds(fit: Callable[[Stands | None], NurbsCurve],
+                   stands: Stands | None) -> NurbsCurve:
+    """``fit(None)``, or where that curve folds back at a stand (``Stands.folding``), the
+    fit held still over those stands (``fit(folding)``, ``_still_normal``): a curve that
+    does not fold is left as it is (a coarse one sliding through a stop, say)."""
+    curve = fit(None)
+    folding = None if stands is None else stands.folding(curve)
+    return curve if folding is None else fit(folding)
+
+
+def _still_normal(stands: Stands | None, control_points: int, order: int) -> np.ndarray | None:
+    """``w^2 V^T V`` (K x K): the rows ``w V P = 0`` that ask the curve to stay put on the
+    standing frames; ``V`` (S, K) the curve's step a frame ``dC/du / (N - 1)`` at the
+    stands' ``u`` (the derivative basis: order ``k - 1`` on the knots without their ends,
+    times the scaled first difference ``(k - 1)(P_{i+1} - P_i) / (t_{i+k} - t_{i+1})``),
+    ``w = STILL_WEIGHT``. A time-parameterized fit with points to spare overshoots a stop
+    and comes back (a fold: arc length accrues while the root stands); these rows hold it
+    (the root's sway there stays in the residual). None without stands."""
+    if stands is None or order < 2 or stands.count < 2:
+        return None
+    knots = bspline.clamped_uniform_knots(control_points, order)
+    lower = bspline.basis_matrix(knots[1:-1], order - 1, stands.u)  # (S, K - 1)
+    gaps = knots[order:order + control_points - 1] - knots[1:control_points]
+    scale = np.where(gaps > 0.0, (order - 1) / np.where(gaps > 0.0, gaps, 1.0), 0.0)
+    difference = np.diff(np.eye(control_points), axis=0) * scale[:, None]  # (K - 1, K)
+    rows = STILL_WEIGHT / (stands.count - 1) * (lower @ difference)
+    return rows.T @ rows
 
 
 def polynomial_to_nurbs(
@@ -255,10 +360,13 @@ def fit_bspline(
     floor_height: float = 0.0,
     smoothing: float = 1e-6,
     system: BSplineSystem | None = None,
+    fps: float | None = None,
+    leg_length: float | None = None,
 ) -> NurbsCurve:
     """Direct least-squares B-spline fit of the root positions at normalized time.
     ``system``: its ``BSplineSystem`` when already built (the same time parameters, point
-    count, order and smoothing)."""
+    count, order and smoothing). With ``fps`` and ``leg_length`` the curve is held still
+    where the root stands (``_still_normal``): it does not fold back at a stop."""
     bspline.check_order(order, control_points)
     if control_points > len(track):
         raise ValueError(
@@ -271,10 +379,18 @@ def fit_bspline(
     elif (system.control_points, system.order, system.smoothing) != (
             control_points, order, smoothing) or len(system.u) != len(track):
         raise ValueError("the B-spline system was built for another fit")
-    control = system.solve(target)
-    if not follow_height:
-        control[:, 2] = floor_height
-    return NurbsCurve(control, order=order)
+
+    def fit(stands: Stands | None) -> NurbsCurve:
+        held = _still_normal(stands, control_points, order)
+        if held is None:
+            control = system.solve(target)
+        else:
+            control = _solve_normal(system.normal + held, system.right(target))
+        if not follow_height:
+            control[:, 2] = floor_height
+        return NurbsCurve(control, order=order)
+
+    return _holding_folds(fit, standing_frames(track, fps, leg_length))
 
 
 def fit_through_ends(
@@ -284,20 +400,26 @@ def fit_through_ends(
     follow_height: bool = False,
     floor_height: float = 0.0,
     smoothing: float = 1e-6,
+    fps: float | None = None,
+    leg_length: float | None = None,
 ) -> NurbsCurve:
     """Direct B-spline fit that starts and ends on the root's first and last positions.
 
     The first position is that of ``track.motion_start()`` (a leading frame that jumps is
-    left out of the fit). Ends on the ground plane without ``follow_height``.
+    left out of the fit). Ends on the ground plane without ``follow_height``. With ``fps``
+    and ``leg_length`` the curve is held still where the root stands (``_still_normal``).
     """
-    return _fit_moving_through_ends(track.from_motion_start(), control_points, order,
-                                    follow_height, floor_height, smoothing)
+    moving = track.from_motion_start()
+    stands = standing_frames(moving, fps, leg_length)
+    return _fit_moving_through_ends(moving, control_points, order, follow_height,
+                                    floor_height, smoothing, stands)
 
 
 def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
                              follow_height: bool, floor_height: float,
-                             smoothing: float) -> NurbsCurve:
-    """``fit_through_ends`` of a track already from its motion start (``moving``)."""
+                             smoothing: float, stands: Stands | None = None) -> NurbsCurve:
+    """``fit_through_ends`` of a track already from its motion start (``moving``);
+    ``stands``: where it stands (``standing_frames``), held where the fit folds back."""
     bspline.check_order(order, control_points)
     if control_points > len(moving):
         raise ValueError(
@@ -305,12 +427,15 @@ def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
             f"use at most {len(moving)} control points"
         )
     target = _ground(moving.positions, follow_height, floor_height)
-    control = _least_squares_control(
-        moving.time_parameter, target, control_points, order, smoothing, ends=target[[0, -1]]
-    )
-    if not follow_height:
-        control[:, 2] = floor_height
-    return NurbsCurve(control, order=order)
+
+    def fit(held: Stands | None) -> NurbsCurve:
+        control = _least_squares_control(moving.time_parameter, target, control_points, order,
+                                         smoothing, ends=target[[0, -1]], stands=held)
+        if not follow_height:
+            control[:, 2] = floor_height
+        return NurbsCurve(control, order=order)
+
+    return _holding_folds(fit, stands)
 
 
 def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
@@ -343,8 +468,12 @@ def auto_fit(
     order: int = 4,
     follow_height: bool = False,
     floor_height: float = 0.0,
+    fps: float | None = None,
 ) -> AutoChoice:
-    """The fewest control points whose fit through the ends hugs the root (``BOUNDS``).
+    """The fewest control points whose fit through the ends hugs the root (``BOUNDS``),
+    held still where the root stands when ``fps`` is given (``_still_normal``); at a count
+    where that fit misses a bound, the fit without the standing rows (hugging comes
+    first: a coarse curve cannot both stop and follow the walk beside the stop).
 
     A track longer than ``AUTO_SEARCH_FRAMES`` is searched on that many evenly spaced
     frames (``_search_track``); a count found there, and the cap, are fitted again on all
@@ -363,22 +492,29 @@ def auto_fit(
     cap = auto_point_cap(track, leg, order)
     limit = max(cap, min(MAX_CONTROL_POINTS, len(moving)))
     searched = _search_track(moving)
+    stands = standing_frames(moving, fps, leg)  # the same u on the searched frames
 
-    def fitted(frames: RootTrack, count: int) -> NurbsCurve:
+    def fitted(frames: RootTrack, count: int, held: Stands | None) -> NurbsCurve:
         return _fit_moving_through_ends(frames, count, order, follow_height, floor_height,
-                                        1e-6)
+                                        1e-6, held)
 
     def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
         rms, worst = fit_error(frames, curve, follow_height)
         return rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg
 
-    capped = None
-    for count in range(order, limit + 1):
-        curve = fitted(searched, count)
+    def attempt(count: int, held: Stands | None) -> tuple[NurbsCurve, bool]:
+        curve = fitted(searched, count, held)
         found = hugs(searched, curve)
         if searched is not moving and (found or count == cap):  # confirmed on all frames
-            curve = fitted(moving, count)
+            curve = fitted(moving, count, held)
             found = found and hugs(moving, curve)
+        return curve, found
+
+    capped = None
+    for count in range(order, limit + 1):
+        curve, found = attempt(count, stands)
+        if not found and stands is not None:  # hugging first: too few points to hold still
+            curve, found = attempt(count, None)
         if found:
             return AutoChoice(count, curve, cap, count) if count <= cap else \
                 AutoChoice(cap, capped, cap, count)
@@ -439,12 +575,15 @@ def fit_path(
     follow_height: bool = False,
     floor_height: float = 0.0,
     leg_length: float | None = None,
+    fps: float | None = None,
 ) -> PathFit:
     """Fit the path the animator will drag. ``control_points=None`` picks a default.
 
     ``leg_length`` (scene units, e.g. ``core.fit_quality.mean_leg_length``) scales Auto's
     bounds and the quality report; None estimates it from the root's height above
-    ``floor_height``. ``degree`` is the polynomial's only.
+    ``floor_height``. ``degree`` is the polynomial's only. ``fps`` (the clip's frame rate):
+    the direct B-spline and Auto hold the curve still where the root stands (a stop, an
+    opening stand), so it does not overshoot the stop and fold back; None: no such rows.
     """
     if method not in METHODS:
         raise ValueError(f"unknown fit method {method!r}: use AUTO, POLYNOMIAL or BSPLINE")
@@ -455,11 +594,17 @@ def fit_path(
     notes: list[str] = []
     conversion_error = 0.0
     choice = None
+    stand_leg = _stand_height(track, leg_length, floor_height) if fps is not None else None
     if method == AUTO and control_points is None:
-        choice = auto_fit(track, leg_length, order, follow_height, floor_height)
+        choice = auto_fit(track, leg_length, order, follow_height, floor_height, fps)
         curve, control_points = choice.curve, choice.control_points
     elif method == AUTO:
-        curve = fit_through_ends(track, control_points, order, follow_height, floor_height)
+        curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
+                                 fps=fps, leg_length=stand_leg)
+        if stand_leg is not None and not _hugs(track, curve, stand_leg, follow_height):
+            plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
+            if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
+                curve = plain
     elif control_points is None:
         control_points = default_control_points(track, order, method=method)
     if method == POLYNOMIAL:
@@ -472,7 +617,8 @@ def fit_path(
                 f"polynomial to {conversion_error:.3g} units"
             )
     elif method == BSPLINE:
-        curve = fit_bspline(track, control_points, order, follow_height, floor_height)
+        curve = fit_bspline(track, control_points, order, follow_height, floor_height,
+                            fps=fps, leg_length=stand_leg)
     path = nurbs_to_bezier(curve) if curve_type == BEZIER else curve
     # A root that only moves up and down fits a floor path whose points coincide: its
     # length is rounding noise, not zero, so measure it against the motion's own size.
@@ -483,7 +629,7 @@ def fit_path(
             "(fit with Follow Height, or use a clip that travels)"
         )
     quality, choice = _quality(track, path, method, len(curve.points), leg_length,
-                               follow_height, floor_height, order, choice)
+                               follow_height, floor_height, order, choice, fps)
     if quality is not None:
         rms, worst = quality.rms, quality.max
     else:
@@ -494,8 +640,27 @@ def fit_path(
                    len(curve.points), quality, choice)
 
 
+def _hugs(track: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> bool:
+    """Whether ``curve`` hugs ``track`` from its motion start (``BOUNDS``, ``leg`` units)."""
+    rms, worst = fit_error(track.from_motion_start(), curve, follow_height)
+    return rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg
+
+
+def _stand_height(track: RootTrack, leg_length: float | None,
+                  floor_height: float) -> float | None:
+    """The height standing is measured in (``core.progress.standing_runs``): the leg, or the
+    root's height above the floor; None when neither is known."""
+    if leg_length is not None:
+        return leg_length
+    try:
+        return estimated_leg_length(track, floor_height)
+    except ValueError:
+        return None
+
+
 def _quality(track, path, method, count, leg_length, follow_height, floor_height, order,
-             choice: AutoChoice | None) -> tuple[FitQuality | None, AutoChoice | None]:
+             choice: AutoChoice | None,
+             fps: float | None = None) -> tuple[FitQuality | None, AutoChoice | None]:
     """The fit's quality (None when no leg is given and the root's height gives none) and
     Auto's search when it ran (given, or run for the advice)."""
     if leg_length is None and method != AUTO:
@@ -504,7 +669,7 @@ def _quality(track, path, method, count, leg_length, follow_height, floor_height
         except ValueError:
             return None, choice
     return _quality_and_choice(track, path, method, count, leg_length, follow_height,
-                               floor_height, order, choice)
+                               floor_height, order, choice, fps)
 
 
 def path_quality(
@@ -517,20 +682,21 @@ def path_quality(
     floor_height: float = 0.0,
     order: int = 4,
     choice: AutoChoice | None = None,
+    fps: float | None = None,
 ) -> FitQuality:
     """The quality of ``curve``, fitted to ``track`` by ``method`` (``core.fit_quality``).
 
     For Auto also its cap, and when a fit at or above the cap misses the bounds, the count
     that would hug (from ``choice`` when at hand, else searched): the verdict's advice.
-    ``leg_length`` None: the root's height above ``floor_height``.
+    ``leg_length`` None: the root's height above ``floor_height``. ``fps``: as ``fit_path``'s.
     """
     return _quality_and_choice(track, curve, method, control_points, leg_length,
-                               follow_height, floor_height, order, choice)[0]
+                               follow_height, floor_height, order, choice, fps)[0]
 
 
 def _quality_and_choice(track, curve, method, control_points, leg_length, follow_height,
-                        floor_height, order,
-                        choice: AutoChoice | None) -> tuple[FitQuality, AutoChoice | None]:
+                        floor_height, order, choice: AutoChoice | None,
+                        fps: float | None = None) -> tuple[FitQuality, AutoChoice | None]:
     """``path_quality`` and the Auto search it used (``choice``, or the one it ran)."""
     quality = measure(track, curve, method, control_points, leg_length, follow_height,
                       floor_height)
@@ -540,6 +706,7 @@ def _quality_and_choice(track, curve, method, control_points, leg_length, follow
     needed = 0
     if not quality.hugs and control_points >= cap:
         if choice is None:
-            choice = auto_fit(track, quality.leg_length, order, follow_height, floor_height)
+            choice = auto_fit(track, quality.leg_length, order, follow_height, floor_height,
+                              fps)
         needed = 0 if choice.hugs else choice.needed
     return replace(quality, point_cap=cap, points_needed=needed), choice

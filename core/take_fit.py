@@ -123,7 +123,7 @@ def fit_take(take: Take, settings: FitSettings) -> TakeFit:
         path = fit_path(track, degree=settings.degree, control_points=control_points,
                         order=order, method=settings.method, curve_type=settings.curve,
                         follow_height=settings.follow_height, floor_height=0.0,
-                        leg_length=leg)
+                        leg_length=leg, fps=take.fps)
     notes = [str(warning.message) for warning in caught]
     if skip and not settings.frames:
         notes.append("the first frame is a T-pose: left out of the fitted range")
