@@ -50,8 +50,7 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
     solve, as the timing measures distances with it on every pass. ``leg_length``
     scene units, ``fps`` the frames' rate. The least-squares system of each sampling and
     point count is kept (``core.fit.BSplineSystem``, the last ``SYSTEMS_KEPT``): a drag
-    fits tracks of the same frames over and over. The curve is held still where the root
-    stands (``fit_bspline`` with ``fps``): it does not fold back at a stop."""
+    fits tracks of the same frames over and over."""
 
     systems: OrderedDict[tuple, BSplineSystem] = OrderedDict()
 
@@ -69,7 +68,7 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
         else:
             systems.move_to_end(key)
         return fit_bspline(track, points, ORDER, follow_height, floor_height, SMOOTHING,
-                           system, fps=fps, leg_length=leg_length)
+                           system)
 
     return fit
 

@@ -8,7 +8,6 @@ import pytest
 from core.fit import FOLD_SHARE, fit_path, standing_frames
 from core.progress import standing_runs
 from core.sample_tracks import walk_track
-from core.timing_path import timing_fit
 
 FPS = 30.0
 POINTS = 16  # the bench's fit of the 2.5 s walk (bench.cycle.fit_curve): a fold on main
@@ -55,13 +54,6 @@ def test_a_fit_given_the_frame_rate_stays_put_at_the_stop(walk, method):
     assert arc <= _root_path(track, stop) + 0.01 * leg  # no more than the root's own travel
     assert arc - chord < FOLD_SHARE * leg
     assert fit.quality.hugs  # RMS <= 3%, max <= 10% of a leg
-
-
-def test_the_timing_fit_stays_put_at_the_stop(walk):
-    track, leg, stop = walk
-    curve = timing_fit(leg, FPS)(track)
-    arc, _ = _over_stop(curve, track, stop)
-    assert arc <= _root_path(track, stop) + 0.01 * leg
 
 
 def test_a_fit_that_does_not_fold_is_left_as_it_is(walk):

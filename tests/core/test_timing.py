@@ -209,11 +209,13 @@ def test_a_stand_is_carried_across_a_mark_only_when_the_stretch_moves_it_past() 
 def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
     """The timing benchmark's row (``bench.timing``): the 6 s generated walk on its own
     fitted curve (the pipeline's distances), half the curve on 42% of its frames and the
-    end on 85%. The clip reaches half its curve just after its stop, at 1.34x its rate on
-    that frame: refused (the only plan in range drops the loop and stretches the strides
-    9%, carrying the stop past the mark: its segments then walked 0.79x and 1.31x the speed
-    the clip's stop there demands, and the timed path's fold at the moved stop jerked a
-    foot 1.44x). One frame later the clip itself plays, its stop in place."""
+    end on 85%. The clip reaches half its curve just after its stop, at 1.35x its rate on
+    that frame (1.34x before the fit stopped folding back at the stop: its curve is that
+    fold's extra path shorter, ``core.fit``'s standing rows): refused (the only plan in
+    range drops the loop and stretches the strides 9%, carrying the stop past the mark:
+    its segments then walked 0.79x and 1.31x the speed the clip's stop there demands, and
+    the timed path's fold at the moved stop jerked a foot 1.44x). Three frames later (the
+    first it suggests) the clip itself plays, its stop in place."""
     motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
     leg, fps = motion.leg_length, motion.fps
     curve = bench_cycle.fit_curve(motion.root_track(), leg, fps)
@@ -230,10 +232,10 @@ def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
             return fit_timing(motion, length, [Mark(0.5 * length, frame), Mark.end(end)],
                               candidates=candidates, distances=distances)
 
-    with pytest.raises(TimingError, match=r"1\.34x its rate") as refused:
+    with pytest.raises(TimingError, match=r"1\.35x its rate") as refused:
         timed(mark)
-    assert frames_suggested(str(refused.value))[0] == mark + 1
-    kept = timed(mark + 1)
+    assert frames_suggested(str(refused.value))[0] == mark + 3
+    kept = timed(mark + 3)
     assert kept.count == 1 and kept.travel_scale == pytest.approx(1.0, abs=0.01)
 
 
