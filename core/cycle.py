@@ -18,6 +18,14 @@ i - s + 1/2``) gets ``w(x) d`` before the seam and ``(w(x) - 1) d`` after it, wi
 quaternion ``d^w``. So the output has no pop: the seam's jump becomes at most ``1.5 |d| /
 (2 blend)`` extra a frame.
 
+The blend's half-width grows with the seam's mismatch: ``BLEND_SECONDS`` at least, and
+wide enough that no body joint's extra move a frame, ``1.5 D_j / (2 blend)`` (``D_j``
+its world displacement at the seam), exceeds ``SEAM_STEP_SHARE`` of that joint's own
+largest one-frame move in the source ``S_j``: ``blend >= 0.75 max_j(D_j / S_j) /
+SEAM_STEP_SHARE``, up to ``MAX_BLEND_SECONDS`` (and half the loop when seams follow one
+another). A seam whose arm is a swing away from where it would have been is spread over
+longer than one whose feet alone differ, wherever the source moves its fastest.
+
 Contacts are carried from the source frames and merged across seams: a foot planted on
 both sides of a seam is one contact (one plant for Lock Feet), and contact fragments
 that a seam cuts off (shorter than ``ContactOptions.min_duration``) join the contact
@@ -34,9 +42,11 @@ from .contacts import ContactOptions, intervals_of
 from .loop import LoopWindow
 from .motion import Motion
 from .rotations import quat_conjugate, quat_from_matrix, quat_multiply, quat_to_matrix
-from .skeleton import inverse_similarity
+from .skeleton import forward_kinematics, inverse_similarity
 
-BLEND_SECONDS = 0.15  # half-width of a seam's blend
+BLEND_SECONDS = 0.15  # half-width of a seam's blend, at least
+MAX_BLEND_SECONDS = 0.6  # and at most
+SEAM_STEP_SHARE = 0.15  # of a joint's largest source move: the most a blend adds a frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +160,27 @@ def _blend_seams(translation, rotation, ideal_translation, ideal_rotation, seams
         rotation[frames] = quat_multiply(spread, rotation[frames])
 
 
+def seam_blend_frames(motion: Motion, actual: np.ndarray, ideal: np.ndarray, least: int,
+                      most: int) -> int:
+    """The blend half-width (frames) for seams whose output bases ``actual`` (S, J, 4, 4)
+    jump from ``ideal`` (what would have come next): ``least`` at least, ``most`` at
+    most, else ``ceil(0.75 max_j(D_j / S_j) / SEAM_STEP_SHARE)`` (module docstring; ``D_j``
+    the body joint's world displacement over the seams, ``S_j`` its largest one-frame move
+    in the source)."""
+    joints = motion.body_joints
+    top = motion.object_matrix
+    jump = (forward_kinematics(motion.skeleton, actual, top)[:, joints][..., :3, 3]
+            - forward_kinematics(motion.skeleton, ideal, top)[:, joints][..., :3, 3])
+    displacement = np.linalg.norm(jump, axis=-1).max(axis=0)  # (B,) world units
+    moves = np.linalg.norm(np.diff(motion.body_positions, axis=0), axis=-1).max(axis=0)
+    moving = moves > 1e-9 * max(float(moves.max(initial=0.0)), 1e-300)
+    if not np.any(moving):
+        return least
+    ratio = float(np.max(displacement[moving] / moves[moving]))
+    wanted = int(np.ceil(0.75 * ratio / SEAM_STEP_SHARE))
+    return max(least, min(wanted, most))
+
+
 def merge_contacts(masks: np.ndarray, seams: np.ndarray, blend: int, fps: float,
                    options: ContactOptions | None = None) -> list[np.ndarray]:
     """Per leg (K, 2) inclusive contacts of per-frame ``masks`` (L, M) carried across
@@ -207,12 +238,15 @@ def build_cycle(motion: Motion, loop: LoopWindow, count: int,
         # what would have come next at each seam: the frame after the one before it
         ideal = chained_bases(motion, source[seams - 1] + 1, steps[seams - 1], loop.transform)
         ideal_translation, ideal_rotation = _decompose(ideal)
+        apart = period // 2 if len(seams) > 1 else len(source)  # blends must not overlap
         blend = max(1, min(int(round(blend_seconds * motion.fps)), period // 2))
-        _blend_seams(translation, rotation, ideal_translation, ideal_rotation, seams, blend)
+        widest = max(blend, min(int(round(MAX_BLEND_SECONDS * motion.fps)), apart))
+        spread = seam_blend_frames(motion, bases[seams], ideal, blend, widest)
+        _blend_seams(translation, rotation, ideal_translation, ideal_rotation, seams, spread)
     else:
         blend = 0
     masks = motion.contact_masks()[:, source]
-    contacts = merge_contacts(masks, seams, blend, motion.fps)
+    contacts = merge_contacts(masks, seams, blend, motion.fps)  # the seam's own frames
     built = Motion(motion.skeleton, _compose(translation, rotation), motion.object_matrix,
                    motion.motion_joint, motion.fps, motion.legs, tuple(contacts))
     return CycledMotion(built, source.astype(float), steps, seams, loop, count)
