@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from core import bvh
 from core.contacts import ContactOptions, intervals_of, mask_of
 from core.cycle import (
+    SEAM_STEP_SHARE,
     build_cycle,
     chained_bases,
     frame_plan,
@@ -102,6 +103,28 @@ def test_a_bad_seam_is_spread_without_a_pop(walk) -> None:
     assert np.max(largest_moves(raw, joints) / source) > 1.35
     built = build_cycle(motion, bad, count)
     assert np.max(largest_moves(built.motion.world, joints) / source) <= 1.35
+
+
+def test_a_seam_blend_widens_with_the_mismatch(walk) -> None:
+    """Dropping a window five frames longer than a stride joins poses far apart (the
+    arms most, against their own small moves): the blend widens until no joint moves
+    more in a frame than ``1 + SEAM_STEP_SHARE`` times its largest source move (to the
+    blend's curvature), where the fixed 0.15 s blend stepped 1.29x."""
+    motion, loop = walk
+    bad = evaluate_window(motion, loop.start, loop.stop + 5)
+    joints = motion.body_joints
+    source = largest_moves(motion.world, joints)
+    built = build_cycle(motion, bad, 0)
+    ratio = largest_moves(built.motion.world, joints) / source
+    assert np.max(ratio) <= 1.0 + SEAM_STEP_SHARE + 0.02
+    # a seam that matches keeps the short blend: away from it, the source exactly
+    good = build_cycle(motion, loop, 0)
+    blend = int(round(0.15 * motion.fps))
+    seam = int(good.seams[0])
+    far = np.r_[0:max(seam - blend, 0), seam + blend:len(good.motion)]
+    frames = good.source_frames.astype(int)
+    np.testing.assert_allclose(good.motion.basis[far], chained_bases(
+        motion, frames[far], good.steps[far], loop.transform), atol=1e-9)
 
 
 def test_contacts_are_one_plant_across_each_seam(walk) -> None:
