@@ -67,6 +67,7 @@ from core.foot_lock import lock_feet, path_rotations, plan_foot_lock, with_root_
 from core.length import fit_length, fitted_measure
 from core.loop import LoopError, find_loop, loop_candidates
 from core.motion import Motion
+from core.progress import walking_pace
 from core.solve import bind, solve
 from core.timing import CURVE, BuildCache, fit_timing
 from core.timing_path import timing_fit
@@ -349,7 +350,8 @@ def clip_rows(clip: clip_io.Clip, tables: dict[str, Table], misses: list[list[st
                         reference["lock skate"] - reference["skate"], "")
     measure = fitted_measure(lambda track: fit_curve(track, leg, motion.fps), motion.fps,
                              PROGRESS)
-    cache = BuildCache(motion, fit=timing_fit(leg, motion.fps), scale_free=True)
+    pace = walking_pace(motion.root_track().positions, motion.fps)
+    cache = BuildCache(motion, fit=timing_fit(leg, motion.fps, pace=pace), scale_free=True)
     for name, curve in _targets(motion, reference["curve"]).items():
         target = ArcLengthTable.for_curve(curve).length
         tables["before"].add(clip.short, name, *clip_length_row(motion, reference, curve))

@@ -33,7 +33,7 @@ from ..core.arc_length import ArcLengthTable
 from ..core.fit_quality import mean_leg_length
 from ..core.loop import LoopError, loop_candidates
 from ..core.motion import Motion
-from ..core.progress import PROJECTED
+from ..core.progress import PROJECTED, walking_pace
 from ..core.skeleton import (
     ancestors,
     find_feet,
@@ -221,7 +221,8 @@ def build_source(ob, entry) -> TimingSource:
             scales[name] = io.scale_values(ob, bag, name, frames)
     source_slide = [feet_io.slide(world, leg_, contact, fps)
                     for leg_, contact in zip(motion.legs, motion.contacts, strict=True)]
-    fit = timing_fit(leg, fps, float(top[2, 3]), settings.follow_height)
+    fit = timing_fit(leg, fps, float(top[2, 3]), settings.follow_height,
+                     walking_pace(motion.root_track().positions, fps))
     return TimingSource(motion, int(round(frames[0])), candidates, loop_error, fit,
                         skeleton.names, channels, scales, source_slide,
                         BuildCache(motion, fit=fit, scale_free=not settings.follow_height))

@@ -186,6 +186,23 @@ def standing_runs(positions: np.ndarray, fps: float, height: float) -> list[tupl
     return [(int(first), int(last) + 1) for first, last in runs]
 
 
+PACE_PERCENTILE = 99.0  # of the window speeds: a track's walking pace
+
+
+def walking_pace(positions: np.ndarray, fps: float) -> float:
+    """The track's walking pace, scene units a second: the ``PACE_PERCENTILE`` percentile
+    of its ``STANDING_WINDOW`` windows' net horizontal speed (0.0 for a track shorter
+    than a window). Scale-free: a track whose ground travel is stretched by ``k`` about
+    any point has ``k`` times the pace (``timing_path.timing_fit`` measures its stands
+    in it)."""
+    positions = np.asarray(positions, dtype=float)
+    width = max(int(round(STANDING_WINDOW * fps)), 1)
+    if len(positions) <= width:
+        return 0.0
+    step = np.linalg.norm(positions[width:, :2] - positions[:-width, :2], axis=1)
+    return float(np.percentile(step, PACE_PERCENTILE)) * fps / width
+
+
 def hold_standing(
     distance: np.ndarray, positions: np.ndarray, fps: float, height: float
 ) -> np.ndarray:

@@ -33,6 +33,7 @@ from .foot_lock import lock_feet, path_rotations, with_root_motion
 from .length import length_plans, plan_length
 from .loop import LoopError, find_loop, loop_candidates
 from .motion import Motion
+from .progress import walking_pace
 from .rotations import quat_from_linear
 from .solve import bind, solve
 from .take import Take, stored_curve
@@ -127,7 +128,8 @@ def timing_source(take: Take, fit, follow_height: bool) -> TimingSource:
         leg = max(float(np.median(motion.world[:, motion.motion_joint, 2, 3]) - top[2, 3]),
                   1e-3)
     return TimingSource(motion, fit.first_frame,
-                        timing_fit(leg, take.fps, float(top[2, 3]), follow_height))
+                        timing_fit(leg, take.fps, float(top[2, 3]), follow_height,
+                                   walking_pace(motion.root_track().positions, take.fps)))
 
 
 def loop_choice(source: TimingSource, request: TimingRequest, curve_length: float):

@@ -21,6 +21,7 @@ from .fit import BSplineSystem, fit_bspline
 from .length import path_distances
 from .memo import array_digest
 from .motion import Motion
+from .progress import walking_pace
 from .skeleton import affine_inverse
 from .track import RootTrack
 
@@ -43,14 +44,24 @@ def timing_points(track: RootTrack, leg_length: float, fps: float) -> int:
 
 
 def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
-               follow_height: bool = False) -> Callable[[RootTrack], object]:
+               follow_height: bool = False, pace: float | None = None
+               ) -> Callable[[RootTrack], object]:
     """``fit(track) -> curve``: the path of a (timed) root track, a direct least-squares
     B-spline (order 4, ``core.fit.fit_bspline``: the curve ``fit_path`` makes with
     B-Spline, without its quality report) with ``timing_points`` control points: one
     solve, as the timing measures distances with it on every pass. ``leg_length``
     scene units, ``fps`` the frames' rate. The least-squares system of each sampling and
     point count is kept (``core.fit.BSplineSystem``, the last ``SYSTEMS_KEPT``): a drag
-    fits tracks of the same frames over and over."""
+    fits tracks of the same frames over and over.
+
+    ``pace``: the source root's walking pace (``core.progress.walking_pace``, units a
+    second). With it the curve is held still where the root stands (``fit_bspline``'s
+    standing rows: it does not fold back at a stop), the stands found and the fold judged
+    in the track's own unit ``leg_length * walking_pace(track) / pace`` instead of the
+    leg: the source's own stands are Fit Path's, and a track whose travel is stretched by
+    ``k`` has the same stands and ``k`` times the fold, so its fit is the stretched fit
+    (the rows are linear in the points, ``BuildCache(scale_free=True)``). Without it, no
+    standing rows."""
 
     systems: OrderedDict[tuple, BSplineSystem] = OrderedDict()
 
@@ -67,8 +78,11 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
                     systems.popitem(last=False)
         else:
             systems.move_to_end(key)
+        unit = None
+        if pace is not None and pace > 0.0:
+            unit = leg_length * walking_pace(track.positions, fps) / pace
         return fit_bspline(track, points, ORDER, follow_height, floor_height, SMOOTHING,
-                           system)
+                           system, fps=None if unit is None else fps, leg_length=unit)
 
     return fit
 

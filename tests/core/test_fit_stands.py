@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from core.fit import FOLD_SHARE, fit_path, standing_frames
-from core.progress import standing_runs
+from core.progress import standing_runs, walking_pace
 from core.sample_tracks import walk_track
+from core.timing_path import stretched_curve, timing_fit
+from core.track import RootTrack
 
 FPS = 30.0
 POINTS = 16  # the bench's fit of the 2.5 s walk (bench.cycle.fit_curve): a fold on main
@@ -79,3 +81,46 @@ def test_standing_frames_are_the_stop_s_core(walk):
     assert start <= frames.min() and frames.max() < end
     assert len(frames) > 0.5 * (end - start)
     assert standing_frames(track, None, leg) is None
+
+
+def _stretched(track: RootTrack, factor: float) -> RootTrack:
+    """``track`` with its ground travel stretched by ``factor`` about its first frame
+    (``core.retime.scale_travel``'s stretch)."""
+    start = track.positions[0, :2]
+    positions = track.positions.copy()
+    positions[:, :2] = start + factor * (positions[:, :2] - start)
+    return RootTrack(track.frames, positions, track.rotations)
+
+
+def test_the_timing_fit_given_the_pace_stays_put_at_the_stop(walk):
+    """The add-on's timing fit (``timing_fit`` with the source's walking pace) holds the
+    curve still at the stop as Fit Path does; without the pace it folds back."""
+    track, leg, stop = walk
+    pace = walking_pace(track.positions, FPS)
+    held, _ = _over_stop(timing_fit(leg, FPS, pace=pace)(track), track, stop)
+    assert held <= _root_path(track, stop) + 0.01 * leg
+    plain, _ = _over_stop(timing_fit(leg, FPS)(track), track, stop)
+    assert plain > 2.0 * _root_path(track, stop)
+
+
+@pytest.mark.parametrize("factor", [0.5, 1.07, 1.9])
+def test_the_timing_fit_s_stands_are_scale_free(walk, factor):
+    """A track stretched by ``k`` about its first frame walks ``k`` times as fast: Fit
+    Path's stands (a speed in legs a second) change with it, the timing fit's (in the
+    track's own pace) do not, so its held fit is the held fit stretched (what
+    ``BuildCache(scale_free=True)`` multiplies by)."""
+    track, leg, _ = walk
+    pace = walking_pace(track.positions, FPS)
+    stretched = _stretched(track, factor)
+    assert walking_pace(stretched.positions, FPS) == pytest.approx(factor * pace, rel=1e-12)
+    own = standing_frames(track, FPS, leg)
+    scaled = standing_frames(stretched, FPS, factor * leg)
+    np.testing.assert_array_equal(scaled.u, own.u)
+    if factor != 1.07:  # in legs a second the stop is another: shorter, or the walk too
+        absolute = standing_frames(stretched, FPS, leg)
+        assert absolute is None or not np.array_equal(absolute.u, own.u)
+    fit = timing_fit(leg, FPS, pace=pace)
+    curve = fit(track)
+    start = track.positions[0, :2]
+    np.testing.assert_allclose(fit(stretched).points,
+                               stretched_curve(curve, start, factor).points, atol=1e-9)
