@@ -643,14 +643,19 @@ def _refusal(marks: tuple[Mark, ...], index: int, rate: float, times: np.ndarray
                         np.arange(len(distances)), np.maximum.accumulate(distances))
     walked = float(reached[1] - reached[0])
     seconds = (frames[index] - start) / fps
-    soonest = start + first + int(math.ceil(span / high))
-    latest = start + first + int(math.floor(span / low))
+    # the built frames the rate's ease takes from the segment (0 when ``rate`` is its
+    # mean): a level past the range needs that many more at the range's edge
+    deficit = rate * (frames[index] - start) - span
+    soonest = start + first + int(math.ceil((span + max(deficit, 0.0)) / high))
+    latest = start + first + int(math.floor((span + min(deficit, 0.0)) / low))
     where = (f"; the mark could be on frames {soonest}-{latest}"
              if span > 0.0 and soonest <= latest else "")
-    message = (
+    bound = high if rate > high else low
+    digits = next((d for d in range(2, 7) if f"{rate:.{d}f}" != f"{bound:.{d}f}"), 6)
+    message = (  # the rate with the digits that tell it from the range's edge
         f"{mark.describe()} cannot be met: from {before} it is {walked:.3g} units in "
         f"{seconds:.2f} s ({walked / max(seconds, 1e-300):.3g} units/s): the clip would play "
-        f"at {rate:.2f}x its rate ({rate * scale:.2f}x its speed), beyond "
+        f"at {rate:.{digits}f}x its rate ({rate * scale:.{digits}f}x its speed), beyond "
         f"{low:.2f}-{high:.2f}x{where}"
     )
     return TimingError(message, mark, float(rate))

@@ -23,6 +23,7 @@ from core.fit import fit_path
 from core.length import path_distances
 from core.loop import loop_candidates
 from core.motion import Motion
+from core.progress import walking_pace
 from core.sample_clip import make_walk
 from core.solve import bind, solve
 from core.timing import (
@@ -38,6 +39,7 @@ from core.timing import (
     closest_distances,
     fit_timing,
 )
+from core.timing_path import timing_fit
 
 
 @pytest.fixture(scope="module")
@@ -236,6 +238,41 @@ def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
         timed(mark)
     assert frames_suggested(str(refused.value))[0] == mark + 3
     kept = timed(mark + 3)
+    assert kept.count == 1 and kept.travel_scale == pytest.approx(1.0, abs=0.01)
+
+
+def test_the_add_ons_timing_fit_keeps_the_6_s_walks_stop_in_place() -> None:
+    """The add-on's route on the 6 s generated walk (``timing_path.timing_fit`` with the
+    clip's walking pace: held still at the stop, no fold), a mark at 0.3 of its curve on
+    30% of the frames, the end on 85%. From the mark the clip needs 1.34x its rate to the
+    end: refused, with the speed and the frames the end could be on, the first of which,
+    with its ease, is met by the clip itself. The folded fit met it instead by dropping
+    the loop and stretching the strides 9.5%, carrying the stop along the curve (a foot
+    then moved 1.39x its largest source move over the rate)."""
+    motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
+    leg, fps = motion.leg_length, motion.fps
+    fit = timing_fit(leg, fps, pace=walking_pace(motion.root_track().positions, fps))
+    length = ArcLengthTable.for_curve(fit(motion.root_track())).length
+    count = len(motion)
+    mark, end = round(0.3 * (count - 1)), round(bench_timing.END_SHARE * (count - 1))
+    distances = closest_distances(fit)
+    candidates = loop_candidates(motion)
+
+    def timed(end_frame: int):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return fit_timing(motion, length, [Mark(0.3 * length, mark), Mark.end(end_frame)],
+                              candidates=candidates, distances=distances)
+
+    with pytest.raises(TimingError, match=r"1\.35x its rate") as refused:
+        timed(end)
+    # the frames from the mean rate; the ease into the end's level costs the first of them
+    assert frames_suggested(str(refused.value))[0] == end + 2
+    with pytest.raises(TimingError) as edge:  # the level, eased, just over the range
+        timed(end + 2)
+    assert re.search(r"1\.33\dx its rate", str(edge.value))  # told from the edge's 1.33x
+    assert frames_suggested(str(edge.value))[0] == end + 3  # the ease's frames counted
+    kept = timed(end + 3)
     assert kept.count == 1 and kept.travel_scale == pytest.approx(1.0, abs=0.01)
 
 
