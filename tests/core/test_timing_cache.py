@@ -16,6 +16,7 @@ from core.fit import BSplineSystem, fit_bspline
 from core.length import projected_distances
 from core.loop import loop_candidates
 from core.motion import Motion
+from core.progress import walking_pace
 from core.retime import played_bases, played_root, retime, retimed_bases, scale_travel
 from core.sample_clip import make_walk_clip
 from core.solve import bind, bind_stats
@@ -157,6 +158,29 @@ def test_a_scale_free_cache_measures_each_frame_count_once(walk):
         plain = fit_timing(motion, target, length=CURVE, candidates=candidates,
                            distances=closest_distances(fit))
         assert_same_timing(timed, plain, exact=False)
+
+
+@pytest.mark.parametrize("stretch", [0.6, 2.5])
+def test_a_scale_free_cache_of_the_held_fit_gives_the_timing_without_it(walk, stretch):
+    """The add-on's timing fit holds the curve still at the walk's stop (given the
+    clip's walking pace); its stands are found in the track's own pace, so the cache's
+    measure of the unstretched play, multiplied, is the stretched play's own."""
+    motion, candidates, plain_fit, length = walk
+    fit = timing_fit(motion.leg_length, motion.fps,
+                     pace=walking_pace(motion.root_track().positions, motion.fps))
+    track = motion.root_track()
+    assert not np.allclose(fit(track).points, plain_fit(track).points)  # held at the stop
+    target = stretch * length
+    cached = fit_timing(motion, target, length=CURVE, candidates=candidates,
+                        cache=BuildCache(motion, fit=fit, scale_free=True))
+    assert cached.travel_scale != 1.0
+    plain = fit_timing(motion, target, length=CURVE, candidates=candidates,
+                       distances=closest_distances(fit))
+    assert (cached.count, cached.loop.start, cached.loop.stop) == (
+        plain.count, plain.loop.start, plain.loop.stop)  # a dropped window is made anew
+    for got, expected in ((cached.times, plain.times), (cached.root[0], plain.root[0]),
+                          (cached.motion.basis, plain.motion.basis)):
+        np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-9)
 
 
 def test_the_legs_played_alone_are_the_whole_results(walk):
