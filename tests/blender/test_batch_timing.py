@@ -67,6 +67,14 @@ def walk(tmp_path_factory) -> dict:
             "length": curve_position(document["curve"], np.zeros(3))[2]}
 
 
+def half_mark(walk) -> tuple[float, int, int]:
+    """Half the curve on 42% of the frames and the end on 90%: the fitted curve holds
+    still at the walk's stop, whose start is its half (the end on 85% would need 1.44x the
+    clip's rate from the mark: refused, the end suggested on 168-236 of its 189 frames)."""
+    frames = walk["frames"]
+    return 0.5 * walk["length"], round(0.42 * frames), round(0.9 * frames)
+
+
 def apply(walk, tmp_path, *options, path="path.json", out="out.bvh"):
     return run_cli(tmp_path, "apply", walk["clip"], "--path", walk["folder"] / path, "--out",
                    out, "--report", "report.json", *options)
@@ -105,7 +113,7 @@ def test_end_frame_is_the_last_frame(walk, tmp_path):
 
 
 def test_mark_is_met_and_reported(walk, tmp_path):
-    half, at, end = 0.5 * walk["length"], round(0.42 * walk["frames"]), round(0.85 * walk["frames"])
+    half, at, end = half_mark(walk)
     check_ok(apply(walk, tmp_path, "--length", "curve", "--mark", f"{half}@{at}", "--end-frame",
                    end))
     root = root_positions(tmp_path / "out.bvh", walk["scale"])
@@ -149,7 +157,7 @@ def test_cycle_window_is_the_loop_played(walk, tmp_path):
 
 
 def test_path_file_timing_list_and_the_flags_over_it(walk, tmp_path):
-    half, at, end = 0.5 * walk["length"], round(0.42 * walk["frames"]), round(0.85 * walk["frames"])
+    half, at, end = half_mark(walk)
     document = dict(walk["document"], length="curve",
                     timing=[{"distance": half, "frame": at}, {"distance": "end", "frame": end}])
     (tmp_path / "timed.json").write_text(json.dumps(document))
@@ -324,7 +332,7 @@ CHECK_BLEND = textwrap.dedent("""
 
 
 def test_blend_output_keeps_a_live_timed_binding(walk, tmp_path):
-    half, at, end = 0.5 * walk["length"], round(0.42 * walk["frames"]), round(0.85 * walk["frames"])
+    half, at, end = half_mark(walk)
     check_ok(apply(walk, tmp_path, "--length", "curve", "--mark", f"{half}@{at}",
                    "--end-frame", end, "--speed", "0.9", out="out.blend"))
     result = subprocess.run([PYTHON, "-c", CHECK_BLEND, str(REPO_ROOT),

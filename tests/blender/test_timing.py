@@ -161,7 +161,7 @@ def test_length_curve_takes_longer_strides_and_meets_a_mark(mp, sample_walk_bvh)
     ob = bound_walk(sample_walk_bvh)
     settings = ob.mocap_path
     settings.length = "CURVE"
-    scale_curve(ob, 3.12)  # ten loops, their strides 3% longer
+    scale_curve(ob, 3.08)  # ten loops, their strides 2.5% longer (3.12: eleven, shorter)
     assert settings.status == "LIVE", settings.status_message
     timed = mp.blender.solver.cached_binding(ob).timed.timed
     assert timed.stride_scale > 1.0 and timed.travel_scale > 1.0
