@@ -249,13 +249,14 @@ def scaled_curve(document: dict, factor: float) -> dict:
 def timing_options(kind: str, frames: int, length: float) -> list[str]:
     """The timing of one comparison: Length: Curve (on the curve scaled 1.7x; ``cycle``:
     with a given loop window, see the test), or a mark
-    at half the curve on 42% of the frames and the end on 85% (Length: Curve), or a
-    speed."""
+    at half the curve on 42% of the frames and the end on 90% (Length: Curve; the
+    generated walk's half is where its stop starts: 85% would need 1.46x from the mark),
+    or a speed."""
     if kind in ("curve", "cycle"):
         return ["--length", "curve"]
     if kind == "marks":
         return ["--length", "curve", "--mark", f"{0.5 * length}@{round(0.42 * frames)}",
-                "--end-frame", str(round(0.85 * frames))]
+                "--end-frame", str(round(0.9 * frames))]
     return ["--speed", "1.15"]
 
 
