@@ -42,7 +42,7 @@ faster playback), of the plans whose stretch carries no stop of the clip across 
 distance; past a mark, the mark would be met by walking on where the clip stands and
 standing where it walks, not by the clip's pace; all plans when every one's does). When
 no plan fits, ``TimingError`` names the mark and the speed it would need, and the frames
-where it could be.
+where it could be (the eases beside its segment counted: ``_ease_deficits``).
 """
 
 from __future__ import annotations
@@ -531,7 +531,9 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
     if np.any(excess > 0.0):
         at = int(np.argmax(excess > 0.0))  # the first mark out of range
         problem = _refusal(marks, at, averages[at], times, frames, first, scale,
-                           build.distances * scale, fps, rate_range)
+                           build.distances * scale, fps, rate_range,
+                           _ease_deficits(at, averages, ends_on_last, scale, rate_range,
+                                          ease_seconds * fps))
         return _Choice(build, None, times, averages, problem, float(excess.max()), np.inf,
                        0.0)
     width = ease_seconds * fps
@@ -551,7 +553,9 @@ def _schedule(build: _Build, marks: tuple[Mark, ...], aims: np.ndarray, first: i
     else:
         at = int(np.argmax(spill > 0.0))
         problem = _refusal(marks, at, rates[at], times, frames, first, scale,
-                           build.distances * scale, fps, rate_range)
+                           build.distances * scale, fps, rate_range,
+                           _ease_deficits(at, rates, ends_on_last, scale, rate_range,
+                                          ease_seconds * fps))
         return _Choice(build, None, times, averages, problem, float(spill.max()), np.inf,
                        width)
     rate_cost = (RATE_COST * float(np.sum(spans * np.abs(np.log(rates))) / spans.sum())
@@ -630,10 +634,38 @@ def _max_frames(build: _Build, speed: np.ndarray) -> int:
     return int(MAX_STRETCH * len(build.motion)) + speed.size
 
 
+EASE_SHARE = 3.0 / 16.0  # of a half-width: the integral of smoothstep over half its ease
+
+
+def _ease_deficits(index: int, rates: np.ndarray, ends_on_last: bool, scale: float,
+                   rate_range: tuple[float, float], width: float) -> tuple[float, float]:
+    """The built frames the eases beside segment ``index`` would take from it played at
+    the range's top and at its bottom, between its neighbours' ``rates`` (K,) (after the
+    last mark the source's ``1 / scale``, unless the last mark is the end), with the
+    narrowest ease ``_schedule`` tries (``width / 8``): a rate step ``c' - c`` across a
+    mark moves ``EASE_SHARE * half * (c' - c)`` built frames from one side of it to the
+    other (``core.warp``'s smoothstep), so a segment at ``c`` between slower ones loses
+    ``EASE_SHARE * half * ((c - before) + (c - after))``."""
+    half = width / 8.0
+    before = rates[index - 1] if index > 0 else None
+    after = rates[index + 1] if index + 1 < len(rates) else (None if ends_on_last
+                                                              else 1.0 / scale)
+
+    def taken(level: float) -> float:
+        sides = [level - rate for rate in (before, after) if rate is not None]
+        return EASE_SHARE * half * float(sum(sides))
+
+    low, high = rate_range
+    return taken(high), taken(low)
+
+
 def _refusal(marks: tuple[Mark, ...], index: int, rate: float, times: np.ndarray,
              frames: np.ndarray, first: int, scale: float, distances: np.ndarray, fps: float,
-             rate_range: tuple[float, float]) -> TimingError:
-    """The TimingError of mark ``index``, which needs the mean playback ``rate``."""
+             rate_range: tuple[float, float],
+             deficits: tuple[float, float] = (0.0, 0.0)) -> TimingError:
+    """The TimingError of mark ``index``, which needs the mean playback ``rate``; its
+    segment would lose ``deficits`` built frames to the eases beside it at the range's
+    top and bottom (``_ease_deficits``: the frames it suggests count them)."""
     mark = marks[index]
     low, high = rate_range
     start = 0 if index == 0 else int(frames[index - 1])
@@ -643,11 +675,8 @@ def _refusal(marks: tuple[Mark, ...], index: int, rate: float, times: np.ndarray
                         np.arange(len(distances)), np.maximum.accumulate(distances))
     walked = float(reached[1] - reached[0])
     seconds = (frames[index] - start) / fps
-    # the built frames the rate's ease takes from the segment (0 when ``rate`` is its
-    # mean): a level past the range needs that many more at the range's edge
-    deficit = rate * (frames[index] - start) - span
-    soonest = start + first + int(math.ceil((span + max(deficit, 0.0)) / high))
-    latest = start + first + int(math.floor((span + min(deficit, 0.0)) / low))
+    soonest = start + first + int(math.ceil((span + deficits[0]) / high))
+    latest = start + first + int(math.floor((span + deficits[1]) / low))
     where = (f"; the mark could be on frames {soonest}-{latest}"
              if span > 0.0 and soonest <= latest else "")
     bound = high if rate > high else low

@@ -245,8 +245,8 @@ def test_the_add_ons_timing_fit_keeps_the_6_s_walks_stop_in_place() -> None:
     """The add-on's route on the 6 s generated walk (``timing_path.timing_fit`` with the
     clip's walking pace: held still at the stop, no fold), a mark at 0.3 of its curve on
     30% of the frames, the end on 85%. From the mark the clip needs 1.34x its rate to the
-    end: refused, with the speed and the frames the end could be on, the first of which,
-    with its ease, is met by the clip itself. The folded fit met it instead by dropping
+    end: refused, with the speed and the frames the end could be on, the first of which
+    (the ease included) the clip itself meets. The folded fit met it instead by dropping
     the loop and stretching the strides 9.5%, carrying the stop along the curve (a foot
     then moved 1.39x its largest source move over the rate)."""
     motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
@@ -266,12 +266,13 @@ def test_the_add_ons_timing_fit_keeps_the_6_s_walks_stop_in_place() -> None:
 
     with pytest.raises(TimingError, match=r"1\.35x its rate") as refused:
         timed(end)
-    # the frames from the mean rate; the ease into the end's level costs the first of them
-    assert frames_suggested(str(refused.value))[0] == end + 2
-    with pytest.raises(TimingError) as edge:  # the level, eased, just over the range
+    # the first frame it suggests counts what the ease into the end's level takes: the
+    # frame before it is refused by a hair, told from the range's edge (1.334x, not 1.33x)
+    assert frames_suggested(str(refused.value))[0] == end + 3
+    with pytest.raises(TimingError) as edge:
         timed(end + 2)
-    assert re.search(r"1\.33\dx its rate", str(edge.value))  # told from the edge's 1.33x
-    assert frames_suggested(str(edge.value))[0] == end + 3  # the ease's frames counted
+    assert re.search(r"1\.33\dx its rate", str(edge.value))
+    assert frames_suggested(str(edge.value))[0] == end + 3
     kept = timed(end + 3)
     assert kept.count == 1 and kept.travel_scale == pytest.approx(1.0, abs=0.01)
 
