@@ -359,23 +359,36 @@ def _roll_offsets(ankle, toe, rotation, intervals, middle, leg_length) -> np.nda
     return roll
 
 
-def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int) -> LegPlan:
-    """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2)."""
+_WEIGHT_FIELDS = ("frames", "contact_count", "which", "before", "after", "weight_before",
+                  "weight_after", "weight")
+
+
+def _leg_weights(intervals: np.ndarray, count: int, blend: int, held) -> dict:
+    """A leg's frames and weights (``_WEIGHT_FIELDS``, ``_frame_weights``) for its
+    contact ``intervals`` (K, 2) and ``held`` frames (N,) (or None) of ``count``."""
+    if len(intervals):
+        holds = (None, None) if held is None else _adjacent_runs(intervals, held)
+        return _frame_weights(intervals, count, blend, *holds)
+    none = np.zeros(0, dtype=np.int64)
+    return {
+        "frames": none, "contact_count": 0, "which": none, "before": none,
+        "after": none, "weight_before": np.zeros(0), "weight_after": np.zeros(0),
+        "weight": np.zeros(0),
+    }  # fmt: skip
+
+
+def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int,
+              weights: dict | None = None) -> LegPlan:
+    """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2). ``weights``:
+    its frames and weights (``_WEIGHT_FIELDS``) when already found for these intervals,
+    the same held frames and frame count (they do not depend on the source's poses)."""
     count = len(source.ankle)
     middle = (intervals[:, 0] + intervals[:, 1]) // 2
     roll = _roll_offsets(
         source.ankle, source.toe, source.rotation, intervals, middle, leg.leg_length
     )
-    if len(intervals):
-        holds = (None, None) if source.held is None else _adjacent_runs(intervals, source.held)
-        weights = _frame_weights(intervals, count, blend, *holds)
-    else:
-        none = np.zeros(0, dtype=np.int64)
-        weights = {
-            "frames": none, "contact_count": 0, "which": none, "before": none,
-            "after": none, "weight_before": np.zeros(0), "weight_after": np.zeros(0),
-            "weight": np.zeros(0),
-        }  # fmt: skip
+    if weights is None:
+        weights = _leg_weights(intervals, count, blend, source.held)
     at = weights["frames"][: weights["contact_count"]]
     bounds = intervals.T  # (2, K): starts, ends
     ankle = source.ankle
@@ -585,6 +598,34 @@ def plan_foot_lock(
         release=(float(release[0]), float(release[1])),
         joints=tuple(dict.fromkeys(joints)),
     )
+
+
+def replanned(plan: FootLockPlan, world: dict, source_path: np.ndarray) -> FootLockPlan:
+    """``plan`` on other poses of the same frames: ``plan_foot_lock`` of the same
+    skeleton, legs, contacts, held frames and hinges on ``world`` (``{joint: (N, 4, 4)}``,
+    at least every leg's ankle and toe) and ``source_path`` (N, 4), without finding the
+    frames and weights again (they depend on the contacts and held frames alone)."""
+    source_path = np.asarray(source_path, dtype=float)
+    if source_path.shape != (plan.frame_count, 4):
+        raise ValueError(f"source_path must be ({plan.frame_count}, 4) quaternions, got "
+                         f"{source_path.shape}")
+    legs = []
+    for leg_plan in plan.legs:
+        leg = leg_plan.leg
+        ankle = world[leg.ankle]
+        if len(ankle) != plan.frame_count:
+            raise ValueError(f"the plan has {plan.frame_count} frames: got {len(ankle)} poses")
+        source = replace(
+            leg_plan.source,
+            ankle=ankle[:, :3, 3].copy(),
+            rotation=_unit_rotations(ankle),
+            toe=None if leg.toe is None else world[leg.toe][:, :3, 3].copy(),
+            path=source_path,
+        )
+        weights = {name: getattr(leg_plan, name) for name in _WEIGHT_FIELDS}
+        legs.append(_leg_plan(leg, leg_plan.intervals, source, leg_plan.hinge,
+                              plan.blend_frames, weights))
+    return replace(plan, legs=tuple(legs))
 
 
 def _rotation_vectors(matrices: np.ndarray) -> np.ndarray:
@@ -914,24 +955,62 @@ class LockWindow:
     last: int
 
 
+def offset_reach(blend: int) -> int:
+    """How far (frames) a leg's target moves the root and pelvis offsets: ``2B + R``,
+    the root offsets spread twice over the blend B, the pelvis' eased over R
+    (``pelvis_reach.ease_radius``)."""
+    return 2 * blend + pelvis_reach.ease_radius(blend)
+
+
+def contact_holds(intervals: np.ndarray, held: np.ndarray | None) -> tuple | None:
+    """The held frames (``hold_mask``) just before and after each contact (K, 2): two
+    (K,) run lengths, what ``_frame_weights`` holds each boundary correction over (None
+    for no held frames: ``window_span`` then takes the longest hold)."""
+    if held is None:
+        return None
+    return _adjacent_runs(np.asarray(intervals, dtype=np.int64).reshape(-1, 2),
+                          np.asarray(held, dtype=bool))
+
+
 def window_span(intervals: Sequence[np.ndarray], count: int, blend: int, first: int,
-                last: int) -> tuple[list[np.ndarray], int, int]:
+                last: int, holds: Sequence[tuple | None] | None = None,
+                ) -> tuple[list[np.ndarray], int, int]:
     """Which contacts decide the lock on frames ``first..last`` of ``count`` (see
     ``lock_window``) and the frames they need: (per leg, the sorted, disjoint (K, 2)
-    ``intervals`` kept; the span's first and last frame)."""
-    reach = blend + HOLD_BLENDS * max(blend, 1)  # a contact's hold and blend frames
-    margin = 2 * blend + pelvis_reach.ease_radius(blend)  # root and pelvis offsets
+    ``intervals`` kept; the span's first and last frame). ``holds``: per leg, the
+    ``contact_holds`` of its intervals (or None: the longest hold, ``HOLD_BLENDS``
+    blends).
+
+    The lock on ``first..last`` reads every leg's targets, weights and reaches on
+    ``low..high = first - 2B - R .. last + 2B + R`` (B the blend, R the pelvis' ease
+    radius) and nothing else but the contacts weighted there. A contact ``s..e`` held
+    ``h0`` frames before and ``h1`` after weighs on ``s - h0 - B .. e + h1 + B``; one that
+    reaches ``low..high`` is kept whole with the frame before it (the jump test steps
+    from it), and with its hold's frames where its blend reaches ``low..high`` on that
+    side (the window finds the hold's length again from them)."""
+    margin = offset_reach(blend)
     low, high = first - margin, last + margin
     kept = []
     start, stop = max(0, low), min(count - 1, high)
-    for leg_intervals in intervals:
+    for index, leg_intervals in enumerate(intervals):
         leg_intervals = np.asarray(leg_intervals, dtype=np.int64).reshape(-1, 2)
-        near = (leg_intervals[:, 0] - reach <= high) & (leg_intervals[:, 1] + reach >= low)
-        leg_intervals = leg_intervals[near]
-        kept.append(leg_intervals)
-        if len(leg_intervals):  # a frame before each contact: the jump test steps from it
-            start = min(start, max(0, int(leg_intervals[0, 0]) - reach - 1))
-            stop = max(stop, min(count - 1, int(leg_intervals[-1, 1]) + reach + 1))
+        held = None if holds is None else holds[index]
+        if held is None:
+            longest = np.full(len(leg_intervals), HOLD_BLENDS * max(blend, 1))
+            held = (longest, longest)
+        starts, ends = leg_intervals[:, 0], leg_intervals[:, 1]
+        reach_before, reach_after = starts - held[0] - blend, ends + held[1] + blend
+        near = (reach_before <= high) & (reach_after >= low)
+        kept.append(leg_intervals[near])
+        if not np.any(near):
+            continue
+        starts, ends = starts[near], ends[near]
+        before = (reach_before[near] <= high) & (starts - 1 >= low)
+        after = (ends + 1 <= high) & (reach_after[near] >= low)
+        lows = np.where(before, starts - np.maximum(held[0][near], 1), starts - 1)
+        highs = np.where(after, ends + held[1][near], ends)
+        start = min(start, max(0, int(lows.min())))
+        stop = max(stop, min(count - 1, int(highs.max())))
     return kept, start, stop
 
 
@@ -943,9 +1022,8 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     B away) and, through the root offsets (spread twice over B frames), on every leg's
     targets up to 2B away, and through the pelvis offset (``core.pelvis_reach``, eased
     over R frames) on the root offsets up to R away. So each leg keeps its contacts
-    whose hold and blend frames (up to ``(1 + HOLD_BLENDS) B``) come within
-    ``first - 2B - R .. last + 2B + R``, and the window spans them with their hold and
-    blend frames.
+    whose hold and blend frames come within ``first - 2B - R .. last + 2B + R``, and the
+    window spans them with the holds that reach there (``window_span``).
     Outside ``first..last`` the window's lock may differ from the whole plan's.
     """
     count = plan.frame_count
@@ -953,8 +1031,9 @@ def lock_window(plan: FootLockPlan, first: int, last: int) -> LockWindow:
     if last < first:
         raise ValueError(f"empty window {first}..{last} of {count} frames")
     blend = plan.blend_frames
-    kept, start, stop = window_span([leg.intervals for leg in plan.legs], count, blend,
-                                    first, last)
+    kept, start, stop = window_span(
+        [leg.intervals for leg in plan.legs], count, blend, first, last,
+        [contact_holds(leg.intervals, leg.source.held) for leg in plan.legs])
     span = slice(start, stop + 1)
     legs = []
     for leg_plan, intervals in zip(plan.legs, kept):
@@ -1037,9 +1116,10 @@ def lock_feet_changes(
     """``lock_feet`` without the copy: ``{joint: (frames (M,), bases (M, 4, 4))}`` of the
     changed joints and the report (for callers that write only what changed).
 
-    ``only``: return the changes on frames ``only[0]..only[1]`` alone (the targets and
-    root offsets are still found on every frame; the legs are solved on those frames
-    only, and the report's misses and clamps count them alone).
+    ``only``: return the changes on frames ``only[0]..only[1]`` alone (the targets are
+    still found on every frame, the root and pelvis offsets from the targets up to
+    ``offset_reach`` frames away, all that moves them there; the legs are solved on those
+    frames only, and the report's misses, clamps and offsets count them alone).
 
     ``leg_local``: ``skeleton.local_transforms`` of the plan's joints below the motion
     joint, made from this ``basis`` (a caller re-locking after each root edit passes
@@ -1095,14 +1175,18 @@ def lock_feet_changes(
         if len(leg_plan.frames)
     ]
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
+    near = states
+    if only is not None:  # the offsets there read the targets up to 2B + R away alone
+        margin = offset_reach(plan.blend_frames)
+        near = [_state_within(state, only[0] - margin, only[1] + margin) for state in states]
     shift = (
-        _root_offsets(states, count, plan.blend_frames, plan.max_root_offset * mean_leg)
+        _root_offsets(near, count, plan.blend_frames, plan.max_root_offset * mean_leg)
         if states
         else None
     )
     pelvis = (
         pelvis_reach.pelvis_offsets(
-            states, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
+            near, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
             pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
         )
         if states
