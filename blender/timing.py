@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -32,6 +33,7 @@ from ..core import foot_lock, rotations, timed_lock
 from ..core.arc_length import ArcLengthTable
 from ..core.fit_quality import mean_leg_length
 from ..core.loop import LoopError, loop_candidates
+from ..core.memo import remembered_for
 from ..core.motion import Motion
 from ..core.progress import PROJECTED, walking_pace
 from ..core.skeleton import (
@@ -86,6 +88,7 @@ class TimingSource:
     scales: dict[str, np.ndarray]  # bone -> (N, 3) source scale keys on the fitted frames
     source_slide: list[dict]  # per leg, the source's foot slide in its contacts (the panel)
     cache: BuildCache | None = None  # the builds per loop count and their distances
+    root_tracks: OrderedDict = field(default_factory=OrderedDict)  # timed_root_track's
 
 
 @dataclass
@@ -377,7 +380,7 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         if source.cache.scale_free:  # what bind measures first stretches too
             stats = source.cache.bind_stats(measured, fps).stretched(factor)
     frames = source.first_frame + np.arange(count, dtype=float)
-    track = RootTrack(frames, world[:, :3, 3], measured.rotations)
+    track = timed_root_track(source, measured, world)
     inputs = (track, fitted_curve, {"progress": settings.progress,
                                     "orientation": settings.orientation, "fps": fps,
                                     "distance": projected, "stats": stats})
@@ -393,6 +396,24 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
         te.lock = True
     entry.timed = te
     return te
+
+
+ROOT_TRACKS_KEPT = 4
+
+
+def timed_root_track(source: TimingSource, measured: RootTrack,
+                     world: np.ndarray) -> RootTrack:
+    """The timed root's track (M frames from the source's first, ``world``'s positions,
+    ``measured``'s rotations): the first made for a ``measured`` track (by identity: a
+    scale-free timing serves the same one, never written, on every step of a drag) has
+    its rotations normalized and made continuous; the next ones take those and the new
+    (stretched) positions (``RootTrack.with_positions``: equal to a new track's)."""
+    frames = source.first_frame + np.arange(len(world), dtype=float)
+    first = remembered_for(source.root_tracks, measured, ROOT_TRACKS_KEPT,
+                           lambda: RootTrack(frames, world[:, :3, 3], measured.rotations))
+    if first.frames[0] != frames[0] or len(first.frames) != len(frames):
+        return RootTrack(frames, world[:, :3, 3], measured.rotations)
+    return first.with_positions(world[:, :3, 3])
 
 
 def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):

@@ -1,5 +1,7 @@
-"""Small caches the core keeps across calls: a least-recently-used store and a digest of
-arrays to key it by their values (a drag asks for the same results again and again)."""
+"""Small caches the core keeps across calls: a least-recently-used store, a digest of
+arrays to key it by their values (a drag asks for the same results again and again), and
+a store keyed by an object's identity (what is derived from arrays a cache serves again
+as they are)."""
 
 from __future__ import annotations
 
@@ -28,6 +30,24 @@ def remembered(store: OrderedDict, key, size: int, make: Callable[[], object]):
         store.move_to_end(key)
         return store[key]
     value = store[key] = make()
+    if len(store) > size:
+        store.popitem(last=False)
+    return value
+
+
+def remembered_for(store: OrderedDict, owner, size: int, make: Callable[[], object]):
+    """``make()`` once per object ``owner``, by identity (the store holds ``owner``, so its
+    id is not reused while kept); the least recently used of more than ``size`` dropped.
+    For values derived from arrays that are never written once made (a cache's results,
+    served again as they are): the same object then holds the same values."""
+    key = id(owner)
+    kept = store.get(key)
+    if kept is not None and kept[0] is owner:
+        store.move_to_end(key)
+        return kept[1]
+    value = make()
+    store[key] = (owner, value)
+    store.move_to_end(key)
     if len(store) > size:
         store.popitem(last=False)
     return value

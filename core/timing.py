@@ -69,7 +69,7 @@ from .length import (
     source_times,
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
-from .memo import array_digest, remembered
+from .memo import array_digest, remembered, remembered_for
 from .motion import Motion
 from .pacing import pace_times
 from .progress import standing_runs
@@ -317,6 +317,7 @@ class BuildCache:
         self._free: OrderedDict[int, tuple] = OrderedDict()
         self._stats: OrderedDict[tuple, BindStats] = OrderedDict()
         self._distances: OrderedDict[bytes, np.ndarray] = OrderedDict()
+        self._digests: OrderedDict[int, tuple] = OrderedDict()  # played tracks' digests
 
     def cycle(self, loop: LoopWindow, count: int) -> tuple[CycledMotion, np.ndarray]:
         """``build_cycle(motion, loop, count)`` and its distances (N,), built once."""
@@ -336,8 +337,22 @@ class BuildCache:
         (``free``: its free frames) and not stretched further, and its root track, played
         once per times and stride."""
         key = (id(motion), array_digest(times, dtype=float), float(stride))
-        return remembered(self._played, key, self._size, lambda: (
-            motion, _played_track(motion, times, stride, stride, free)))[1]
+
+        def make():
+            played, track = _played_track(motion, times, stride, stride, free)
+            remembered_for(self._digests, track, self._size, lambda: _digest(track))
+            return motion, (played, track)
+
+        return remembered(self._played, key, self._size, make)[1]
+
+    def digest(self, track: RootTrack) -> bytes:
+        """The digest the fits and measures are kept by: hashed once for a track
+        ``played`` made (served again as it is on every step of a drag, never written),
+        else hashed now."""
+        kept = self._digests.get(id(track))
+        if kept is not None and kept[0] is track:
+            return kept[1]
+        return _digest(track)
 
     def free(self, motion: Motion) -> np.ndarray:
         """``core.stride.free_frames(motion)`` of a build, found once."""
@@ -348,12 +363,13 @@ class BuildCache:
         """``fit(track)``, fitted once per track."""
         if self._fit is None:
             raise ValueError("this build cache measures without a fit")
-        return remembered(self._fits, _digest(track), self._size, lambda: self._fit(track))
+        return remembered(self._fits, self.digest(track), self._size,
+                          lambda: self._fit(track))
 
     def bind_stats(self, track: RootTrack, fps: float | None) -> BindStats:
         """``core.solve.bind_stats`` of ``track`` on its fit at its distances (what a
         PROJECTED ``bind`` measures before binding the frames), once per track."""
-        return remembered(self._stats, (_digest(track), fps), self._size,
+        return remembered(self._stats, (self.digest(track), fps), self._size,
                            lambda: bind_stats(track, self.fitted(track),
                                               self.distances(track), fps))
 
@@ -361,10 +377,10 @@ class BuildCache:
         """The measure's distances (N,) of ``track`` (``closest_distances`` of the fit),
         measured once per track."""
         if self._fit is not None:
-            measured = remembered(self._distances, _digest(track), self._size,
+            measured = remembered(self._distances, self.digest(track), self._size,
                                    lambda: projected_distances(track, self.fitted(track)))
         else:
-            measured = remembered(self._distances, _digest(track), self._size,
+            measured = remembered(self._distances, self.digest(track), self._size,
                                    lambda: self._measure(track))
         return measured.copy()
 

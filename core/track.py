@@ -12,6 +12,25 @@ UP = np.array([0.0, 0.0, 1.0])
 JUMP_RATIO = 4.0  # a first step this many times the largest later one is not motion
 
 
+_STILL = ("the motion bone never moves (all positions are equal): pick the bone that "
+          "carries the root translation, or a clip that travels")
+
+
+def _check_positions(positions: np.ndarray, count: int) -> None:
+    """``RootTrack``'s checks of new positions (N, 3) for ``with_positions``: shape,
+    finite, not all equal (the same messages)."""
+    if positions.shape != (count, 3):
+        raise ValueError(f"positions must be ({count}, 3), got {positions.shape}")
+    bad = ~np.all(np.isfinite(positions), axis=1)
+    if bad.any():
+        raise ValueError(
+            f"positions contain NaN or infinite values at {int(bad.sum())} frame(s), "
+            f"first at index {int(np.argmax(bad))}: fix or trim those frames"
+        )
+    if np.ptp(positions, axis=0).max() == 0.0:
+        raise ValueError(_STILL)
+
+
 @dataclass(frozen=True)
 class RootTrack:
     """Per-frame world motion of the motion bone. World up is +Z (Blender).
@@ -47,16 +66,27 @@ class RootTrack:
         if np.any(np.diff(frames) <= 0):
             raise ValueError("frame numbers must be strictly increasing")
         if np.ptp(positions, axis=0).max() == 0.0:
-            raise ValueError(
-                "the motion bone never moves (all positions are equal): pick the bone that "
-                "carries the root translation, or a clip that travels"
-            )
+            raise ValueError(_STILL)
         object.__setattr__(self, "frames", frames)
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "rotations", quat_make_continuous(quat_normalize(rotations)))
 
     def __len__(self) -> int:
         return len(self.frames)
+
+    def with_positions(self, positions: np.ndarray) -> RootTrack:
+        """This track with ``positions`` (N, 3) in place of its own, checked as a new
+        track's; its frames and rotations (checked, normalized and made continuous when it
+        was made) kept: equal to ``RootTrack(frames, positions, rotations)`` of the arrays
+        this track was made from, without normalizing them again (a Length: Curve drag
+        stretches the travel of the same rotations on every step)."""
+        positions = np.asarray(positions, dtype=float)
+        _check_positions(positions, len(self.frames))
+        track = object.__new__(RootTrack)
+        object.__setattr__(track, "frames", self.frames)
+        object.__setattr__(track, "positions", positions)
+        object.__setattr__(track, "rotations", self.rotations)
+        return track
 
     @property
     def time_parameter(self) -> np.ndarray:

@@ -548,6 +548,53 @@ def test_locked_drag_steps_show_the_whole_lock_as_the_stretch_and_loops_change(
     np.testing.assert_allclose(shown, whole_solve(mp, ob)[1], atol=1e-4)
 
 
+def assert_timed_root_is_fresh(mp, ob) -> None:
+    """The timed root's track the solve bound (kept across a drag's steps) is the one a
+    new computation makes of the timing: its frames, stretched positions and rotations,
+    with the binding's progress mode."""
+    entry = mp.blender.solver.cached_binding(ob)
+    te = entry.timed
+    track, _fitted, kwargs = te.bind_inputs
+    world, _ = mp.core.timing_path.timed_root_arrays(te.timed)
+    frames = entry.timing.first_frame + np.arange(len(world), dtype=float)
+    fresh = mp.core.track.RootTrack(frames, world[:, :3, 3], te.timed.track.rotations)
+    for name in ("frames", "positions", "rotations"):
+        np.testing.assert_array_equal(getattr(track, name), getattr(fresh, name), name)
+    assert kwargs["progress"] == ob.mocap_path.progress
+
+
+def test_drag_steps_keep_the_timed_roots_rotations_and_match_a_fresh_track(
+        sample_walk_bvh, live_drags):
+    """A drag step that keeps the timing's times (only the travel's stretch moves) makes
+    the timed root's track from the one made for the same played track (its rotations
+    normalized once): equal to a new track's, also after the loop count changes and back,
+    and after the progress mode changes."""
+    mp = live_drags
+    ob = bound_walk(sample_walk_bvh)
+    settings = ob.mocap_path
+    settings.lock_feet = True
+    settings.length = "CURVE"
+    scale_curve(ob, 2.0)
+    assert mp.blender.handlers._on_settled() is None
+    bpy.context.scene.frame_set(150)
+    counts, rotations = [], []
+    for factor in (1.0005, 0.9995, 1.35, 1.0 / 1.35):
+        scale_curve(ob, factor)  # a drag step
+        assert settings.status == "LIVE", settings.status_message
+        te = mp.blender.solver.cached_binding(ob).timed
+        counts.append(len(te.cached.frames))
+        rotations.append(te.bind_inputs[0].rotations)
+        assert_timed_root_is_fresh(mp, ob)
+    assert counts[0] == counts[1] and rotations[1] is rotations[0]  # kept for the times
+    assert counts[2] != counts[1]  # the loops changed: a track of their own
+    assert counts[3] == counts[1]
+    for progress in ("ARC_LENGTH", "TIME", "PROJECTED"):
+        settings.progress = progress
+        assert settings.status == "LIVE", settings.status_message
+        scale_curve(ob, 1.0005)
+        assert_timed_root_is_fresh(mp, ob)
+
+
 @pytest.mark.parametrize("how", ["settle", "frame_change", "save"])
 def test_the_whole_timed_clip_follows_a_drag_that_stretches_it(live_timed, tmp_path, how):
     mp, ob = live_timed

@@ -228,3 +228,51 @@ def test_bind_stats_stretch_with_the_track_and_bind_takes_them(walk):
     np.testing.assert_allclose(given.residual_translation, own.residual_translation,
                                atol=1e-9)
     assert given.heading_window == pytest.approx(own.heading_window, rel=1e-9)
+
+
+def test_a_drags_timed_root_keeps_its_track_digest_and_rotations_exactly(walk):
+    """Two curve lengths whose timings play the same frames (a drag step): the played
+    track is the cache's same object, its digest hashed once (equal to hashing it; a
+    track the cache did not play hashed anew), and a root track made from the first
+    step's with the stretched positions equal to a new one."""
+    from core import timing as timing_module
+
+    motion, candidates, fit, length = walk
+    cache = BuildCache(motion, fit=fit, scale_free=True)
+    first = fit_timing(motion, 2.5 * length, length=CURVE, candidates=candidates,
+                       cache=cache)
+    second = fit_timing(motion, 2.5 * length * (1.0 + 1e-5), length=CURVE,
+                        candidates=candidates, cache=cache)
+    assert second.track is first.track and second.travel_scale != first.travel_scale
+    assert id(first.track) in cache._digests  # hashed when played
+    assert cache.digest(second.track) == timing_module._digest(second.track)
+    foreign = RootTrack(first.track.frames, first.track.positions + 1.0,
+                        first.track.rotations)
+    assert cache.digest(foreign) == timing_module._digest(foreign)  # not the kept one
+    world, world2 = first.root[0], second.root[0]
+    assert not np.array_equal(world2, world)  # the stretch moved the root
+    # the root track of the second step, from the first's with the positions alone
+    frames = 10.0 + np.arange(len(second), dtype=float)
+    made = RootTrack(frames, world[:, :3, 3], first.track.rotations)
+    stretched = made.with_positions(world2[:, :3, 3])
+    fresh = RootTrack(frames, world2[:, :3, 3], second.track.rotations)
+    for name in ("frames", "positions", "rotations"):
+        np.testing.assert_array_equal(getattr(stretched, name), getattr(fresh, name))
+
+
+def test_a_root_track_with_new_positions_checks_them_as_a_new_one():
+    frames = np.arange(5, dtype=float)
+    positions = np.stack((frames, np.zeros(5), np.ones(5)), axis=1)
+    track = RootTrack(frames, positions, np.tile([2.0, 0.0, 0.0, 0.0], (5, 1)))
+    np.testing.assert_array_equal(track.rotations[:, 0], 1.0)  # normalized when made
+    moved = track.with_positions(2.0 * positions)
+    np.testing.assert_array_equal(moved.positions, 2.0 * positions)
+    assert moved.rotations is track.rotations and moved.frames is track.frames
+    with pytest.raises(ValueError, match="positions must be"):
+        track.with_positions(positions[:4])
+    bad = positions.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        track.with_positions(bad)
+    with pytest.raises(ValueError, match="never moves"):
+        track.with_positions(np.ones((5, 3)))
