@@ -513,13 +513,9 @@ def test_a_drag_shows_the_timed_pose_and_writes_no_key(live_timed):
     np.testing.assert_allclose(shown, whole_pose, atol=1e-4)
 
 
-def test_locked_drag_steps_show_the_whole_lock_as_the_stretch_and_loops_change(
-        sample_walk_bvh, live_drags):
-    """With Lock Feet on, the drag steps that keep the timing's times reuse what the lock
-    window read of them (``core.timed_lock.key_window``), the stretch moving: each step
-    shows the whole lock's pose on that frame, also after a step that changes the loop
-    count (other times: a window of its own) and back, and as a re-solve from nothing."""
-    mp = live_drags
+def locked_curve_walk(mp, sample_walk_bvh):
+    """The sample walk bound with Lock Feet and Length: Curve on its curve scaled 2x,
+    settled (its whole lock written), on frame 150: ready for drag steps."""
     ob = bound_walk(sample_walk_bvh)
     settings = ob.mocap_path
     settings.lock_feet = True
@@ -527,6 +523,18 @@ def test_locked_drag_steps_show_the_whole_lock_as_the_stretch_and_loops_change(
     scale_curve(ob, 2.0)
     assert mp.blender.handlers._on_settled() is None
     bpy.context.scene.frame_set(150)
+    return ob
+
+
+def test_locked_drag_steps_show_the_whole_lock_as_the_stretch_and_loops_change(
+        sample_walk_bvh, live_drags):
+    """With Lock Feet on, the drag steps that keep the timing's times reuse what the lock
+    window read of them (``core.timed_lock.key_window``), the stretch moving: each step
+    shows the whole lock's pose on that frame, also after a step that changes the loop
+    count (other times: a window of its own) and back, and as a re-solve from nothing."""
+    mp = live_drags
+    ob = locked_curve_walk(mp, sample_walk_bvh)
+    settings = ob.mocap_path
     windows = mp.core.timed_lock._KEY_WINDOWS
     windows.clear()
     frame_counts, made = [], []
@@ -570,13 +578,8 @@ def test_drag_steps_keep_the_timed_roots_rotations_and_match_a_fresh_track(
     normalized once): equal to a new track's, also after the loop count changes and back,
     and after the progress mode changes."""
     mp = live_drags
-    ob = bound_walk(sample_walk_bvh)
+    ob = locked_curve_walk(mp, sample_walk_bvh)
     settings = ob.mocap_path
-    settings.lock_feet = True
-    settings.length = "CURVE"
-    scale_curve(ob, 2.0)
-    assert mp.blender.handlers._on_settled() is None
-    bpy.context.scene.frame_set(150)
     counts, rotations = [], []
     for factor in (1.0005, 0.9995, 1.35, 1.0 / 1.35):
         scale_curve(ob, factor)  # a drag step

@@ -208,6 +208,23 @@ def test_a_stand_is_carried_across_a_mark_only_when_the_stretch_moves_it_past() 
     assert not carries_a_stand(build(1.1, dropped), stands, np.array([5.3]))
 
 
+def _timing_on_its_fit(motion, fit):
+    """``marks_of(length) -> fit_timing`` of ``motion`` along its own curve ``fit(track)``
+    (with that fit's closest-point distances and the clip's loop candidates; warnings
+    silenced)."""
+    length = ArcLengthTable.for_curve(fit(motion.root_track())).length
+    distances = closest_distances(fit)
+    candidates = loop_candidates(motion)
+
+    def timed(marks_of):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return fit_timing(motion, length, marks_of(length), candidates=candidates,
+                              distances=distances)
+
+    return timed
+
+
 def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
     """The timing benchmark's row (``bench.timing``): the 6 s generated walk on its own
     fitted curve (the pipeline's distances), half the curve on 42% of its frames and the
@@ -220,19 +237,13 @@ def test_the_benchmarks_6_s_walk_keeps_its_stop_before_half_the_curve() -> None:
     first it suggests) the clip itself plays, its stop in place."""
     motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
     leg, fps = motion.leg_length, motion.fps
-    curve = bench_cycle.fit_curve(motion.root_track(), leg, fps)
-    length = ArcLengthTable.for_curve(curve).length
     count = len(motion)
     mark = round(bench_timing.MARK_SHARE * (count - 1))
     end = round(bench_timing.END_SHARE * (count - 1))
-    distances = closest_distances(lambda track: bench_cycle.fit_curve(track, leg, fps))
-    candidates = loop_candidates(motion)
+    timing_on = _timing_on_its_fit(motion, lambda track: bench_cycle.fit_curve(track, leg, fps))
 
     def timed(frame: int):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return fit_timing(motion, length, [Mark(0.5 * length, frame), Mark.end(end)],
-                              candidates=candidates, distances=distances)
+        return timing_on(lambda length: [Mark(0.5 * length, frame), Mark.end(end)])
 
     with pytest.raises(TimingError, match=r"1\.35x its rate") as refused:
         timed(mark)
@@ -252,17 +263,12 @@ def test_the_add_ons_timing_fit_keeps_the_6_s_walks_stop_in_place() -> None:
     motion = bench_cycle.load_motion(clip_io.generated_walks()[1])
     leg, fps = motion.leg_length, motion.fps
     fit = timing_fit(leg, fps, pace=walking_pace(motion.root_track().positions, fps))
-    length = ArcLengthTable.for_curve(fit(motion.root_track())).length
     count = len(motion)
     mark, end = round(0.3 * (count - 1)), round(bench_timing.END_SHARE * (count - 1))
-    distances = closest_distances(fit)
-    candidates = loop_candidates(motion)
+    timing_on = _timing_on_its_fit(motion, fit)
 
     def timed(end_frame: int):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return fit_timing(motion, length, [Mark(0.3 * length, mark), Mark.end(end_frame)],
-                              candidates=candidates, distances=distances)
+        return timing_on(lambda length: [Mark(0.3 * length, mark), Mark.end(end_frame)])
 
     with pytest.raises(TimingError, match=r"1\.35x its rate") as refused:
         timed(end)
