@@ -308,11 +308,12 @@ def standing_frames(track: RootTrack, fps: float | None,
 
 
 def _holding_folds(fit: Callable[[Stands | None], NurbsCurve],
-                   stands: Stands | None) -> NurbsCurve:
+                   stands: Stands | None, plain: NurbsCurve | None = None) -> NurbsCurve:
     """``fit(None)``, or where that curve folds back at a stand (``Stands.folding``), the
     fit held still over those stands (``fit(folding)``, ``_still_normal``): a curve that
-    does not fold is left as it is (a coarse one sliding through a stop, say)."""
-    curve = fit(None)
+    does not fold is left as it is (a coarse one sliding through a stop, say). ``plain``:
+    ``fit(None)`` when the caller has made it already."""
+    curve = fit(None) if plain is None else plain
     folding = None if stands is None else stands.folding(curve)
     return curve if folding is None else fit(folding)
 
@@ -417,9 +418,11 @@ def fit_through_ends(
 
 def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
                              follow_height: bool, floor_height: float,
-                             smoothing: float, stands: Stands | None = None) -> NurbsCurve:
+                             smoothing: float, stands: Stands | None = None,
+                             plain: NurbsCurve | None = None) -> NurbsCurve:
     """``fit_through_ends`` of a track already from its motion start (``moving``);
-    ``stands``: where it stands (``standing_frames``), held where the fit folds back."""
+    ``stands``: where it stands (``standing_frames``), held where the fit folds back;
+    ``plain``: this fit without stands, when already made (``_holding_folds``)."""
     bspline.check_order(order, control_points)
     if control_points > len(moving):
         raise ValueError(
@@ -435,7 +438,7 @@ def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
             control[:, 2] = floor_height
         return NurbsCurve(control, order=order)
 
-    return _holding_folds(fit, stands)
+    return _holding_folds(fit, stands, plain)
 
 
 def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
@@ -494,13 +497,27 @@ def auto_fit(
     searched = _search_track(moving)
     stands = standing_frames(moving, fps, leg)  # the same u on the searched frames
 
+    # a count's fit without stands is made once: the held attempt measures its folds on
+    # it, and the attempt without stands after a held miss is that same curve
+    plain_fits: dict[tuple[int, int], NurbsCurve] = {}
+    verdicts: dict[tuple[int, int], tuple[NurbsCurve, bool]] = {}  # the curve kept: its id
+
     def fitted(frames: RootTrack, count: int, held: Stands | None) -> NurbsCurve:
+        key = (id(frames), count)
+        if key not in plain_fits:
+            plain_fits[key] = _fit_moving_through_ends(frames, count, order, follow_height,
+                                                       floor_height, 1e-6)
+        if held is None:
+            return plain_fits[key]
         return _fit_moving_through_ends(frames, count, order, follow_height, floor_height,
-                                        1e-6, held)
+                                        1e-6, held, plain=plain_fits[key])
 
     def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
-        rms, worst = fit_error(frames, curve, follow_height)
-        return rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg
+        key = (id(frames), id(curve))
+        if key not in verdicts:
+            rms, worst = fit_error(frames, curve, follow_height)
+            verdicts[key] = (curve, bool(rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg))
+        return verdicts[key][1]
 
     def attempt(count: int, held: Stands | None) -> tuple[NurbsCurve, bool]:
         curve = fitted(searched, count, held)
