@@ -40,14 +40,19 @@ def remembered_for(store: OrderedDict, owner, size: int, make: Callable[[], obje
     id is not reused while kept); the least recently used of more than ``size`` dropped.
     For values derived from arrays that are never written once made (a cache's results,
     served again as they are): the same object then holds the same values."""
-    key = id(owner)
-    kept = store.get(key)
-    if kept is not None and kept[0] is owner:
-        store.move_to_end(key)
-        return kept[1]
+    kept = recalled_for(store, owner)
+    if kept is not None:
+        store.move_to_end(id(owner))
+        return kept
     value = make()
-    store[key] = (owner, value)
-    store.move_to_end(key)
+    store[id(owner)] = (owner, value)
+    store.move_to_end(id(owner))
     if len(store) > size:
         store.popitem(last=False)
     return value
+
+
+def recalled_for(store: OrderedDict, owner):
+    """What ``remembered_for`` keeps for ``owner`` (by identity), or None."""
+    kept = store.get(id(owner))
+    return kept[1] if kept is not None and kept[0] is owner else None

@@ -119,9 +119,7 @@ def kept_retimed_bases(motion: Motion, times: np.ndarray, joints) -> np.ndarray:
     build at the same times, only its travel stretched, until the frame count changes."""
     times = np.ascontiguousarray(times, dtype=float).reshape(-1)
     joints = np.asarray(joints, dtype=np.intp).reshape(-1)
-    kept = _KEPT.get(motion)
-    if kept is None:
-        kept = _KEPT[motion] = OrderedDict()
+    kept = _KEPT.setdefault(motion, OrderedDict())
 
     def play() -> np.ndarray:
         bases = retimed_bases(motion, times, joints)

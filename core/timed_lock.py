@@ -72,9 +72,7 @@ def held_frames(timed) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     build for the last ``HELD_KEPT`` times (a drag's steps play the same times until the
     frame count changes)."""
     built = timed.built
-    kept = _HELD.get(built)
-    if kept is None:
-        kept = _HELD[built] = OrderedDict()
+    kept = _HELD.setdefault(built, OrderedDict())
     times = np.ascontiguousarray(timed.times, dtype=float)
 
     def hold() -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
@@ -166,9 +164,7 @@ def key_window(timed, first: int, last: int) -> KeyWindow:
     the last ``KEY_WINDOWS_KEPT`` times and frames asked for (by the times' bytes: what
     it holds depends on the build and the times alone)."""
     built = timed.built
-    kept = _KEY_WINDOWS.get(built)
-    if kept is None:
-        kept = _KEY_WINDOWS[built] = OrderedDict()
+    kept = _KEY_WINDOWS.setdefault(built, OrderedDict())
     times = np.ascontiguousarray(timed.times, dtype=float)
 
     def make() -> KeyWindow:

@@ -69,7 +69,7 @@ from .length import (
     source_times,
 )
 from .loop import MAX_SEAM_ERROR, LoopWindow
-from .memo import array_digest, remembered, remembered_for
+from .memo import array_digest, recalled_for, remembered, remembered_for
 from .motion import Motion
 from .pacing import pace_times
 from .progress import standing_runs
@@ -349,10 +349,8 @@ class BuildCache:
         """The digest the fits and measures are kept by: hashed once for a track
         ``played`` made (served again as it is on every step of a drag, never written),
         else hashed now."""
-        kept = self._digests.get(id(track))
-        if kept is not None and kept[0] is track:
-            return kept[1]
-        return _digest(track)
+        kept = recalled_for(self._digests, track)
+        return _digest(track) if kept is None else kept
 
     def free(self, motion: Motion) -> np.ndarray:
         """``core.stride.free_frames(motion)`` of a build, found once."""

@@ -19,7 +19,7 @@ import numpy as np
 from . import bspline
 from .fit import BSplineSystem, fit_bspline
 from .length import path_distances
-from .memo import array_digest
+from .memo import array_digest, remembered
 from .motion import Motion
 from .progress import walking_pace
 from .skeleton import affine_inverse
@@ -68,16 +68,13 @@ def timing_fit(leg_length: float, fps: float, floor_height: float = 0.0,
     def fit(track: RootTrack):
         points = timing_points(track, leg_length, fps)
         u = track.time_parameter
-        key = (points, array_digest(u))
-        system = systems.get(key)
-        if system is None:
+
+        def system_of() -> BSplineSystem | None:  # None: fit_bspline then says why
             bspline.check_order(ORDER, points)
-            if points <= len(track):
-                system = systems[key] = BSplineSystem.of(u, points, ORDER, SMOOTHING)
-                if len(systems) > SYSTEMS_KEPT:
-                    systems.popitem(last=False)
-        else:
-            systems.move_to_end(key)
+            return BSplineSystem.of(u, points, ORDER, SMOOTHING) if points <= len(track) \
+                else None
+
+        system = remembered(systems, (points, array_digest(u)), SYSTEMS_KEPT, system_of)
         unit = None
         if pace is not None and pace > 0.0:
             unit = leg_length * walking_pace(track.positions, fps) / pace

@@ -16,17 +16,22 @@ _STILL = ("the motion bone never moves (all positions are equal): pick the bone 
           "carries the root translation, or a clip that travels")
 
 
+def _check_finite(name: str, array: np.ndarray, count: int) -> None:
+    """A ValueError naming ``array``'s frames (of ``count``) with NaN or infinite values."""
+    bad = ~np.all(np.isfinite(array.reshape(count, -1)), axis=1)
+    if bad.any():
+        raise ValueError(
+            f"{name} contain NaN or infinite values at {int(bad.sum())} frame(s), "
+            f"first at index {int(np.argmax(bad))}: fix or trim those frames"
+        )
+
+
 def _check_positions(positions: np.ndarray, count: int) -> None:
     """``RootTrack``'s checks of new positions (N, 3) for ``with_positions``: shape,
     finite, not all equal (the same messages)."""
     if positions.shape != (count, 3):
         raise ValueError(f"positions must be ({count}, 3), got {positions.shape}")
-    bad = ~np.all(np.isfinite(positions), axis=1)
-    if bad.any():
-        raise ValueError(
-            f"positions contain NaN or infinite values at {int(bad.sum())} frame(s), "
-            f"first at index {int(np.argmax(bad))}: fix or trim those frames"
-        )
+    _check_finite("positions", positions, count)
     if np.ptp(positions, axis=0).max() == 0.0:
         raise ValueError(_STILL)
 
@@ -57,12 +62,7 @@ class RootTrack:
         if rotations.shape != (count, 4):
             raise ValueError(f"rotations must be ({count}, 4) quaternions, got {rotations.shape}")
         for name, array in (("frames", frames), ("positions", positions), ("rotations", rotations)):
-            bad = ~np.all(np.isfinite(array.reshape(count, -1)), axis=1)
-            if bad.any():
-                raise ValueError(
-                    f"{name} contain NaN or infinite values at {int(bad.sum())} frame(s), "
-                    f"first at index {int(np.argmax(bad))}: fix or trim those frames"
-                )
+            _check_finite(name, array, count)
         if np.any(np.diff(frames) <= 0):
             raise ValueError("frame numbers must be strictly increasing")
         if np.ptp(positions, axis=0).max() == 0.0:
