@@ -25,6 +25,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import bpy
 import numpy as np
@@ -43,11 +44,10 @@ from ..core.skeleton import (
     local_transforms,
     rest_pose,
 )
-from ..core.solve import bind, solve
+from ..core.solve import bind, solve, stretched_binding
 from ..core.timing import CLIP, CURVE, BuildCache, Mark, fit_timing
 from ..core.timing_path import (
     closed_walk,
-    stretched_curve,
     stretched_distances,
     timed_root_arrays,
     timing_fit,
@@ -89,12 +89,34 @@ class TimingSource:
     source_slide: list[dict]  # per leg, the source's foot slide in its contacts (the panel)
     cache: BuildCache | None = None  # the builds per loop count and their distances
     root_tracks: OrderedDict = field(default_factory=OrderedDict)  # timed_root_track's
+    bound_roots: OrderedDict = field(default_factory=OrderedDict)  # bound_root's
+
+
+@dataclass(eq=False)
+class BoundRoot:
+    """The timed root as measured, its travel not stretched (``TimedMotion.track``'s
+    positions on the output's frames), bound to its fitted path: ``binding``
+    (``core.solve.bind``), the fit ``curve`` and its arc-length ``table``, ``about`` the
+    point a stretch of the travel is about (its first position). Bound once per
+    measured track and mode: a drag's steps stretch it (``core.solve.stretched_binding``)."""
+
+    binding: object  # core.solve.PathBinding
+    curve: object
+    table: ArcLengthTable
+    about: np.ndarray
+
+    @cached_property
+    def path_frames(self) -> np.ndarray:
+        """Its path frames (M, 4) on its fitted path: a stretched binding's too."""
+        return solve(self.binding, self.curve, table=self.table, on_bound=True).frame_rotations
 
 
 @dataclass
 class TimedEntry:
     """One timed solve: ``key`` what it was built from, ``timed`` (``TimedMotion``),
-    ``cached`` the timed root as a ``solver.CachedBinding`` (its frames the output's)."""
+    ``cached`` the timed root as a ``solver.CachedBinding`` (its frames the output's),
+    ``track`` the timed root's track, ``root`` its ``BoundRoot`` and ``factor`` the
+    stretch of its travel (``TimedMotion.track_scale``)."""
 
     key: str
     timed: object
@@ -102,57 +124,34 @@ class TimedEntry:
     marks: np.ndarray  # (K,) the marks' distances on the curve as solved
     feet: object = None  # feet.FeetCache of the whole timed motion, once a whole lock made it
     curve_length: float = 0.0  # the curve's arc length, scene units
-    bind_inputs: tuple = ()  # core.solve.bind's arguments for the timed root
-    whole: object = None  # the timed root's whole PathBinding, once a whole solve made it
+    track: RootTrack | None = None
+    root: BoundRoot | None = None
+    factor: float = 1.0
+    whole: object = None  # the timed root's PathBinding (stretched), once asked for
     curve_table: tuple = (None, None)  # the curve last asked for and its ArcLengthTable
     walk_end: int | None = None  # a closed curve walked round: the scene end frame solved for
     lock: bool = False  # Lock Feet is on
-    keys_bound: tuple | None = None  # (keys, the timed root bound on them alone)
 
     def binding(self):
-        """The timed root bound to its fitted path (``core.solve.bind``), every frame."""
+        """The timed root bound to its fitted path: its ``BoundRoot``'s binding stretched
+        by ``factor`` (``core.solve.stretched_binding``)."""
         if self.whole is None:
-            track, curve, kwargs = self.bind_inputs
-            self.whole = bind(track, curve, **kwargs)
+            root = self.root
+            self.whole = stretched_binding(root.binding, self.factor, root.about,
+                                           root.table.stretched(self.factor))
         return self.whole
-
-    def keys_binding(self, keys: np.ndarray):
-        """``(binding, keys for solve)`` of output keys ``keys``: the whole binding, or
-        until a whole solve made it, those keys bound alone (kept for the next call on the
-        same keys: a drag step's lock and solve share it; the keys for solve then None)."""
-        if self.whole is not None:
-            return self.whole, keys
-        if self.keys_bound is not None and np.array_equal(self.keys_bound[0], keys):
-            return self.keys_bound[1], None
-        track, fitted, kwargs = self.bind_inputs
-        binding = bind(track, fitted, frames=keys, **kwargs)
-        self.keys_bound = (np.array(keys), binding)
-        return binding, None
-
-    def fitted_table(self) -> ArcLengthTable:
-        """The arc-length table of the timed root's fitted path (the one bind measured)."""
-        stats = self.bind_inputs[2].get("stats")
-        return stats.table if stats is not None else ArcLengthTable.for_curve(
-            self.bind_inputs[1])
 
     def path_frames(self, keys: np.ndarray | None = None) -> np.ndarray:
         """The timed root's path frames (K, 4) on its own fitted path, on output keys
-        ``keys`` (every frame by default)."""
-        if keys is None:
-            binding, at = self.binding(), None
-        else:
-            binding, at = self.keys_binding(keys)
-        return solve(binding, self.bind_inputs[1], at, table=self.fitted_table(),
-                     on_bound=True).frame_rotations
+        ``keys`` (every frame by default): the ``BoundRoot``'s (a stretch keeps them)."""
+        frames = self.root.path_frames
+        return frames if keys is None else frames[keys]
 
     def solved(self, curve, keys: np.ndarray | None = None):
         """``solve`` of the timed root on ``curve`` (on output keys ``keys`` alone, when
-        given: until a whole solve bound every frame, those frames are bound alone)."""
+        given)."""
         table = self.curve_table[1] if self.curve_table[0] is curve else None
-        if keys is None:
-            return solve(self.binding(), curve, table=table)
-        binding, at = self.keys_binding(keys)
-        return solve(binding, curve, at, table=table)
+        return solve(self.binding(), curve, keys, table=table)
 
 
 def speed_fcurve(ob):
@@ -370,27 +369,16 @@ def timed_entry(ob, entry, curve) -> TimedEntry:
     # the fit and distances the marks were met on: of the root as measured, stretched
     measured = timed.track or RootTrack(np.arange(count, dtype=float), world[:, :3, 3],
                                         rotations.quat_from_linear(world[:, :3, :3]))
-    factor = timed.track_scale
-    fitted_curve = stretched_curve(source.cache.fitted(measured), measured.positions[0],
-                                   factor)
-    fps = source.motion.fps
-    projected = stats = None
-    if settings.progress == PROJECTED:
-        projected = factor * source.cache.distances(measured)
-        if source.cache.scale_free:  # what bind measures first stretches too
-            stats = source.cache.bind_stats(measured, fps).stretched(factor)
     frames = source.first_frame + np.arange(count, dtype=float)
     track = timed_root_track(source, measured, world)
-    inputs = (track, fitted_curve, {"progress": settings.progress,
-                                    "orientation": settings.orientation, "fps": fps,
-                                    "distance": projected, "stats": stats})
+    root = bound_root(source, measured, track, settings.progress, settings.orientation)
     bone = settings.fitted_bone
     cached = solver.CachedBinding(  # its path_binding: TimedEntry.binding (bound lazily)
         key, bone, frames, slice(0, len(frames)), world, from_object,
         source.channels[bone].euler_reference if bone in source.channels else None, None,
         keep_linear=True)
-    te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, inputs,
-                    curve_table=(curve, table), walk_end=walk_end)
+    te = TimedEntry(key, timed, cached, marks[:, 0].copy(), None, length, track, root,
+                    timed.track_scale, curve_table=(curve, table), walk_end=walk_end)
     if settings.lock_feet:
         _timed_legs(timed)  # a clip without legs is refused before anything is written
         te.lock = True
@@ -414,6 +402,34 @@ def timed_root_track(source: TimingSource, measured: RootTrack,
     if first.frames[0] != frames[0] or len(first.frames) != len(frames):
         return RootTrack(frames, world[:, :3, 3], measured.rotations)
     return first.with_positions(world[:, :3, 3])
+
+
+def bound_root(source: TimingSource, measured: RootTrack, track: RootTrack,
+               progress: str, orientation: str) -> BoundRoot:
+    """The ``BoundRoot`` of the timed root ``track`` whose travel is ``measured``'s
+    stretched (``TimedMotion.track_scale``; ``measured`` is the root as the timing
+    measured it, served again as it is while the times stay): ``measured``'s positions on
+    ``track``'s frames bound to their fit with PROJECTED's distances and stats the
+    timing measured, once per measured track (by identity) and mode."""
+
+    def make() -> BoundRoot:
+        cache, fps = source.cache, source.motion.fps
+        fitted = cache.fitted(measured)
+        distance = stats = None
+        if progress == PROJECTED:
+            distance = cache.distances(measured)
+            if cache.scale_free:
+                stats = cache.bind_stats(measured, fps)
+        table = stats.table if stats is not None else ArcLengthTable.for_curve(fitted)
+        binding = bind(track.with_positions(measured.positions), fitted, progress=progress,
+                       orientation=orientation, fps=fps, distance=distance, stats=stats)
+        return BoundRoot(binding, fitted, table, measured.positions[0].copy())
+
+    kept = remembered_for(source.bound_roots, measured, ROOT_TRACKS_KEPT, dict)
+    key = (progress, orientation)
+    if key not in kept:
+        kept[key] = make()
+    return kept[key]
 
 
 def _bases(ob, te: TimedEntry, curve, keys: np.ndarray | None = None):

@@ -73,6 +73,13 @@ class ArcLengthTable:
         end_speed = speed(u[1:] - 1e-9 * widths)
         return cls(u=u, s=s, speed=np.append(start_speed, end_speed[-1]), end_speed=end_speed)
 
+    def stretched(self, factor: float) -> ArcLengthTable:
+        """The table of this curve scaled by ``factor`` about any point (its lengths and
+        speeds times ``factor``, its breakpoints kept): also of a curve on the floor
+        stretched on the ground (``core.timing_path.stretched_curve``)."""
+        end_speed = None if self.end_speed is None else self.end_speed * factor
+        return ArcLengthTable(self.u, self.s * factor, self.speed * factor, end_speed)
+
     @property
     def _end_speed(self) -> np.ndarray:
         return self.speed[1:] if self.end_speed is None else self.end_speed

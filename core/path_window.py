@@ -200,6 +200,26 @@ class WindowedPath:
         return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends,
                    length if is_closed(curve) else 0.0, angle, chord_origin, table)
 
+    def stretched(self, factor: float, about: np.ndarray,
+                  table: ArcLengthTable) -> WindowedPath:
+        """The path of this curve stretched on the ground by ``factor`` about ``about``
+        (x, y) (``core.timing_path.stretched_curve``, heights kept) seen through windows
+        ``factor`` times as long, ``table`` the stretched curve's: each sample's origin
+        stretched, its arc length times ``factor``, its direction and chord angle kept.
+        Exact for a curve on the floor (a stretch of the ground plane is a similarity of
+        it: chords keep their angles, means are linear); an open curve."""
+        if self.period > 0.0:
+            raise ValueError("a closed curve's path is not stretched")
+        factor = float(factor)
+        centre = np.asarray(about, dtype=float)[:2]
+        samples = self.samples.copy()
+        samples[:, :2] = centre + factor * (samples[:, :2] - centre)
+        steps = self.steps.copy()
+        steps[:, :2] *= factor
+        return WindowedPath(self.origin * factor, self.spacing * factor, samples, steps,
+                            self.ends, 0.0, self.chord_angles, self.chord_origin * factor,
+                            table)
+
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
         interpolated linearly between the samples (the directions so nearly unit: a

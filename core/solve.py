@@ -184,11 +184,8 @@ class BindStats:
         the same point (``core.retime.scale_travel``, ``core.timing_path.stretched_curve``)
         with the distances times ``factor``: the table's lengths, the offset and the speed
         times ``factor``, the height kept (exact for a curve on the floor)."""
-        table = self.table
-        end_speed = None if table.end_speed is None else table.end_speed * factor
-        return BindStats(ArcLengthTable(table.u, table.s * factor, table.speed * factor,
-                                        end_speed),
-                         self.height, self.offset * factor, self.speed * factor)
+        return BindStats(self.table.stretched(factor), self.height, self.offset * factor,
+                         self.speed * factor)
 
 
 def bind_stats(track: RootTrack, curve, distance: np.ndarray,
@@ -286,6 +283,33 @@ def bind(
         original_length=table.length,
         heading_window=float(heading_window),
         point_window=point_window,
+        path=path,
+    )
+
+
+def stretched_binding(binding: PathBinding, factor: float, about: np.ndarray,
+                      table: ArcLengthTable) -> PathBinding:
+    """``binding`` stretched on the ground by ``factor`` about ``about`` (x, y): the
+    binding of its track and its curve both stretched so (``core.retime.scale_travel``,
+    ``core.timing_path.stretched_curve``: heights kept), seen through windows ``factor``
+    times as long and held over the same standing runs. The distances, the length and
+    the windows are ``factor`` times the bound ones, the residuals' ground components
+    too (``r = R^T (p - C)``: ``p - C`` stretches, and a frame turning about +Z commutes
+    with the stretch), the residual rotations and times and the path frames are kept;
+    ``table`` is the stretched curve's. Exact for a curve on the floor (a Length: Curve
+    drag stretches the timed root's travel on every step: bound once, stretched after)."""
+    if factor == 1.0:
+        return binding
+    residual = binding.residual_translation.copy()
+    residual[:, :2] *= factor
+    path = None if binding.path is None else binding.path.stretched(factor, about, table)
+    return replace(
+        binding,
+        distance=binding.distance * factor,
+        residual_translation=residual,
+        original_length=binding.original_length * factor,
+        heading_window=binding.heading_window * factor,
+        point_window=None if binding.point_window is None else binding.point_window * factor,
         path=path,
     )
 

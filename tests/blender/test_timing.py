@@ -562,13 +562,13 @@ def assert_timed_root_is_fresh(mp, ob) -> None:
     with the binding's progress mode."""
     entry = mp.blender.solver.cached_binding(ob)
     te = entry.timed
-    track, _fitted, kwargs = te.bind_inputs
+    track = te.track
     world, _ = mp.core.timing_path.timed_root_arrays(te.timed)
     frames = entry.timing.first_frame + np.arange(len(world), dtype=float)
     fresh = mp.core.track.RootTrack(frames, world[:, :3, 3], te.timed.track.rotations)
     for name in ("frames", "positions", "rotations"):
         np.testing.assert_array_equal(getattr(track, name), getattr(fresh, name), name)
-    assert kwargs["progress"] == ob.mocap_path.progress
+    assert te.binding().progress == ob.mocap_path.progress
 
 
 def test_drag_steps_keep_the_timed_roots_rotations_and_match_a_fresh_track(
@@ -586,7 +586,7 @@ def test_drag_steps_keep_the_timed_roots_rotations_and_match_a_fresh_track(
         assert settings.status == "LIVE", settings.status_message
         te = mp.blender.solver.cached_binding(ob).timed
         counts.append(len(te.cached.frames))
-        rotations.append(te.bind_inputs[0].rotations)
+        rotations.append(te.track.rotations)
         assert_timed_root_is_fresh(mp, ob)
     assert counts[0] == counts[1] and rotations[1] is rotations[0]  # kept for the times
     assert counts[2] != counts[1]  # the loops changed: a track of their own

@@ -8,7 +8,8 @@ from core.curves import NurbsCurve
 from core.fit import fit_bspline, fit_path
 from core.frames import path_frames
 from core.rotations import quat_multiply, quat_rotate, yaw_quat
-from core.solve import bind, solve
+from core.solve import bind, solve, stretched_binding
+from core.timing_path import stretched_curve
 from core.track import RootTrack
 
 MODES = ["TIME", "ARC_LENGTH", "PROJECTED"]
@@ -308,3 +309,51 @@ def test_projected_progress_ramps_where_the_closest_point_hops():
     assert rate.max() < 1.3
     assert np.abs(np.diff(rate)).max() < 0.2
     assert rate.min() >= 0.0
+
+
+def turning_walk(count=480, fps=60):
+    """A walk turning left through 150 degrees on a 3 m radius, swaying, never standing."""
+    t = np.linspace(0.0, 1.0, count)
+    theta = 2.6 * t
+    sway = 0.03 * np.sin(2 * np.pi * 7 * t)
+    positions = np.stack(((3.0 - sway) * np.sin(theta), 3.0 - (3.0 - sway) * np.cos(theta),
+                          0.95 + 0.02 * np.sin(2 * np.pi * 14 * t)), axis=1)
+    return RootTrack(np.arange(count, dtype=float), positions, yaw_quat(theta + 0.1 * sway))
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("orientation", ["HEADING", "TANGENT"])
+@pytest.mark.parametrize("factor", [0.9, 1.07, 1.6])
+def test_a_stretched_binding_is_the_stretched_track_bound_to_the_stretched_curve(
+        mode, orientation, factor):
+    """``stretched_binding`` of a track's binding is the binding of the track and its
+    (floor) curve both stretched on the ground about its first position, through windows
+    ``factor`` times as long: re-solved on an edited curve, the same root motion (a
+    Length: Curve drag binds the timed root once and stretches it on every step)."""
+    track = turning_walk()
+    curve = fit_path(track, 3, 10, 4).curve
+    assert np.ptp(curve.points[:, 2]) == 0.0  # on the floor
+    about = track.positions[0]
+    moved = track.positions.copy()
+    moved[:, :2] = about[:2] + factor * (moved[:, :2] - about[:2])
+    long_track = RootTrack(track.frames, moved, track.rotations)
+    long_curve = stretched_curve(curve, about, factor)
+    window = 0.2  # under half the root's height: the origins' window is this one too
+    base = bind(track, curve, mode, orientation, heading_window=window, fps=60.0)
+    table = ArcLengthTable.for_curve(curve).stretched(factor)
+    stretched = stretched_binding(base, factor, about, table)
+    fresh = bind(long_track, long_curve, mode, orientation, heading_window=window * factor,
+                 fps=60.0)
+    np.testing.assert_allclose(stretched.distance, fresh.distance, atol=1e-9)
+    np.testing.assert_allclose(stretched.residual_translation, fresh.residual_translation,
+                               atol=1e-9)
+    assert stretched.point_window == pytest.approx(fresh.point_window)
+    edited = bend_left_90(long_curve, 0.6)
+    got, want = solve(stretched, edited), solve(fresh, edited)
+    np.testing.assert_allclose(got.positions, want.positions, atol=1e-8)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", got.rotations, want.rotations)),
+                               1.0, atol=1e-9)
+    on_own = solve(stretched, long_curve, table=table, on_bound=True)
+    np.testing.assert_allclose(on_own.positions, long_track.positions, atol=1e-8)
+    np.testing.assert_allclose(on_own.frame_rotations, solve(base, curve).frame_rotations,
+                               atol=1e-12)  # the path frames are kept
