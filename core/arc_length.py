@@ -65,12 +65,13 @@ class ArcLengthTable:
         widths = np.diff(u)
         gauss_nodes, gauss_weights = _gauss_legendre(nodes)
         samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
-        piece_speed = speed(samples.ravel()).reshape(samples.shape)
+        # each interval's own speed at its ends too: a hair inside it, on its own piece
+        inside = (u[:-1] + 1e-9 * widths, u[1:] - 1e-9 * widths)
+        speeds = speed(np.concatenate((samples.ravel(), *inside)))  # one evaluation
+        piece_speed = speeds[: samples.size].reshape(samples.shape)
+        start_speed, end_speed = np.split(speeds[samples.size:], 2)
         pieces = piece_speed @ gauss_weights * widths / 2.0
         s = np.concatenate(([0.0], np.cumsum(pieces)))
-        # each interval's own speed at its ends: a hair inside it, on its own piece
-        start_speed = speed(u[:-1] + 1e-9 * widths)
-        end_speed = speed(u[1:] - 1e-9 * widths)
         return cls(u=u, s=s, speed=np.append(start_speed, end_speed[-1]), end_speed=end_speed)
 
     def stretched(self, factor: float) -> ArcLengthTable:

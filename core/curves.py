@@ -145,6 +145,7 @@ class NurbsCurve:
     bezier: bool = False
     knots: np.ndarray = field(init=False, repr=False)
     _pieces: np.ndarray = field(init=False, repr=False, compare=False)
+    _rational: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         points = _as_points(self.points, "NURBS control points", 2)
@@ -159,6 +160,7 @@ class NurbsCurve:
         object.__setattr__(self, "cyclic", bool(self.cyclic))
         object.__setattr__(self, "bezier", bool(self.bezier))
         _check_blender_flags(len(points), self.order, self.endpoint, self.bezier, self.cyclic)
+        object.__setattr__(self, "_rational", bool(np.any(weights != weights[0])))
         object.__setattr__(self, "knots", _knots(*self._layout()))
         object.__setattr__(self, "_pieces", self._power_coefficients())
 
@@ -188,7 +190,8 @@ class NurbsCurve:
 
     @property
     def is_rational(self) -> bool:
-        return bool(np.any(self.weights != self.weights[0]))
+        """Whether the weights differ (found once: the curve is never written)."""
+        return self._rational
 
     def _knot_parameter(self, u: np.ndarray) -> tuple[np.ndarray, float]:
         start, end = bspline.knot_domain(self.knots, self.order)

@@ -59,24 +59,35 @@ REVERSAL_CHORD = 0.3  # a chord shorter than this x the arc it spans: the path d
 _MAX_SAMPLES = 65536
 
 
-def _end_directions(curve, table: ArcLengthTable, window: float) -> np.ndarray:
+def _end_reaches(table: ArcLengthTable, window: float) -> np.ndarray:
+    """The arc lengths (4,) of the end chords' ends: 0, ``r``, ``L - r``, ``L`` for the
+    reach ``r`` (the window, at most the length ``L``)."""
+    length = table.length
+    reach = min(window, length)
+    return np.array([0.0, reach, length - reach, length])
+
+
+def _end_directions(curve, table: ArcLengthTable, window: float,
+                    near: np.ndarray | None = None) -> np.ndarray:
     """Unit directions (2, 3) of the curve's straight continuations before its start and
     past its end: its chords over the first and the last window of arc length (the
     direction of travel there at the window's scale; a hook at an end, smaller than
-    the window, does not turn them), the end tangent where a chord vanishes."""
-    length = table.length
-    reach = min(window, length)
-    near = curve.evaluate(table.u_of_s(np.array([0.0, reach, length - reach, length])), 0)[0]
-    tangents = curve.evaluate(np.array([0.0, 1.0]), derivatives=1)[1]
+    the window, does not turn them), the end tangent where a chord vanishes. ``near``
+    (4, 3): the curve's points at ``_end_reaches``, when already evaluated."""
+    reaches = _end_reaches(table, window)
+    if near is None:
+        near = curve.evaluate(table.u_of_s(reaches), 0)[0]
     ends = np.empty((2, 3))
+    tangents = None
     for end, chord in ((0, near[1] - near[0]), (1, near[3] - near[2])):
-        for candidate in (chord, tangents[end]):
-            norm = float(np.linalg.norm(candidate))
-            if norm > 1e-9 * reach:
-                ends[end] = candidate / norm
-                break
-        else:
-            ends[end] = (1.0, 0.0, 0.0)
+        norm = float(np.linalg.norm(chord))
+        if norm > 1e-9 * reaches[1]:
+            ends[end] = chord / norm
+            continue
+        if tangents is None:  # a vanished chord: the end tangents, evaluated then
+            tangents = curve.evaluate(np.array([0.0, 1.0]), derivatives=1)[1]
+        norm = float(np.linalg.norm(tangents[end]))
+        ends[end] = tangents[end] / norm if norm > 1e-9 * reaches[1] else (1.0, 0.0, 0.0)
     return ends
 
 
@@ -167,11 +178,13 @@ class WindowedPath:
         before = 4 * half + 1  # samples past each end: the outer frames lie on the lines
         count = int(np.ceil(length / spacing)) + 2 * before
         s = (np.arange(count + 1) - before) * spacing
-        ends = _end_directions(curve, table, window)
-        if is_closed(curve):  # round the loop: no straight continuation
-            grid = curve.evaluate(table.u_of_s(np.mod(s, length)), derivatives=0)[0]
-        else:
-            grid = curve.evaluate(table.u_of_s(np.clip(s, 0.0, length)), derivatives=0)[0]
+        # the samples' points and the end chords' in one evaluation
+        wrapped = np.mod(s, length) if is_closed(curve) else np.clip(s, 0.0, length)
+        points = curve.evaluate(table.u_of_s(np.concatenate((
+            wrapped, _end_reaches(table, window)))), derivatives=0)[0]
+        grid, near = points[:len(s)], points[len(s):]
+        ends = _end_directions(curve, table, window, near)
+        if not is_closed(curve):  # round a closed loop: no straight continuation
             grid += (np.minimum(s, 0.0)[:, None] * ends[0]
                      + np.maximum(s - length, 0.0)[:, None] * ends[1])
         chord = grid[2 * half:] - grid[: len(grid) - 2 * half]  # at samples half..
