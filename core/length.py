@@ -169,10 +169,23 @@ def fitted_measure(fit: Callable[[RootTrack], object], fps: float,
     return measure
 
 
+_GROUND_PATHS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _ground_path(motion: Motion) -> np.ndarray:
+    """``path_distances`` of the motion's root track, found once per motion (a drag plans
+    one clip again and again; the array is not written)."""
+    distances = _GROUND_PATHS.get(motion)
+    if distances is None:
+        distances = _GROUND_PATHS[motion] = path_distances(motion.root_track(), motion.fps)
+        distances.flags.writeable = False
+    return distances
+
+
 def _parts(motion: Motion, loop: LoopWindow, total: float) -> tuple[float, float, float]:
     """Distances (lead-in, one loop, lead-out) along the source's path, scaled to sum
     to ``total``."""
-    s = path_distances(motion.root_track(), motion.fps)
+    s = _ground_path(motion)
     scale = total / s[-1] if s[-1] > 0.0 else 0.0
     return (scale * s[loop.start], scale * (s[loop.stop] - s[loop.start]),
             scale * (s[-1] - s[loop.stop]))

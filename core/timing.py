@@ -826,7 +826,7 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
         if scale_free:  # measured with the strides alone (the same for every stretch)
             played, track = cache.played(build.motion, paced[0], stride, free)
             got = (scale / stride) * distances(track)
-            played = _stretched(played, scale / stride)
+            played = (played, scale / stride)  # stretched once chosen (the best pass)
         else:
             played, track = _played_track(build.motion, paced[0], scale, stride, free)
             got = distances(track)
@@ -845,6 +845,8 @@ def _meet(choice: _Choice, marks: tuple[Mark, ...], targets: np.ndarray, first: 
                 stride, moved = stride_share(scale), True  # its share follows, once
                 free = free_of(stride)
     _, timed, (played_times, played_rates), got, scale, played, track, stride, free = best
+    if scale_free:
+        played = _stretched(*played)
     warp, times = timed.warp, timed.mark_times
     spans = np.diff(np.concatenate(([0.0], frames.astype(float))))
     demanded = scale * np.diff(np.concatenate(([0.0], times))) / spans

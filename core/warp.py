@@ -114,7 +114,10 @@ def _played(frames: np.ndarray, times: np.ndarray, v: np.ndarray, widths: np.nda
     else:
         levels = np.zeros(0)
     weights = np.concatenate((levels, [base if tail else 0.0]))
-    rates = v * (level_basis(frames, widths, count).T @ weights)
+    if len(frames):
+        rates = v * (level_basis(frames, widths, count).T @ weights)
+    else:  # one level everywhere (its basis is 1 on every frame: the same product)
+        rates = v * weights[0]
     return cumulative(rates), rates, levels
 
 
