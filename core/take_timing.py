@@ -35,11 +35,11 @@ from .loop import LoopError, find_loop, loop_candidates
 from .motion import Motion
 from .progress import walking_pace
 from .rotations import quat_from_linear
-from .solve import bind, solve
+from .solve import bind, solve, stretched_binding
 from .take import Take, stored_curve
 from .timed_lock import timed_plan
 from .timing import CLIP, CURVE, END, Mark, TimedMotion, closest_distances, fit_timing
-from .timing_path import closed_walk, motion_joint_arrays, timing_fit
+from .timing_path import closed_walk, motion_joint_arrays, stretched_curve, timing_fit
 from .track import RootTrack
 
 
@@ -198,8 +198,9 @@ def time_take(take: Take, fit, curve, request: TimingRequest, progress: str,
     world, _ = motion_joint_arrays(motion)
     frames = source.first + np.arange(len(motion), dtype=float)
     track = RootTrack(frames, world[:, :3, 3], quat_from_linear(world[:, :3, :3]))
-    path = source.fit(track)
-    binding = bind(track, path, progress, orientation, fps=take.fps)
+    factor = 1.0 if follow_height else timed.travel_scale / timed.stride_scale
+    binding, path = timed_root_binding(track, source.fit, factor, progress, orientation,
+                                       take.fps)
     solved = solve(binding, stored)
     top = motion.object_matrix
     unlocked = with_root_motion(motion.skeleton, motion.basis, motion.motion_joint,
@@ -217,6 +218,24 @@ def time_take(take: Take, fit, curve, request: TimingRequest, progress: str,
     root = _motion_world(motion, basis)
     clip = timed_clip(take.clip, fit.fitted.start, timed.source_frames, basis)
     return TimedTake(timed, binding, path, solved, unlocked, basis, root, source.first, clip)
+
+
+def timed_root_binding(track: RootTrack, fit, factor: float, progress: str,
+                       orientation: str, fps: float) -> tuple[object, object]:
+    """The timed root ``track`` bound to its fitted path as a Blender binding binds it
+    (``blender.timing.bound_root``): its travel without the uniform stretch ``factor``
+    (``TimedMotion.travel_scale / stride_scale``; 1 with Follow Height) bound to its
+    fit, then stretched (``core.solve.stretched_binding``: the windows stretch with the
+    travel). ``(binding, the stretched fit)``."""
+    about = track.positions[0]
+    positions = track.positions.copy()
+    positions[:, :2] = about[:2] + (positions[:, :2] - about[:2]) / factor
+    measured = track.with_positions(positions)
+    fitted = fit(measured)
+    base = bind(measured, fitted, progress, orientation, fps=fps)
+    table = ArcLengthTable.for_curve(fitted).stretched(factor)
+    return (stretched_binding(base, factor, about, table),
+            stretched_curve(fitted, about, factor))
 
 
 def _motion_world(motion: Motion, basis: np.ndarray) -> np.ndarray:
