@@ -40,7 +40,7 @@ from .foot_lock import (
 from .memo import array_digest, remembered
 from .motion import Motion
 from .retime import retimed_bases
-from .skeleton import ancestors, closure, local_transforms, world_transforms
+from .skeleton import ancestors, closure, local_transforms
 
 _BUILD_GROUND: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _HELD: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # build -> {times: held}
@@ -136,7 +136,6 @@ class KeyWindow:
     bases of the legs' joints and their ancestors (the identity elsewhere; the motion
     joint's column is the caller's to overwrite on every step); ``local`` the local
     transforms (S, 4, 4) of those below the motion joint (``skeleton.local_transforms``);
-    ``played`` the motion joint's played bases (S, 4, 4) before the stretch;
     ``relative`` every leg's ankle and toe (S, 4, 4) in the motion joint's frame (its
     world transform is the motion joint's times this); ``plan`` the window's plan once
     made (its frames and weights kept: ``foot_lock.replanned``)."""
@@ -148,7 +147,6 @@ class KeyWindow:
     contacts: list[np.ndarray]
     held: list[np.ndarray]
     basis: np.ndarray
-    played: np.ndarray
     local: dict[int, np.ndarray]
     relative: dict[int, np.ndarray]
     plan: FootLockPlan | None = None
@@ -185,8 +183,7 @@ def key_window(timed, first: int, last: int) -> KeyWindow:
         points = set(_leg_points(built))
         held = [mask[start:stop + 1] for mask in held_frames(timed)[0]]
         return KeyWindow(start, stop, max(first, start), min(last, stop),
-                         [intervals - start for intervals in contacts], held, basis,
-                         basis[:, motion].copy(), local,
+                         [intervals - start for intervals in contacts], held, basis, local,
                          {j: m for j, m in relative.items() if j in points})
 
     return remembered(kept, (array_digest(times), int(first), int(last)), KEY_WINDOWS_KEPT,
@@ -196,16 +193,12 @@ def key_window(timed, first: int, last: int) -> KeyWindow:
 def key_window_lock(timed, window: KeyWindow, path: np.ndarray) -> LockWindow:
     """The lock on the window's frames of ``timed`` (``timed_window``'s, renumbered from
     the span's start: ``LockWindow(plan, 0, first - start, last - start)``): its legs'
-    poses the motion joint's played world transforms (``TimedMotion.motion_basis``, the
-    travel stretched) times ``window.relative``, ``path`` (S, 4) its path frames on its own
-    fitted path on the span. The frames and weights of the first plan are kept. (It
-    sets ``window.basis``'s motion joint column.)"""
+    poses the motion joint's played world transforms (``TimedMotion.root``, the travel
+    stretched) times ``window.relative``, ``path`` (S, 4) its path frames on its own
+    fitted path on the span. The frames and weights of the first plan are kept."""
     built = timed.built
-    skeleton, motion = built.skeleton, built.motion_joint
     start, stop = window.start, window.stop
-    basis = window.basis  # its motion joint's column: the caller's to overwrite
-    basis[:, motion] = timed.motion_basis(np.arange(start, stop + 1), window.played)
-    root = world_transforms(skeleton, basis, built.object_matrix, [motion])[motion]
+    root = timed.root[0][start:stop + 1]
     world = {joint: root @ relative for joint, relative in window.relative.items()}
     if window.plan is None:
         poses = np.zeros((len(root), built.skeleton.joint_count, 4, 4))
