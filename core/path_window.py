@@ -19,6 +19,11 @@ not, and the whole body jumps. So the frame is the path at the scale of a window
   where the curve doubles back it slows to a halt instead of reversing in a step while
   the heading turns; elsewhere it stays within ``p^2 / (24 R)`` of the curve (a turn of
   radius ``R``), so the root follows the drawn path and keeps its speed round corners.
+  Where that shorter mean runs back against the heading (a to-and-fro shorter than the
+  heading's window, which the heading does not turn through) the origin blends into
+  the mean over the heading's window, which moves along the heading's own chord: the
+  frame slows through the to-and-fro instead of sliding back under a body that faces
+  forward (``_origins``).
 
 The curve is continued straight past both ends along its chords over the first and
 the last window (where frames whose arc length is beyond the curve go), so windows
@@ -127,6 +132,61 @@ def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, 
     return angle
 
 
+BACKWARD_FULL = 0.3  # the short mean running back at this x the progress speed along the
+# heading (or faster): the origin is the heading window's mean there
+BACKWARD_REACH = 1.0  # point windows: the blend's weight is held at its largest over this
+BACKWARD_SPREAD = 2.0  # point windows: ... and then averaged over this (both centred)
+
+
+def _held(values: np.ndarray, reach: int) -> np.ndarray:
+    """The largest of ``values`` (M,) within ``reach`` samples either side (the ends
+    held): a running maximum, continuous in ``values``."""
+    if reach <= 0:
+        return values
+    padded = np.concatenate((np.full(reach, values[0]), values, np.full(reach, values[-1])))
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * reach + 1).max(axis=1)
+
+
+def _origins(grid: np.ndarray, angle: np.ndarray, half: int, point_half: int,
+             spacing: float, count: int) -> np.ndarray:
+    """Frame origins (count, 3) at the samples ``2 half ..`` of ``grid`` (every
+    ``spacing``): the mean point over the point window (``2 point_half`` cells), blended
+    towards the mean over the heading's window (``2 half`` cells) where the short mean
+    runs back against the chord direction ``angle`` (at the samples ``half ..``).
+
+    The short mean moves ``(C(s + p/2) - C(s - p/2)) / p`` per unit of arc length. Where
+    the path doubles back within the heading's window without the heading swinging (a
+    to-and-fro shorter than the window: the actor stepped back without turning) that
+    runs back at up to the progress speed while the heading holds. On the bound curve the
+    residuals undo it; an edit that moves the stretch to the arc lengths of other frames
+    (ARC_LENGTH or PROJECTED progress once the curve's start grows) moves the root back
+    against the body's own walk there, twice the progress speed relative to the bound
+    frame (the modern dance's first point dragged two legs back: ARC_LENGTH 1.47). The
+    long mean moves ``(C(s + w/2) - C(s - w/2)) / w``, along the chord whose angle the
+    heading averages: not back against it, and slowly where the path doubles back.
+
+    Blend weight: the short mean's backward speed along the chord over ``BACKWARD_FULL``
+    (clipped to [0, 1]: 0 wherever it moves forward, so a path that never runs back
+    keeps the short mean exactly), held at its largest over ``BACKWARD_REACH`` point
+    windows (the whole to-and-fro blends fully, not only its fastest part) and averaged
+    over ``BACKWARD_SPREAD`` point windows (both centred): the origin changes
+    continuously with the curve, the weight by at most ``1 / BACKWARD_SPREAD`` per point
+    window of arc length."""
+    centre = np.arange(half, len(grid) - half)  # the samples the chords are centred on
+    short = (grid[centre + point_half] - grid[centre - point_half]) / (2 * point_half * spacing)
+    backward = -(short[:, 0] * np.cos(angle) + short[:, 1] * np.sin(angle))
+    first = 2 * half - point_half  # the short means start at sample point_half
+    near = _means(grid, point_half)[first:first + count]
+    raw = np.clip(backward / BACKWARD_FULL, 0.0, 1.0)
+    if not raw.any():
+        return near
+    spread = max(1, min(half, int(round(BACKWARD_SPREAD * point_half))))
+    weight = _means(_held(raw, int(round(BACKWARD_REACH * point_half))), spread)
+    weight = weight[half - spread:half - spread + count]  # at the samples 2 half ..
+    far = _means(grid, half)[half:half + count]
+    return near + weight[:, None] * (far - near)
+
+
 @dataclass(frozen=True)
 class WindowedPath:
     """Frames every ``spacing`` of arc length from ``origin``: ``samples`` (M, 6) hold
@@ -192,8 +252,7 @@ class WindowedPath:
         slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
         level = np.sqrt(1.0 - slope * slope)
         samples = np.empty((len(heading), 6))
-        first = 2 * half - point_half  # the point means start at sample point_half
-        samples[:, :3] = _means(grid, point_half)[first:first + len(heading)]
+        samples[:, :3] = _origins(grid, angle, half, point_half, spacing, len(heading))
         samples[:, 3] = level * np.cos(heading)
         samples[:, 4] = level * np.sin(heading)
         samples[:, 5] = slope

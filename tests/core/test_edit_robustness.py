@@ -34,9 +34,9 @@ from core.solve import bind, solve
 
 TARGET = 1.3  # issue 12's bound; the generated walk: at most 1.12 over every drag of its
 # 4 points by -2..2 legs sideways x -2..2 along and 150 scales 0.5-2x about points near it
-# The dances miss TARGET (the grid of edits of issue 12: 1.48 at worst, cmu_05_20 and
-# cmu_94_01, 16 edit x mode cells over; the jump clip 1.30): this holds on the shared
-# clips but for the pinned
+# The dances miss TARGET (the grid of edits of issue 12: 1.42 at worst, cmu_94_01, 8 edit
+# x mode cells over, 16 before the modern dance's to-and-fro was fixed; the jump clip
+# 1.30): this holds on the shared clips but for the pinned
 # misses below (the draws are derandomized, so they do not find those by chance).
 SHARED_BOUND = 1.4
 SHARED_MOCAP_DIR = clip_io.DEFAULT_DIR
@@ -201,20 +201,18 @@ def test_dragging_a_point_along_at_the_long_dances_reversal_makes_no_jump(index)
 
 
 @needs_shared_clip(MODERN_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.48 at the right "
-                   "knee, frame 796: the edit moves the curve's to-and-fro stretch to other "
-                   "arc lengths, where the frame origin (mean over the short point window) "
-                   "runs backwards against a heading that holds")
 def test_dragging_the_modern_dances_first_point_back_makes_no_jump():
     """Found by the grid of edits (issue 12): control point 0 of the 10-point Auto curve
-    dragged two legs back along the chord, ARC_LENGTH 1.480 (joint 8, RightLeg, frame
-    796), PROJECTED 1.378. The start grows 1.8 m, so every frame sits 1.8 m earlier
-    along the curve's features: at frame 796 the source's origin steps 0.010 forward along its
-    heading, the edited one 0.0087 backward (the curve there is one of the to-and-fro
-    legs of x = 0.1, y = -1.8 .. -0.5), a 0.019 m difference a frame on a joint whose
-    largest source step is 0.034 m. With the origins over the whole heading window
-    (1.82 m) the drag gives 1.17, but on the long dance's hairpins the slower origin
-    then misses its edited speed instead (PROJECTED up to 1.58): see the issue."""
+    dragged two legs back along the chord, ARC_LENGTH 1.473 (joint 8, RightLeg, frame
+    796), PROJECTED 1.366. The start grows 1.79 m, so every frame sits 1.79 m earlier
+    along the curve's features: the curve steps 0.17 m forward, 0.5 m back (y = -0.78 ..
+    -1.27, the dancer stepping back without turning) and on, and the 1.82 m heading
+    window holds about 100 degrees through it. At frame 796 (s = 2.48) the source's
+    origin steps 0.010 forward along its heading, the edited one 0.0094 back (the short
+    point window's mean runs back along that to-and-fro), while the leg kicks back: the
+    knee moves 0.050 m in the frame against its largest source step of 0.034 m. The
+    origin now blends into the heading window's mean where the short mean runs back
+    (``core.path_window._origins``): ARC_LENGTH 1.168, PROJECTED 1.130."""
     check(MODERN_DANCE, drag_point(0, 0.0, -2.0), TARGET)
 
 
@@ -234,13 +232,12 @@ def test_dragging_the_modern_dances_point_4_along_makes_no_jump():
 
 
 @needs_shared_clip(MODERN_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 796, "
-                   "the cause of the drag of the first point back")
 def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
     """Found by the grid of edits: control point 2 dragged two legs right, ARC_LENGTH
-    1.424 (joint 8, RightLeg, frame 796): the edited origin steps (-0.0035, 0.0087) in
+    1.426 (joint 8, RightLeg, frame 796): the edited origin steps (-0.0035, 0.0087) in
     its frame (back and sideways, along one of the curve's to-and-fro legs), the
-    source's (0.0100, 0)."""
+    source's (0.0100, 0). The cause of the drag of the first point back: ARC_LENGTH
+    1.210, PROJECTED 1.166 with the origins' blend."""
     check(MODERN_DANCE, drag_point(2, -2.0, 0.0), TARGET)
 
 

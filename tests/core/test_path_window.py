@@ -233,3 +233,65 @@ def test_a_solve_on_the_bound_curve_may_take_the_bindings_own_path(mode):
         reused = solve(binding, fit.curve, frames, table=table, on_bound=True)
         for name in ("positions", "rotations", "parameters", "frame_rotations"):
             np.testing.assert_array_equal(getattr(reused, name), getattr(made, name))
+
+
+def step_back_then_walk(fps=60):
+    """Facing +X throughout: 0.6 m forward in 1 s, 0.5 m back in 1 s (a step back
+    without turning), then on at 1.2 m/s for 4.5 s; a 2 cm sway. The fitted path runs
+    to and fro over a stretch shorter than the heading's window (1.2 m), which does
+    not turn through it."""
+    t = np.arange(int(6.5 * fps)) / fps
+    walk = np.clip(t - 2.0, 0.0, None)
+    x = (0.6 * ease(t) - 0.5 * ease(t - 1.0)
+         + 1.2 * (walk - 0.3 * (1.0 - np.exp(-walk / 0.3))))
+    positions = np.stack((x, 0.02 * np.sin(2 * np.pi * t), np.full_like(t, 0.95)), axis=1)
+    return RootTrack(np.arange(len(t)), positions, yaw_quat(0.05 * np.sin(2 * np.pi * t))), t
+
+
+def kicking_foot(track, t, positions, rotations):
+    """A foot 0.5 m under the root that swings 0.25 m forward slowly (0.8 s) and back
+    fast (0.2 s) each second, carried by the root ``positions``/``rotations`` (N, 3)."""
+    phase = np.mod(t, 1.0)
+    swing = 0.25 * np.where(phase < 0.8, ease(phase / 0.8), 1.0 - ease((phase - 0.8) / 0.2))
+    offset = np.stack((swing, np.zeros_like(t), np.full_like(t, -0.5)), axis=1)
+    return positions + np.einsum("nij,nj->ni", quat_to_matrix(rotations), offset)
+
+
+def start_dragged_back(curve, metres):
+    points = np.array(curve.points, dtype=float)
+    points[0, 0] -= metres
+    return NurbsCurve(points, order=curve.order)
+
+
+@pytest.mark.parametrize("mode", ["ARC_LENGTH", "PROJECTED"])
+def test_a_to_and_fro_an_edit_moves_under_a_walk_does_not_walk_the_root_back(mode):
+    """The start dragged back 0.6-2.5 m moves the path's to-and-fro (0.5 m back without
+    a turn) to the arc lengths where the walker walks on at 1.2 m/s. The frame origin
+    (the mean over the half-leg point window) ran back along it at full speed under a
+    heading that holds: the re-solved root walked back at 0.9x the walker's forward
+    speed (twice the progress speed relative to the bound frame), and a fast backward
+    kick of the foot with it (1.32x its largest source move in ARC_LENGTH, 1.35x in
+    PROJECTED, the start 1 m back). The origin now blends into the heading window's
+    mean there (``core.path_window._origins``): the root slows to about a halt
+    (at worst -0.10x), the foot stays within the bound."""
+    import warnings
+
+    fps = 60
+    track, t = step_back_then_walk(fps)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        curve = fit_path(track, degree=3, control_points=10).curve
+    binding = bind(track, curve, mode, fps=fps)
+    walking = t[:-1] > 2.5
+    forward = np.diff(track.positions[:, 0])[walking]
+    for metres in (0.6, 1.0, 1.8, 2.5):
+        solved = solve(binding, start_dragged_back(curve, metres))
+        assert (np.diff(solved.positions[:, 0])[walking] / forward).min() > -0.25, metres
+    foot = kicking_foot(track, t, track.positions, track.rotations)
+    solved = solve(binding, start_dragged_back(curve, 1.0))
+    moved = kicking_foot(track, t, solved.positions, solved.rotations)
+    largest = np.linalg.norm(np.diff(foot, axis=0), axis=1).max()
+    assert np.linalg.norm(np.diff(moved, axis=0), axis=1).max() < 1.3 * largest
+    identity = solve(binding, curve)
+    assert np.abs(identity.positions - track.positions).max() < 1e-9
+
