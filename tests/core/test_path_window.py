@@ -295,3 +295,26 @@ def test_a_to_and_fro_an_edit_moves_under_a_walk_does_not_walk_the_root_back(mod
     identity = solve(binding, curve)
     assert np.abs(identity.positions - track.positions).max() < 1e-9
 
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_turning_or_moving_a_path_that_runs_to_and_fro_changes_no_step(mode):
+    """The origins' blend (engaged on this path's to-and-fro) is made of chords and
+    means alone: a rigid move of the whole path moves the motion rigidly."""
+    import warnings
+
+    track, _ = step_back_then_walk()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        curve = fit_path(track, degree=3, control_points=10).curve
+    binding = bind(track, curve, mode, fps=60.0)
+    angle = np.radians(-130.0)
+    turn = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0],
+                     [0.0, 0.0, 1.0]])
+    pivot = curve.points[3]
+    moved = NurbsCurve((curve.points - pivot) @ turn.T + pivot + (-2.0, 0.4, 0.0), order=4)
+    solved = solve(binding, moved)
+    expected = (track.positions - pivot) @ turn.T + pivot + (-2.0, 0.4, 0.0)
+    assert np.abs(solved.positions - expected).max() < 1e-9
+    relative = quat_to_matrix(solved.rotations) @ np.swapaxes(quat_to_matrix(track.rotations), 1, 2)
+    assert np.abs(relative - turn).max() < 1e-9
