@@ -144,7 +144,10 @@ def _held(values: np.ndarray, reach: int) -> np.ndarray:
     if reach <= 0:
         return values
     padded = np.concatenate((np.full(reach, values[0]), values, np.full(reach, values[-1])))
-    return np.lib.stride_tricks.sliding_window_view(padded, 2 * reach + 1).max(axis=1)
+    held = padded[: len(values)].copy()
+    for shift in range(1, 2 * reach + 1):  # one pass per sample of the reach, not per frame
+        np.maximum(held, padded[shift:shift + len(values)], out=held)
+    return held
 
 
 def _origins(grid: np.ndarray, angle: np.ndarray, half: int, point_half: int,
