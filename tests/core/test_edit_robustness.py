@@ -242,11 +242,19 @@ def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
 
 
 @needs_shared_clip(LONG_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 2995, "
-                   "the cause of the 1.9x scale: the frames turn opposite ways")
+@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 2995: "
+                   "the edited hairpin's chord is 0.303 of its arc at the least, just over "
+                   "REVERSAL_CHORD, so it swings its own way, against the bound one's")
 def test_dragging_the_long_dances_point_22_right_makes_no_jump():
     """Found by the grid of edits: control point 22 of the 30-point Auto curve dragged
-    two legs right, ARC_LENGTH 1.422 (joint 2, LeftUpLeg, frame 2995): the bound frame
-    turns -0.023 rad a frame there (a hairpin), the edited one +0.025, with the root
-    0.18 m from the frame origin."""
+    two legs right, ARC_LENGTH 1.418 (joint 2, LeftUpLeg, frame 2995, s = 16.39): the
+    bound frame turns -0.023 rad a frame there, the edited one +0.025, with the root
+    0.18 m from the frame origin. The bound curve's hairpin at s = 15.4 .. 15.9 (chord
+    0.153 of its arc at the least) swings clockwise (chord angle -35 to -252 degrees by
+    s = 17.4); the drag moves its outbound leg 0.7 m right, so the edited hairpin
+    swings anticlockwise on its own (-43 to +178 degrees) and its chord stays over
+    ``REVERSAL_CHORD`` (0.303 at s = 16.2): not a reversal, its sense not matched to
+    the bound one's (-139 degrees). With REVERSAL_CHORD 0.33 the drag gives 1.01: a
+    threshold cliff, which moving the threshold only moves (the start-walk-stop walk
+    rises by up to 0.018)."""
     check(LONG_DANCE, drag_point(22, -2.0, 0.0), TARGET)
