@@ -51,6 +51,7 @@ and interpolated linearly per frame. Units: scene units; radians.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,14 +105,40 @@ def _means(values: np.ndarray, half: int) -> np.ndarray:
     return (total[2 * half:] - total[: len(total) - 2 * half]) / (2 * half)
 
 
-def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, span: float,
+def _reversal_runs(flat: np.ndarray, span: float) -> np.ndarray:
+    """The reversals (K, 2) of chord lengths ``flat`` (M,): the chords either side of
+    each run of chords shorter than ``REVERSAL_CHORD`` x ``span`` (sample indices), runs
+    touching either end of the samples left out."""
+    runs = intervals_of(flat < REVERSAL_CHORD * span)
+    runs = runs[(runs[:, 0] > 0) & (runs[:, 1] < len(flat) - 1)]
+    return np.stack((runs[:, 0] - 1, runs[:, 1] + 1), axis=1)
+
+
+def _widened(ends: np.ndarray, regions: np.ndarray, origin: float,
+             spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reversals ``ends`` (K, 2, sample indices of chords centred every ``spacing``
+    from ``origin``) that overlap none of the held ``regions`` (H, 2, arc lengths), and
+    the regions widened over those that overlap them."""
+    if not len(regions) or not len(ends):
+        return ends, regions
+    spans = origin + spacing * ends
+    overlap = ((spans[:, None, 0] <= regions[None, :, 1])
+               & (spans[:, None, 1] >= regions[None, :, 0]))
+    regions = regions.copy()
+    for run, region in zip(*np.nonzero(overlap), strict=True):
+        regions[region, 0] = min(regions[region, 0], spans[run, 0])
+        regions[region, 1] = max(regions[region, 1], spans[run, 1])
+    return ends[~overlap.any(axis=1)], regions
+
+
+def _reversals_as(reference: WindowedPath, angle: np.ndarray, ends: np.ndarray, span: float,
                   origin: float, spacing: float, table: ArcLengthTable) -> np.ndarray:
-    """Unwrapped chord angles ``angle`` (M,) whose reversals (runs of chords ``flat``
-    shorter than ``REVERSAL_CHORD`` x ``span``) swing as ``reference``'s do at the same
-    curve parameter: where the whole swing through a run differs from the reference's by
-    about a whole turn ``2 pi k``, the angles after the run gain ``2 pi k`` and those
-    inside are spread evenly from the run's start to its (moved) end. One pass per
-    reversal.
+    """Unwrapped chord angles ``angle`` (M,) whose reversals ``ends`` (the chords either
+    side of runs shorter than ``REVERSAL_CHORD`` x ``span``, ``_reversal_runs``) swing
+    as ``reference``'s do at the same curve parameter: where the whole swing through a
+    run differs from the reference's by about a whole turn ``2 pi k``, the angles after
+    the run gain ``2 pi k`` and those inside are spread evenly from the run's start to
+    its (moved) end. One pass per reversal.
 
     The whole swing is measured between the chords half a ``span`` before the run and
     half a ``span`` after it (held at the ends of the samples): a chord centred farther
@@ -121,11 +148,8 @@ def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, 
     taken as the edit's own change, can hide a flipped sense (a drag of the modern
     dance's point 4 two legs along: PROJECTED 1.47, the frame a whole turn off)."""
     angle = np.array(angle, dtype=float)
-    runs = intervals_of(flat < REVERSAL_CHORD * span)
-    runs = runs[(runs[:, 0] > 0) & (runs[:, 1] < len(angle) - 1)]
-    if not len(runs):
+    if not len(ends):
         return angle
-    ends = np.stack((runs[:, 0] - 1, runs[:, 1] + 1), axis=1)  # the chords either side
     reach = int(round(0.5 * span / spacing))
     settled = np.clip(ends + np.array([-reach, reach]), 0, len(angle) - 1)
     centre = origin + spacing * settled.ravel()
@@ -140,6 +164,40 @@ def _reversals_as(reference: WindowedPath, angle: np.ndarray, flat: np.ndarray, 
         angle[after:] += 2.0 * np.pi * k
         angle[before + 1:after] = angle[before] + swing * (
             np.arange(1, after - before) / (after - before))
+    return angle
+
+
+def _flanks(ends: np.ndarray, span: float, spacing: float, count: int) -> np.ndarray:
+    """Sample indices (K, 4) about reversals ``ends`` (K, 2): the chord half a ``span``
+    before, the chords either side, the chord half a ``span`` after (held at the ends of
+    the ``count`` samples)."""
+    reach = int(round(0.5 * span / spacing))
+    return np.clip(np.stack((ends[:, 0] - reach, ends[:, 0], ends[:, 1],
+                             ends[:, 1] + reach), axis=1), 0, count - 1)
+
+
+def _hold_reversals(angle: np.ndarray, grid: np.ndarray, regions: np.ndarray,
+                    turns: np.ndarray, span: float) -> np.ndarray:
+    """Unwrapped chord angles ``angle`` (M,) at arc lengths ``grid`` with the reversals
+    ``regions`` (K, 2: the arc lengths of the chords either side) held: past a region
+    the angles lose the half turns ``m pi`` its swing makes, inside it they run linearly
+    between its held ends (the chord too short to say more).
+
+    ``m`` is the number of half turns nearest the swing between the chords half a
+    ``span`` either side of the region that has the parity of the bound ``turns`` (odd:
+    a reversal): a swing of +179 degrees and one of -181 degrees both leave -1 degree,
+    so a held frame is continuous through an edit that flips the reversal's sense, and
+    follows an edit that turns the path past it by a few degrees."""
+    angle = np.array(angle, dtype=float)
+    for (before, after), bound in zip(regions, turns, strict=True):
+        swing = (np.interp(after + 0.5 * span, grid, angle)
+                 - np.interp(before - 0.5 * span, grid, angle))
+        half_turns = bound + 2.0 * np.round(0.5 * (swing / np.pi - bound))
+        start = np.interp(before, grid, angle)
+        stop = np.interp(after, grid, angle) - half_turns * np.pi
+        angle[grid > after] -= half_turns * np.pi
+        inside = (grid > before) & (grid <= after)
+        angle[inside] = start + (stop - start) * (grid[inside] - before) / (after - before)
     return angle
 
 
@@ -218,6 +276,17 @@ class WindowedPath:
     chord_angles: np.ndarray | None = None  # unwrapped chord angles every spacing, radians
     chord_origin: float = 0.0  # the arc length of the first chord's centre
     table: ArcLengthTable | None = None  # the curve's, to find its parameter's arc length
+    held: np.ndarray | None = None  # (K, 4) held reversals: u and arc length beyond an end
+    # of the chords either side (before, after), curve parameters of the bound curve
+    held_turns: np.ndarray | None = None  # (K,) their half turns on the bound curve (odd)
+
+    def held_on(self, table: ArcLengthTable) -> np.ndarray:
+        """The arc lengths (K, 2) on a curve with arc-length ``table`` (the bound or an
+        edited one) of the chords either side of the held reversals."""
+        if self.held is None or not len(self.held):
+            return np.empty((0, 2))
+        u, beyond = self.held[:, 0::2], self.held[:, 1::2]
+        return table.s_of_u(u.ravel()).reshape(u.shape) + beyond
 
     def chord_angle_at(self, u: np.ndarray, beyond: np.ndarray) -> np.ndarray:
         """Unwrapped chord angles (radians) at curve parameters ``u`` plus ``beyond`` arc
@@ -229,10 +298,18 @@ class WindowedPath:
     @classmethod
     def of(cls, curve, table: ArcLengthTable, window: float,
            point_window: float | None = None,
-           reference: WindowedPath | None = None) -> WindowedPath:
+           reference: WindowedPath | None = None,
+           holds: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+           ) -> WindowedPath:
         """The frames of ``curve`` (with its arc-length ``table``): headings over
         ``window``, origins over ``point_window`` (default and at most ``window``); its
-        reversals swing the way ``reference``'s (the bound curve's path) do."""
+        reversals swing the way ``reference``'s (the bound curve's path) do, and those
+        the reference holds are held (``_hold_reversals``) where the reference's were
+        (at the same curve parameters; widened over any reversal of this curve that
+        overlaps one). Without a reference, ``holds`` picks the reversals to hold: given
+        the arc lengths (K, 4) of their ``_flanks`` and their swings (K,) (radians,
+        between the outer flanks), True for a reversal the motion does not turn
+        through; only a swing nearest an odd number of half turns is held."""
         length = table.length
         point_window = window if point_window is None else min(point_window, window)
         spacing = max(point_window / SAMPLES_PER_WINDOW, length / _MAX_SAMPLES)
@@ -261,19 +338,44 @@ class WindowedPath:
             angle = angle[np.where(index < 0, int(np.argmax(valid)), index)]
         angle = np.unwrap(angle)
         chord_origin = float(s[half])
-        if reference is not None and not is_closed(curve):
-            angle = _reversals_as(reference, angle, flat, 2 * half * spacing,
-                                  chord_origin, spacing, table)
+        span = 2 * half * spacing
+        travel = angle  # the chord angles the origins test against (not held)
+        held, held_turns = None, None
+        if not is_closed(curve) and (reference is not None or holds is not None):
+            reversals = _reversal_runs(flat, span)
+            centres = chord_origin + spacing * np.arange(len(angle))
+            if reference is not None:
+                regions = reference.held_on(table)
+                held, held_turns = reference.held, reference.held_turns
+                reversals, regions = _widened(reversals, regions, chord_origin, spacing)
+                angle = _reversals_as(reference, angle, reversals, span, chord_origin, spacing,
+                                      table)
+                travel = angle
+            else:
+                flanks = _flanks(reversals, span, spacing, len(angle))
+                swing = angle[flanks[:, 3]] - angle[flanks[:, 0]]
+                half_turns = np.round(swing / np.pi)
+                chosen = ((np.mod(half_turns, 2.0) == 1.0)
+                          & np.asarray(holds(centres[flanks], swing), dtype=bool))
+                regions = centres[reversals[chosen]]
+                held_turns = half_turns[chosen]
+                inside = np.clip(regions, 0.0, length)
+                held = np.stack((table.u_of_s(inside[:, 0]), regions[:, 0] - inside[:, 0],
+                                 table.u_of_s(inside[:, 1]), regions[:, 1] - inside[:, 1]),
+                                axis=1)
+            if len(regions):
+                angle = _hold_reversals(angle, centres, regions, held_turns, span)
         heading = _means(angle, half)  # at samples 2 half ..
         slope = np.clip(_means(chord[:, 2] / (2 * half * spacing), half), -1.0, 1.0)
         level = np.sqrt(1.0 - slope * slope)
         samples = np.empty((len(heading), 6))
-        samples[:, :3] = _origins(grid, angle, half, point_half, spacing, len(heading))
+        samples[:, :3] = _origins(grid, travel, half, point_half, spacing, len(heading))
         samples[:, 3] = level * np.cos(heading)
         samples[:, 4] = level * np.sin(heading)
         samples[:, 5] = slope
         return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends,
-                   length if is_closed(curve) else 0.0, angle, chord_origin, table)
+                   length if is_closed(curve) else 0.0, travel, chord_origin, table,
+                   held, held_turns)
 
     def stretched(self, factor: float, about: np.ndarray,
                   table: ArcLengthTable) -> WindowedPath:
@@ -291,9 +393,13 @@ class WindowedPath:
         samples[:, :2] = centre + factor * (samples[:, :2] - centre)
         steps = self.steps.copy()
         steps[:, :2] *= factor
+        held = None
+        if self.held is not None:
+            held = self.held.copy()
+            held[:, 1::2] *= factor
         return WindowedPath(self.origin * factor, self.spacing * factor, samples, steps,
                             self.ends, 0.0, self.chord_angles, self.chord_origin * factor,
-                            table)
+                            table, held, self.held_turns)
 
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:

@@ -24,6 +24,7 @@ import numpy as np
 from .arc_length import ArcLengthTable
 from .curves import is_closed
 from .frames import HEADING, heading_components, heading_halves, path_frames
+from .held_reversals import holds_of
 from .path_window import WindowedPath
 from .progress import (
     PROJECTED,
@@ -99,11 +100,12 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
 
 
 def _windowed(curve, table: ArcLengthTable, window: float, point_window: float | None,
-              reference: WindowedPath | None = None) -> WindowedPath | None:
-    """The curve's ``WindowedPath`` (None with ``window`` 0: the tangent frame)."""
+              reference: WindowedPath | None = None, holds=None) -> WindowedPath | None:
+    """The curve's ``WindowedPath`` (None with ``window`` 0: the tangent frame); ``holds``
+    picks the reversals held on a bound curve (``core.held_reversals.holds_of``)."""
     if window <= 0.0:
         return None
-    return WindowedPath.of(curve, table, window, point_window, reference)
+    return WindowedPath.of(curve, table, window, point_window, reference, holds)
 
 
 def root_height(track: RootTrack, curve) -> float:
@@ -257,12 +259,15 @@ def bind(
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         distance = hold_standing(distance, track.positions, sample_rate, height)
     point_window = min(float(heading_window), default_point_window(height, table, offset))
+    holds = None  # the reversals the root does not turn through (core.held_reversals)
+    if progress != PROJECTED:
+        holds = holds_of(track.rotations, table.s_of_u(u_time) if progress == TIME else distance)
     frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
     if frames is not None:
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
         frame_numbers, positions = frame_numbers[frames], positions[frames]
         root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
-    path = _windowed(curve, table, float(heading_window), point_window)
+    path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window, point_window,
                                       path=path)
