@@ -242,9 +242,6 @@ def test_dragging_the_modern_dances_point_2_right_makes_no_jump():
 
 
 @needs_shared_clip(LONG_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): ARC_LENGTH 1.42, frame 2995: "
-                   "the edited hairpin's chord is 0.303 of its arc at the least, just over "
-                   "REVERSAL_CHORD, so it swings its own way, against the bound one's")
 def test_dragging_the_long_dances_point_22_right_makes_no_jump():
     """Found by the grid of edits: control point 22 of the 30-point Auto curve dragged
     two legs right, ARC_LENGTH 1.418 (joint 2, LeftUpLeg, frame 2995, s = 16.39): the
@@ -256,5 +253,10 @@ def test_dragging_the_long_dances_point_22_right_makes_no_jump():
     ``REVERSAL_CHORD`` (0.303 at s = 16.2): not a reversal, its sense not matched to
     the bound one's (-139 degrees). With REVERSAL_CHORD 0.33 the drag gives 1.01: a
     threshold cliff, which moving the threshold only moves (the start-walk-stop walk
-    rises by up to 0.018)."""
+    rises by up to 0.018). The dancer does not turn through the hairpin (its mean
+    heading either side differs by 13 degrees), so the binding holds it
+    (``core.held_reversals``): the frame loses the nearest odd half turns of the swing
+    between the chords half a window either side, the same for either sense, wherever
+    the edited chord dips: ARC_LENGTH 1.01 (TIME 1.01; PROJECTED, which does not hold,
+    1.15)."""
     check(LONG_DANCE, drag_point(22, -2.0, 0.0), TARGET)
