@@ -1,0 +1,163 @@
+"""Reversals the motion does not turn through are held (``core.held_reversals``)."""
+
+import numpy as np
+import pytest
+
+from core.arc_length import ArcLengthTable
+from core.curves import NurbsCurve
+from core.fit import fit_path
+from core.rotations import quat_to_matrix, yaw_quat
+from core.solve import bind, solve, stretched_binding
+from core.timing_path import stretched_curve
+from core.track import RootTrack
+
+FPS = 60
+HOLDING = ["TIME", "ARC_LENGTH"]  # PROJECTED keeps the swing (its distances race the apex)
+# Points carried by the root, as a body's joints are: the root, a hand, the head (metres).
+BODY = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.5], [0.3, -0.2, 0.9]])
+
+
+def hairpin(side, gap=0.1, turn=0.0):
+    """Out 3 m along +X and back 3 m, the return ``side`` (+1 left, -1 right) ``gap`` m
+    off, the return leg turned ``turn`` radians about the apex: a reversal whose
+    turning sense is the sign of that offset."""
+    points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0.5 * gap * side, 0],
+                       [2, gap * side, 0], [1, gap * side, 0], [0, gap * side, 0]], float)
+    apex = points[3].copy()
+    c, s = np.cos(turn), np.sin(turn)
+    back = points[4:] - apex
+    points[4:, 0] = apex[0] + c * back[:, 0] - s * back[:, 1]
+    points[4:, 1] = apex[1] + s * back[:, 0] + c * back[:, 1]
+    return NurbsCurve(points, order=4)
+
+
+def side_stepper(facing_turn=0.0):
+    """A dancer stepping along ``hairpin(-1)`` at 1 m/s, out and back, facing +Y the
+    whole way (the root's heading turns ``facing_turn`` radians, eased, at the apex): it
+    moves sideways and does not turn where its path doubles back."""
+    curve = hairpin(-1.0)
+    table = ArcLengthTable.for_curve(curve)
+    t = np.arange(int(table.length * FPS)) / FPS
+    positions = curve.evaluate(table.u_of_s(np.minimum(t, table.length)), 0)[0]
+    positions[:, 2] = 0.95
+    ease = np.clip(t / t[-1] * 2.0 - 0.5, 0.0, 1.0)
+    yaw = 0.5 * np.pi + facing_turn * ease * ease * (3.0 - 2.0 * ease)
+    return RootTrack(np.arange(len(t)), positions, yaw_quat(yaw)), curve
+
+
+def largest_steps(positions, rotations):
+    points = positions[:, None] + np.einsum("nij,bj->nbi", quat_to_matrix(rotations), BODY)
+    return np.linalg.norm(np.diff(points, axis=0), axis=2).max(axis=0)
+
+
+def jump_ratio(track, solved):
+    source = largest_steps(track.positions, track.rotations)
+    return float((largest_steps(solved.positions, solved.rotations) / source).max())
+
+
+def frame_headings(solved):
+    w, z = solved.frame_rotations[:, 0], solved.frame_rotations[:, 3]
+    return np.unwrap(2.0 * np.arctan2(z, w))
+
+
+@pytest.mark.parametrize("mode", HOLDING)
+def test_an_edit_that_widens_a_held_reversal_and_flips_its_sense_does_not_whip(mode):
+    """The side-stepper's path doubles back to the right (0.1 m); the edit's returns
+    0.6 m to the left: through a 1 m window its chord stays over ``REVERSAL_CHORD`` (not
+    a reversal there, so its sense is not matched to the bound one's) and its heading
+    swings left, a whole turn from the bound right swing. A frame that swings with the
+    path puts that turn on the body: the dancer spins a whole turn (3.5 degrees a
+    frame, the hand 4.1x its largest source step). Held, the frame loses the swing's
+    nearest odd half turns either way: the body turns 0.6 degrees a frame at most, 0.7
+    rad in all (the widened hairpin's chords), the hand 1.38x (crossing the wider gap)."""
+    track, curve = side_stepper()
+    binding = bind(track, curve, mode, heading_window=1.0, fps=FPS)
+    solved = solve(binding, hairpin(1.0, gap=0.6))
+    heading = np.unwrap(2.0 * np.arctan2(solved.rotations[:, 3], solved.rotations[:, 0]))
+    assert np.ptp(heading) < 1.0  # the dancer still faces about the way it did
+    assert np.abs(np.diff(heading)).max() < np.radians(1.0)
+    assert jump_ratio(track, solved) < 1.5
+
+
+@pytest.mark.parametrize("mode", HOLDING)
+def test_a_held_reversal_follows_a_turn_of_the_path_past_it(mode):
+    """The return leg turned 0.2 rad about the apex: the held frame past the reversal
+    turns 0.2 rad with it (the residual heading kept, so the body faces 0.2 rad round)."""
+    track, curve = side_stepper()
+    binding = bind(track, curve, mode, fps=FPS)
+    bound = frame_headings(solve(binding, curve))
+    turned = frame_headings(solve(binding, hairpin(-1.0, turn=0.2)))
+    assert np.ptp(bound) < 0.5  # held: the frame does not swing half a turn
+    assert turned[-1] - turned[0] - (bound[-1] - bound[0]) == pytest.approx(0.2, abs=0.02)
+
+
+@pytest.mark.parametrize("mode", HOLDING)
+def test_a_walker_that_turns_back_with_its_path_still_turns_the_frame(mode):
+    """Out 3 m, a half turn on the spot, back 2 m: the walker turns with the path, so
+    the reversal is not held and the frame swings half a turn through it."""
+    t = np.arange(6 * FPS) / FPS
+    ease = np.clip(t - 3.0, 0.0, 1.0)
+    x = np.minimum(t, 3.0) - np.clip(t - 4.0, 0.0, 2.0)
+    positions = np.stack((x, 0.02 * np.sin(2 * np.pi * t), np.full_like(t, 0.95)), axis=1)
+    track = RootTrack(np.arange(len(t)), positions,
+                      yaw_quat(np.pi * ease * ease * (3.0 - 2.0 * ease)))
+    fit = fit_path(track, degree=3, control_points=9, method="POLYNOMIAL")
+    binding = bind(track, fit.curve, mode, fps=FPS)
+    assert binding.path.held is not None and len(binding.path.held) == 0
+    heading = frame_headings(solve(binding, fit.curve))
+    assert abs(heading[-1] - heading[0]) == pytest.approx(np.pi, abs=0.3)
+
+
+def test_a_dancer_that_turns_through_a_reversal_is_not_held():
+    """Facing +Y out and -Y back (a half turn at the apex): it turns with the path."""
+    track, curve = side_stepper(facing_turn=np.pi)
+    binding = bind(track, curve, "ARC_LENGTH", fps=FPS)
+    assert len(binding.path.held) == 0
+    held_track, _ = side_stepper()
+    assert len(bind(held_track, curve, "ARC_LENGTH", fps=FPS).path.held) == 1
+
+
+@pytest.mark.parametrize("mode", HOLDING)
+def test_a_held_binding_reproduces_its_track_and_a_rigid_move_changes_no_step(mode):
+    track, curve = side_stepper()
+    binding = bind(track, curve, mode, fps=FPS)
+    assert len(binding.path.held) == 1
+    for on_bound in (False, True):
+        same = solve(binding, curve, on_bound=on_bound)
+        np.testing.assert_allclose(same.positions, track.positions, atol=1e-9)
+        np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", same.rotations,
+                                                    track.rotations)), 1.0, atol=1e-12)
+    c, s = np.cos(0.7), np.sin(0.7)
+    points = curve.points @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    moved = NurbsCurve(points + np.array([4.0, -2.0, 0.0]), order=4)
+    steps = largest_steps(*_pose(solve(binding, moved)))
+    np.testing.assert_allclose(steps, largest_steps(track.positions, track.rotations),
+                               rtol=1e-6)
+
+
+def _pose(solved):
+    return solved.positions, solved.rotations
+
+
+@pytest.mark.parametrize("mode", HOLDING)
+def test_a_stretched_held_binding_is_the_stretched_track_bound_again(mode):
+    """``stretched_binding`` keeps the held reversals (their curve parameters, the arc
+    length past an end times the factor): the same motion as binding the stretched
+    track to the stretched curve."""
+    track, curve = side_stepper()
+    factor, about = 1.4, track.positions[0]
+    moved = track.positions.copy()
+    moved[:, :2] = about[:2] + factor * (moved[:, :2] - about[:2])
+    long_track = RootTrack(track.frames, moved, track.rotations)
+    long_curve = stretched_curve(curve, about, factor)
+    window = 1.0
+    base = bind(track, curve, mode, heading_window=window, fps=FPS)
+    assert len(base.path.held) == 1
+    table = ArcLengthTable.for_curve(curve).stretched(factor)
+    stretched = stretched_binding(base, factor, about, table)
+    fresh = bind(long_track, long_curve, mode, heading_window=window * factor, fps=FPS)
+    edited = hairpin(1.0, gap=0.6 * factor)
+    got, want = solve(stretched, edited), solve(fresh, edited)
+    np.testing.assert_allclose(got.positions, want.positions, atol=1e-8)
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", got.rotations, want.rotations)),
+                               1.0, atol=1e-9)
