@@ -167,7 +167,11 @@ def test_scaling_the_long_dance_1_9x_makes_no_jump():
     The root's step keeps its length (the residual is under 1 cm, the origin moves the
     progress step in both) but its direction relative to the body, and the body's turn,
     are the other curve's. Origins over a longer window make this hairpin worse in
-    PROJECTED: they slow through it, the projected progress does not."""
+    PROJECTED: they slow through it, the projected progress does not. Time and Arc
+    Length hold the hairpin (the dancer does not turn through it, ``core.held_reversals``:
+    ARC_LENGTH 1.37 -> 1.05); PROJECTED does not (held, 46 other cells of the grid go
+    over 1.3: where an edit moves a hairpin to another arc length the held frame's
+    origin runs at the progress pace where the bound one halted at the apex)."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
