@@ -896,39 +896,27 @@ def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
     )
 
 
-def _violations(states: list[_LegState], shift: np.ndarray | None) -> np.ndarray:
-    """Frames where some lock target lies beyond its leg's reach."""
-    found = []
-    for state in states:
-        offset = state.offset
-        if shift is not None:
-            offset = offset - state.weight[:, None] * shift[state.frames]
-        length = np.einsum("ni,ni->n", offset, offset)
-        over = (length > (state.reach * (1.0 + 1e-9)) ** 2) & (state.weight > 1e-3)
-        found.append(state.frames[over])
-    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
-
-
-def _root_offsets(
-    states: list[_LegState], count: int, radius: int, cap: float
-) -> np.ndarray | None:
+def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
+                  ) -> np.ndarray | None:
     """Motion-joint offsets (N, 3) that bring every lock target within reach, or None.
 
-    On the frames that need it, alternating projections onto each leg's reach ball
-    give the offset; it is then spread over ``radius`` frames on each side (so the
-    root eases in and out) and capped at ``cap``. A second pass spreads what is still
-    missing, a third adds the (small) remainder on the frames that need it.
+    ``rows``: per leg, its targets on the N frames (``pelvis_reach.leg_rows``). On the
+    frames that need it, alternating projections onto each leg's reach ball give the
+    offset; it is then spread over ``radius`` frames on each side (so the root eases in
+    and out) and capped at ``cap``. A second pass spreads what is still missing, a
+    third adds the (small) remainder on the frames that need it.
     """
-    need = _violations(states, None)
+    need = pelvis_reach.needing(rows, None)
     if len(need) == 0:
         return None
+    count = len(rows[0].weight)
     shift = np.zeros((count, 3))
     for attempt in range(3):
         if attempt:
-            need = _violations(states, shift)
+            need = pelvis_reach.needing(rows, shift)
             if len(need) == 0:
                 break
-        legs = [pelvis_reach.state_rows(state, count, need) for state in states]
+        legs = [(row.offset[need], row.weight[need], row.reach[need]) for row in rows]
         base = shift[need]
         moved = base.copy()
         for _ in range(4 if len(legs) > 1 else 1):
@@ -941,6 +929,55 @@ def _root_offsets(
         length = np.sqrt(np.einsum("ni,ni->n", shift, shift))
         shift *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
     return shift
+
+
+def _leg_rotations(states: list[_LegState], shift: np.ndarray | None) -> list[tuple]:
+    """Per leg: its frames (M,), the local rotations (M, 3, 3) of its hip, knee and
+    ankle that take the foot to its target with the root moved by ``shift`` (N, 3) (or
+    None), the largest miss (scene units) and the frames clamped by the soft reach.
+
+    The target is ``hip + offset - w shift``; ``leg_ik.two_bone_ik`` solves every leg's
+    frames at once (row by row: the same as one leg at a time). A world rotation about a
+    joint is, in the joint's own frame, the same angle about the axis seen from that
+    frame: ``R^T rot(a) R = rot(R^T a)``; the ankle's parent turns by the shin's delta
+    ``D``, so its local rotation is ``A^T D^T O`` (``A`` its unlocked world rotation,
+    ``O`` the target orientation).
+    """
+    if not states:
+        return []
+
+    def joined(name: str) -> np.ndarray:
+        parts = [getattr(state, name) for state in states]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    frames, hip, hip_rotation = joined("frames"), joined("hip"), joined("hip_rotation")
+    target = hip + joined("offset")
+    if shift is not None:
+        target = target - joined("weight")[:, None] * shift[frames]
+    sizes = [len(state.frames) for state in states]
+    unscale = np.repeat([state.inverse_scale for state in states], sizes)[:, None]
+    hinge = np.concatenate([state.hip_rotation @ (state.plan.hinge * state.inverse_scale)
+                            for state in states])
+    solution = two_bone_ik(hip, joined("knee"), joined("ankle"), target, None,
+                           joined("reach"), hinge=hinge)
+    thigh_local = axis_angle_matrix(
+        np.einsum("nji,nj->ni", hip_rotation, solution.thigh_axis * unscale),
+        solution.thigh_cos, solution.thigh_sin)
+    knee_local = axis_angle_matrix(
+        np.einsum("nji,nj->ni", joined("knee_rotation"), solution.knee_axis * unscale),
+        solution.knee_cos, solution.knee_sin)
+    ankle_local = np.swapaxes(joined("ankle_rotation"), 1, 2) @ (
+        np.swapaxes(solution.shin_delta, 1, 2) @ joined("orientation"))
+    miss = solution.ankle - target
+    miss = np.einsum("ni,ni->n", miss, miss)
+    legs, start = [], 0
+    for size in sizes:
+        at = slice(start, start + size)
+        start += size
+        legs.append((frames[at], (thigh_local[at], knee_local[at], ankle_local[at]),
+                     float(np.sqrt(miss[at].max(initial=0.0))),
+                     int(np.sum(solution.clamped[at]))))
+    return legs
 
 
 @dataclass(frozen=True)
@@ -1175,18 +1212,20 @@ def lock_feet_changes(
         if len(leg_plan.frames)
     ]
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
-    near = states
+    low, high = 0, count - 1
     if only is not None:  # the offsets there read the targets up to 2B + R away alone
         margin = offset_reach(plan.blend_frames)
-        near = [_state_within(state, only[0] - margin, only[1] + margin) for state in states]
+        low, high = only[0] - margin, only[1] + margin
+    rows = [pelvis_reach.leg_rows(state.frames, state.offset, state.weight, state.reach,
+                                  count, low, high) for state in states]
     shift = (
-        _root_offsets(near, count, plan.blend_frames, plan.max_root_offset * mean_leg)
+        _root_offsets(rows, plan.blend_frames, plan.max_root_offset * mean_leg)
         if states
         else None
     )
     pelvis = (
         pelvis_reach.pelvis_offsets(
-            near, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
+            rows, shift, pelvis_reach.ease_radius(plan.blend_frames),
             pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
         )
         if states
@@ -1217,43 +1256,12 @@ def lock_feet_changes(
         values = basis[moved, motion]
         values[:, :3, 3] += local_shift
         changes[motion] = (moved, values)
-    for state in states:
+    for state, (frames, locals_, miss, clamped) in zip(states, _leg_rotations(states, shift)):
         leg = state.plan.leg
-        frames = state.frames
-        target = state.hip + state.offset
-        if shift is not None:
-            target = target - state.weight[:, None] * shift[frames]
-        unscale = state.inverse_scale
-        hinge = state.hip_rotation @ (state.plan.hinge * unscale)
-        solution = two_bone_ik(
-            state.hip, state.knee, state.ankle, target, None, state.reach, hinge=hinge
-        )
-        # A world rotation about a joint is, in the joint's own frame, the same angle
-        # about the axis seen from that frame: R^T rot(axis) R = rot(R^T axis).
-        thigh_local = axis_angle_matrix(
-            np.einsum("nji,nj->ni", state.hip_rotation, solution.thigh_axis * unscale),
-            solution.thigh_cos,
-            solution.thigh_sin,
-        )
-        knee_local = axis_angle_matrix(
-            np.einsum("nji,nj->ni", state.knee_rotation, solution.knee_axis * unscale),
-            solution.knee_cos,
-            solution.knee_sin,
-        )
-        # Ankle: its parent turns by shin_delta; the foot must end at the target.
-        ankle_local = np.swapaxes(state.ankle_rotation, 1, 2) @ (
-            np.swapaxes(solution.shin_delta, 1, 2) @ state.orientation
-        )
-        for joint, local in (
-            (leg.hip, thigh_local),
-            (leg.knee, knee_local),
-            (leg.ankle, ankle_local),
-        ):
+        for joint, local in zip((leg.hip, leg.knee, leg.ankle), locals_):
             values = basis[frames, joint]
             values[:, :3, :3] = values[:, :3, :3] @ local
             changes[joint] = (frames, values)
-        miss = solution.ankle - target
-        miss = float(np.sqrt(np.einsum("ni,ni->n", miss, miss).max(initial=0.0)))
         leg_reports.append(
             {
                 "side": leg.side,
@@ -1265,7 +1273,7 @@ def lock_feet_changes(
                 "locked_frames": int(len(frames)),
                 "max_miss": miss,
                 "max_miss_pct": miss * 100.0 / leg.leg_length,
-                "clamped_frames": int(np.sum(solution.clamped)),
+                "clamped_frames": clamped,
             }
         )
     reported = {entry["side"] for entry in leg_reports}

@@ -29,6 +29,8 @@ Pure numpy, vectorized over frames (loops over legs and axes only).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .easing import smoothstep
@@ -61,42 +63,62 @@ def ease(extra: np.ndarray, radius: int) -> np.ndarray:
     return eased
 
 
-def state_rows(state, count: int, frames: np.ndarray):
-    """One leg's lock state (``foot_lock``'s, rows on ``state.frames`` of ``count``) on
-    ``frames``: offsets (F, 3), weights (F,) and reaches (F,), zero offset and weight
-    and infinite reach where the leg has no target."""
-    if len(state.frames) == 0:  # no target on any frame (a window's leg out of reach)
-        return np.zeros((len(frames), 3)), np.zeros(len(frames)), np.full(len(frames), np.inf)
-    lookup = np.full(count, -1)
-    lookup[state.frames] = np.arange(len(state.frames))
-    index = lookup[frames]
-    present = index >= 0
-    safe = np.maximum(index, 0)
-    return (np.where(present[:, None], state.offset[safe], 0.0),
-            np.where(present, state.weight[safe], 0.0),
-            np.where(present, state.reach[safe], np.inf))
+@dataclass(frozen=True)
+class LegRows:
+    """One leg's lock targets on every frame (N, ...) of a lock, zero offset and weight
+    and infinite reach where the leg has no target (``leg_rows``): ``offset`` (N, 3)
+    target minus the unlocked hip, ``weight`` (N,) the lock weight, ``reach`` (N,) how far
+    the leg reaches; ``active`` (N,) where the weight counts (``w > 1e-3``) and ``limit``
+    (N,) the squared reach a target may lie within, ``(r (1 + 1e-9))^2``."""
+
+    offset: np.ndarray
+    weight: np.ndarray
+    reach: np.ndarray
+    active: np.ndarray
+    limit: np.ndarray
 
 
-def _leg_rows(states, count: int, frames: np.ndarray, shift: np.ndarray):
+def leg_rows(frames: np.ndarray, offset: np.ndarray, weight: np.ndarray, reach: np.ndarray,
+             count: int, low: int = 0, high: int | None = None) -> LegRows:
+    """The ``LegRows`` of one leg's targets on its ``frames`` (M,) of ``count``, ``offset``
+    (M, 3), ``weight`` (M,) and ``reach`` (M,) (``foot_lock._LegState``'s), on its frames
+    in ``low..high`` alone (every frame by default): no target elsewhere."""
+    high = count - 1 if high is None else high
+    if len(frames) and (frames.min() < low or frames.max() > high):
+        keep = np.flatnonzero((frames >= low) & (frames <= high))
+        frames, offset, weight, reach = frames[keep], offset[keep], weight[keep], reach[keep]
+    dense_offset = np.zeros((count, 3))
+    dense_weight = np.zeros(count)
+    dense_reach = np.full(count, np.inf)
+    dense_offset[frames] = offset
+    dense_weight[frames] = weight
+    dense_reach[frames] = reach
+    return LegRows(dense_offset, dense_weight, dense_reach, dense_weight > 1e-3,
+                   (dense_reach * (1.0 + 1e-9)) ** 2)
+
+
+def needing(rows: list[LegRows], shift: np.ndarray | None) -> np.ndarray:
+    """Frames (sorted) where some weighted target lies beyond its leg's reach with the
+    root moved by ``shift`` (N, 3) (None: not moved): ``|o - w s|^2 > limit`` where the
+    weight counts."""
+    found = None
+    for row in rows:
+        error = row.offset if shift is None else row.offset - row.weight[:, None] * shift
+        over = (np.einsum("ni,ni->n", error, error) > row.limit) & row.active
+        found = over if found is None else found | over
+    return np.zeros(0, dtype=np.int64) if found is None else np.flatnonzero(found)
+
+
+def _leg_errors(rows: list[LegRows], frames: np.ndarray, shift: np.ndarray):
     """Per leg, on ``frames``: offsets minus the weighted shift (F, 3), weights (F,)
-    and reaches (F,) (zero weight and infinite reach where the leg has no target)."""
-    rows = []
-    for state in states:
-        offset, weight, reach = state_rows(state, count, frames)
-        weight = np.where(weight > 1e-3, weight, 0.0)
-        rows.append((offset - weight[:, None] * shift[frames], weight, reach))
-    return rows
-
-
-def _needing(states, count: int, shift: np.ndarray) -> np.ndarray:
-    """Frames where some weighted target lies beyond its leg's reach with ``shift``."""
-    found = []
-    for state in states:
-        error = state.offset - state.weight[:, None] * shift[state.frames]
-        length = np.einsum("ni,ni->n", error, error)
-        over = (length > (state.reach * (1.0 + 1e-9)) ** 2) & (state.weight > 1e-3)
-        found.append(state.frames[over])
-    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+    and reaches (F,) (zero weight where it does not count, infinite reach where the
+    leg has no target)."""
+    errors = []
+    for row in rows:
+        weight = np.where(row.active[frames], row.weight[frames], 0.0)
+        errors.append((row.offset[frames] - weight[:, None] * shift[frames], weight,
+                       row.reach[frames]))
+    return errors
 
 
 def _least_move(rows) -> np.ndarray:
@@ -116,22 +138,22 @@ def _least_move(rows) -> np.ndarray:
 
 
 def pelvis_offsets(
-    states, count: int, shift: np.ndarray | None, radius: int, cap: float
+    rows: list[LegRows], shift: np.ndarray | None, radius: int, cap: float
 ) -> np.ndarray | None:
     """Extra root offsets (N, 3) on top of ``shift`` (N, 3) (or None: zero) that bring
     every lock target within its leg's reach, eased over ``radius`` frames; the whole
     offset ``shift + extra`` capped at ``cap`` (scene units). None where nothing is
     out of reach.
 
-    ``states``: per leg, objects with ``frames`` (M,), ``offset`` (M, 3) (target minus
-    the unlocked hip), ``weight`` (M,) and ``reach`` (M,) (``foot_lock._LegState``).
+    ``rows``: per leg, its targets on the N frames (``leg_rows``).
     """
-    base = np.zeros((count, 3)) if shift is None else np.asarray(shift, dtype=float)
-    need = _needing(states, count, base)
+    count = len(rows[0].weight)
+    need = needing(rows, shift)
     if len(need) == 0:
         return None
+    base = np.zeros((count, 3)) if shift is None else np.asarray(shift, dtype=float)
     move = np.zeros((count, 3))
-    move[need] = _least_move(_leg_rows(states, count, need, base))
+    move[need] = _least_move(_leg_errors(rows, need, base))
     total = base + ease(move, radius)
     length = np.sqrt(np.einsum("ni,ni->n", total, total))
     total *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
