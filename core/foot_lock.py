@@ -436,6 +436,9 @@ def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
+    if len(moved) == 0 or 4.0 * np.sum(np.max(np.abs(moved), axis=0) ** 2) < 0.99 * step * step:
+        # No jump: a step less the median step is at most twice the largest (per axis).
+        return plan
     # A jump departs from the contact's steady motion (its median step): the unlocked
     # foot of a root that runs fast and evenly along the path (TIME on a longer path, a
     # run) moves far each frame without jumping, and its contact stays whole.
@@ -868,17 +871,18 @@ def _state_within(state: _LegState, low: int, high: int) -> _LegState:
     return replace(state, **{name: getattr(state, name)[keep] for name in fields})
 
 
-def _project(offset, weight, reach, shift) -> np.ndarray:
-    """Move ``shift`` so that ``|offset - weight * shift| <= reach`` (one leg)."""
+def _project(offset, weight, reach, active, shift) -> np.ndarray:
+    """Move ``shift`` (F, 3) so that ``|offset - weight * shift| <= reach`` (one leg)
+    where ``active``: on each frame beyond, by ``(|e| - r) / (w |e|) e`` (``e = offset -
+    w shift``: the target then lies on its reach ball). ``shift`` itself (not a copy)
+    where no frame is beyond."""
     error = offset - weight[:, None] * shift
     length = np.sqrt(np.einsum("ni,ni->n", error, error))
-    over = np.flatnonzero((length > reach) & (weight > 1e-3))
-    if len(over) == 0:
+    over = (length > reach) & active
+    if not over.any():
         return shift
-    shift = shift.copy()
-    step = (length[over] - reach[over]) / (weight[over] * np.maximum(length[over], 1e-300))
-    shift[over] += step[:, None] * error[over]
-    return shift
+    step = (length - reach) / (np.where(over, weight, 1.0) * np.maximum(length, 1e-300))
+    return shift + np.where(over, step, 0.0)[:, None] * error
 
 
 def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
@@ -901,9 +905,10 @@ def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
     """Motion-joint offsets (N, 3) that bring every lock target within reach, or None.
 
     ``rows``: per leg, its targets on the N frames (``pelvis_reach.leg_rows``). On the
-    frames that need it, alternating projections onto each leg's reach ball give the
-    offset; it is then spread over ``radius`` frames on each side (so the root eases in
-    and out) and capped at ``cap``. A second pass spreads what is still missing, a
+    frames that need it, alternating projections onto each leg's reach ball (four
+    sweeps over the legs, or until one moves nothing) give the offset; it is then
+    spread over ``radius`` frames on each side (so the root eases in and out) and
+    capped at ``cap``. A second pass spreads what is still missing, a
     third adds the (small) remainder on the frames that need it.
     """
     need = pelvis_reach.needing(rows, None)
@@ -916,12 +921,16 @@ def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
             need = pelvis_reach.needing(rows, shift)
             if len(need) == 0:
                 break
-        legs = [(row.offset[need], row.weight[need], row.reach[need]) for row in rows]
+        legs = [(row.offset[need], row.weight[need], row.reach[need], row.active[need])
+                for row in rows]
         base = shift[need]
-        moved = base.copy()
+        moved = base
         for _ in range(4 if len(legs) > 1 else 1):
-            for offset, weight, reach in legs:
-                moved = _project(offset, weight, reach, moved)
+            swept = moved
+            for offset, weight, reach, active in legs:
+                moved = _project(offset, weight, reach, active, moved)
+            if moved is swept:  # nothing moved: the further sweeps would not either
+                break
         extra = np.zeros((count, 3))
         extra[need] = moved - base
         # Spread twice; the last pass adds the small remainder where it is needed.
