@@ -54,6 +54,7 @@ Transforms may carry the object's uniform scale; bones carry no scale.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -63,6 +64,7 @@ from . import contacts as contacts_module
 from . import pelvis_reach
 from .easing import smoothstep
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
+from .memo import remembered_for
 from .rotations import quat_from_matrix, quat_to_matrix
 from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
 from .solve import solve
@@ -716,6 +718,19 @@ def _reachable_anchors(which, first, away, limit, hip, anchor, largest, leg_leng
     return anchor, best
 
 
+_RUN_STARTS: OrderedDict = OrderedDict()  # id(which) -> (which, its run starts)
+RUN_STARTS_KEPT = 8
+
+
+def _run_starts(which: np.ndarray) -> np.ndarray:
+    """Where each contact's run of frames starts (R,) in a plan's ``which`` (Mc,),
+    non-decreasing (so ``which`` there is ``np.unique(which)``). Kept per array, by
+    identity: a plan's frames and weights are kept across a drag's steps
+    (``replanned``)."""
+    return remembered_for(_RUN_STARTS, which, RUN_STARTS_KEPT,
+                          lambda: np.flatnonzero(np.diff(which, prepend=-1)))
+
+
 def _leg_targets(
     plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
     only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
@@ -786,7 +801,7 @@ def _leg_targets(
     ) / leg.leg_length
     largest = np.zeros(len(middle))
     if inside:
-        first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
+        first = _run_starts(which)
         largest[which[first]] = np.maximum.reduceat(size, first)
         if np.any(largest > root_reach):
             moved = _reachable_anchors(
@@ -812,15 +827,12 @@ def _leg_targets(
         turn_back = _rotation_vectors(orientation[partly] @ np.swapaxes(natural, 1, 2))
         orientation[partly] = _rotation_matrices(factor * turn_back) @ natural
     if len(frames) > inside:
-        bounds = plan.intervals.T
-        shift = [
-            keep[:, None]
-            * (
-                targets(plan.boundary_roll[side], plan.boundary_height[side], None)
-                - ankle_all[bounds[side]]
-            )
-            for side in (0, 1)
-        ]
+        # Both sides at once (rows 0..K-1 the starts, K..2K-1 the ends).
+        bounds = plan.intervals.T.ravel()
+        sides = np.tile(np.arange(len(middle)), 2)
+        shift = (keep[sides, None] * (
+            targets(plan.boundary_roll.reshape(-1, 2), plan.boundary_height.ravel(), sides)
+            - ankle_all[bounds])).reshape(2, -1, 3)
         w_before = plan.weight_before[:, None]
         w_after = plan.weight_after[:, None]
         target[inside:] = (
@@ -828,14 +840,10 @@ def _leg_targets(
         )
         blend = np.arange(len(frames) - inside) if only is None else blend_at - inside
         if len(blend):
-            natural = _unit_rotations(ankle_world[bounds.ravel()]).reshape(2, -1, 3, 3)
-            turns = [
-                keep[:, None]
-                * _rotation_vectors(
-                    turn @ plan.boundary_rotation[side] @ np.swapaxes(natural[side], 1, 2)
-                )
-                for side in (0, 1)
-            ]
+            natural = _unit_rotations(ankle_world[bounds])
+            turns = (keep[sides, None] * _rotation_vectors(
+                turn[sides] @ plan.boundary_rotation.reshape(-1, 3, 3)
+                @ np.swapaxes(natural, 1, 2))).reshape(2, -1, 3)
             correction = _rotation_matrices(
                 w_before[blend] * turns[1][plan.before[blend]]
                 + w_after[blend] * turns[0][plan.after[blend]]
@@ -859,7 +867,7 @@ def _leg_targets(
         inverse_scale=inverse_scale,
         weight=weight,
         reach=limit,
-        released=int(np.sum(keep[np.unique(which)] < 1.0)) if inside else 0,
+        released=int(np.sum(keep[which[_run_starts(which)]] < 1.0)) if inside else 0,
     )
 
 
@@ -1275,7 +1283,7 @@ def lock_feet_changes(
             {
                 "side": leg.side,
                 "contacts": int(len(state.plan.intervals)),
-                "locked_contacts": int(len(np.unique(state.plan.which))),
+                "locked_contacts": int(len(_run_starts(state.plan.which))),
                 "released_contacts": state.released,
                 "source_contacts": int(len(next(p for p in plan.legs if p.leg is leg).intervals)),
                 "contact_frames": int(state.plan.contact_count),
