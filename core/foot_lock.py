@@ -732,13 +732,15 @@ def _run_starts(which: np.ndarray) -> np.ndarray:
 
 
 def _leg_targets(
-    plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
+    plan: LegPlan, world: dict, path_middle: np.ndarray, reach: float, release,
     only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
 ) -> _LegState:
     """Lock targets of one leg on its frames (ankle position and foot orientation).
 
-    ``only``: the foot orientations are wanted on frames ``only[0]..only[1]`` alone (the
-    state's ``orientation`` is left unset elsewhere; positions are found everywhere)."""
+    ``path_middle`` (K, 3, 3): the edited path's rotations at the contacts' anchors
+    (``plan.middle``). ``only``: the foot orientations are wanted on frames
+    ``only[0]..only[1]`` alone (the state's ``orientation`` is left unset elsewhere;
+    positions are found everywhere)."""
     leg = plan.leg
     frames = plan.frames
     ankle_world = world[leg.ankle]
@@ -759,7 +761,7 @@ def _leg_targets(
 
     ankle_rotation = unit(foot_world)
     middle = plan.middle
-    turn = quat_to_matrix(edited_path[middle]) @ plan.source_path_middle
+    turn = path_middle @ plan.source_path_middle
     anchor = ankle_all[middle]
     lift = anchor[:, 2] - plan.middle_height
 
@@ -977,14 +979,20 @@ def _leg_rotations(states: list[_LegState], shift: np.ndarray | None) -> list[tu
                             for state in states])
     solution = two_bone_ik(hip, joined("knee"), joined("ankle"), target, None,
                            joined("reach"), hinge=hinge)
-    thigh_local = axis_angle_matrix(
-        np.einsum("nji,nj->ni", hip_rotation, solution.thigh_axis * unscale),
-        solution.thigh_cos, solution.thigh_sin)
-    knee_local = axis_angle_matrix(
-        np.einsum("nji,nj->ni", joined("knee_rotation"), solution.knee_axis * unscale),
-        solution.knee_cos, solution.knee_sin)
+    # The four rotations of every frame in one call: the thigh's and knee's in their
+    # joints' frames, then in the world (the shin's delta is their product).
+    rows = len(frames)
+    rotations = axis_angle_matrix(
+        np.concatenate((
+            np.einsum("nji,nj->ni", hip_rotation, solution.thigh_axis * unscale),
+            np.einsum("nji,nj->ni", joined("knee_rotation"), solution.knee_axis * unscale),
+            solution.thigh_axis, solution.knee_axis)),
+        np.concatenate((solution.thigh_cos, solution.knee_cos) * 2),
+        np.concatenate((solution.thigh_sin, solution.knee_sin) * 2))
+    thigh_local, knee_local = rotations[:rows], rotations[rows:2 * rows]
+    shin_delta = rotations[2 * rows:3 * rows] @ rotations[3 * rows:]
     ankle_local = np.swapaxes(joined("ankle_rotation"), 1, 2) @ (
-        np.swapaxes(solution.shin_delta, 1, 2) @ joined("orientation"))
+        np.swapaxes(shin_delta, 1, 2) @ joined("orientation"))
     miss = solution.ankle - target
     miss = np.einsum("ni,ni->n", miss, miss)
     legs, start = [], 0
@@ -1221,12 +1229,14 @@ def lock_feet_changes(
             )
             for leg_plan in leg_plans
         ]
+    leg_plans = [leg_plan for leg_plan in leg_plans if len(leg_plan.frames)]
+    anchors = [0, *np.cumsum([len(leg_plan.middle) for leg_plan in leg_plans])]
+    if leg_plans:  # the path's rotations at every leg's anchors in one call
+        middles = quat_to_matrix(edited_path[np.concatenate([each.middle for each in leg_plans])])
     states = [
-        _leg_targets(
-            leg_plan, world, edited_path, plan.reach, plan.release, only, plan.max_root_offset
-        )
-        for leg_plan in leg_plans
-        if len(leg_plan.frames)
+        _leg_targets(leg_plan, world, middles[anchors[index]:anchors[index + 1]], plan.reach,
+                     plan.release, only, plan.max_root_offset)
+        for index, leg_plan in enumerate(leg_plans)
     ]
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
     low, high = 0, count - 1
