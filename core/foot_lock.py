@@ -64,7 +64,7 @@ from . import contacts as contacts_module
 from . import pelvis_reach
 from .easing import smoothstep
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
-from .memo import remembered_for
+from .memo import remembered, remembered_for
 from .rotations import quat_from_matrix, quat_to_matrix
 from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
 from .solve import solve
@@ -662,9 +662,94 @@ def _rotation_matrices(vectors: np.ndarray) -> np.ndarray:
     return axis_angle_matrix(axis, np.cos(angle), np.sin(angle))
 
 
+@dataclass(frozen=True)
+class _Legs:
+    """Every locked leg's plan joined into one, what depends on their frames and weights
+    alone (``_joined``): the contact frames of every leg, then their blend frames; the
+    contacts of leg ``l`` numbered after those of the legs before it; ``track`` each
+    row's row ``l N + f`` in the legs' stacked (L N, ...) world tracks."""
+
+    plans: tuple[LegPlan, ...]
+    frames: np.ndarray  # (M,) frames of the rows
+    leg: np.ndarray  # (M,) leg of each row (index into plans)
+    track: np.ndarray  # (M,)
+    contact_count: int
+    which: np.ndarray  # (Mc,) contact of each contact row
+    before: np.ndarray  # (Mb,)
+    after: np.ndarray  # (Mb,)
+    weight_before: np.ndarray  # (Mb,)
+    weight_after: np.ndarray  # (Mb,)
+    weight: np.ndarray  # (M,)
+    middle: np.ndarray  # (K,) the anchors' rows in the tracks
+    bounds: np.ndarray  # (2 K,) the contacts' first then last frames' rows in the tracks
+    contact_leg: np.ndarray  # (K,)
+    leg_length: np.ndarray  # (M,) of each row's leg
+    first_rows: tuple[int, ...]  # each leg's first row (its scale is read there)
+
+
+_JOINED: OrderedDict = OrderedDict()  # ids of the plans' arrays -> (the arrays, _Legs)
+JOINED_KEPT = 8
+
+
+def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
+    """The ``_Legs`` of ``plans`` (each with frames) on ``count`` frames. Kept by the
+    identity of the plans' frames and weights (``replanned`` keeps them across a drag's
+    steps; the store holds them, so their ids are not reused while kept)."""
+    owners = tuple(array for plan in plans for array in (
+        plan.intervals, plan.middle, *(getattr(plan, name) for name in _WEIGHT_FIELDS
+                                       if name != "contact_count")))
+    key = (count, *(plan.contact_count for plan in plans), *map(id, owners))
+
+    def make() -> tuple:
+        contacts = np.cumsum([0] + [len(plan.middle) for plan in plans])
+        inside = [slice(0, plan.contact_count) for plan in plans]
+        blends = [slice(plan.contact_count, len(plan.frames)) for plan in plans]
+
+        def rows(values) -> np.ndarray:  # contact rows of every leg, then blend rows
+            return np.concatenate([values(index, parts[index]) for parts in (inside, blends)
+                                   for index in range(len(plans))])
+
+        frames = rows(lambda index, part: plans[index].frames[part])
+        leg = rows(lambda index, part: np.full(part.stop - part.start, index))
+        sizes = [plan.contact_count for plan in plans]
+        first_rows = tuple(
+            int(np.sum(sizes[:index])) if plan.contact_count
+            else int(np.sum(sizes)) + int(np.sum([len(p.frames) - p.contact_count
+                                                  for p in plans[:index]]))
+            for index, plan in enumerate(plans))
+        joined = _Legs(
+            plans=tuple(plans),
+            frames=frames,
+            leg=leg,
+            track=frames + leg * count,
+            contact_count=int(np.sum(sizes)),
+            which=np.concatenate([plan.which + contacts[index]
+                                  for index, plan in enumerate(plans)]),
+            before=np.concatenate([plan.before + contacts[index]
+                                   for index, plan in enumerate(plans)]),
+            after=np.concatenate([plan.after + contacts[index]
+                                  for index, plan in enumerate(plans)]),
+            weight_before=np.concatenate([plan.weight_before for plan in plans]),
+            weight_after=np.concatenate([plan.weight_after for plan in plans]),
+            weight=rows(lambda index, part: plans[index].weight[part]),
+            middle=np.concatenate([plan.middle + index * count
+                                   for index, plan in enumerate(plans)]),
+            bounds=np.concatenate([plan.intervals.T + index * count
+                                   for index, plan in enumerate(plans)], axis=1).ravel(),
+            contact_leg=np.repeat(np.arange(len(plans)), np.diff(contacts)),
+            leg_length=np.array([plan.leg.leg_length for plan in plans], dtype=float)[leg],
+            first_rows=first_rows,
+        )
+        return owners, joined
+
+    return remembered(_JOINED, key, JOINED_KEPT, make)[1]
+
+
 @dataclass
-class _LegState:
-    plan: LegPlan
+class _LegsState:
+    """Every locked leg's targets on its rows (``_Legs``' order; (M, ...) arrays)."""
+
+    legs: _Legs
     frames: np.ndarray
     hip: np.ndarray
     knee: np.ndarray
@@ -674,10 +759,10 @@ class _LegState:
     hip_rotation: np.ndarray  # (M, 3, 3) world rotations of the unlocked pose, scaled
     knee_rotation: np.ndarray  # (M, 3, 3) scaled (times the object's scale)
     ankle_rotation: np.ndarray  # (M, 3, 3) unit
-    inverse_scale: float  # 1 / the object's scale
+    inverse_scale: np.ndarray  # (L,) per leg: 1 / the object's scale
     weight: np.ndarray
     reach: np.ndarray  # distance the leg may reach without moving the root (M,)
-    released: int = 0  # contacts locked only partly or not at all (``release``)
+    released: np.ndarray  # (L,) contacts locked only partly or not at all (``release``)
 
 
 ANCHOR_STEPS = (0.25, 0.5, 0.75, 1.0)  # shares of the way to the hip track's centre tried
@@ -732,50 +817,50 @@ def _run_starts(which: np.ndarray) -> np.ndarray:
 
 
 def _leg_targets(
-    plan: LegPlan, world: dict, path_middle: np.ndarray, reach: float, release,
+    legs: _Legs, world: dict, path_middle: np.ndarray, reach: float, release,
     only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
-) -> _LegState:
-    """Lock targets of one leg on its frames (ankle position and foot orientation).
+) -> _LegsState:
+    """Lock targets of every leg on its frames (ankle position and foot orientation), all
+    legs at once (row by row as one leg at a time: a leg's contacts are its own).
 
     ``path_middle`` (K, 3, 3): the edited path's rotations at the contacts' anchors
-    (``plan.middle``). ``only``: the foot orientations are wanted on frames
+    (``legs.middle``). ``only``: the foot orientations are wanted on frames
     ``only[0]..only[1]`` alone (the state's ``orientation`` is left unset elsewhere;
     positions are found everywhere)."""
-    leg = plan.leg
-    frames = plan.frames
-    ankle_world = world[leg.ankle]
-    ankle_all = ankle_world[:, :3, 3]
-    hip_world = world[leg.hip][frames]
-    knee_world = world[leg.knee][frames]
-    foot_world = ankle_world[frames]
+    plans = legs.plans
+    frames = legs.frames
+    ankle_track = np.concatenate([world[plan.leg.ankle] for plan in plans])
+    ankle_all = ankle_track[:, :3, 3]
+    hip_world = np.concatenate([world[plan.leg.hip] for plan in plans])[legs.track]
+    knee_world = np.concatenate([world[plan.leg.knee] for plan in plans])[legs.track]
+    foot_world = ankle_track[legs.track]
     hip = hip_world[:, :3, 3]
     ankle = foot_world[:, :3, 3]
     # One scale (the object's) for the whole leg and clip: bones carry no scale.
-    inverse_scale = 1.0 / float(np.linalg.norm(hip_world[0, :3, 0])) if len(frames) else 1.0
+    inverse_scale = np.array([1.0 / float(np.linalg.norm(hip_world[row, :3, 0]))
+                              for row in legs.first_rows])
+    ankle_rotation = np.ascontiguousarray(foot_world[:, :3, :3])
+    ankle_rotation *= inverse_scale[legs.leg][:, None, None]
 
-    def unit(matrices: np.ndarray) -> np.ndarray:
-        rotation = np.ascontiguousarray(matrices[:, :3, :3])
-        if inverse_scale != 1.0:
-            rotation *= inverse_scale
-        return rotation
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([getattr(plan, name) for plan in plans])
 
-    ankle_rotation = unit(foot_world)
-    middle = plan.middle
-    turn = path_middle @ plan.source_path_middle
-    anchor = ankle_all[middle]
-    lift = anchor[:, 2] - plan.middle_height
+    contact_roll, contact_height = joined("contact_roll"), joined("contact_height")
+    turn = path_middle @ joined("source_path_middle")
+    anchor = ankle_all[legs.middle]
+    lift = anchor[:, 2] - joined("middle_height")
 
     def targets(roll: np.ndarray, height: np.ndarray, which) -> np.ndarray:
-        flat = turn[which, :2, :2] if which is not None else turn[:, :2, :2]
-        base = anchor if which is None else anchor[which]
+        flat = turn[which, :2, :2]
+        base = anchor[which]
         point = np.empty((len(roll), 3))
         point[:, 0] = base[:, 0] + flat[:, 0, 0] * roll[:, 0] + flat[:, 0, 1] * roll[:, 1]
         point[:, 1] = base[:, 1] + flat[:, 1, 0] * roll[:, 0] + flat[:, 1, 1] * roll[:, 1]
-        point[:, 2] = height + (lift if which is None else lift[which])
+        point[:, 2] = height + lift[which]
         return point
 
-    inside = plan.contact_count
-    which = plan.which
+    inside = legs.contact_count
+    which = legs.which
     if only is None:
         contact_at, blend_at = slice(0, inside), slice(inside, len(frames))
     else:
@@ -784,8 +869,8 @@ def _leg_targets(
         blend_at = inside + np.flatnonzero(wanted[inside:])
     target = np.empty((len(frames), 3))
     orientation = np.empty((len(frames), 3, 3))
-    target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
-    orientation[contact_at] = turn[which[contact_at]] @ plan.contact_rotation[contact_at]
+    target[:inside] = targets(contact_roll, contact_height, which)
+    orientation[contact_at] = turn[which[contact_at]] @ joined("contact_rotation")[contact_at]
     # Release: a contact whose targets lie release[0] leg lengths or more beyond the
     # leg's reach from the unlocked hip is locked only partly, not at all from
     # release[1] on (a broken re-solve: keep the unlocked motion rather than stretch and
@@ -795,27 +880,30 @@ def _leg_targets(
     # planted target stays within the leg's reach.
     offset = ankle - hip
     natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
-    limit = np.maximum(reach * leg.leg_length, natural_distance)
+    leg_length = legs.leg_length
+    limit = np.maximum(reach * leg_length, natural_distance)
     shift = target[:inside] - ankle[:inside]
     away = target[:inside] - hip[:inside]
     size = np.maximum(
         np.sqrt(np.einsum("ni,ni->n", away, away)) - limit[:inside], 0.0
-    ) / leg.leg_length
-    largest = np.zeros(len(middle))
+    ) / leg_length[:inside]
+    largest = np.zeros(len(anchor))
+    locked = np.zeros(0, dtype=np.int64)
     if inside:
         first = _run_starts(which)
-        largest[which[first]] = np.maximum.reduceat(size, first)
+        locked = which[first]
+        largest[locked] = np.maximum.reduceat(size, first)
         if np.any(largest > root_reach):
             moved = _reachable_anchors(
                 which, first, away, limit[:inside], hip[:inside], anchor, largest,
-                leg.leg_length, root_reach,
+                leg_length[:inside], root_reach,
             )
             if moved is not None:
                 anchor, largest = moved
-                target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
+                target[:inside] = targets(contact_roll, contact_height, which)
                 shift = target[:inside] - ankle[:inside]
     keep = smoothstep((release[1] - largest) / (release[1] - release[0]))
-    weight = plan.weight
+    weight = legs.weight
     if np.any(keep < 1.0):
         weight = weight.copy()
         weight[:inside] = keep[which]
@@ -830,33 +918,37 @@ def _leg_targets(
         orientation[partly] = _rotation_matrices(factor * turn_back) @ natural
     if len(frames) > inside:
         # Both sides at once (rows 0..K-1 the starts, K..2K-1 the ends).
-        bounds = plan.intervals.T.ravel()
-        sides = np.tile(np.arange(len(middle)), 2)
+        bounds = legs.bounds
+        sides = np.tile(np.arange(len(anchor)), 2)
         shift = (keep[sides, None] * (
-            targets(plan.boundary_roll.reshape(-1, 2), plan.boundary_height.ravel(), sides)
+            targets(np.concatenate([plan.boundary_roll for plan in plans], axis=1).reshape(-1, 2),
+                    np.concatenate([plan.boundary_height for plan in plans], axis=1).ravel(),
+                    sides)
             - ankle_all[bounds])).reshape(2, -1, 3)
-        w_before = plan.weight_before[:, None]
-        w_after = plan.weight_after[:, None]
+        w_before = legs.weight_before[:, None]
+        w_after = legs.weight_after[:, None]
         target[inside:] = (
-            ankle[inside:] + w_before * shift[1][plan.before] + w_after * shift[0][plan.after]
+            ankle[inside:] + w_before * shift[1][legs.before] + w_after * shift[0][legs.after]
         )
         blend = np.arange(len(frames) - inside) if only is None else blend_at - inside
         if len(blend):
-            natural = _unit_rotations(ankle_world[bounds])
+            natural = _unit_rotations(ankle_track[bounds])
+            boundary_rotation = np.concatenate([plan.boundary_rotation for plan in plans], axis=1)
             turns = (keep[sides, None] * _rotation_vectors(
-                turn[sides] @ plan.boundary_rotation.reshape(-1, 3, 3)
+                turn[sides] @ boundary_rotation.reshape(-1, 3, 3)
                 @ np.swapaxes(natural, 1, 2))).reshape(2, -1, 3)
             correction = _rotation_matrices(
-                w_before[blend] * turns[1][plan.before[blend]]
-                + w_after[blend] * turns[0][plan.after[blend]]
+                w_before[blend] * turns[1][legs.before[blend]]
+                + w_after[blend] * turns[0][legs.after[blend]]
             )
             orientation[inside + blend] = correction @ ankle_rotation[inside + blend]
-        if weight is not plan.weight:
+        if weight is not legs.weight:
             weight[inside:] = (
-                plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
+                legs.weight_before * keep[legs.before] + legs.weight_after * keep[legs.after]
             )
-    return _LegState(
-        plan=plan,
+    released = np.bincount(legs.contact_leg[locked], keep[locked] < 1.0, len(plans))
+    return _LegsState(
+        legs=legs,
         frames=frames,
         hip=hip,
         knee=knee_world[:, :3, 3],
@@ -869,16 +961,8 @@ def _leg_targets(
         inverse_scale=inverse_scale,
         weight=weight,
         reach=limit,
-        released=int(np.sum(keep[which[_run_starts(which)]] < 1.0)) if inside else 0,
+        released=released.astype(np.int64),
     )
-
-
-def _state_within(state: _LegState, low: int, high: int) -> _LegState:
-    """``state`` on its frames in ``low..high`` only (the per-frame arrays sliced)."""
-    keep = np.flatnonzero((state.frames >= low) & (state.frames <= high))
-    fields = ("frames", "hip", "knee", "ankle", "offset", "orientation", "hip_rotation",
-              "knee_rotation", "ankle_rotation", "weight", "reach")
-    return replace(state, **{name: getattr(state, name)[keep] for name in fields})
 
 
 def _project(offset, weight, reach, active, shift) -> np.ndarray:
@@ -910,11 +994,11 @@ def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
     )
 
 
-def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
+def _root_offsets(rows: pelvis_reach.TargetRows, radius: int, cap: float
                   ) -> np.ndarray | None:
     """Motion-joint offsets (N, 3) that bring every lock target within reach, or None.
 
-    ``rows``: per leg, its targets on the N frames (``pelvis_reach.leg_rows``). On the
+    ``rows``: every leg's targets on the N frames (``pelvis_reach.target_rows``). On the
     frames that need it, alternating projections onto each leg's reach ball (four
     sweeps over the legs, or until one moves nothing) give the offset; it is then
     spread over ``radius`` frames on each side (so the root eases in and out) and
@@ -924,15 +1008,15 @@ def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
     need = pelvis_reach.needing(rows, None)
     if len(need) == 0:
         return None
-    count = len(rows[0].weight)
+    count = rows.weight.shape[1]
     shift = np.zeros((count, 3))
     for attempt in range(3):
         if attempt:
             need = pelvis_reach.needing(rows, shift)
             if len(need) == 0:
                 break
-        legs = [(row.offset[need], row.weight[need], row.reach[need], row.active[need])
-                for row in rows]
+        legs = list(zip(rows.offset[:, need], rows.weight[:, need], rows.reach[:, need],
+                        rows.active[:, need]))
         base = shift[need]
         moved = base
         for _ in range(4 if len(legs) > 1 else 1):
@@ -950,10 +1034,11 @@ def _root_offsets(rows: list[pelvis_reach.LegRows], radius: int, cap: float
     return shift
 
 
-def _leg_rotations(states: list[_LegState], shift: np.ndarray | None) -> list[tuple]:
-    """Per leg: its frames (M,), the local rotations (M, 3, 3) of its hip, knee and
-    ankle that take the foot to its target with the root moved by ``shift`` (N, 3) (or
-    None), the largest miss (scene units) and the frames clamped by the soft reach.
+def _leg_rotations(state: _LegsState, rows, shift: np.ndarray | None) -> list[tuple]:
+    """Per leg, on the state's ``rows`` (indices, or a slice): its frames (M,), the local
+    rotations (M, 3, 3) of its hip, knee and ankle that take the foot to its target with
+    the root moved by ``shift`` (N, 3) (or None), the largest miss (scene units) and the
+    frames clamped by the soft reach.
 
     The target is ``hip + offset - w shift``; ``leg_ik.two_bone_ik`` solves every leg's
     frames at once (row by row: the same as one leg at a time). A world rotation about a
@@ -962,47 +1047,38 @@ def _leg_rotations(states: list[_LegState], shift: np.ndarray | None) -> list[tu
     ``D``, so its local rotation is ``A^T D^T O`` (``A`` its unlocked world rotation,
     ``O`` the target orientation).
     """
-    if not states:
-        return []
-
-    def joined(name: str) -> np.ndarray:
-        parts = [getattr(state, name) for state in states]
-        return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-    frames, hip, hip_rotation = joined("frames"), joined("hip"), joined("hip_rotation")
-    target = hip + joined("offset")
+    plans = state.legs.plans
+    frames, leg = state.frames[rows], state.legs.leg[rows]
+    hip, hip_rotation = state.hip[rows], state.hip_rotation[rows]
+    target = hip + state.offset[rows]
     if shift is not None:
-        target = target - joined("weight")[:, None] * shift[frames]
-    sizes = [len(state.frames) for state in states]
-    unscale = np.repeat([state.inverse_scale for state in states], sizes)[:, None]
-    hinge = np.concatenate([state.hip_rotation @ (state.plan.hinge * state.inverse_scale)
-                            for state in states])
-    solution = two_bone_ik(hip, joined("knee"), joined("ankle"), target, None,
-                           joined("reach"), hinge=hinge)
+        target = target - state.weight[rows][:, None] * shift[frames]
+    unscale = state.inverse_scale[leg][:, None]
+    at = [np.flatnonzero(leg == index) for index in range(len(plans))]
+    hinge = np.empty((len(frames), 3))
+    for index, plan in enumerate(plans):
+        hinge[at[index]] = hip_rotation[at[index]] @ (plan.hinge * state.inverse_scale[index])
+    solution = two_bone_ik(hip, state.knee[rows], state.ankle[rows], target, None,
+                           state.reach[rows], hinge=hinge)
     # The four rotations of every frame in one call: the thigh's and knee's in their
     # joints' frames, then in the world (the shin's delta is their product).
-    rows = len(frames)
+    count = len(frames)
     rotations = axis_angle_matrix(
         np.concatenate((
             np.einsum("nji,nj->ni", hip_rotation, solution.thigh_axis * unscale),
-            np.einsum("nji,nj->ni", joined("knee_rotation"), solution.knee_axis * unscale),
+            np.einsum("nji,nj->ni", state.knee_rotation[rows], solution.knee_axis * unscale),
             solution.thigh_axis, solution.knee_axis)),
         np.concatenate((solution.thigh_cos, solution.knee_cos) * 2),
         np.concatenate((solution.thigh_sin, solution.knee_sin) * 2))
-    thigh_local, knee_local = rotations[:rows], rotations[rows:2 * rows]
-    shin_delta = rotations[2 * rows:3 * rows] @ rotations[3 * rows:]
-    ankle_local = np.swapaxes(joined("ankle_rotation"), 1, 2) @ (
-        np.swapaxes(shin_delta, 1, 2) @ joined("orientation"))
+    thigh_local, knee_local = rotations[:count], rotations[count:2 * count]
+    shin_delta = rotations[2 * count:3 * count] @ rotations[3 * count:]
+    ankle_local = np.swapaxes(state.ankle_rotation[rows], 1, 2) @ (
+        np.swapaxes(shin_delta, 1, 2) @ state.orientation[rows])
     miss = solution.ankle - target
     miss = np.einsum("ni,ni->n", miss, miss)
-    legs, start = [], 0
-    for size in sizes:
-        at = slice(start, start + size)
-        start += size
-        legs.append((frames[at], (thigh_local[at], knee_local[at], ankle_local[at]),
-                     float(np.sqrt(miss[at].max(initial=0.0))),
-                     int(np.sum(solution.clamped[at]))))
-    return legs
+    return [(frames[part], (thigh_local[part], knee_local[part], ankle_local[part]),
+             float(np.sqrt(miss[part].max(initial=0.0))), int(np.sum(solution.clamped[part])))
+            for part in at]
 
 
 @dataclass(frozen=True)
@@ -1230,24 +1306,22 @@ def lock_feet_changes(
             for leg_plan in leg_plans
         ]
     leg_plans = [leg_plan for leg_plan in leg_plans if len(leg_plan.frames)]
-    anchors = [0, *np.cumsum([len(leg_plan.middle) for leg_plan in leg_plans])]
-    if leg_plans:  # the path's rotations at every leg's anchors in one call
-        middles = quat_to_matrix(edited_path[np.concatenate([each.middle for each in leg_plans])])
-    states = [
-        _leg_targets(leg_plan, world, middles[anchors[index]:anchors[index + 1]], plan.reach,
-                     plan.release, only, plan.max_root_offset)
-        for index, leg_plan in enumerate(leg_plans)
-    ]
+    state = None
+    if leg_plans:
+        legs = _joined(leg_plans, count)
+        state = _leg_targets(legs, world, quat_to_matrix(edited_path[legs.middle % count]),
+                             plan.reach, plan.release, only, plan.max_root_offset)
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
     low, high = 0, count - 1
     if only is not None:  # the offsets there read the targets up to 2B + R away alone
         margin = offset_reach(plan.blend_frames)
         low, high = only[0] - margin, only[1] + margin
-    rows = [pelvis_reach.leg_rows(state.frames, state.offset, state.weight, state.reach,
-                                  count, low, high) for state in states]
+    rows = None if state is None else pelvis_reach.target_rows(
+        state.legs.leg, state.frames, state.offset, state.weight, state.reach,
+        len(leg_plans), count, low, high)
     shift = (
         _root_offsets(rows, plan.blend_frames, plan.max_root_offset * mean_leg)
-        if states
+        if rows is not None
         else None
     )
     pelvis = (
@@ -1255,7 +1329,7 @@ def lock_feet_changes(
             rows, shift, pelvis_reach.ease_radius(plan.blend_frames),
             pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
         )
-        if states
+        if rows is not None
         else None
     )
     root = np.zeros(1) if shift is None else np.sqrt(np.einsum("ni,ni->n", shift, shift))
@@ -1266,9 +1340,11 @@ def lock_feet_changes(
     moved = np.zeros(0, dtype=np.int64)
     if shift is not None:
         moved = np.flatnonzero(np.any(shift != 0.0, axis=1))
+    chosen = slice(None)  # the rows solved and changed
     if only is not None:
         moved = moved[(moved >= only[0]) & (moved <= only[1])]
-        states = [_state_within(state, *only) for state in states]
+        if state is not None:
+            chosen = np.flatnonzero((state.frames >= only[0]) & (state.frames <= only[1]))
     if len(moved):
         motion = plan.motion_joint
         parent = int(skeleton.parents[motion])
@@ -1283,8 +1359,10 @@ def lock_feet_changes(
         values = basis[moved, motion]
         values[:, :3, 3] += local_shift
         changes[motion] = (moved, values)
-    for state, (frames, locals_, miss, clamped) in zip(states, _leg_rotations(states, shift)):
-        leg = state.plan.leg
+    solved = [] if state is None else _leg_rotations(state, chosen, shift)
+    for index, (frames, locals_, miss, clamped) in enumerate(solved):
+        leg_plan = leg_plans[index]
+        leg = leg_plan.leg
         for joint, local in zip((leg.hip, leg.knee, leg.ankle), locals_):
             values = basis[frames, joint]
             values[:, :3, :3] = values[:, :3, :3] @ local
@@ -1292,11 +1370,11 @@ def lock_feet_changes(
         leg_reports.append(
             {
                 "side": leg.side,
-                "contacts": int(len(state.plan.intervals)),
-                "locked_contacts": int(len(_run_starts(state.plan.which))),
-                "released_contacts": state.released,
+                "contacts": int(len(leg_plan.intervals)),
+                "locked_contacts": int(len(_run_starts(leg_plan.which))),
+                "released_contacts": int(state.released[index]),
                 "source_contacts": int(len(next(p for p in plan.legs if p.leg is leg).intervals)),
-                "contact_frames": int(state.plan.contact_count),
+                "contact_frames": int(leg_plan.contact_count),
                 "locked_frames": int(len(frames)),
                 "max_miss": miss,
                 "max_miss_pct": miss * 100.0 / leg.leg_length,

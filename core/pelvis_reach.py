@@ -64,12 +64,13 @@ def ease(extra: np.ndarray, radius: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class LegRows:
-    """One leg's lock targets on every frame (N, ...) of a lock, zero offset and weight
-    and infinite reach where the leg has no target (``leg_rows``): ``offset`` (N, 3)
-    target minus the unlocked hip, ``weight`` (N,) the lock weight, ``reach`` (N,) how far
-    the leg reaches; ``active`` (N,) where the weight counts (``w > 1e-3``) and ``limit``
-    (N,) the squared reach a target may lie within, ``(r (1 + 1e-9))^2``."""
+class TargetRows:
+    """Every leg's lock targets on every frame (L, N, ...) of a lock, zero offset and
+    weight and infinite reach where a leg has no target (``target_rows``): ``offset``
+    (L, N, 3) target minus the unlocked hip, ``weight`` (L, N) the lock weight, ``reach``
+    (L, N) how far the leg reaches; ``active`` (L, N) where the weight counts (``w >
+    1e-3``) and ``limit`` (L, N) the squared reach a target may lie within, ``(r (1 +
+    1e-9))^2``."""
 
     offset: np.ndarray
     weight: np.ndarray
@@ -78,47 +79,44 @@ class LegRows:
     limit: np.ndarray
 
 
-def leg_rows(frames: np.ndarray, offset: np.ndarray, weight: np.ndarray, reach: np.ndarray,
-             count: int, low: int = 0, high: int | None = None) -> LegRows:
-    """The ``LegRows`` of one leg's targets on its ``frames`` (M,) of ``count``, ``offset``
-    (M, 3), ``weight`` (M,) and ``reach`` (M,) (``foot_lock._LegState``'s), on its frames
-    in ``low..high`` alone (every frame by default): no target elsewhere."""
+def target_rows(legs: np.ndarray, frames: np.ndarray, offset: np.ndarray, weight: np.ndarray,
+                reach: np.ndarray, leg_count: int, count: int, low: int = 0,
+                high: int | None = None) -> TargetRows:
+    """The ``TargetRows`` of ``leg_count`` legs' targets on ``count`` frames from rows
+    (M,) of a leg ``legs`` on a frame ``frames``, ``offset`` (M, 3), ``weight`` (M,) and
+    ``reach`` (M,) (``foot_lock._LegsState``'s); the rows on frames ``low..high`` alone
+    (every frame by default): no target elsewhere."""
     high = count - 1 if high is None else high
     if len(frames) and (frames.min() < low or frames.max() > high):
         keep = np.flatnonzero((frames >= low) & (frames <= high))
-        frames, offset, weight, reach = frames[keep], offset[keep], weight[keep], reach[keep]
-    dense_offset = np.zeros((count, 3))
-    dense_weight = np.zeros(count)
-    dense_reach = np.full(count, np.inf)
-    dense_offset[frames] = offset
-    dense_weight[frames] = weight
-    dense_reach[frames] = reach
-    return LegRows(dense_offset, dense_weight, dense_reach, dense_weight > 1e-3,
-                   (dense_reach * (1.0 + 1e-9)) ** 2)
+        legs, frames = legs[keep], frames[keep]
+        offset, weight, reach = offset[keep], weight[keep], reach[keep]
+    dense_offset = np.zeros((leg_count, count, 3))
+    dense_weight = np.zeros((leg_count, count))
+    dense_reach = np.full((leg_count, count), np.inf)
+    dense_offset[legs, frames] = offset
+    dense_weight[legs, frames] = weight
+    dense_reach[legs, frames] = reach
+    return TargetRows(dense_offset, dense_weight, dense_reach, dense_weight > 1e-3,
+                      (dense_reach * (1.0 + 1e-9)) ** 2)
 
 
-def needing(rows: list[LegRows], shift: np.ndarray | None) -> np.ndarray:
+def needing(rows: TargetRows, shift: np.ndarray | None) -> np.ndarray:
     """Frames (sorted) where some weighted target lies beyond its leg's reach with the
     root moved by ``shift`` (N, 3) (None: not moved): ``|o - w s|^2 > limit`` where the
     weight counts."""
-    found = None
-    for row in rows:
-        error = row.offset if shift is None else row.offset - row.weight[:, None] * shift
-        over = (np.einsum("ni,ni->n", error, error) > row.limit) & row.active
-        found = over if found is None else found | over
-    return np.zeros(0, dtype=np.int64) if found is None else np.flatnonzero(found)
+    error = rows.offset if shift is None else rows.offset - rows.weight[..., None] * shift
+    over = (np.einsum("lni,lni->ln", error, error) > rows.limit) & rows.active
+    return np.flatnonzero(np.any(over, axis=0))
 
 
-def _leg_errors(rows: list[LegRows], frames: np.ndarray, shift: np.ndarray):
+def _leg_errors(rows: TargetRows, frames: np.ndarray, shift: np.ndarray):
     """Per leg, on ``frames``: offsets minus the weighted shift (F, 3), weights (F,)
     and reaches (F,) (zero weight where it does not count, infinite reach where the
     leg has no target)."""
-    errors = []
-    for row in rows:
-        weight = np.where(row.active[frames], row.weight[frames], 0.0)
-        errors.append((row.offset[frames] - weight[:, None] * shift[frames], weight,
-                       row.reach[frames]))
-    return errors
+    weight = np.where(rows.active[:, frames], rows.weight[:, frames], 0.0)
+    error = rows.offset[:, frames] - weight[..., None] * shift[frames]
+    return list(zip(error, weight, rows.reach[:, frames]))
 
 
 def _least_move(rows) -> np.ndarray:
@@ -138,16 +136,16 @@ def _least_move(rows) -> np.ndarray:
 
 
 def pelvis_offsets(
-    rows: list[LegRows], shift: np.ndarray | None, radius: int, cap: float
+    rows: TargetRows, shift: np.ndarray | None, radius: int, cap: float
 ) -> np.ndarray | None:
     """Extra root offsets (N, 3) on top of ``shift`` (N, 3) (or None: zero) that bring
     every lock target within its leg's reach, eased over ``radius`` frames; the whole
     offset ``shift + extra`` capped at ``cap`` (scene units). None where nothing is
     out of reach.
 
-    ``rows``: per leg, its targets on the N frames (``leg_rows``).
+    ``rows``: every leg's targets on the N frames (``target_rows``).
     """
-    count = len(rows[0].weight)
+    count = rows.weight.shape[1]
     need = needing(rows, shift)
     if len(need) == 0:
         return None

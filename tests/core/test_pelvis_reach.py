@@ -111,9 +111,12 @@ def test_ease_keeps_peaks_dominates_and_stays_local():
     assert steps.max() <= 1.5 * 0.3 / (radius + 1) + 1e-12
 
 
-def _rows(frames, offset, weight, reach):
-    """One leg's targets on its frames as the rows of 40 frames."""
-    return pelvis_reach.leg_rows(frames, offset, weight, reach, 40)
+def _rows(*legs):
+    """Legs' targets (frames, offsets, weights, reaches each) as the rows of 40 frames."""
+    index = np.concatenate([np.full(len(leg[0]), number) for number, leg in enumerate(legs)])
+    frames, offset, weight, reach = (np.concatenate(parts) for parts in zip(*legs))
+    return pelvis_reach.target_rows(index.astype(np.int64), frames.astype(np.int64), offset,
+                                    weight, reach, len(legs), 40)
 
 
 def test_pelvis_offsets_reach_just_enough_and_only_where_needed():
@@ -123,14 +126,14 @@ def test_pelvis_offsets_reach_just_enough_and_only_where_needed():
     frames = np.arange(10, 31)
     offset = np.tile([0.8, 0.0, -0.5], (len(frames), 1))
     offset[10] = (1.3, 0.0, 0.0)
-    leg = _rows(frames, offset, np.ones(len(frames)), np.ones(len(frames)))
-    extra = pelvis_offsets([leg], None, 4, 1.0)
+    leg = (frames, offset, np.ones(len(frames)), np.ones(len(frames)))
+    extra = pelvis_offsets(_rows(leg), None, 4, 1.0)
     np.testing.assert_allclose(extra[20], (0.3, 0.0, 0.0), atol=1e-12)
     assert not np.any(extra[:16]) and not np.any(extra[25:])
-    reachable = _rows(frames, np.tile([0.8, 0.0, -0.5], (len(frames), 1)),
-                     np.ones(len(frames)), np.ones(len(frames)))
-    assert pelvis_offsets([reachable], None, 4, 1.0) is None
-    capped = pelvis_offsets([leg], np.zeros((40, 3)), 4, 0.1)
+    reachable = (frames, np.tile([0.8, 0.0, -0.5], (len(frames), 1)),
+                 np.ones(len(frames)), np.ones(len(frames)))
+    assert pelvis_offsets(_rows(reachable), None, 4, 1.0) is None
+    capped = pelvis_offsets(_rows(leg), np.zeros((40, 3)), 4, 0.1)
     np.testing.assert_allclose(np.linalg.norm(capped, axis=1).max(), 0.1)
 
 
@@ -140,11 +143,13 @@ def test_a_leg_without_targets_moves_nothing():
     frames = np.arange(10, 31)
     offset = np.tile([0.8, 0.0, -0.5], (len(frames), 1))
     offset[10] = (1.3, 0.0, 0.0)
-    leg = _rows(frames, offset, np.ones(len(frames)), np.ones(len(frames)))
-    empty = _rows(np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
-    assert not np.any(empty.offset) and not np.any(empty.weight) and np.all(np.isinf(empty.reach))
-    np.testing.assert_array_equal(pelvis_offsets([leg, empty], None, 4, 1.0),
-                                  pelvis_offsets([leg], None, 4, 1.0))
+    leg = (frames, offset, np.ones(len(frames)), np.ones(len(frames)))
+    empty = (np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    both = _rows(leg, empty)
+    assert not np.any(both.offset[1]) and not np.any(both.weight[1])
+    assert np.all(np.isinf(both.reach[1]))
+    np.testing.assert_array_equal(pelvis_offsets(both, None, 4, 1.0),
+                                  pelvis_offsets(_rows(leg), None, 4, 1.0))
 
 
 def test_the_batch_route_writes_the_pelvis_offset_on_the_output_root():
