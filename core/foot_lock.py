@@ -667,9 +667,9 @@ class _Legs:
     """Every locked leg's plan joined into one, what depends on their frames and weights
     alone (``_joined``): the contact frames of every leg, then their blend frames; the
     contacts of leg ``l`` numbered after those of the legs before it; ``track`` each
-    row's row ``l N + f`` in the legs' stacked (L N, ...) world tracks."""
+    row's row ``l N + f`` in the legs' stacked (L N, ...) world tracks. It holds no pose
+    data: the plans' poses (their source arrays) are read from the plans themselves."""
 
-    plans: tuple[LegPlan, ...]
     frames: np.ndarray  # (M,) frames of the rows
     leg: np.ndarray  # (M,) leg of each row (index into plans)
     track: np.ndarray  # (M,)
@@ -695,9 +695,9 @@ def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
     """The ``_Legs`` of ``plans`` (each with frames) on ``count`` frames. Kept by the
     identity of the plans' frames and weights (``replanned`` keeps them across a drag's
     steps; the store holds them, so their ids are not reused while kept)."""
-    owners = tuple(array for plan in plans for array in (
-        plan.intervals, plan.middle, *(getattr(plan, name) for name in _WEIGHT_FIELDS
-                                       if name != "contact_count")))
+    owners = tuple(array for plan in plans for array in (  # the middles follow the intervals
+        plan.intervals, *(getattr(plan, name) for name in _WEIGHT_FIELDS
+                          if name != "contact_count")))
     key = (count, *(plan.contact_count for plan in plans), *map(id, owners))
 
     def make() -> tuple:
@@ -718,7 +718,6 @@ def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
                                                   for p in plans[:index]]))
             for index, plan in enumerate(plans))
         joined = _Legs(
-            plans=tuple(plans),
             frames=frames,
             leg=leg,
             track=frames + leg * count,
@@ -749,6 +748,7 @@ def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
 class _LegsState:
     """Every locked leg's targets on its rows (``_Legs``' order; (M, ...) arrays)."""
 
+    plans: tuple[LegPlan, ...]
     legs: _Legs
     frames: np.ndarray
     hip: np.ndarray
@@ -817,17 +817,18 @@ def _run_starts(which: np.ndarray) -> np.ndarray:
 
 
 def _leg_targets(
-    legs: _Legs, world: dict, path_middle: np.ndarray, reach: float, release,
-    only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
+    plans: Sequence[LegPlan], legs: _Legs, world: dict, path_middle: np.ndarray,
+    reach: float, release, only: tuple[int, int] | None = None,
+    root_reach: float = MAX_ROOT_OFFSET,
 ) -> _LegsState:
     """Lock targets of every leg on its frames (ankle position and foot orientation), all
-    legs at once (row by row as one leg at a time: a leg's contacts are its own).
+    legs at once (row by row as one leg at a time: a leg's contacts are its own):
+    ``plans`` the legs' plans, ``legs`` their frames and weights joined (``_joined``).
 
     ``path_middle`` (K, 3, 3): the edited path's rotations at the contacts' anchors
     (``legs.middle``). ``only``: the foot orientations are wanted on frames
     ``only[0]..only[1]`` alone (the state's ``orientation`` is left unset elsewhere;
     positions are found everywhere)."""
-    plans = legs.plans
     frames = legs.frames
     ankle_track = np.concatenate([world[plan.leg.ankle] for plan in plans])
     ankle_all = ankle_track[:, :3, 3]
@@ -948,6 +949,7 @@ def _leg_targets(
             )
     released = np.bincount(legs.contact_leg[locked], keep[locked] < 1.0, len(plans))
     return _LegsState(
+        plans=tuple(plans),
         legs=legs,
         frames=frames,
         hip=hip,
@@ -1047,7 +1049,7 @@ def _leg_rotations(state: _LegsState, rows, shift: np.ndarray | None) -> list[tu
     ``D``, so its local rotation is ``A^T D^T O`` (``A`` its unlocked world rotation,
     ``O`` the target orientation).
     """
-    plans = state.legs.plans
+    plans = state.plans
     frames, leg = state.frames[rows], state.legs.leg[rows]
     hip, hip_rotation = state.hip[rows], state.hip_rotation[rows]
     target = hip + state.offset[rows]
@@ -1309,7 +1311,8 @@ def lock_feet_changes(
     state = None
     if leg_plans:
         legs = _joined(leg_plans, count)
-        state = _leg_targets(legs, world, quat_to_matrix(edited_path[legs.middle % count]),
+        state = _leg_targets(leg_plans, legs, world,
+                             quat_to_matrix(edited_path[legs.middle % count]),
                              plan.reach, plan.release, only, plan.max_root_offset)
     mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
     low, high = 0, count - 1

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
 
-from core import bvh
+from core import bvh, pelvis_reach
 from core.bvh import bvh_object_matrix, from_bvh
 from core.contacts import foot_slide, mask_of
 from core.curves import NurbsCurve
@@ -22,6 +22,7 @@ from core.foot_lock import (
     lock_window_changes,
     path_rotations,
     plan_foot_lock,
+    replanned,
     with_root_motion,
 )
 from core.leg_ik import MAX_EXTENSION, knee_angle
@@ -625,3 +626,70 @@ def test_a_foot_the_body_passes_far_over_is_planted_where_it_passes(shared_clip)
     locked, report = lock_feet(case.plan(), basis, edited_path, case.top)
     assert sum(leg["released_contacts"] for leg in report["legs"]) == 0
     assert _worst_drift_excess(case, case.world(locked)) <= 0.005
+
+
+def _leg_changes(changes: dict, leg) -> list:
+    """The (frames, bases) a lock's changes give a leg's hip, knee and ankle."""
+    return [changes[joint] for joint in (leg.hip, leg.knee, leg.ankle)]
+
+
+def test_every_leg_is_locked_at_once_exactly_as_each_leg_alone(monkeypatch):
+    """The lock finds every leg's targets and solves every leg's IK at once (the legs'
+    contacts numbered one after another; the hinge, reach, scale and leg length row by
+    row): each leg's bases equal its lock alone bit for bit, with the legs made to
+    differ (one leg's length 12% longer, its knee's hinge turned), in either order.
+    Neither the root nor the pelvis moves (which would couple the legs), so targets lie
+    beyond the legs' reach: the soft reach and the anchors' move toward the hip track
+    use each leg's own length."""
+    monkeypatch.setattr(pelvis_reach, "pelvis_offsets", lambda *args, **kwargs: None)
+    _, case = sample_case()
+    basis, edited_path = case.edit(bent(case.curve))
+    plan = case.plan(max_root_offset=0.0)
+    left, right = plan.legs
+    longer = replace(right.leg, thigh_length=1.12 * right.leg.thigh_length,
+                     shin_length=1.12 * right.leg.shin_length)
+    hinge = np.array([0.9, 0.3, -0.2]) / np.linalg.norm([0.9, 0.3, -0.2])
+    right = replace(right, leg=longer, hinge=hinge)
+    for legs in ((left, right), (right, left)):
+        both, report = lock_feet_changes(replace(plan, legs=legs), basis, edited_path, case.top)
+        assert report["root_offset_frames"] == 0
+        for index, leg_plan in enumerate(legs):
+            alone, alone_report = lock_feet_changes(replace(plan, legs=(leg_plan,)), basis,
+                                                    edited_path, case.top)
+            assert alone_report["legs"][0] == report["legs"][index]
+            assert report["legs"][index]["clamped_frames"] > 0
+            for (frames, values), (alone_frames, alone_values) in zip(
+                    _leg_changes(both, leg_plan.leg), _leg_changes(alone, leg_plan.leg)):
+                np.testing.assert_array_equal(frames, alone_frames)
+                np.testing.assert_array_equal(values, alone_values)
+    assert report["legs"][0]["contacts"] != report["legs"][1]["contacts"]
+
+
+def test_a_replanned_lock_equals_the_lock_of_its_plan_made_afresh():
+    """A drag re-plans the same frames on other poses (``replanned``: the frames and
+    weights kept, and what the lock derives from them kept with them); its lock equals
+    the lock of the plan made afresh on those poses, after a lock of the first plan."""
+    _, case = sample_case()
+    basis, edited_path = case.edit(bent(case.curve))
+    plan = case.plan()
+    lock_feet_changes(plan, basis, edited_path, case.top)
+    frames = np.arange(len(basis))
+    world = case.source_world.copy()
+    world[:, :, 2, 3] += 0.03 * np.sin(frames / 5.0)[:, None]
+    world[:, :, 0, 3] += 0.002 * frames[:, None]
+    path = path_rotations(case.binding, case.curve)
+    points = {joint: world[:, joint] for leg in case.legs for joint in (leg.ankle, leg.toe)}
+    again = replanned(plan, points, path)
+    fresh = plan_foot_lock(case.skeleton, case.legs, world, path, case.contacts, fps=case.fps,
+                           motion_joint=case.motion, held=[leg.source.held for leg in plan.legs],
+                           hinges=[leg.hinge for leg in plan.legs])
+    changes, report = lock_feet_changes(again, basis, edited_path, case.top)
+    expected, expected_report = lock_feet_changes(fresh, basis, edited_path, case.top)
+    report.pop("time_ms"), expected_report.pop("time_ms")
+    assert report == expected_report
+    assert sorted(changes) == sorted(expected)
+    for joint, (frames, values) in expected.items():
+        np.testing.assert_array_equal(changes[joint][0], frames)
+        np.testing.assert_array_equal(changes[joint][1], values)
+    unplanned, _ = lock_feet_changes(plan, basis, edited_path, case.top)  # the poses matter
+    assert any(not np.array_equal(unplanned[j][1], values) for j, (_, values) in expected.items())

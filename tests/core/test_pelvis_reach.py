@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from core import bvh, pelvis_reach
-from core.foot_lock import lock_feet
+from core.foot_lock import _root_offsets, lock_feet
 from core.leg_ik import MAX_EXTENSION
 from core.pelvis_reach import ease, ease_radius, pelvis_offsets
 from core.sample_clip import make_walk_clip
@@ -111,12 +111,13 @@ def test_ease_keeps_peaks_dominates_and_stays_local():
     assert steps.max() <= 1.5 * 0.3 / (radius + 1) + 1e-12
 
 
-def _rows(*legs):
-    """Legs' targets (frames, offsets, weights, reaches each) as the rows of 40 frames."""
+def _rows(*legs, count=40):
+    """Legs' targets (frames, offsets, weights, reaches each) as the rows of ``count``
+    frames."""
     index = np.concatenate([np.full(len(leg[0]), number) for number, leg in enumerate(legs)])
     frames, offset, weight, reach = (np.concatenate(parts) for parts in zip(*legs))
     return pelvis_reach.target_rows(index.astype(np.int64), frames.astype(np.int64), offset,
-                                    weight, reach, len(legs), 40)
+                                    weight, reach, len(legs), count)
 
 
 def test_pelvis_offsets_reach_just_enough_and_only_where_needed():
@@ -178,3 +179,69 @@ def test_the_batch_route_writes_the_pelvis_offset_on_the_output_root():
     moved = np.linalg.norm(world[:, 0] - hips_loose, axis=1).max() / leg_length
     assert moved > 0.15 + 0.01
     assert moved <= pelvis_reach.MAX_PELVIS_OFFSET + 1e-9
+
+
+def _reference_root_offsets(legs, count, radius, cap):
+    """``foot_lock._root_offsets`` written plainly, leg by leg on each leg's own frames
+    (``legs``: (frames, offsets, weights, reaches) each), every sweep of the projections
+    made; and the passes it took (1 to 3)."""
+    kernel = 1.0 - np.abs(np.arange(-radius, radius + 1)) / (radius + 1.0)
+
+    def over(shift):
+        found = []
+        for frames, offset, weight, reach in legs:
+            error = offset - weight[:, None] * shift[frames]
+            beyond = np.sum(error * error, axis=1) > (reach * (1.0 + 1e-9)) ** 2
+            found.append(frames[beyond & (weight > 1e-3)])
+        return np.unique(np.concatenate(found))
+
+    shift, passes = np.zeros((count, 3)), 0
+    for attempt in range(3):
+        need = over(shift)
+        if len(need) == 0:
+            break
+        passes += 1
+        moved = shift[need].copy()
+        for _ in range(4):
+            for frames, offset, weight, reach in legs:
+                for row, frame in enumerate(need):
+                    at = np.flatnonzero(frames == frame)
+                    if len(at) == 0 or weight[at[0]] <= 1e-3:
+                        continue
+                    error = offset[at[0]] - weight[at[0]] * moved[row]
+                    length = np.linalg.norm(error)
+                    if length > reach[at[0]]:
+                        moved[row] += (length - reach[at[0]]) / (weight[at[0]] * length) * error
+        extra = np.zeros((count, 3))
+        extra[need] = moved - shift[need]
+        if attempt < 2:
+            indicator = np.zeros(count)
+            indicator[need] = 1.0
+            cover = np.maximum(np.convolve(indicator, kernel, mode="same"), 1.0)
+            extra = np.stack([np.convolve(extra[:, axis], kernel, mode="same") / cover
+                              for axis in range(3)], axis=1)
+        shift = shift + extra
+        length = np.linalg.norm(shift, axis=1)
+        shift *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
+    return shift, passes
+
+
+def test_the_root_offsets_over_every_legs_rows_equal_a_plain_reference():
+    """The root offsets (``foot_lock._root_offsets``) read every leg's targets as rows
+    stacked over legs and frames and project all frames at once, stopping a pass's
+    sweeps once one moves nothing: equal (to rounding) to the same passes made leg by
+    leg and frame by frame, on targets (two legs over different frames, some not
+    weighted) that need all three passes, and on one leg alone."""
+    rng = np.random.default_rng(7)
+    count, radius = 60, 3
+    legs = []
+    for frames in (np.arange(5, 50), np.arange(12, 58, 2)):
+        offset = rng.normal(size=(len(frames), 3)) * [0.6, 0.6, 0.3] + [0.0, 0.0, -0.8]
+        weight = rng.uniform(0.0, 1.0, len(frames))
+        weight[::7] = 0.0
+        legs.append((frames, offset, weight, rng.uniform(0.85, 1.0, len(frames))))
+    for chosen, cap in ((legs, 0.3), (legs, 10.0), (legs[:1], 0.3)):
+        expected, passes = _reference_root_offsets(chosen, count, radius, cap)
+        got = _root_offsets(_rows(*chosen, count=count), radius, cap)
+        np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12)
+        assert passes == 3
