@@ -682,6 +682,7 @@ class _Legs:
     weight: np.ndarray  # (M,)
     middle: np.ndarray  # (K,) the anchors' rows in the tracks
     bounds: np.ndarray  # (2 K,) the contacts' first then last frames' rows in the tracks
+    sides: np.ndarray  # (2 K,) the contact of each of those
     contact_leg: np.ndarray  # (K,)
     leg_length: np.ndarray  # (M,) of each row's leg
     first_rows: tuple[int, ...]  # each leg's first row (its scale is read there)
@@ -735,6 +736,7 @@ def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
                                    for index, plan in enumerate(plans)]),
             bounds=np.concatenate([plan.intervals.T + index * count
                                    for index, plan in enumerate(plans)], axis=1).ravel(),
+            sides=np.tile(np.arange(contacts[-1]), 2),
             contact_leg=np.repeat(np.arange(len(plans)), np.diff(contacts)),
             leg_length=np.array([plan.leg.leg_length for plan in plans], dtype=float)[leg],
             first_rows=first_rows,
@@ -920,7 +922,7 @@ def _leg_targets(
     if len(frames) > inside:
         # Both sides at once (rows 0..K-1 the starts, K..2K-1 the ends).
         bounds = legs.bounds
-        sides = np.tile(np.arange(len(anchor)), 2)
+        sides = legs.sides
         shift = (keep[sides, None] * (
             targets(np.concatenate([plan.boundary_roll for plan in plans], axis=1).reshape(-1, 2),
                     np.concatenate([plan.boundary_height for plan in plans], axis=1).ravel(),
@@ -967,17 +969,17 @@ def _leg_targets(
     )
 
 
-def _project(offset, weight, reach, active, shift) -> np.ndarray:
+def _project(offset, weight, reach, active, divisor, shift) -> np.ndarray:
     """Move ``shift`` (F, 3) so that ``|offset - weight * shift| <= reach`` (one leg)
     where ``active``: on each frame beyond, by ``(|e| - r) / (w |e|) e`` (``e = offset -
-    w shift``: the target then lies on its reach ball). ``shift`` itself (not a copy)
-    where no frame is beyond."""
+    w shift``: the target then lies on its reach ball; ``divisor`` the weight where
+    active, 1 elsewhere). ``shift`` itself (not a copy) where no frame is beyond."""
     error = offset - weight[:, None] * shift
     length = np.sqrt(np.einsum("ni,ni->n", error, error))
     over = (length > reach) & active
     if not over.any():
         return shift
-    step = (length - reach) / (np.where(over, weight, 1.0) * np.maximum(length, 1e-300))
+    step = (length - reach) / (divisor * np.maximum(length, 1e-300))
     return shift + np.where(over, step, 0.0)[:, None] * error
 
 
@@ -1017,14 +1019,15 @@ def _root_offsets(rows: pelvis_reach.TargetRows, radius: int, cap: float
             need = pelvis_reach.needing(rows, shift)
             if len(need) == 0:
                 break
-        legs = list(zip(rows.offset[:, need], rows.weight[:, need], rows.reach[:, need],
-                        rows.active[:, need]))
+        weight, active = rows.weight[:, need], rows.active[:, need]
+        legs = list(zip(rows.offset[:, need], weight, rows.reach[:, need], active,
+                        np.where(active, weight, 1.0)))
         base = shift[need]
         moved = base
         for _ in range(4 if len(legs) > 1 else 1):
             swept = moved
-            for offset, weight, reach, active in legs:
-                moved = _project(offset, weight, reach, active, moved)
+            for leg in legs:
+                moved = _project(*leg, moved)
             if moved is swept:  # nothing moved: the further sweeps would not either
                 break
         extra = np.zeros((count, 3))
@@ -1207,7 +1210,9 @@ def lock_window_changes(
     """
     count = window.plan.frame_count
     span = slice(window.start, window.start + count)
-    local = None if leg_local is None else {j: m[span] for j, m in leg_local.items()}
+    local = leg_local
+    if leg_local is not None and (window.start or any(len(m) != count for m in leg_local.values())):
+        local = {j: m[span] for j, m in leg_local.items()}
     low, high = window.first - window.start, window.last - window.start
     path = edited_path if len(edited_path) == count else edited_path[span]
     changes, _report = lock_feet_changes(

@@ -23,9 +23,12 @@ only to break a left/right tie, or when the caller names the feet.
 from __future__ import annotations
 
 import re
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+
+from .memo import remembered_for
 
 _ZERO_BONE = 1e-6  # a bone shorter than this fraction of the chain's longest is a point
 _SIDE_TIE = 0.05  # lateral offsets closer than this fraction of the leg length are a tie
@@ -147,6 +150,20 @@ def local_transforms(skeleton: Skeleton, basis: np.ndarray, joints) -> dict[int,
     return {int(j): skeleton.rest_local[j] @ basis[:, j] for j in joints}
 
 
+_CLOSURES: OrderedDict = OrderedDict()  # id(skeleton) -> (skeleton, {joints: closure})
+CLOSURES_KEPT = 8
+
+
+def _closure_of(skeleton: Skeleton, joints) -> list[int]:
+    """``closure`` of ``joints`` (indices or names), kept per skeleton (by identity: a
+    skeleton is never changed once made) and joints asked for."""
+    known = remembered_for(_CLOSURES, skeleton, CLOSURES_KEPT, dict)
+    key = tuple(joints)
+    if key not in known:
+        known[key] = closure(skeleton, [skeleton.index(j) for j in joints])
+    return known[key]
+
+
 def world_transforms(
     skeleton: Skeleton,
     basis: np.ndarray,
@@ -163,11 +180,7 @@ def world_transforms(
     product a joint instead of two).
     """
     top = _object_matrix(object_matrix)
-    order = (
-        list(range(skeleton.joint_count))
-        if joints is None
-        else closure(skeleton, [skeleton.index(j) for j in joints])
-    )
+    order = list(range(skeleton.joint_count)) if joints is None else _closure_of(skeleton, joints)
     count = len(basis)
     world: dict[int, np.ndarray] = {}
     known = local or {}
