@@ -993,9 +993,9 @@ def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
     indicator = np.zeros(len(extra))
     indicator[needed] = 1.0
     cover = np.maximum(np.convolve(indicator, kernel, mode="same"), 1.0)
-    return np.stack(
-        [np.convolve(extra[:, axis], kernel, mode="same") / cover for axis in range(3)], axis=1
-    )
+    spread = np.stack([np.convolve(extra[:, axis], kernel, mode="same") for axis in range(3)],
+                      axis=1)
+    return spread / cover[:, None]
 
 
 def _root_offsets(rows: pelvis_reach.TargetRows, radius: int, cap: float
