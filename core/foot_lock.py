@@ -438,7 +438,8 @@ def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
-    if len(moved) == 0 or 4.0 * np.sum(np.max(np.abs(moved), axis=0) ** 2) < 0.99 * step * step:
+    largest = np.abs(moved).max(axis=0, initial=0.0)
+    if 4.0 * float(largest @ largest) < 0.99 * step * step:
         # No jump: a step less the median step is at most twice the largest (per axis).
         return plan
     # A jump departs from the contact's steady motion (its median step): the unlocked
@@ -935,11 +936,18 @@ def _leg_targets(
         )
         blend = np.arange(len(frames) - inside) if only is None else blend_at - inside
         if len(blend):
-            natural = _unit_rotations(ankle_track[bounds])
+            # The boundary turns, on the boundaries the wanted blend frames read alone.
+            used = np.zeros(len(bounds), dtype=bool)
+            used[legs.after[blend]] = True  # the starts of the contacts after them
+            used[len(anchor) + legs.before[blend]] = True  # the ends of those before
+            at = np.flatnonzero(used)
+            natural = _unit_rotations(ankle_track[bounds[at]])
             boundary_rotation = np.concatenate([plan.boundary_rotation for plan in plans], axis=1)
-            turns = (keep[sides, None] * _rotation_vectors(
-                turn[sides] @ boundary_rotation.reshape(-1, 3, 3)
-                @ np.swapaxes(natural, 1, 2))).reshape(2, -1, 3)
+            turns = np.empty((len(bounds), 3))
+            turns[at] = keep[sides[at], None] * _rotation_vectors(
+                turn[sides[at]] @ boundary_rotation.reshape(-1, 3, 3)[at]
+                @ np.swapaxes(natural, 1, 2))
+            turns = turns.reshape(2, -1, 3)
             correction = _rotation_matrices(
                 w_before[blend] * turns[1][legs.before[blend]]
                 + w_after[blend] * turns[0][legs.after[blend]]
@@ -1319,7 +1327,8 @@ def lock_feet_changes(
         state = _leg_targets(leg_plans, legs, world,
                              quat_to_matrix(edited_path[legs.middle % count]),
                              plan.reach, plan.release, only, plan.max_root_offset)
-    mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
+    lengths = [leg.leg.leg_length for leg in plan.legs]
+    mean_leg = float(sum(lengths) / len(lengths)) if lengths else 1.0
     low, high = 0, count - 1
     if only is not None:  # the offsets there read the targets up to 2B + R away alone
         margin = offset_reach(plan.blend_frames)

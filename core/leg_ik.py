@@ -87,16 +87,19 @@ def axis_angle_matrix(axis: np.ndarray, cosine: np.ndarray, sine: np.ndarray) ->
     x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
     c, s = cosine, sine
     t = 1.0 - c
+    tx, ty, tz = t * x, t * y, t * z  # each product made once: (t x) y is t x y
+    txy, txz, tyz = tx * y, tx * z, ty * z
+    sx, sy, sz = s * x, s * y, s * z
     matrix = np.empty(axis.shape[:-1] + (3, 3))
-    matrix[..., 0, 0] = c + t * x * x
-    matrix[..., 0, 1] = t * x * y - s * z
-    matrix[..., 0, 2] = t * x * z + s * y
-    matrix[..., 1, 0] = t * x * y + s * z
-    matrix[..., 1, 1] = c + t * y * y
-    matrix[..., 1, 2] = t * y * z - s * x
-    matrix[..., 2, 0] = t * x * z - s * y
-    matrix[..., 2, 1] = t * y * z + s * x
-    matrix[..., 2, 2] = c + t * z * z
+    matrix[..., 0, 0] = c + tx * x
+    matrix[..., 0, 1] = txy - sz
+    matrix[..., 0, 2] = txz + sy
+    matrix[..., 1, 0] = txy + sz
+    matrix[..., 1, 1] = c + ty * y
+    matrix[..., 1, 2] = tyz - sx
+    matrix[..., 2, 0] = txz - sy
+    matrix[..., 2, 1] = tyz + sx
+    matrix[..., 2, 2] = c + tz * z
     return matrix
 
 
@@ -222,6 +225,11 @@ def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def _unit_clip(values: np.ndarray) -> np.ndarray:
+    """``values`` clipped to -1..1 (``np.clip``'s values, without its dispatch)."""
+    return np.minimum(np.maximum(values, -1.0), 1.0)
+
+
 def _rotate3(axis, cosine, sine, vectors) -> np.ndarray:
     along = _dot3(axis, vectors) * (1.0 - cosine)
     return cosine * vectors + sine * _cross3(axis, vectors) + along * axis
@@ -276,7 +284,7 @@ def two_bone_ik(
         n = _soa(bend_normal)
     n = n - _dot3(n, u) * u
     size = _dot3(n, n)
-    if np.any(size <= 1e-24):
+    if (size <= 1e-24).any():
         n = np.where(size > 1e-24, n, _perpendicular3(u))
         size = _dot3(n, n)
     n = n / np.sqrt(size)
@@ -298,7 +306,7 @@ def two_bone_ik(
     reach = soft_reach(distance, soft, limit)
     clamped = distance > np.minimum(soft, limit)
     reach = np.maximum(reach, folded * (1.0 + 1e-9) + 1e-12 * full)
-    cos1 = np.clip((reach * reach - base) / np.maximum(2.0 * a * b_p, 1e-300), -1.0, 1.0)
+    cos1 = _unit_clip((reach * reach - base) / np.maximum(2.0 * a * b_p, 1e-300))
     sin1 = np.sqrt(1.0 - cos1 * cos1)
     knee_cos = cos1 * cos0 + sin1 * sin0
     knee_sin = sin1 * cos0 - cos1 * sin0
@@ -306,15 +314,15 @@ def two_bone_ik(
     length = np.sqrt(_dot3(bent_leg, bent_leg))
     current = bent_leg / np.maximum(length, 1e-300)
     wanted = offset / np.maximum(distance, 1e-300)
-    if np.any(distance <= 1e-300):
+    if (distance <= 1e-300).any():
         wanted = np.where(distance > 1e-300, wanted, current)
     # The swing: the smallest rotation taking ``current`` onto ``wanted``.
     cross = _cross3(current, wanted)
-    thigh_cos = np.clip(_dot3(current, wanted), -1.0, 1.0)
+    thigh_cos = _unit_clip(_dot3(current, wanted))
     thigh_sin = np.sqrt(_dot3(cross, cross))
     thigh_axis = cross / np.maximum(thigh_sin, 1e-300)
     degenerate = thigh_sin <= 1e-12
-    if np.any(degenerate):
+    if degenerate.any():
         # Parallel: any axis (the identity); opposite: half a turn about n.
         thigh_axis = np.where(degenerate, n, thigh_axis)
     return TwoBoneSolution(
