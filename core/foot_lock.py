@@ -695,11 +695,11 @@ JOINED_KEPT = 8
 
 def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
     """The ``_Legs`` of ``plans`` (each with frames) on ``count`` frames. Kept by the
-    identity of the plans' frames and weights (``replanned`` keeps them across a drag's
-    steps; the store holds them, so their ids are not reused while kept)."""
-    owners = tuple(array for plan in plans for array in (  # the middles follow the intervals
-        plan.intervals, *(getattr(plan, name) for name in _WEIGHT_FIELDS
-                          if name != "contact_count")))
+    identity of the plans' legs, frames and weights (``replanned`` keeps them across a
+    drag's steps; the store holds them, so their ids are not reused while kept)."""
+    owners = tuple(part for plan in plans for part in (  # the middles follow the intervals
+        plan.leg, plan.intervals, *(getattr(plan, name) for name in _WEIGHT_FIELDS
+                                    if name != "contact_count")))
     key = (count, *(plan.contact_count for plan in plans), *map(id, owners))
 
     def make() -> tuple:

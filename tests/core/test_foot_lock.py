@@ -637,10 +637,10 @@ def test_every_leg_is_locked_at_once_exactly_as_each_leg_alone(monkeypatch):
     """The lock finds every leg's targets and solves every leg's IK at once (the legs'
     contacts numbered one after another; the hinge, reach, scale and leg length row by
     row): each leg's bases equal its lock alone bit for bit, with the legs made to
-    differ (one leg's length 12% longer, its knee's hinge turned), in either order.
-    Neither the root nor the pelvis moves (which would couple the legs), so targets lie
-    beyond the legs' reach: the soft reach and the anchors' move toward the hip track
-    use each leg's own length."""
+    differ (one leg's length 12% longer, its knee's hinge turned), in either order, after
+    a lock of the legs unchanged on the same frames. Neither the root nor the pelvis
+    moves (which would couple the legs), so targets lie beyond the legs' reach: the soft
+    reach and the anchors' move toward the hip track use each leg's own length."""
     monkeypatch.setattr(pelvis_reach, "pelvis_offsets", lambda *args, **kwargs: None)
     _, case = sample_case()
     basis, edited_path = case.edit(bent(case.curve))
@@ -649,6 +649,7 @@ def test_every_leg_is_locked_at_once_exactly_as_each_leg_alone(monkeypatch):
     longer = replace(right.leg, thigh_length=1.12 * right.leg.thigh_length,
                      shin_length=1.12 * right.leg.shin_length)
     hinge = np.array([0.9, 0.3, -0.2]) / np.linalg.norm([0.9, 0.3, -0.2])
+    lock_feet_changes(plan, basis, edited_path, case.top)  # the same frames, other legs
     right = replace(right, leg=longer, hinge=hinge)
     for legs in ((left, right), (right, left)):
         both, report = lock_feet_changes(replace(plan, legs=legs), basis, edited_path, case.top)
