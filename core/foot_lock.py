@@ -54,6 +54,7 @@ Transforms may carry the object's uniform scale; bones carry no scale.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -63,6 +64,7 @@ from . import contacts as contacts_module
 from . import pelvis_reach
 from .easing import smoothstep
 from .leg_ik import axis_angle_matrix, hinge_axis, two_bone_ik
+from .memo import remembered, remembered_for
 from .rotations import quat_from_matrix, quat_to_matrix
 from .skeleton import Leg, Skeleton, ancestors, inverse_similarity, world_transforms
 from .solve import solve
@@ -436,6 +438,10 @@ def _split_at_jumps(plan: LegPlan, ankle: np.ndarray, step: float, blend: int) -
     inside = plan.frames[: plan.contact_count]
     later = inside[inside > 0]
     moved = ankle[later, :2] - ankle[later - 1, :2]
+    largest = np.abs(moved).max(axis=0, initial=0.0)
+    if 4.0 * float(largest @ largest) < 0.99 * step * step:
+        # No jump: a step less the median step is at most twice the largest (per axis).
+        return plan
     # A jump departs from the contact's steady motion (its median step): the unlocked
     # foot of a root that runs fast and evenly along the path (TIME on a longer path, a
     # run) moves far each frame without jumping, and its contact stays whole.
@@ -657,9 +663,96 @@ def _rotation_matrices(vectors: np.ndarray) -> np.ndarray:
     return axis_angle_matrix(axis, np.cos(angle), np.sin(angle))
 
 
+@dataclass(frozen=True)
+class _Legs:
+    """Every locked leg's plan joined into one, what depends on their frames and weights
+    alone (``_joined``): the contact frames of every leg, then their blend frames; the
+    contacts of leg ``l`` numbered after those of the legs before it; ``track`` each
+    row's row ``l N + f`` in the legs' stacked (L N, ...) world tracks. It holds no pose
+    data: the plans' poses (their source arrays) are read from the plans themselves."""
+
+    frames: np.ndarray  # (M,) frames of the rows
+    leg: np.ndarray  # (M,) leg of each row (index into plans)
+    track: np.ndarray  # (M,)
+    contact_count: int
+    which: np.ndarray  # (Mc,) contact of each contact row
+    before: np.ndarray  # (Mb,)
+    after: np.ndarray  # (Mb,)
+    weight_before: np.ndarray  # (Mb,)
+    weight_after: np.ndarray  # (Mb,)
+    weight: np.ndarray  # (M,)
+    middle: np.ndarray  # (K,) the anchors' rows in the tracks
+    bounds: np.ndarray  # (2 K,) the contacts' first then last frames' rows in the tracks
+    sides: np.ndarray  # (2 K,) the contact of each of those
+    contact_leg: np.ndarray  # (K,)
+    leg_length: np.ndarray  # (M,) of each row's leg
+    first_rows: tuple[int, ...]  # each leg's first row (its scale is read there)
+
+
+_JOINED: OrderedDict = OrderedDict()  # ids of the plans' arrays -> (the arrays, _Legs)
+JOINED_KEPT = 8
+
+
+def _joined(plans: Sequence[LegPlan], count: int) -> _Legs:
+    """The ``_Legs`` of ``plans`` (each with frames) on ``count`` frames. Kept by the
+    identity of the plans' legs, frames and weights (``replanned`` keeps them across a
+    drag's steps; the store holds them, so their ids are not reused while kept)."""
+    owners = tuple(part for plan in plans for part in (  # the middles follow the intervals
+        plan.leg, plan.intervals, *(getattr(plan, name) for name in _WEIGHT_FIELDS
+                                    if name != "contact_count")))
+    key = (count, *(plan.contact_count for plan in plans), *map(id, owners))
+
+    def make() -> tuple:
+        contacts = np.cumsum([0] + [len(plan.middle) for plan in plans])
+        inside = [slice(0, plan.contact_count) for plan in plans]
+        blends = [slice(plan.contact_count, len(plan.frames)) for plan in plans]
+
+        def rows(values) -> np.ndarray:  # contact rows of every leg, then blend rows
+            return np.concatenate([values(index, parts[index]) for parts in (inside, blends)
+                                   for index in range(len(plans))])
+
+        frames = rows(lambda index, part: plans[index].frames[part])
+        leg = rows(lambda index, part: np.full(part.stop - part.start, index))
+        sizes = [plan.contact_count for plan in plans]
+        first_rows = tuple(
+            int(np.sum(sizes[:index])) if plan.contact_count
+            else int(np.sum(sizes)) + int(np.sum([len(p.frames) - p.contact_count
+                                                  for p in plans[:index]]))
+            for index, plan in enumerate(plans))
+        joined = _Legs(
+            frames=frames,
+            leg=leg,
+            track=frames + leg * count,
+            contact_count=int(np.sum(sizes)),
+            which=np.concatenate([plan.which + contacts[index]
+                                  for index, plan in enumerate(plans)]),
+            before=np.concatenate([plan.before + contacts[index]
+                                   for index, plan in enumerate(plans)]),
+            after=np.concatenate([plan.after + contacts[index]
+                                  for index, plan in enumerate(plans)]),
+            weight_before=np.concatenate([plan.weight_before for plan in plans]),
+            weight_after=np.concatenate([plan.weight_after for plan in plans]),
+            weight=rows(lambda index, part: plans[index].weight[part]),
+            middle=np.concatenate([plan.middle + index * count
+                                   for index, plan in enumerate(plans)]),
+            bounds=np.concatenate([plan.intervals.T + index * count
+                                   for index, plan in enumerate(plans)], axis=1).ravel(),
+            sides=np.tile(np.arange(contacts[-1]), 2),
+            contact_leg=np.repeat(np.arange(len(plans)), np.diff(contacts)),
+            leg_length=np.array([plan.leg.leg_length for plan in plans], dtype=float)[leg],
+            first_rows=first_rows,
+        )
+        return owners, joined
+
+    return remembered(_JOINED, key, JOINED_KEPT, make)[1]
+
+
 @dataclass
-class _LegState:
-    plan: LegPlan
+class _LegsState:
+    """Every locked leg's targets on its rows (``_Legs``' order; (M, ...) arrays)."""
+
+    plans: tuple[LegPlan, ...]
+    legs: _Legs
     frames: np.ndarray
     hip: np.ndarray
     knee: np.ndarray
@@ -669,10 +762,10 @@ class _LegState:
     hip_rotation: np.ndarray  # (M, 3, 3) world rotations of the unlocked pose, scaled
     knee_rotation: np.ndarray  # (M, 3, 3) scaled (times the object's scale)
     ankle_rotation: np.ndarray  # (M, 3, 3) unit
-    inverse_scale: float  # 1 / the object's scale
+    inverse_scale: np.ndarray  # (L,) per leg: 1 / the object's scale
     weight: np.ndarray
     reach: np.ndarray  # distance the leg may reach without moving the root (M,)
-    released: int = 0  # contacts locked only partly or not at all (``release``)
+    released: np.ndarray  # (L,) contacts locked only partly or not at all (``release``)
 
 
 ANCHOR_STEPS = (0.25, 0.5, 0.75, 1.0)  # shares of the way to the hip track's centre tried
@@ -713,49 +806,65 @@ def _reachable_anchors(which, first, away, limit, hip, anchor, largest, leg_leng
     return anchor, best
 
 
-def _leg_targets(
-    plan: LegPlan, world: dict, edited_path: np.ndarray, reach: float, release,
-    only: tuple[int, int] | None = None, root_reach: float = MAX_ROOT_OFFSET,
-) -> _LegState:
-    """Lock targets of one leg on its frames (ankle position and foot orientation).
+_RUN_STARTS: OrderedDict = OrderedDict()  # id(which) -> (which, its run starts)
+RUN_STARTS_KEPT = 8
 
-    ``only``: the foot orientations are wanted on frames ``only[0]..only[1]`` alone (the
-    state's ``orientation`` is left unset elsewhere; positions are found everywhere)."""
-    leg = plan.leg
-    frames = plan.frames
-    ankle_world = world[leg.ankle]
-    ankle_all = ankle_world[:, :3, 3]
-    hip_world = world[leg.hip][frames]
-    knee_world = world[leg.knee][frames]
-    foot_world = ankle_world[frames]
+
+def _run_starts(which: np.ndarray) -> np.ndarray:
+    """Where each contact's run of frames starts (R,) in a plan's ``which`` (Mc,),
+    non-decreasing (so ``which`` there is ``np.unique(which)``). Kept per array, by
+    identity: a plan's frames and weights are kept across a drag's steps
+    (``replanned``)."""
+    return remembered_for(_RUN_STARTS, which, RUN_STARTS_KEPT,
+                          lambda: np.flatnonzero(np.diff(which, prepend=-1)))
+
+
+def _leg_targets(
+    plans: Sequence[LegPlan], legs: _Legs, world: dict, path_middle: np.ndarray,
+    reach: float, release, only: tuple[int, int] | None = None,
+    root_reach: float = MAX_ROOT_OFFSET,
+) -> _LegsState:
+    """Lock targets of every leg on its frames (ankle position and foot orientation), all
+    legs at once (row by row as one leg at a time: a leg's contacts are its own):
+    ``plans`` the legs' plans, ``legs`` their frames and weights joined (``_joined``).
+
+    ``path_middle`` (K, 3, 3): the edited path's rotations at the contacts' anchors
+    (``legs.middle``). ``only``: the foot orientations are wanted on frames
+    ``only[0]..only[1]`` alone (the state's ``orientation`` is left unset elsewhere;
+    positions are found everywhere)."""
+    frames = legs.frames
+    ankle_track = np.concatenate([world[plan.leg.ankle] for plan in plans])
+    ankle_all = ankle_track[:, :3, 3]
+    hip_world = np.concatenate([world[plan.leg.hip] for plan in plans])[legs.track]
+    knee_world = np.concatenate([world[plan.leg.knee] for plan in plans])[legs.track]
+    foot_world = ankle_track[legs.track]
     hip = hip_world[:, :3, 3]
     ankle = foot_world[:, :3, 3]
     # One scale (the object's) for the whole leg and clip: bones carry no scale.
-    inverse_scale = 1.0 / float(np.linalg.norm(hip_world[0, :3, 0])) if len(frames) else 1.0
+    inverse_scale = np.array([1.0 / float(np.linalg.norm(hip_world[row, :3, 0]))
+                              for row in legs.first_rows])
+    ankle_rotation = np.ascontiguousarray(foot_world[:, :3, :3])
+    ankle_rotation *= inverse_scale[legs.leg][:, None, None]
 
-    def unit(matrices: np.ndarray) -> np.ndarray:
-        rotation = np.ascontiguousarray(matrices[:, :3, :3])
-        if inverse_scale != 1.0:
-            rotation *= inverse_scale
-        return rotation
+    def joined(name: str) -> np.ndarray:
+        return np.concatenate([getattr(plan, name) for plan in plans])
 
-    ankle_rotation = unit(foot_world)
-    middle = plan.middle
-    turn = quat_to_matrix(edited_path[middle]) @ plan.source_path_middle
-    anchor = ankle_all[middle]
-    lift = anchor[:, 2] - plan.middle_height
+    contact_roll, contact_height = joined("contact_roll"), joined("contact_height")
+    turn = path_middle @ joined("source_path_middle")
+    anchor = ankle_all[legs.middle]
+    lift = anchor[:, 2] - joined("middle_height")
 
     def targets(roll: np.ndarray, height: np.ndarray, which) -> np.ndarray:
-        flat = turn[which, :2, :2] if which is not None else turn[:, :2, :2]
-        base = anchor if which is None else anchor[which]
+        flat = turn[which, :2, :2]
+        base = anchor[which]
         point = np.empty((len(roll), 3))
         point[:, 0] = base[:, 0] + flat[:, 0, 0] * roll[:, 0] + flat[:, 0, 1] * roll[:, 1]
         point[:, 1] = base[:, 1] + flat[:, 1, 0] * roll[:, 0] + flat[:, 1, 1] * roll[:, 1]
-        point[:, 2] = height + (lift if which is None else lift[which])
+        point[:, 2] = height + lift[which]
         return point
 
-    inside = plan.contact_count
-    which = plan.which
+    inside = legs.contact_count
+    which = legs.which
     if only is None:
         contact_at, blend_at = slice(0, inside), slice(inside, len(frames))
     else:
@@ -764,8 +873,8 @@ def _leg_targets(
         blend_at = inside + np.flatnonzero(wanted[inside:])
     target = np.empty((len(frames), 3))
     orientation = np.empty((len(frames), 3, 3))
-    target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
-    orientation[contact_at] = turn[which[contact_at]] @ plan.contact_rotation[contact_at]
+    target[:inside] = targets(contact_roll, contact_height, which)
+    orientation[contact_at] = turn[which[contact_at]] @ joined("contact_rotation")[contact_at]
     # Release: a contact whose targets lie release[0] leg lengths or more beyond the
     # leg's reach from the unlocked hip is locked only partly, not at all from
     # release[1] on (a broken re-solve: keep the unlocked motion rather than stretch and
@@ -775,27 +884,30 @@ def _leg_targets(
     # planted target stays within the leg's reach.
     offset = ankle - hip
     natural_distance = np.sqrt(np.einsum("ni,ni->n", offset, offset))
-    limit = np.maximum(reach * leg.leg_length, natural_distance)
+    leg_length = legs.leg_length
+    limit = np.maximum(reach * leg_length, natural_distance)
     shift = target[:inside] - ankle[:inside]
     away = target[:inside] - hip[:inside]
     size = np.maximum(
         np.sqrt(np.einsum("ni,ni->n", away, away)) - limit[:inside], 0.0
-    ) / leg.leg_length
-    largest = np.zeros(len(middle))
+    ) / leg_length[:inside]
+    largest = np.zeros(len(anchor))
+    locked = np.zeros(0, dtype=np.int64)
     if inside:
-        first = np.flatnonzero(np.diff(which, prepend=-1))  # where each contact's run starts
-        largest[which[first]] = np.maximum.reduceat(size, first)
+        first = _run_starts(which)
+        locked = which[first]
+        largest[locked] = np.maximum.reduceat(size, first)
         if np.any(largest > root_reach):
             moved = _reachable_anchors(
                 which, first, away, limit[:inside], hip[:inside], anchor, largest,
-                leg.leg_length, root_reach,
+                leg_length[:inside], root_reach,
             )
             if moved is not None:
                 anchor, largest = moved
-                target[:inside] = targets(plan.contact_roll, plan.contact_height, which)
+                target[:inside] = targets(contact_roll, contact_height, which)
                 shift = target[:inside] - ankle[:inside]
     keep = smoothstep((release[1] - largest) / (release[1] - release[0]))
-    weight = plan.weight
+    weight = legs.weight
     if np.any(keep < 1.0):
         weight = weight.copy()
         weight[:inside] = keep[which]
@@ -809,41 +921,46 @@ def _leg_targets(
         turn_back = _rotation_vectors(orientation[partly] @ np.swapaxes(natural, 1, 2))
         orientation[partly] = _rotation_matrices(factor * turn_back) @ natural
     if len(frames) > inside:
-        bounds = plan.intervals.T
-        shift = [
-            keep[:, None]
-            * (
-                targets(plan.boundary_roll[side], plan.boundary_height[side], None)
-                - ankle_all[bounds[side]]
-            )
-            for side in (0, 1)
-        ]
-        w_before = plan.weight_before[:, None]
-        w_after = plan.weight_after[:, None]
+        # Both sides at once (rows 0..K-1 the starts, K..2K-1 the ends).
+        bounds = legs.bounds
+        sides = legs.sides
+        shift = (keep[sides, None] * (
+            targets(np.concatenate([plan.boundary_roll for plan in plans], axis=1).reshape(-1, 2),
+                    np.concatenate([plan.boundary_height for plan in plans], axis=1).ravel(),
+                    sides)
+            - ankle_all[bounds])).reshape(2, -1, 3)
+        w_before = legs.weight_before[:, None]
+        w_after = legs.weight_after[:, None]
         target[inside:] = (
-            ankle[inside:] + w_before * shift[1][plan.before] + w_after * shift[0][plan.after]
+            ankle[inside:] + w_before * shift[1][legs.before] + w_after * shift[0][legs.after]
         )
         blend = np.arange(len(frames) - inside) if only is None else blend_at - inside
         if len(blend):
-            natural = _unit_rotations(ankle_world[bounds.ravel()]).reshape(2, -1, 3, 3)
-            turns = [
-                keep[:, None]
-                * _rotation_vectors(
-                    turn @ plan.boundary_rotation[side] @ np.swapaxes(natural[side], 1, 2)
-                )
-                for side in (0, 1)
-            ]
+            # The boundary turns, on the boundaries the wanted blend frames read alone.
+            used = np.zeros(len(bounds), dtype=bool)
+            used[legs.after[blend]] = True  # the starts of the contacts after them
+            used[len(anchor) + legs.before[blend]] = True  # the ends of those before
+            at = np.flatnonzero(used)
+            natural = _unit_rotations(ankle_track[bounds[at]])
+            boundary_rotation = np.concatenate([plan.boundary_rotation for plan in plans], axis=1)
+            turns = np.empty((len(bounds), 3))
+            turns[at] = keep[sides[at], None] * _rotation_vectors(
+                turn[sides[at]] @ boundary_rotation.reshape(-1, 3, 3)[at]
+                @ np.swapaxes(natural, 1, 2))
+            turns = turns.reshape(2, -1, 3)
             correction = _rotation_matrices(
-                w_before[blend] * turns[1][plan.before[blend]]
-                + w_after[blend] * turns[0][plan.after[blend]]
+                w_before[blend] * turns[1][legs.before[blend]]
+                + w_after[blend] * turns[0][legs.after[blend]]
             )
             orientation[inside + blend] = correction @ ankle_rotation[inside + blend]
-        if weight is not plan.weight:
+        if weight is not legs.weight:
             weight[inside:] = (
-                plan.weight_before * keep[plan.before] + plan.weight_after * keep[plan.after]
+                legs.weight_before * keep[legs.before] + legs.weight_after * keep[legs.after]
             )
-    return _LegState(
-        plan=plan,
+    released = np.bincount(legs.contact_leg[locked], keep[locked] < 1.0, len(plans))
+    return _LegsState(
+        plans=tuple(plans),
+        legs=legs,
         frames=frames,
         hip=hip,
         knee=knee_world[:, :3, 3],
@@ -856,29 +973,22 @@ def _leg_targets(
         inverse_scale=inverse_scale,
         weight=weight,
         reach=limit,
-        released=int(np.sum(keep[np.unique(which)] < 1.0)) if inside else 0,
+        released=released.astype(np.int64),
     )
 
 
-def _state_within(state: _LegState, low: int, high: int) -> _LegState:
-    """``state`` on its frames in ``low..high`` only (the per-frame arrays sliced)."""
-    keep = np.flatnonzero((state.frames >= low) & (state.frames <= high))
-    fields = ("frames", "hip", "knee", "ankle", "offset", "orientation", "hip_rotation",
-              "knee_rotation", "ankle_rotation", "weight", "reach")
-    return replace(state, **{name: getattr(state, name)[keep] for name in fields})
-
-
-def _project(offset, weight, reach, shift) -> np.ndarray:
-    """Move ``shift`` so that ``|offset - weight * shift| <= reach`` (one leg)."""
+def _project(offset, weight, reach, active, divisor, shift) -> np.ndarray:
+    """Move ``shift`` (F, 3) so that ``|offset - weight * shift| <= reach`` (one leg)
+    where ``active``: on each frame beyond, by ``(|e| - r) / (w |e|) e`` (``e = offset -
+    w shift``: the target then lies on its reach ball; ``divisor`` the weight where
+    active, 1 elsewhere). ``shift`` itself (not a copy) where no frame is beyond."""
     error = offset - weight[:, None] * shift
     length = np.sqrt(np.einsum("ni,ni->n", error, error))
-    over = np.flatnonzero((length > reach) & (weight > 1e-3))
-    if len(over) == 0:
+    over = (length > reach) & active
+    if not over.any():
         return shift
-    shift = shift.copy()
-    step = (length[over] - reach[over]) / (weight[over] * np.maximum(length[over], 1e-300))
-    shift[over] += step[:, None] * error[over]
-    return shift
+    step = (length - reach) / (divisor * np.maximum(length, 1e-300))
+    return shift + np.where(over, step, 0.0)[:, None] * error
 
 
 def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
@@ -891,49 +1001,43 @@ def _spread(extra: np.ndarray, needed: np.ndarray, radius: int) -> np.ndarray:
     indicator = np.zeros(len(extra))
     indicator[needed] = 1.0
     cover = np.maximum(np.convolve(indicator, kernel, mode="same"), 1.0)
-    return np.stack(
-        [np.convolve(extra[:, axis], kernel, mode="same") / cover for axis in range(3)], axis=1
-    )
+    spread = np.stack([np.convolve(extra[:, axis], kernel, mode="same") for axis in range(3)],
+                      axis=1)
+    return spread / cover[:, None]
 
 
-def _violations(states: list[_LegState], shift: np.ndarray | None) -> np.ndarray:
-    """Frames where some lock target lies beyond its leg's reach."""
-    found = []
-    for state in states:
-        offset = state.offset
-        if shift is not None:
-            offset = offset - state.weight[:, None] * shift[state.frames]
-        length = np.einsum("ni,ni->n", offset, offset)
-        over = (length > (state.reach * (1.0 + 1e-9)) ** 2) & (state.weight > 1e-3)
-        found.append(state.frames[over])
-    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
-
-
-def _root_offsets(
-    states: list[_LegState], count: int, radius: int, cap: float
-) -> np.ndarray | None:
+def _root_offsets(rows: pelvis_reach.TargetRows, radius: int, cap: float
+                  ) -> np.ndarray | None:
     """Motion-joint offsets (N, 3) that bring every lock target within reach, or None.
 
-    On the frames that need it, alternating projections onto each leg's reach ball
-    give the offset; it is then spread over ``radius`` frames on each side (so the
-    root eases in and out) and capped at ``cap``. A second pass spreads what is still
-    missing, a third adds the (small) remainder on the frames that need it.
+    ``rows``: every leg's targets on the N frames (``pelvis_reach.target_rows``). On the
+    frames that need it, alternating projections onto each leg's reach ball (four
+    sweeps over the legs, or until one moves nothing) give the offset; it is then
+    spread over ``radius`` frames on each side (so the root eases in and out) and
+    capped at ``cap``. A second pass spreads what is still missing, a
+    third adds the (small) remainder on the frames that need it.
     """
-    need = _violations(states, None)
+    need = pelvis_reach.needing(rows, None)
     if len(need) == 0:
         return None
+    count = rows.weight.shape[1]
     shift = np.zeros((count, 3))
     for attempt in range(3):
         if attempt:
-            need = _violations(states, shift)
+            need = pelvis_reach.needing(rows, shift)
             if len(need) == 0:
                 break
-        legs = [pelvis_reach.state_rows(state, count, need) for state in states]
+        weight, active = rows.weight[:, need], rows.active[:, need]
+        legs = list(zip(rows.offset[:, need], weight, rows.reach[:, need], active,
+                        np.where(active, weight, 1.0)))
         base = shift[need]
-        moved = base.copy()
+        moved = base
         for _ in range(4 if len(legs) > 1 else 1):
-            for offset, weight, reach in legs:
-                moved = _project(offset, weight, reach, moved)
+            swept = moved
+            for leg in legs:
+                moved = _project(*leg, moved)
+            if moved is swept:  # nothing moved: the further sweeps would not either
+                break
         extra = np.zeros((count, 3))
         extra[need] = moved - base
         # Spread twice; the last pass adds the small remainder where it is needed.
@@ -941,6 +1045,53 @@ def _root_offsets(
         length = np.sqrt(np.einsum("ni,ni->n", shift, shift))
         shift *= np.minimum(1.0, cap / np.maximum(length, 1e-300))[:, None]
     return shift
+
+
+def _leg_rotations(state: _LegsState, rows, shift: np.ndarray | None) -> list[tuple]:
+    """Per leg, on the state's ``rows`` (indices, or a slice): its frames (M,), the local
+    rotations (M, 3, 3) of its hip, knee and ankle that take the foot to its target with
+    the root moved by ``shift`` (N, 3) (or None), the largest miss (scene units) and the
+    frames clamped by the soft reach.
+
+    The target is ``hip + offset - w shift``; ``leg_ik.two_bone_ik`` solves every leg's
+    frames at once (row by row: the same as one leg at a time). A world rotation about a
+    joint is, in the joint's own frame, the same angle about the axis seen from that
+    frame: ``R^T rot(a) R = rot(R^T a)``; the ankle's parent turns by the shin's delta
+    ``D``, so its local rotation is ``A^T D^T O`` (``A`` its unlocked world rotation,
+    ``O`` the target orientation).
+    """
+    plans = state.plans
+    frames, leg = state.frames[rows], state.legs.leg[rows]
+    hip, hip_rotation = state.hip[rows], state.hip_rotation[rows]
+    target = hip + state.offset[rows]
+    if shift is not None:
+        target = target - state.weight[rows][:, None] * shift[frames]
+    unscale = state.inverse_scale[leg][:, None]
+    at = [np.flatnonzero(leg == index) for index in range(len(plans))]
+    hinge = np.empty((len(frames), 3))
+    for index, plan in enumerate(plans):
+        hinge[at[index]] = hip_rotation[at[index]] @ (plan.hinge * state.inverse_scale[index])
+    solution = two_bone_ik(hip, state.knee[rows], state.ankle[rows], target, None,
+                           state.reach[rows], hinge=hinge)
+    # The four rotations of every frame in one call: the thigh's and knee's in their
+    # joints' frames, then in the world (the shin's delta is their product).
+    count = len(frames)
+    rotations = axis_angle_matrix(
+        np.concatenate((
+            np.einsum("nji,nj->ni", hip_rotation, solution.thigh_axis * unscale),
+            np.einsum("nji,nj->ni", state.knee_rotation[rows], solution.knee_axis * unscale),
+            solution.thigh_axis, solution.knee_axis)),
+        np.concatenate((solution.thigh_cos, solution.knee_cos) * 2),
+        np.concatenate((solution.thigh_sin, solution.knee_sin) * 2))
+    thigh_local, knee_local = rotations[:count], rotations[count:2 * count]
+    shin_delta = rotations[2 * count:3 * count] @ rotations[3 * count:]
+    ankle_local = np.swapaxes(state.ankle_rotation[rows], 1, 2) @ (
+        np.swapaxes(shin_delta, 1, 2) @ state.orientation[rows])
+    miss = solution.ankle - target
+    miss = np.einsum("ni,ni->n", miss, miss)
+    return [(frames[part], (thigh_local[part], knee_local[part], ankle_local[part]),
+             float(np.sqrt(miss[part].max(initial=0.0))), int(np.sum(solution.clamped[part])))
+            for part in at]
 
 
 @dataclass(frozen=True)
@@ -1067,7 +1218,9 @@ def lock_window_changes(
     """
     count = window.plan.frame_count
     span = slice(window.start, window.start + count)
-    local = None if leg_local is None else {j: m[span] for j, m in leg_local.items()}
+    local = leg_local
+    if leg_local is not None and (window.start or any(len(m) != count for m in leg_local.values())):
+        local = {j: m[span] for j, m in leg_local.items()}
     low, high = window.first - window.start, window.last - window.start
     path = edited_path if len(edited_path) == count else edited_path[span]
     changes, _report = lock_feet_changes(
@@ -1167,29 +1320,33 @@ def lock_feet_changes(
             )
             for leg_plan in leg_plans
         ]
-    states = [
-        _leg_targets(
-            leg_plan, world, edited_path, plan.reach, plan.release, only, plan.max_root_offset
-        )
-        for leg_plan in leg_plans
-        if len(leg_plan.frames)
-    ]
-    mean_leg = float(np.mean([leg.leg.leg_length for leg in plan.legs])) if plan.legs else 1.0
-    near = states
+    leg_plans = [leg_plan for leg_plan in leg_plans if len(leg_plan.frames)]
+    state = None
+    if leg_plans:
+        legs = _joined(leg_plans, count)
+        state = _leg_targets(leg_plans, legs, world,
+                             quat_to_matrix(edited_path[legs.middle % count]),
+                             plan.reach, plan.release, only, plan.max_root_offset)
+    lengths = [leg.leg.leg_length for leg in plan.legs]
+    mean_leg = float(sum(lengths) / len(lengths)) if lengths else 1.0
+    low, high = 0, count - 1
     if only is not None:  # the offsets there read the targets up to 2B + R away alone
         margin = offset_reach(plan.blend_frames)
-        near = [_state_within(state, only[0] - margin, only[1] + margin) for state in states]
+        low, high = only[0] - margin, only[1] + margin
+    rows = None if state is None else pelvis_reach.target_rows(
+        state.legs.leg, state.frames, state.offset, state.weight, state.reach,
+        len(leg_plans), count, low, high)
     shift = (
-        _root_offsets(near, count, plan.blend_frames, plan.max_root_offset * mean_leg)
-        if states
+        _root_offsets(rows, plan.blend_frames, plan.max_root_offset * mean_leg)
+        if rows is not None
         else None
     )
     pelvis = (
         pelvis_reach.pelvis_offsets(
-            near, count, shift, pelvis_reach.ease_radius(plan.blend_frames),
+            rows, shift, pelvis_reach.ease_radius(plan.blend_frames),
             pelvis_reach.MAX_PELVIS_OFFSET * mean_leg,
         )
-        if states
+        if rows is not None
         else None
     )
     root = np.zeros(1) if shift is None else np.sqrt(np.einsum("ni,ni->n", shift, shift))
@@ -1200,9 +1357,11 @@ def lock_feet_changes(
     moved = np.zeros(0, dtype=np.int64)
     if shift is not None:
         moved = np.flatnonzero(np.any(shift != 0.0, axis=1))
+    chosen = slice(None)  # the rows solved and changed
     if only is not None:
         moved = moved[(moved >= only[0]) & (moved <= only[1])]
-        states = [_state_within(state, *only) for state in states]
+        if state is not None:
+            chosen = np.flatnonzero((state.frames >= only[0]) & (state.frames <= only[1]))
     if len(moved):
         motion = plan.motion_joint
         parent = int(skeleton.parents[motion])
@@ -1217,55 +1376,26 @@ def lock_feet_changes(
         values = basis[moved, motion]
         values[:, :3, 3] += local_shift
         changes[motion] = (moved, values)
-    for state in states:
-        leg = state.plan.leg
-        frames = state.frames
-        target = state.hip + state.offset
-        if shift is not None:
-            target = target - state.weight[:, None] * shift[frames]
-        unscale = state.inverse_scale
-        hinge = state.hip_rotation @ (state.plan.hinge * unscale)
-        solution = two_bone_ik(
-            state.hip, state.knee, state.ankle, target, None, state.reach, hinge=hinge
-        )
-        # A world rotation about a joint is, in the joint's own frame, the same angle
-        # about the axis seen from that frame: R^T rot(axis) R = rot(R^T axis).
-        thigh_local = axis_angle_matrix(
-            np.einsum("nji,nj->ni", state.hip_rotation, solution.thigh_axis * unscale),
-            solution.thigh_cos,
-            solution.thigh_sin,
-        )
-        knee_local = axis_angle_matrix(
-            np.einsum("nji,nj->ni", state.knee_rotation, solution.knee_axis * unscale),
-            solution.knee_cos,
-            solution.knee_sin,
-        )
-        # Ankle: its parent turns by shin_delta; the foot must end at the target.
-        ankle_local = np.swapaxes(state.ankle_rotation, 1, 2) @ (
-            np.swapaxes(solution.shin_delta, 1, 2) @ state.orientation
-        )
-        for joint, local in (
-            (leg.hip, thigh_local),
-            (leg.knee, knee_local),
-            (leg.ankle, ankle_local),
-        ):
+    solved = [] if state is None else _leg_rotations(state, chosen, shift)
+    for index, (frames, locals_, miss, clamped) in enumerate(solved):
+        leg_plan = leg_plans[index]
+        leg = leg_plan.leg
+        for joint, local in zip((leg.hip, leg.knee, leg.ankle), locals_):
             values = basis[frames, joint]
             values[:, :3, :3] = values[:, :3, :3] @ local
             changes[joint] = (frames, values)
-        miss = solution.ankle - target
-        miss = float(np.sqrt(np.einsum("ni,ni->n", miss, miss).max(initial=0.0)))
         leg_reports.append(
             {
                 "side": leg.side,
-                "contacts": int(len(state.plan.intervals)),
-                "locked_contacts": int(len(np.unique(state.plan.which))),
-                "released_contacts": state.released,
+                "contacts": int(len(leg_plan.intervals)),
+                "locked_contacts": int(len(_run_starts(leg_plan.which))),
+                "released_contacts": int(state.released[index]),
                 "source_contacts": int(len(next(p for p in plan.legs if p.leg is leg).intervals)),
-                "contact_frames": int(state.plan.contact_count),
+                "contact_frames": int(leg_plan.contact_count),
                 "locked_frames": int(len(frames)),
                 "max_miss": miss,
                 "max_miss_pct": miss * 100.0 / leg.leg_length,
-                "clamped_frames": int(np.sum(solution.clamped)),
+                "clamped_frames": clamped,
             }
         )
     reported = {entry["side"] for entry in leg_reports}
