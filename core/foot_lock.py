@@ -336,6 +336,26 @@ def _frame_weights(
     }
 
 
+_CONTACT_RUNS: OrderedDict = OrderedDict()  # id(intervals) -> (intervals, {count: runs})
+CONTACT_RUNS_KEPT = 8
+
+
+def _contact_runs(intervals: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray,
+                                                             np.ndarray]:
+    """Of contact ``intervals`` (K, 2) over ``count`` frames: ``same`` (count - 1,) a
+    step from a frame to the next within one contact, ``inside`` the contact frames and
+    ``which`` (their contact). Kept per intervals array, by identity: a plan's contacts
+    are kept across a drag's steps (``replanned``)."""
+    kept = remembered_for(_CONTACT_RUNS, intervals, CONTACT_RUNS_KEPT, dict)
+    if count not in kept:
+        run = contacts_module.mask_of(intervals, count)
+        label = np.cumsum(np.concatenate(([0], np.diff(run.astype(np.int8)) == 1)))
+        inside = np.flatnonzero(run)
+        kept[count] = (run[1:] & run[:-1] & (label[1:] == label[:-1]), inside,
+                       np.searchsorted(intervals[:, 0], inside, side="right") - 1)
+    return kept[count]
+
+
 def _roll_offsets(ankle, toe, rotation, intervals, middle, leg_length) -> np.ndarray:
     """Horizontal ankle offsets (N, 2) from each contact's anchor that keep the planted
     point of the source foot (between ankle and toe) fixed while the foot rolls."""
@@ -350,13 +370,9 @@ def _roll_offsets(ankle, toe, rotation, intervals, middle, leg_length) -> np.nda
     toe_share = ankle_step / (ankle_step + toe_step + tiny)
     pivot = toe_share[:, None] * toe_local[:-1]
     step = -np.einsum("nij,nj->ni", rotation[1:] - rotation[:-1], pivot)[:, :2]
-    run = contacts_module.mask_of(intervals, count)
-    label = np.cumsum(np.concatenate(([0], np.diff(run.astype(np.int8)) == 1)))
-    same = run[1:] & run[:-1] & (label[1:] == label[:-1])
+    same, inside, which = _contact_runs(intervals, count)
     step = np.where(same[:, None], step, 0.0)
     total = np.concatenate((np.zeros((1, 2)), np.cumsum(step, axis=0)))
-    inside = np.flatnonzero(run)
-    which = np.searchsorted(intervals[:, 0], inside, side="right") - 1
     roll[inside] = total[inside] - total[middle[which]]
     return roll
 
@@ -380,10 +396,13 @@ def _leg_weights(intervals: np.ndarray, count: int, blend: int, held) -> dict:
 
 
 def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: int,
-              weights: dict | None = None) -> LegPlan:
+              weights: dict | None = None,
+              path_middle: np.ndarray | None = None) -> LegPlan:
     """The plan of one leg for sorted, disjoint contact ``intervals`` (K, 2). ``weights``:
     its frames and weights (``_WEIGHT_FIELDS``) when already found for these intervals,
-    the same held frames and frame count (they do not depend on the source's poses)."""
+    the same held frames and frame count (they do not depend on the source's poses);
+    ``path_middle``: its ``source_path_middle`` when already found for these intervals
+    and source path frames."""
     count = len(source.ankle)
     middle = (intervals[:, 0] + intervals[:, 1]) // 2
     roll = _roll_offsets(
@@ -406,7 +425,8 @@ def _leg_plan(leg: Leg, intervals: np.ndarray, source: LegSource, hinge, blend: 
         boundary_height=ankle[bounds, 2],
         boundary_roll=roll[bounds],
         boundary_rotation=source.rotation[bounds],
-        source_path_middle=np.swapaxes(quat_to_matrix(source.path[middle]), 1, 2),
+        source_path_middle=(np.swapaxes(quat_to_matrix(source.path[middle]), 1, 2)
+                            if path_middle is None else path_middle),
         hinge=hinge,
         source=source,
     )
@@ -610,7 +630,9 @@ def replanned(plan: FootLockPlan, world: dict, source_path: np.ndarray) -> FootL
     """``plan`` on other poses of the same frames: ``plan_foot_lock`` of the same
     skeleton, legs, contacts, held frames and hinges on ``world`` (``{joint: (N, 4, 4)}``,
     at least every leg's ankle and toe) and ``source_path`` (N, 4), without finding the
-    frames and weights again (they depend on the contacts and held frames alone)."""
+    frames and weights again (they depend on the contacts and held frames alone), nor
+    the path frames at the anchors when ``source_path`` equals the plan's (a drag step
+    that stretches the travel keeps the path frames)."""
     source_path = np.asarray(source_path, dtype=float)
     if source_path.shape != (plan.frame_count, 4):
         raise ValueError(f"source_path must be ({plan.frame_count}, 4) quaternions, got "
@@ -629,8 +651,10 @@ def replanned(plan: FootLockPlan, world: dict, source_path: np.ndarray) -> FootL
             path=source_path,
         )
         weights = {name: getattr(leg_plan, name) for name in _WEIGHT_FIELDS}
+        kept_path = np.array_equal(source_path, leg_plan.source.path)
         legs.append(_leg_plan(leg, leg_plan.intervals, source, leg_plan.hinge,
-                              plan.blend_frames, weights))
+                              plan.blend_frames, weights,
+                              leg_plan.source_path_middle if kept_path else None))
     return replace(plan, legs=tuple(legs))
 
 

@@ -171,6 +171,10 @@ def test_replanned_is_the_plan_of_the_other_poses(timed_walk):
     got = foot_lock.replanned(plan, poses, other_path)
     _assert_same_plan(got, fresh)
     assert not np.allclose(got.legs[0].contact_roll, plan.legs[0].contact_roll)  # it moved
+    # the same path frames (a drag step stretches the travel alone): their anchors kept
+    kept = foot_lock.replanned(plan, poses, own_path.copy())
+    _assert_same_plan(kept, timed_lock.timed_plan(stretched, other_world, own_path))
+    assert kept.legs[0].source_path_middle is plan.legs[0].source_path_middle
     with pytest.raises(ValueError, match="source_path"):
         foot_lock.replanned(plan, poses, other_path[1:])
 
