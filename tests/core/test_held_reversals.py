@@ -6,15 +6,15 @@ import pytest
 from core.arc_length import ArcLengthTable
 from core.curves import NurbsCurve
 from core.fit import fit_path
-from core.rotations import quat_to_matrix, yaw_quat
+from core.rotations import yaw_quat
 from core.solve import bind, solve, stretched_binding
 from core.timing_path import stretched_curve
 from core.track import RootTrack
+from tests.core.test_path_window import jump_ratio, largest_steps
 
 FPS = 60
 HOLDING = ["TIME", "ARC_LENGTH"]  # PROJECTED keeps the swing (its distances race the apex)
 # Points carried by the root, as a body's joints are: the root, a hand, the head (metres).
-BODY = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.5], [0.3, -0.2, 0.9]])
 
 
 def hairpin(side, gap=0.1, turn=0.0):
@@ -43,16 +43,6 @@ def side_stepper(facing_turn=0.0):
     ease = np.clip(t / t[-1] * 2.0 - 0.5, 0.0, 1.0)
     yaw = 0.5 * np.pi + facing_turn * ease * ease * (3.0 - 2.0 * ease)
     return RootTrack(np.arange(len(t)), positions, yaw_quat(yaw)), curve
-
-
-def largest_steps(positions, rotations):
-    points = positions[:, None] + np.einsum("nij,bj->nbi", quat_to_matrix(rotations), BODY)
-    return np.linalg.norm(np.diff(points, axis=0), axis=2).max(axis=0)
-
-
-def jump_ratio(track, solved):
-    source = largest_steps(track.positions, track.rotations)
-    return float((largest_steps(solved.positions, solved.rotations) / source).max())
 
 
 def frame_headings(solved):
