@@ -24,6 +24,7 @@ import numpy as np
 from .arc_length import ArcLengthTable
 from .curves import is_closed
 from .frames import HEADING, heading_components, heading_halves, path_frames
+from .held_pace import paced_through
 from .held_reversals import holds_of
 from .path_window import WindowedPath
 from .progress import (
@@ -253,21 +254,28 @@ def bind(
         else:
             speed = 0.0 if fps is None else root_speed(track, fps)
         heading_window = default_heading_window(height, table, speed, offset)
-    if fps is not None and progress == PROJECTED:
+    point_window = min(float(heading_window), default_point_window(height, table, offset))
+    holds = None  # the reversals the root does not turn through (core.held_reversals)
+    path = None
+    if progress != PROJECTED:
+        holds = holds_of(track.rotations, table.s_of_u(u_time) if progress == TIME else distance)
+    elif fps is not None:
         # samples a second: a clip keyed every other frame has half the frame rate's
         sample_rate = fps / float(np.median(np.diff(track.frames)))
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
+        holds = holds_of(track.rotations, distance)
+        path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
+        if path is not None:  # the held reversals paced by the root's travel
+            distance = paced_through(distance, table.s_of_u(u_time), path.held_on(table),
+                                     0.5 * float(heading_window))
         distance = hold_standing(distance, track.positions, sample_rate, height)
-    point_window = min(float(heading_window), default_point_window(height, table, offset))
-    holds = None  # the reversals the root does not turn through (core.held_reversals)
-    if progress != PROJECTED:
-        holds = holds_of(track.rotations, table.s_of_u(u_time) if progress == TIME else distance)
     frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
     if frames is not None:
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
         frame_numbers, positions = frame_numbers[frames], positions[frames]
         root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
-    path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
+    if path is None:
+        path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
     if progress == TIME:
         point, tangent = _time_points(curve, table, u_time, heading_window, point_window,
                                       path=path)
