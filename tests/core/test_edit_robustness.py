@@ -153,25 +153,19 @@ def scale_about_first(factor: float):
 
 
 @needs_shared_clip(LONG_DANCE)
-@pytest.mark.xfail(strict=True, reason="known miss (issue 12): PROJECTED 1.41 at the left "
-                   "shoulder, frame 2124: the bound frame turns through the curve's hairpin "
-                   "where the dancer does not turn, and the scaled path brings a turn of "
-                   "its own to that arc length")
 def test_scaling_the_long_dance_1_9x_makes_no_jump():
     """Found by the property test with seed 2: 'scale 1.90625' about the first point of
     the long dance's Auto curve, PROJECTED 1.412 (joint 18, LeftArm, frame 2124).
-    Measured: there the bound frame turns -0.0265 rad a frame (the curve's hairpin, the
+    Measured: there the bound frame turned -0.0265 rad a frame (the curve's hairpin, the
     heading's half turn spread over the 1.82 m window at 2 m/s) and the edited one
     +0.0238 (the scaled curve's own turn at that arc length); 0.05 rad a frame on the
     arm 0.31 m from the root is 0.016 m, against its largest source step of 0.0186 m.
-    The root's step keeps its length (the residual is under 1 cm, the origin moves the
-    progress step in both) but its direction relative to the body, and the body's turn,
-    are the other curve's. Origins over a longer window make this hairpin worse in
-    PROJECTED: they slow through it, the projected progress does not. Time and Arc
-    Length hold the hairpin (the dancer does not turn through it, ``core.held_reversals``:
-    ARC_LENGTH 1.37 -> 1.05); PROJECTED does not (held, 46 other cells of the grid go
-    over 1.3: where an edit moves a hairpin to another arc length the held frame's
-    origin runs at the progress pace where the bound one halted at the apex)."""
+    Time and Arc Length hold the hairpin (the dancer does not turn through it,
+    ``core.held_reversals``: ARC_LENGTH 1.37 -> 1.05). PROJECTED holds it too now, its
+    progress blended into ARC_LENGTH's through the held reversals (``core.held_pace``:
+    the projection stalls at the hairpin's apex, 0.8 cm a frame against the root's 1.6,
+    and held without the blend 46 cells of issue 12's grid went over 1.3 at frame 2134):
+    PROJECTED 1.41 -> 1.23 (now at frame 3026, no longer the hairpin)."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
