@@ -12,7 +12,8 @@ from core.timing_path import stretched_curve
 from core.track import RootTrack
 
 FPS = 60
-HOLDING = ["TIME", "ARC_LENGTH"]  # PROJECTED keeps the swing (its distances race the apex)
+MODES = ["TIME", "ARC_LENGTH", "PROJECTED"]  # every mode holds (PROJECTED: core.held_pace)
+HOLDING = ["TIME", "ARC_LENGTH"]  # ... and, on the hand-drawn hairpin, turns under 1 degree a frame
 # Points carried by the root, as a body's joints are: the root, a hand, the head (metres).
 BODY = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.5], [0.3, -0.2, 0.9]])
 
@@ -79,7 +80,7 @@ def test_an_edit_that_widens_a_held_reversal_and_flips_its_sense_does_not_whip(m
     assert jump_ratio(track, solved) < 1.5
 
 
-@pytest.mark.parametrize("mode", HOLDING)
+@pytest.mark.parametrize("mode", MODES)
 def test_a_held_reversal_follows_a_turn_of_the_path_past_it(mode):
     """The return leg turned 0.2 rad about the apex: the held frame past the reversal
     turns 0.2 rad with it (the residual heading kept, so the body faces 0.2 rad round)."""
@@ -91,7 +92,7 @@ def test_a_held_reversal_follows_a_turn_of_the_path_past_it(mode):
     assert turned[-1] - turned[0] - (bound[-1] - bound[0]) == pytest.approx(0.2, abs=0.02)
 
 
-@pytest.mark.parametrize("mode", HOLDING)
+@pytest.mark.parametrize("mode", MODES)
 def test_a_walker_that_turns_back_with_its_path_still_turns_the_frame(mode):
     """Out 3 m, a half turn on the spot, back 2 m: the walker turns with the path, so
     the reversal is not held and the frame swings half a turn through it."""
@@ -117,7 +118,7 @@ def test_a_dancer_that_turns_through_a_reversal_is_not_held():
     assert len(bind(held_track, curve, "ARC_LENGTH", fps=FPS).path.held) == 1
 
 
-@pytest.mark.parametrize("mode", HOLDING)
+@pytest.mark.parametrize("mode", MODES)
 def test_a_held_binding_reproduces_its_track_and_a_rigid_move_changes_no_step(mode):
     track, curve = side_stepper()
     binding = bind(track, curve, mode, fps=FPS)
@@ -139,20 +140,24 @@ def _pose(solved):
     return solved.positions, solved.rotations
 
 
-@pytest.mark.parametrize("mode", HOLDING)
+@pytest.mark.parametrize("mode", MODES)
 def test_a_stretched_held_binding_is_the_stretched_track_bound_again(mode):
     """``stretched_binding`` keeps the held reversals (their curve parameters, the arc
     length past an end times the factor): the same motion as binding the stretched
     track to the stretched curve."""
     track, curve = side_stepper()
     factor, about = 1.4, track.positions[0]
+    # PROJECTED's root is on its path: its origins' window is half the root's height
+    # unless the heading's is shorter, and that one does not stretch (exact only where
+    # the two windows are one, as in test_solve's stretched binding)
+    window = 0.3 if mode == "PROJECTED" else 1.0
     moved = track.positions.copy()
     moved[:, :2] = about[:2] + factor * (moved[:, :2] - about[:2])
     long_track = RootTrack(track.frames, moved, track.rotations)
     long_curve = stretched_curve(curve, about, factor)
-    window = 1.0
     base = bind(track, curve, mode, heading_window=window, fps=FPS)
     assert len(base.path.held) == 1
+    assert base.point_window == window
     table = ArcLengthTable.for_curve(curve).stretched(factor)
     stretched = stretched_binding(base, factor, about, table)
     fresh = bind(long_track, long_curve, mode, heading_window=window * factor, fps=FPS)
@@ -161,3 +166,50 @@ def test_a_stretched_held_binding_is_the_stretched_track_bound_again(mode):
     np.testing.assert_allclose(got.positions, want.positions, atol=1e-8)
     np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", got.rotations, want.rotations)),
                                1.0, atol=1e-9)
+
+
+def test_a_projected_side_stepper_does_not_spin_where_an_edit_flips_its_reversal():
+    """PROJECTED holds the side-stepper's reversal too (``core.held_pace``): the edit
+    that widens it and flips its sense (the whip test above) turns the dancer 0.7 rad
+    in all, the hand 1.96x its largest source step. Swinging with the path (PROJECTED
+    unheld) the frame turned a whole turn (6.28 rad, 5.6 degrees a frame, 3.77x)."""
+    track, curve = side_stepper()
+    binding = bind(track, curve, "PROJECTED", heading_window=1.0, fps=FPS)
+    assert len(binding.path.held) == 1
+    solved = solve(binding, hairpin(1.0, gap=0.6))
+    heading = np.unwrap(2.0 * np.arctan2(solved.rotations[:, 3], solved.rotations[:, 0]))
+    assert np.ptp(heading) < 1.0
+    assert np.abs(np.diff(heading)).max() < np.radians(2.0)
+    assert jump_ratio(track, solved) < 2.5
+
+
+def rounding_side_stepper(radius=0.1, leg=3.0):
+    """Out ``leg`` m along +X at 1 m/s, round a half circle of ``radius`` to the right,
+    back ``leg`` m, facing +Y the whole way; and its path fitted with 8 points, which
+    cuts the apex short: the root's closest point stalls there while the root goes
+    round it."""
+    s = np.arange(int((2 * leg + np.pi * radius) * FPS)) / FPS
+    turn = np.clip(s - leg, 0.0, np.pi * radius) / radius
+    x = np.minimum(s, leg) + radius * np.sin(turn) - np.clip(s - leg - np.pi * radius, 0.0, leg)
+    y = -radius * (1.0 - np.cos(turn))
+    positions = np.stack((x, y, np.full_like(x, 0.95)), axis=1)
+    track = RootTrack(np.arange(len(x)), positions, yaw_quat(np.full(len(x), 0.5 * np.pi)))
+    return track, fit_path(track, 3, 8, 4).curve
+
+
+@pytest.mark.parametrize("shift", [-0.5, 0.5])
+def test_projected_progress_does_not_stall_through_a_held_hairpin(shift):
+    """The first control point moved ``shift`` m along the path: every arc length moves
+    by about that much, the hairpin's to other frames. The projection stalls at the
+    apex (the frame origin with it) while the root still goes round; held, an edit that
+    puts those frames on a straight leg moved the origin at the projection's pace on top
+    of the residual's motion: 1.75x (1.69x) the source's largest step (1.84x, 1.90x
+    swinging unheld). Blended into ARC_LENGTH's progress through the held reversal
+    (``core.held_pace``): 1.48x, ARC_LENGTH's own 1.46x (1.39x)."""
+    track, curve = rounding_side_stepper()
+    binding = bind(track, curve, "PROJECTED", fps=FPS)
+    assert len(binding.path.held) == 1
+    moved = curve.points.copy()
+    moved[0, 0] += shift
+    solved = solve(binding, NurbsCurve(moved, order=4))
+    assert jump_ratio(track, solved) < 1.6
