@@ -219,8 +219,11 @@ def bind(
     over (see ``_path_points``); None picks ``default_heading_window``, 0 the tangent.
     The frame origins average over ``default_point_window`` (at most as long).
     ``fps``: the frame rate ``track.frames`` count in; given, PROJECTED progress is
-    smoothed over ``progress.SMOOTH_SECONDS`` and holds still over the clip's standing
-    runs (``progress.hold_standing``), and the default window grows with the root's
+    smoothed over ``progress.SMOOTH_SECONDS``, holds the reversals the root does not
+    turn through (as TIME and ARC_LENGTH do, ``core.held_reversals``) with its progress
+    blended into ARC_LENGTH's there (``core.held_pace``: the projection stalls at a
+    hairpin's apex), holds still over the clip's standing runs
+    (``progress.hold_standing``), and the default window grows with the root's
     speed (``default_heading_window``). ``distance``: the progress distances
     (``progress.progress_distances`` of this track, curve, mode and tolerance) when
     already measured (``core.length.projected_distances``): not measured again.
@@ -265,7 +268,7 @@ def bind(
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         holds = holds_of(track.rotations, distance)
         path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
-        if path is not None:  # the held reversals paced by the root's travel
+        if path is not None:  # through the held reversals: ARC_LENGTH's progress
             distance = paced_through(distance, table.s_of_u(u_time), path.held_on(table),
                                      0.5 * float(heading_window))
         distance = hold_standing(distance, track.positions, sample_rate, height)
