@@ -258,3 +258,15 @@ def test_dragging_the_long_dances_point_22_right_makes_no_jump():
     the edited chord dips: ARC_LENGTH 1.01 (TIME 1.01; PROJECTED, which does not hold,
     1.15)."""
     check(LONG_DANCE, drag_point(22, -2.0, 0.0), TARGET)
+
+
+@needs_shared_clip(LONG_DANCE)
+@pytest.mark.parametrize(("index", "sideways", "was"), [(16, -2.0, 1.341), (18, 2.0, 1.323)])
+def test_dragging_a_point_sideways_by_the_long_dances_hairpins_makes_no_jump(
+        index, sideways, was):
+    """Issue 12's grid: point 16 (18) of the long dance's Auto curve dragged two legs
+    right (left), PROJECTED ``was`` at frame 2127 (2122): the frame swung through the
+    hairpin the dancer side-steps round without turning, and the drag turned it
+    differently. Held (``core.held_reversals``) with Projected progress blended into
+    Arc Length's through it (``core.held_pace``): 1.09 (1.04)."""
+    check(LONG_DANCE, drag_point(index, sideways, 0.0), TARGET)
