@@ -279,7 +279,7 @@ def timed_feet(source: TimingSource, timed, path: np.ndarray) -> feet_io.FeetCac
     built = timed.built
     legs = _timed_legs(timed)
     skeleton, joint = built.skeleton, built.motion_joint
-    basis, world = timed.played_joints(_leg_joints(legs))
+    basis, world = timed.played_joints(timed_lock.leg_joints(legs))
     feet_io.check_leg_scale(skeleton, legs, world)
     contacts = timed.contacts
     plan = timed_lock.timed_plan(timed, world, path)
@@ -297,10 +297,6 @@ def _timed_legs(timed) -> list:
     if not legs:
         raise io.MotionError("Lock Feet found no legs below the motion bone")
     return legs
-
-
-def _leg_joints(legs) -> list[int]:
-    return [j for leg in legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe) if j is not None]
 
 
 def marks_now(settings, curve_length: float) -> np.ndarray:

@@ -15,11 +15,14 @@ So through each held reversal, and over ``margin`` of arc length either side, th
 progress blends into ``ARC_LENGTH``'s, the fitted curve's arc length at the frame's
 time (it advances as the root travels along the fitted path, without the stall):
 
-    s'_f = s_f + w_f (a_f - s_f),    w_f = max_k e((s_f - lo_k) / m) e((hi_k - s_f) / m)
+    s'_f = s_f + w_f (a_f - s_f),    w_f = 1 - prod_k (1 - e((s_f - lo_k) / m + 1)
+                                                       e((hi_k - s_f) / m + 1))
 
-with ``[lo_k + m, hi_k - m]`` the held regions' arc lengths (the chords either side of
-each reversal), ``a_f`` the arc-length progress, ``e`` the smoothstep: 1 inside each
-region, 0 beyond ``m`` from it, continuous. Scene units; a clip without held reversals
+with ``[lo_k, hi_k]`` the held regions' arc lengths (the chords either side of each
+reversal), ``a_f`` the arc-length progress, ``e`` the smoothstep: 1 inside each region,
+0 beyond ``m`` from it, continuous; where two regions' eases overlap their weights
+combine as one minus the product of what each leaves (the larger of the two dips
+between close hairpins). Scene units; a clip without held reversals
 keeps its distances bit for bit, the bound curve's distances keep them exact on any
 rigid move, and a stretch of track and curve by ``k`` stretches them by ``k`` (with the
 margin).

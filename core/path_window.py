@@ -150,8 +150,7 @@ def _reversals_as(reference: WindowedPath, angle: np.ndarray, ends: np.ndarray, 
     angle = np.array(angle, dtype=float)
     if not len(ends):
         return angle
-    reach = int(round(0.5 * span / spacing))
-    settled = np.clip(ends + np.array([-reach, reach]), 0, len(angle) - 1)
+    settled = _flanks(ends, span, spacing, len(angle))[:, [0, 3]]  # the outer flanks
     centre = origin + spacing * settled.ravel()
     inside = np.clip(centre, 0.0, table.length)
     bound = reference.chord_angle_at(table.u_of_s(inside), centre - inside).reshape(-1, 2)

@@ -152,6 +152,12 @@ class KeyWindow:
     plan: FootLockPlan | None = None
 
 
+def leg_joints(legs) -> list[int]:
+    """Every leg's hip, knee, ankle and toe (what Lock Feet plays of a timed motion)."""
+    return [j for leg in legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
+            if j is not None]
+
+
 def _leg_points(built: Motion) -> list[int]:
     """Every leg's ankle and toe (what a plan reads of the poses)."""
     return [j for leg in built.legs for j in (leg.ankle, leg.toe) if j is not None]
@@ -168,9 +174,7 @@ def key_window(timed, first: int, last: int) -> KeyWindow:
     def make() -> KeyWindow:
         contacts, start, stop = window_frames(timed, first, last)
         skeleton, motion = built.skeleton, built.motion_joint
-        joints = [j for leg in built.legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
-                  if j is not None]
-        needed = closure(skeleton, [*joints, motion])
+        needed = closure(skeleton, [*leg_joints(built.legs), motion])
         basis = np.zeros((stop - start + 1, skeleton.joint_count, 4, 4))
         basis[:, :] = np.eye(4)
         basis[:, needed] = retimed_bases(built, times[start:stop + 1], needed)

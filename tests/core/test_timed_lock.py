@@ -123,11 +123,6 @@ def test_held_frames_are_kept_per_build_and_times(timed_walk):
                                                                 blend))
 
 
-def _leg_joints(built) -> list[int]:
-    return [j for leg in built.legs for j in (leg.hip, leg.knee, leg.ankle, leg.toe)
-            if j is not None]
-
-
 def _assert_same_plan(got: foot_lock.FootLockPlan, expected: foot_lock.FootLockPlan) -> None:
     """Every array of every leg's plan equal (to rounding: the poses come by other products)."""
     assert got.frame_count == expected.frame_count and got.joints == expected.joints
@@ -163,7 +158,7 @@ def test_replanned_is_the_plan_of_the_other_poses(timed_walk):
     plan = timed_lock.timed_plan(timed, world, own_path)
     stretched = dataclasses.replace(timed, travel_scale=1.04 * timed.travel_scale,
                                     played=None, times=timed.times.copy())
-    other_world = stretched.played_joints(_leg_joints(timed.built))[1]
+    other_world = stretched.played_joints(timed_lock.leg_joints(timed.built.legs))[1]
     other_path = _turned(own_path, 1e-3)
     fresh = timed_lock.timed_plan(stretched, other_world, other_path)
     legs = timed.built.legs
@@ -200,7 +195,7 @@ def test_a_kept_key_window_locks_as_a_fresh_one_after_the_stretch_or_times_chang
     timed, world, own_path, bent, bent_path = timed_walk
     contact = timed.contacts[0][len(timed.contacts[0]) // 2]
     key = int(contact.mean())
-    joints = _leg_joints(timed.built)
+    joints = timed_lock.leg_joints(timed.built.legs)
 
     def fresh_and_kept(timing, path):
         _kept, start, stop = timed_lock.window_frames(timing, key, key)
