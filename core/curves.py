@@ -99,7 +99,7 @@ def _evaluate_pieces(
         for m in range(order - 2, level - 1, -1):
             value *= t
             value += factor[m] * local[m]
-        results.append(value.T * float(count) ** level)
+        results.append(value.T if level == 0 else value.T * float(count) ** level)
         factor = factor * np.maximum(powers - level, 0.0)
     return results
 
@@ -317,6 +317,17 @@ Curve = NurbsCurve | BezierCurve | PolyCurve
 def is_closed(curve) -> bool:
     """Whether ``curve`` is cyclic (closed): its arc length wraps round."""
     return bool(getattr(curve, "cyclic", False))
+
+
+def evaluate_ground(curve: Curve, u: np.ndarray, derivatives: int = 1) -> list[np.ndarray]:
+    """The x and y (Q, 2) of ``curve.evaluate(u, derivatives)``, the same numbers: a
+    polynomial curve (a non-rational NURBS, a Bezier, a Poly) evaluates its x and y pieces
+    alone (Horner's rule is per coordinate: a third less work); a rational one whole."""
+    polynomial = type(curve) in (BezierCurve, PolyCurve) or (
+        type(curve) is NurbsCurve and not curve.is_rational)
+    if not polynomial:
+        return [value[:, :2] for value in curve.evaluate(u, derivatives)]
+    return _evaluate_pieces(np.ascontiguousarray(curve._pieces[:, :2]), u, derivatives)
 
 
 def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:

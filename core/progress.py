@@ -21,6 +21,7 @@ import numpy as np
 
 from .arc_length import ArcLengthTable
 from .contacts import intervals_of
+from .curves import evaluate_ground
 from .easing import smoothstep
 
 TIME = "TIME"
@@ -65,32 +66,63 @@ def project_onto_curve(
     the curve the frame's time points at (instead of the closest point anywhere in the
     window) keeps the projection continuous where the path turns tighter than the
     root's offset from it, and where a low-degree path doubles back.
+
+    A frame whose step is refused and would be refused again at every later iteration
+    (``_stuck``) leaves the iteration: its ``u`` is final, and the stop test (every
+    candidate within 1e-12 of its ``u``) keeps its constant gap. The result is the same,
+    bit for bit, as iterating every frame all the way.
     """
     positions = np.asarray(positions, dtype=float)
     low = np.clip(u_guess - window, 0.0, 1.0)
     high = np.clip(u_guess + window, 0.0, 1.0)
-    u = np.clip(np.asarray(u_guess, dtype=float), 0.0, 1.0)
-    point = curve.evaluate(u, derivatives=0)[0]
-    best_distance = np.sum((point[:, :2] - positions[:, :2]) ** 2, axis=1)
-    trust = np.full(len(u), 0.25 * window)
-    for _ in range(iterations):
-        point, first, second = curve.evaluate(u, derivatives=2)
-        offset = (point - positions)[:, :2]
-        gradient = np.sum(offset * first[:, :2], axis=1)
-        speed_squared = np.sum(first[:, :2] ** 2, axis=1)
-        hessian = speed_squared + np.sum(offset * second[:, :2], axis=1)
+    result = np.clip(np.asarray(u_guess, dtype=float), 0.0, 1.0)
+    x, y = positions[:, 0], positions[:, 1]  # per coordinate: sums of two columns
+    point = evaluate_ground(curve, result, derivatives=0)[0].T
+    best_distance = (point[0] - x) ** 2 + (point[1] - y) ** 2
+    trust = np.full(len(result), 0.25 * window)
+    active = np.arange(len(result))  # the frames still iterating
+    u = result
+    stuck_gap = 0.0  # the largest |candidate - u| of the frames that left (constant)
+    for iteration in range(iterations):
+        point, first, second = (value.T for value in evaluate_ground(curve, u, derivatives=2))
+        offset_x, offset_y = point[0] - x, point[1] - y
+        gradient = offset_x * first[0] + offset_y * first[1]
+        speed_squared = first[0] ** 2 + first[1] ** 2
+        hessian = speed_squared + (offset_x * second[0] + offset_y * second[1])
         hessian = np.maximum(hessian, 0.1 * speed_squared)
         step = np.where(hessian > 0.0, gradient / np.where(hessian > 0.0, hessian, 1.0), 0.0)
         candidate = np.clip(u - np.clip(step, -trust, trust), low, high)
-        if np.abs(candidate - u).max(initial=0.0) < 1e-12:
+        gap = np.abs(candidate - u)
+        if gap.max(initial=stuck_gap) < 1e-12:
             break  # converged everywhere
-        moved = curve.evaluate(candidate, derivatives=0)[0]
-        candidate_distance = np.sum((moved[:, :2] - positions[:, :2]) ** 2, axis=1)
+        moved = evaluate_ground(curve, candidate, derivatives=0)[0].T
+        candidate_distance = (moved[0] - x) ** 2 + (moved[1] - y) ** 2
         better = candidate_distance < best_distance
+        stuck = _stuck(better, candidate, u, step, trust, iterations - 1 - iteration)
         u = np.where(better, candidate, u)
         best_distance = np.where(better, candidate_distance, best_distance)
         trust = np.where(better, np.minimum(2.0 * trust, window), 0.25 * trust)
-    return u
+        if stuck.any():
+            result[active] = u
+            stuck_gap = float(gap[stuck].max(initial=stuck_gap))
+            keep = ~stuck
+            active, u, trust = active[keep], u[keep], trust[keep]
+            best_distance, low, high, x, y = (values[keep] for values in (best_distance, low,
+                                                                          high, x, y))
+    result[active] = u
+    return result
+
+
+def _stuck(better: np.ndarray, candidate: np.ndarray, u: np.ndarray, step: np.ndarray,
+           trust: np.ndarray, remaining: int) -> np.ndarray:
+    """The frames of ``project_onto_curve`` whose candidate is refused now and at each of
+    the ``remaining`` iterations left: refused, ``u`` stays, so the next step is the same;
+    the trust region only shrinks (x 1/4 a refusal), so the candidate stays the same while
+    the step fits inside it (``|step| <= trust / 4^remaining``), or when it is ``u``
+    itself (a smaller step from ``u`` towards a clamp stays at ``u``). The same candidate
+    is refused again: its distance is the one refused."""
+    fits = np.abs(step) <= trust * 0.25**remaining
+    return ~better & ((candidate == u) | fits)
 
 
 def speed_limited(distance: np.ndarray, allowed_steps: np.ndarray) -> np.ndarray:
