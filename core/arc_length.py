@@ -15,6 +15,8 @@ from functools import cache, cached_property
 
 import numpy as np
 
+from . import curves
+
 SpeedFunction = Callable[[np.ndarray], np.ndarray]
 
 
@@ -22,7 +24,7 @@ def curve_speed(curve) -> SpeedFunction:
     """``|dC/du|`` of a curve from ``core.curves``."""
 
     def speed(u: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(curve.evaluate(u, derivatives=1)[1], axis=1)
+        return curves.speed(curve, u)
 
     return speed
 
@@ -118,22 +120,24 @@ class ArcLengthTable:
         """
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
         index = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
-        s0, inverse_chord, a1, a2, a3, b1, b2, b3, u0, width = np.take(
+        s0, inverse_chord, a1, a2, a3, b1, b2, b3, u0, width, floor, a2_2, a3_3 = np.take(
             self._inverse_coefficients, index, axis=1
         )
         offset = s - s0
         fraction = offset * inverse_chord
         t = np.clip(((b3 * fraction + b2) * fraction + b1) * fraction, 0.0, 1.0)
-        floor = 1e-3 / np.maximum(inverse_chord, 1e-300)
         for _ in range(iterations):
             value = ((a3 * t + a2) * t + a1) * t - offset
-            slope = np.maximum((3.0 * a3 * t + 2.0 * a2) * t + a1, floor)
+            slope = np.maximum((a3_3 * t + a2_2) * t + a1, floor)
             t = np.clip(t - value / slope, 0.0, 1.0)
         return u0 + t * width
 
     @cached_property
     def _inverse_coefficients(self) -> np.ndarray:
-        """(10, M-1) rows: s0, 1/chord, a1..a3, b1..b3, u0, width of every interval."""
+        """(13, M-1) rows: s0, 1/chord, a1..a3, b1..b3, u0, width of every interval, and
+        for Newton's slope ``(3 a3 t + 2 a2) t + a1`` its floor ``1e-3 chord`` (as
+        ``1e-3 / max(1/chord, 1e-300)``), ``2 a2`` and ``3 a3``: per interval, not per
+        query."""
         width = np.diff(self.u)
         chord = np.diff(self.s)
         m0 = self.speed[:-1] * width
@@ -142,11 +146,13 @@ class ArcLengthTable:
         inverse_chord = np.where(positive, 1.0 / np.where(positive, chord, 1.0), 0.0)
         n0 = np.clip(np.where(m0 > 0.0, chord / np.where(m0 > 0.0, m0, 1.0), 0.0), 0.0, 3.0)
         n1 = np.clip(np.where(m1 > 0.0, chord / np.where(m1 > 0.0, m1, 1.0), 0.0), 0.0, 3.0)
+        a2, a3 = 3.0 * chord - 2.0 * m0 - m1, m0 + m1 - 2.0 * chord
         return np.stack((
             self.s[:-1], inverse_chord,
-            m0, 3.0 * chord - 2.0 * m0 - m1, m0 + m1 - 2.0 * chord,
+            m0, a2, a3,
             n0, 3.0 - 2.0 * n0 - n1, n0 + n1 - 2.0,
             self.u[:-1], width,
+            1e-3 / np.maximum(inverse_chord, 1e-300), 2.0 * a2, 3.0 * a3,
         ))
 
 

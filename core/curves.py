@@ -76,12 +76,13 @@ def _piece_matrix(count: int, order: int, endpoint: bool, bezier: bool = False,
 
 
 def _evaluate_pieces(
-    coefficients: np.ndarray, u: np.ndarray, derivatives: int
+    coefficients: np.ndarray, u: np.ndarray, derivatives: int, lowest: int = 0
 ) -> list[np.ndarray]:
     """Values and u-derivatives of a piecewise polynomial on uniform pieces of [0, 1].
 
     ``coefficients`` (k, D, S): piece j is ``sum_m c[m, :, j] t^m`` with ``t = u S - j``.
     Horner's rule on all parameters at once; each derivative brings a factor S.
+    ``lowest``: the derivatives from this one up only (each level is computed on its own).
     """
     order, _, count = coefficients.shape
     scaled = np.asarray(u, dtype=float) * count
@@ -92,13 +93,18 @@ def _evaluate_pieces(
     powers = np.arange(order, dtype=float)
     factor = np.ones(order)
     for level in range(derivatives + 1):
+        if level < lowest:
+            factor = factor * np.maximum(powers - level, 0.0)
+            continue
         if level >= order:
             results.append(np.zeros((len(t), coefficients.shape[1])))
             continue
-        value = factor[order - 1] * local[order - 1]
+        # a factor of 1 is left out (x * 1.0 is x): the point's Horner has none
+        top = factor[order - 1]
+        value = local[order - 1].copy() if top == 1.0 else top * local[order - 1]
         for m in range(order - 2, level - 1, -1):
             value *= t
-            value += factor[m] * local[m]
+            value += local[m] if factor[m] == 1.0 else factor[m] * local[m]
         results.append(value.T if level == 0 else value.T * float(count) ** level)
         factor = factor * np.maximum(powers - level, 0.0)
     return results
@@ -323,11 +329,26 @@ def evaluate_ground(curve: Curve, u: np.ndarray, derivatives: int = 1) -> list[n
     """The x and y (Q, 2) of ``curve.evaluate(u, derivatives)``, the same numbers: a
     polynomial curve (a non-rational NURBS, a Bezier, a Poly) evaluates its x and y pieces
     alone (Horner's rule is per coordinate: a third less work); a rational one whole."""
-    polynomial = type(curve) in (BezierCurve, PolyCurve) or (
-        type(curve) is NurbsCurve and not curve.is_rational)
-    if not polynomial:
+    if not _is_polynomial(curve):
         return [value[:, :2] for value in curve.evaluate(u, derivatives)]
     return _evaluate_pieces(np.ascontiguousarray(curve._pieces[:, :2]), u, derivatives)
+
+
+def speed(curve: Curve, u: np.ndarray) -> np.ndarray:
+    """``|dC/du|`` (Q,) at ``u``, the numbers of ``np.linalg.norm(curve.evaluate(u)[1],
+    axis=1)``: a polynomial curve evaluates its first derivative alone, and the norm sums
+    the squared coordinates in the same order, column by column."""
+    if _is_polynomial(curve):
+        first = _evaluate_pieces(curve._pieces, u, 1, lowest=1)[0].T
+    else:
+        first = curve.evaluate(u, derivatives=1)[1].T
+    return np.sqrt(first[0] * first[0] + first[1] * first[1] + first[2] * first[2])
+
+
+def _is_polynomial(curve) -> bool:
+    """A curve of ours evaluated from its power pieces alone (no weights to divide by)."""
+    return type(curve) in (BezierCurve, PolyCurve) or (
+        type(curve) is NurbsCurve and not curve.is_rational)
 
 
 def nurbs_to_bezier(curve: NurbsCurve) -> BezierCurve:

@@ -73,6 +73,8 @@ def heading_components(tangents: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cosine and sine (N,) of the heading of tangents (N, 3); last valid where zero."""
     norm = np.hypot(tangents[:, 0], tangents[:, 1])
     valid = norm > _RELATIVE_ZERO * max(float(norm.max(initial=0.0)), 1e-300)
+    if valid.all():  # the usual path: no frame to fill (the same quotients)
+        return tangents[:, 0] / norm, tangents[:, 1] / norm
     safe = np.where(valid, norm, 1.0)
     cosine = np.where(valid, tangents[:, 0] / safe, 1.0)
     sine = np.where(valid, tangents[:, 1] / safe, 0.0)
@@ -91,13 +93,18 @@ def heading_halves(cosine: np.ndarray, sine: np.ndarray) -> tuple[np.ndarray, np
     w = 1.0 + cosine
     norm = np.sqrt(w * w + sine * sine)
     half_turn = norm < 1e-12
-    safe = np.where(half_turn, 1.0, norm)
-    w = np.where(half_turn, 0.0, w / safe)
-    z = np.where(half_turn, 1.0, sine / safe)
+    if half_turn.any():
+        safe = np.where(half_turn, 1.0, norm)
+        w = np.where(half_turn, 0.0, w / safe)
+        z = np.where(half_turn, 1.0, sine / safe)
+    else:  # the same quotients, no turn to fill
+        w, z = w / norm, sine / norm
     if len(w) > 1:
-        flips = np.concatenate(([0], np.cumsum(w[1:] * w[:-1] + z[1:] * z[:-1] < 0)))
-        sign = 1.0 - 2.0 * (flips % 2)
-        w, z = w * sign, z * sign
+        jumps = w[1:] * w[:-1] + z[1:] * z[:-1] < 0
+        if jumps.any():  # else every sign is +1
+            flips = np.concatenate(([0], np.cumsum(jumps)))
+            sign = 1.0 - 2.0 * (flips % 2)
+            w, z = w * sign, z * sign
     return w, z
 
 

@@ -1,0 +1,165 @@
+"""The re-solve's shortcuts give the numbers of the plain formulas they replace, bit for
+bit: Horner's rule without its factors of 1 (``core.curves._evaluate_pieces``), the speed
+from the first derivative alone (``core.curves.speed``), the inverse arc length with its
+per-interval slope terms (``ArcLengthTable.u_of_s``) and the heading's quotients without
+their fills and sign flips where there are none (``core.frames``)."""
+
+import numpy as np
+import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
+
+from core import curves
+from core.arc_length import ArcLengthTable
+from core.curves import BezierCurve, NurbsCurve, PolyCurve, nurbs_to_bezier
+from core.frames import heading_components, heading_halves
+
+RNG = np.random.default_rng(23)
+_RELATIVE_ZERO = 1e-9
+
+
+def reference_pieces(coefficients, u, derivatives):
+    """``_evaluate_pieces`` as it was: every factor multiplied, the point times 1."""
+    order, _, count = coefficients.shape
+    scaled = np.asarray(u, dtype=float) * count
+    index = np.clip(scaled.astype(np.intp), 0, count - 1)
+    t = scaled - index
+    local = np.take(coefficients, index, axis=2)
+    results = []
+    powers = np.arange(order, dtype=float)
+    factor = np.ones(order)
+    for level in range(derivatives + 1):
+        if level >= order:
+            results.append(np.zeros((len(t), coefficients.shape[1])))
+            continue
+        value = factor[order - 1] * local[order - 1]
+        for m in range(order - 2, level - 1, -1):
+            value *= t
+            value += factor[m] * local[m]
+        results.append(value.T * float(count) ** level)
+        factor = factor * np.maximum(powers - level, 0.0)
+    return results
+
+
+def reference_u_of_s(table, s, iterations=2):
+    """``ArcLengthTable.u_of_s`` as it was: the slope's terms and floor per query."""
+    s = np.clip(np.asarray(s, dtype=float), 0.0, table.length)
+    index = np.clip(np.searchsorted(table.s, s, side="right") - 1, 0, len(table.s) - 2)
+    s0, inverse_chord, a1, a2, a3, b1, b2, b3, u0, width = np.take(
+        table._inverse_coefficients[:10], index, axis=1)
+    offset = s - s0
+    fraction = offset * inverse_chord
+    t = np.clip(((b3 * fraction + b2) * fraction + b1) * fraction, 0.0, 1.0)
+    floor = 1e-3 / np.maximum(inverse_chord, 1e-300)
+    for _ in range(iterations):
+        value = ((a3 * t + a2) * t + a1) * t - offset
+        slope = np.maximum((3.0 * a3 * t + 2.0 * a2) * t + a1, floor)
+        t = np.clip(t - value / slope, 0.0, 1.0)
+    return u0 + t * width
+
+
+def reference_heading_components(tangents):
+    norm = np.hypot(tangents[:, 0], tangents[:, 1])
+    valid = norm > _RELATIVE_ZERO * max(float(norm.max(initial=0.0)), 1e-300)
+    safe = np.where(valid, norm, 1.0)
+    cosine = np.where(valid, tangents[:, 0] / safe, 1.0)
+    sine = np.where(valid, tangents[:, 1] / safe, 0.0)
+    if not valid.all():
+        index = np.where(valid, np.arange(len(valid)), -1)
+        index = np.maximum.accumulate(index)
+        index[index < 0] = int(np.argmax(valid)) if valid.any() else 0
+        cosine = cosine[index] if valid.any() else np.ones_like(cosine)
+        sine = sine[index] if valid.any() else np.zeros_like(sine)
+    return cosine, sine
+
+
+def reference_heading_halves(cosine, sine):
+    w = 1.0 + cosine
+    norm = np.sqrt(w * w + sine * sine)
+    half_turn = norm < 1e-12
+    safe = np.where(half_turn, 1.0, norm)
+    w = np.where(half_turn, 0.0, w / safe)
+    z = np.where(half_turn, 1.0, sine / safe)
+    if len(w) > 1:
+        flips = np.concatenate(([0], np.cumsum(w[1:] * w[:-1] + z[1:] * z[:-1] < 0)))
+        sign = 1.0 - 2.0 * (flips % 2)
+        w, z = w * sign, z * sign
+    return w, z
+
+
+def curves_of_every_kind():
+    points = np.cumsum(RNG.normal(size=(11, 3)), axis=0)
+    nurbs = NurbsCurve(points, order=4)
+    yield NurbsCurve(points, order=2)
+    yield NurbsCurve(points, order=3)
+    yield nurbs
+    yield NurbsCurve(points, order=6)
+    yield NurbsCurve(points, order=4, endpoint=False)
+    yield NurbsCurve(points, order=4, cyclic=True)
+    yield NurbsCurve(points, order=4, weights=RNG.uniform(0.5, 2.0, 11))
+    yield nurbs_to_bezier(nurbs)
+    yield PolyCurve(points)
+    yield BezierCurve(points, points - 0.2, points + 0.3, cyclic=True)
+
+
+CURVES = list(curves_of_every_kind())
+U = np.concatenate((RNG.random(3000), [0.0, 1.0, 0.5, 1e-300, 1.0 - 1e-16]))
+
+
+@pytest.mark.parametrize("curve", CURVES, ids=lambda c: type(c).__name__)
+@pytest.mark.parametrize("derivatives", [0, 1, 2, 3])
+def test_horner_without_unit_factors_is_the_plain_horner(curve, derivatives):
+    fast = curves._evaluate_pieces(curve._pieces, U, derivatives)
+    plain = reference_pieces(curve._pieces, U, derivatives)
+    for mine, theirs in zip(fast, plain, strict=True):
+        assert np.array_equal(mine, theirs)
+    for lowest in range(derivatives + 1):
+        alone = curves._evaluate_pieces(curve._pieces, U, derivatives, lowest=lowest)
+        assert len(alone) == derivatives + 1 - lowest
+        for mine, theirs in zip(alone, plain[lowest:], strict=True):
+            assert np.array_equal(mine, theirs)
+
+
+@pytest.mark.parametrize("curve", CURVES, ids=lambda c: type(c).__name__)
+def test_speed_is_the_norm_of_the_first_derivative(curve):
+    assert np.array_equal(curves.speed(curve, U),
+                          np.linalg.norm(curve.evaluate(U, derivatives=1)[1], axis=1))
+
+
+@pytest.mark.parametrize("curve", CURVES, ids=lambda c: type(c).__name__)
+def test_inverse_arc_length_is_the_plain_newton(curve):
+    table = ArcLengthTable.for_curve(curve)
+    s = np.concatenate((RNG.uniform(-1.0, table.length + 1.0, 5000), table.s,
+                        [0.0, table.length]))
+    for iterations in (0, 1, 2, 4):
+        assert np.array_equal(table.u_of_s(s, iterations), reference_u_of_s(table, s,
+                                                                             iterations))
+
+
+def test_inverse_arc_length_of_a_table_with_standing_intervals():
+    """Intervals of no length (a curve that stops): the slope's floor of 1/chord 0."""
+    table = ArcLengthTable(np.linspace(0.0, 1.0, 6), np.array([0.0, 1.0, 1.0, 1.0, 2.5, 3.0]),
+                           np.array([5.0, 0.0, 0.0, 0.0, 7.0, 2.0]))
+    s = np.linspace(-0.5, 3.5, 801)
+    assert np.array_equal(table.u_of_s(s), reference_u_of_s(table, s))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), count=st.integers(1, 200),
+       standing=st.floats(0.0, 1.0), reverse=st.booleans())
+@example(seed=0, count=1, standing=1.0, reverse=False)
+@example(seed=1, count=50, standing=0.0, reverse=True)
+def test_heading_shortcuts_are_the_plain_heading(seed, count, standing, reverse):
+    rng = np.random.default_rng(seed)
+    tangents = rng.normal(size=(count, 3))
+    tangents[rng.random(count) < standing] = 0.0  # some (or all) frames stand
+    if reverse:  # a heading turning through 180 degrees: half turns and sign flips
+        angle = np.linspace(0.0, 3.0 * np.pi, count)
+        tangents[:, 0], tangents[:, 1] = np.cos(angle), np.sin(angle)
+        tangents[::7, 0], tangents[::7, 1] = -1.0, 0.0
+    cosine, sine = heading_components(tangents)
+    plain_cosine, plain_sine = reference_heading_components(tangents)
+    assert np.array_equal(cosine, plain_cosine) and np.array_equal(sine, plain_sine)
+    w, z = heading_halves(cosine, sine)
+    plain_w, plain_z = reference_heading_halves(cosine, sine)
+    assert np.array_equal(w, plain_w) and np.array_equal(z, plain_z)
