@@ -125,12 +125,33 @@ class ArcLengthTable:
         )
         offset = s - s0
         fraction = offset * inverse_chord
-        t = np.clip(((b3 * fraction + b2) * fraction + b1) * fraction, 0.0, 1.0)
+        # in place, in the order written: t = clip(((b3 f + b2) f + b1) f, 0, 1), then
+        # t = clip(t - (((a3 t + a2) t + a1) t - offset) / max((3 a3 t + 2 a2) t + a1, floor))
+        t = b3 * fraction
+        t += b2
+        t *= fraction
+        t += b1
+        t *= fraction
+        np.clip(t, 0.0, 1.0, out=t)
+        value, slope = np.empty_like(t), np.empty_like(t)
         for _ in range(iterations):
-            value = ((a3 * t + a2) * t + a1) * t - offset
-            slope = np.maximum((a3_3 * t + a2_2) * t + a1, floor)
-            t = np.clip(t - value / slope, 0.0, 1.0)
-        return u0 + t * width
+            np.multiply(a3, t, out=value)
+            value += a2
+            value *= t
+            value += a1
+            value *= t
+            value -= offset
+            np.multiply(a3_3, t, out=slope)
+            slope += a2_2
+            slope *= t
+            slope += a1
+            np.maximum(slope, floor, out=slope)
+            value /= slope
+            np.subtract(t, value, out=t)
+            np.clip(t, 0.0, 1.0, out=t)
+        t *= width
+        t += u0
+        return t
 
     @cached_property
     def _inverse_coefficients(self) -> np.ndarray:

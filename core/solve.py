@@ -91,6 +91,8 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
         point, direction = path.at(distance)
         return point, direction, u
     point, direction = curve.evaluate(u, derivatives=1)
+    if distance.min(initial=0.0) >= 0.0 and distance.max(initial=0.0) <= table.length:
+        return point, direction, u  # all on the curve (a NaN distance goes on below)
     beyond = distance - np.clip(distance, 0.0, table.length)
     outside = beyond != 0.0
     if outside.any():
@@ -406,8 +408,15 @@ def _compose_heading(tangent, point, binding: PathBinding):
     positions[:, 2] += residual[:, 2]
     w0, z0 = heading_halves(cosine, sine)
     w, x, y, z = binding.residual_rotation.T
-    rotations = np.stack(
-        (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1
-    )
-    zero = np.zeros_like(w0)
-    return positions, rotations, np.stack((w0, zero, zero, z0), axis=1)
+    rotations = np.empty((len(w0), 4))  # qz * q_res column by column: no stacking copy
+    np.multiply(w0, w, out=rotations[:, 0])
+    rotations[:, 0] -= z0 * z
+    np.multiply(w0, x, out=rotations[:, 1])
+    rotations[:, 1] -= z0 * y
+    np.multiply(w0, y, out=rotations[:, 2])
+    rotations[:, 2] += z0 * x
+    np.multiply(w0, z, out=rotations[:, 3])
+    rotations[:, 3] += z0 * w
+    frames = np.zeros((len(w0), 4))
+    frames[:, 0], frames[:, 3] = w0, z0
+    return positions, rotations, frames

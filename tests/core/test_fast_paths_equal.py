@@ -163,3 +163,74 @@ def test_heading_shortcuts_are_the_plain_heading(seed, count, standing, reverse)
     w, z = heading_halves(cosine, sine)
     plain_w, plain_z = reference_heading_halves(cosine, sine)
     assert np.array_equal(w, plain_w) and np.array_equal(z, plain_z)
+
+
+def reference_compose_heading(tangent, point, binding):
+    """``core.solve._compose_heading`` as it was: stacked quaternion columns."""
+    cosine, sine = reference_heading_components(tangent)
+    residual = binding.residual_translation
+    positions = point.copy()
+    positions[:, 0] += cosine * residual[:, 0] - sine * residual[:, 1]
+    positions[:, 1] += sine * residual[:, 0] + cosine * residual[:, 1]
+    positions[:, 2] += residual[:, 2]
+    w0, z0 = reference_heading_halves(cosine, sine)
+    w, x, y, z = binding.residual_rotation.T
+    rotations = np.stack(
+        (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1)
+    zero = np.zeros_like(w0)
+    return positions, rotations, np.stack((w0, zero, zero, z0), axis=1)
+
+
+def reference_curve_points(curve, table, distance):
+    """``core.solve._path_points`` with a heading window of 0, as it was."""
+    u = table.u_of_s(distance)
+    point, direction = curve.evaluate(u, derivatives=1)
+    beyond = distance - np.clip(distance, 0.0, table.length)
+    outside = beyond != 0.0
+    if outside.any():
+        step = direction[outside]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
+    return point, direction, u
+
+
+def bound_walk(count=800):
+    from core.rotations import yaw_quat
+    from core.solve import bind
+    from core.track import RootTrack
+
+    t = np.linspace(0.0, 1.0, count)
+    positions = np.stack((12.0 * t, 2.0 * np.sin(2 * np.pi * t), 0.9 + 0.02 * np.sin(60 * t)), 1)
+    track = RootTrack(np.arange(count, dtype=float), positions,
+                      yaw_quat(2.0 * np.pi * t + 0.3 * np.sin(40 * t)))
+    points = np.stack((np.linspace(0, 12, 8), 2.0 * np.sin(np.linspace(0, 2 * np.pi, 8)),
+                       np.zeros(8)), axis=1)
+    curve = NurbsCurve(points)
+    return bind(track, curve, "ARC_LENGTH", heading_window=0.0), curve
+
+
+def test_heading_composition_is_the_stacked_formula():
+    from core.solve import _compose_heading
+
+    binding, curve = bound_walk()
+    bent = NurbsCurve(curve.points + RNG.normal(scale=0.5, size=curve.points.shape))
+    table = ArcLengthTable.for_curve(bent)
+    point, tangent, _ = reference_curve_points(bent, table, binding.distance)
+    for mine, theirs in zip(_compose_heading(tangent, point.copy(), binding),
+                            reference_compose_heading(tangent, point.copy(), binding),
+                            strict=True):
+        assert np.array_equal(mine, theirs)
+
+
+@pytest.mark.parametrize("shift", [0.0, -3.0, 4.0, np.nan])
+def test_curve_points_on_and_past_the_ends_are_the_plain_ones(shift):
+    from core.solve import _path_points
+
+    binding, curve = bound_walk()
+    table = ArcLengthTable.for_curve(curve)
+    distance = binding.distance.copy()
+    distance[:5] += shift  # 0: every frame on the curve; else some before its start
+    distance[-5:] -= shift  # ... and past its end
+    for mine, theirs in zip(_path_points(curve, table, distance, 0.0),
+                            reference_curve_points(curve, table, distance), strict=True):
+        assert np.array_equal(mine, theirs, equal_nan=True)
