@@ -402,10 +402,10 @@ def _compose_heading(tangent, point, binding: PathBinding):
     """
     cosine, sine = heading_components(tangent)
     residual = binding.residual_translation
-    positions = point.copy()
-    positions[:, 0] += cosine * residual[:, 0] - sine * residual[:, 1]
-    positions[:, 1] += sine * residual[:, 0] + cosine * residual[:, 1]
-    positions[:, 2] += residual[:, 2]
+    positions = np.empty((len(point), 3))  # the point plus the turned residual, per column
+    np.add(point[:, 0], cosine * residual[:, 0] - sine * residual[:, 1], out=positions[:, 0])
+    np.add(point[:, 1], sine * residual[:, 0] + cosine * residual[:, 1], out=positions[:, 1])
+    np.add(point[:, 2], residual[:, 2], out=positions[:, 2])
     w0, z0 = heading_halves(cosine, sine)
     w, x, y, z = binding.residual_rotation.T
     rotations = np.empty((len(w0), 4))  # qz * q_res column by column: no stacking copy
