@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cache, cached_property
+from functools import cache, cached_property, lru_cache
 
 import numpy as np
 
@@ -61,20 +61,15 @@ class ArcLengthTable:
         spans = np.asarray(breakpoints, dtype=float)
         if subdivisions is None:
             subdivisions = max(8, -(-256 // max(len(spans) - 1, 1)))
-        fractions = np.linspace(0.0, 1.0, subdivisions + 1)[:-1]
-        starts = (spans[:-1, None] + np.diff(spans)[:, None] * fractions).ravel()
-        u = np.append(starts, spans[-1])
-        widths = np.diff(u)
-        gauss_nodes, gauss_weights = _gauss_legendre(nodes)
-        samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
-        # each interval's own speed at its ends too: a hair inside it, on its own piece
-        inside = (u[:-1] + 1e-9 * widths, u[1:] - 1e-9 * widths)
-        speeds = speed(np.concatenate((samples.ravel(), *inside)))  # one evaluation
-        piece_speed = speeds[: samples.size].reshape(samples.shape)
-        start_speed, end_speed = np.split(speeds[samples.size:], 2)
-        pieces = piece_speed @ gauss_weights * widths / 2.0
+        u, widths, queries = _quadrature(spans.tobytes(), int(subdivisions), int(nodes))
+        speeds = speed(queries)  # one evaluation
+        count = widths.size * nodes
+        piece_speed = speeds[:count].reshape(widths.size, nodes)
+        start_speed, end_speed = np.split(speeds[count:], 2)
+        pieces = piece_speed @ _gauss_legendre(nodes)[1] * widths / 2.0
         s = np.concatenate(([0.0], np.cumsum(pieces)))
-        return cls(u=u, s=s, speed=np.append(start_speed, end_speed[-1]), end_speed=end_speed)
+        return cls(u=u.copy(), s=s, speed=np.append(start_speed, end_speed[-1]),
+                   end_speed=end_speed)
 
     def stretched(self, factor: float) -> ArcLengthTable:
         """The table of this curve scaled by ``factor`` about any point (its lengths and
@@ -163,10 +158,9 @@ class ArcLengthTable:
         chord = np.diff(self.s)
         m0 = self.speed[:-1] * width
         m1 = self._end_speed * width
-        positive = chord > 0.0
-        inverse_chord = np.where(positive, 1.0 / np.where(positive, chord, 1.0), 0.0)
-        n0 = np.clip(np.where(m0 > 0.0, chord / np.where(m0 > 0.0, m0, 1.0), 0.0), 0.0, 3.0)
-        n1 = np.clip(np.where(m1 > 0.0, chord / np.where(m1 > 0.0, m1, 1.0), 0.0), 0.0, 3.0)
+        inverse_chord = _ratio(1.0, chord)
+        n0 = np.clip(_ratio(chord, m0), 0.0, 3.0)
+        n1 = np.clip(_ratio(chord, m1), 0.0, 3.0)
         a2, a3 = 3.0 * chord - 2.0 * m0 - m1, m0 + m1 - 2.0 * chord
         return np.stack((
             self.s[:-1], inverse_chord,
@@ -177,9 +171,40 @@ class ArcLengthTable:
         ))
 
 
+@lru_cache(maxsize=64)
+def _quadrature(breakpoints: bytes, subdivisions: int,
+                nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where ``ArcLengthTable.from_speed`` measures the speed, from the breakpoints alone
+    (the same for every curve of a point count and order: cached, read-only): the table's
+    ``u`` (M,) (``subdivisions`` equal pieces a span), its interval widths (M-1,) and the
+    queries: the ``nodes`` Gauss-Legendre nodes of every interval, then each interval's
+    start and end a hair (1e-9 of its width) inside it, on its own piece."""
+    spans = np.frombuffer(breakpoints, dtype=float)
+    fractions = np.linspace(0.0, 1.0, subdivisions + 1)[:-1]
+    starts = (spans[:-1, None] + np.diff(spans)[:, None] * fractions).ravel()
+    u = np.append(starts, spans[-1])
+    widths = np.diff(u)
+    gauss_nodes, _ = _gauss_legendre(nodes)
+    samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
+    inside = (u[:-1] + 1e-9 * widths, u[1:] - 1e-9 * widths)
+    queries = np.concatenate((samples.ravel(), *inside))
+    for array in (u, widths, queries):
+        array.flags.writeable = False
+    return u, widths, queries
+
+
 @cache
 def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
     return np.polynomial.legendre.leggauss(nodes)
+
+
+def _ratio(numerator, denominator: np.ndarray) -> np.ndarray:
+    """``numerator / denominator`` where the denominator is positive, else 0 (the quotient
+    alone when every one is: the same numbers, no masking)."""
+    positive = denominator > 0.0
+    if positive.all():
+        return numerator / denominator
+    return np.where(positive, numerator / np.where(positive, denominator, 1.0), 0.0)
 
 
 def _hermite(s0, s1, m0, m1, t):
