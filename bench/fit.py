@@ -11,7 +11,8 @@ and with a leading T-pose frame whose root sits 1.4 m away) and the shared clips
 (``bench/clips.py``, T-pose frames dropped as the add-on drops them).
 
 Before: the cubic polynomial at the polynomial rule's control points (the default until
-now) and the direct B-spline at 16 points (its default). After: Auto.
+now) and the direct B-spline at 16 points (its default). After: Auto, with the knots it
+picked (uniform, or adaptive: ``core.adaptive_knots``).
 """
 
 from __future__ import annotations
@@ -84,8 +85,8 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
     clips = generated() + clips
     after = Table(
         "Default fit (Auto): % of a leg",
-        ["clip", "leg m", "points", "cap", "RMS", "max", "start gap", "end gap", "verdict",
-         "fit ms"],
+        ["clip", "leg m", "points", "cap", "knots", "RMS", "max", "start gap", "end gap",
+         "verdict", "fit ms"],
     )
     before = Table(
         "Before (the old defaults) and after: RMS / max / start gap / end gap, % of a leg",
@@ -98,7 +99,8 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
         auto = _fit(track, leg, "AUTO", None, fps)
         elapsed = 1e3 * (time.perf_counter() - start)
         quality = auto.quality
-        after.add(name, leg, auto.control_points, quality.point_cap, *_cells(quality),
+        knots = "adaptive" if auto.choice is not None and auto.choice.adaptive else "uniform"
+        after.add(name, leg, auto.control_points, quality.point_cap, knots, *_cells(quality),
                   _status(quality), round(elapsed, 1))
         if not quality.good:
             poor.append(f"- *{name}*: {quality.verdict}")
@@ -117,7 +119,10 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
     after.notes = [
         f"Bounds: RMS ≤ {100 * BOUNDS.rms:g}%, max ≤ {100 * BOUNDS.max:g}%, ends ≤ "
         f"{100 * BOUNDS.end_gap:g}% of a leg (thigh + shin). Cap: one control point per leg "
-        "of travel plus 6 (at most 64). Auto hugs "
+        "of travel plus 6 (at most 64). Knots: uniform, or where no uniform count within "
+        "the cap hugs, adaptive (`core.adaptive_knots`: the frames' parameter spread by the "
+        "path's travel and turning and corrected to each frame's closest point, within half "
+        "a knot span of its time). Auto hugs "
         f"{hugged} of {len(auto_rows)} clips. Verdicts where the path is not a fair "
         "abstraction of the motion:" + ("" if poor else " none."),
         *([""] + poor if poor else []),

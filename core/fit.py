@@ -12,9 +12,12 @@
   ends, so they are fixed and the inner points solved by least squares), with the fewest
   control points ``K`` for which the path hugs the root (``core.fit_quality.BOUNDS``:
   RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
-  6. Knots stay uniform: Blender's NURBS have no knot vector of their own, and the path
-  parameter is the frame's normalized time (``TIME`` progress reads it), so adaptive knots
-  could not be drawn.
+  6, with uniform knots. Where no uniform count within that cap hugs, the fewest points
+  that hug with adaptive knots (``core.adaptive_knots``): Blender's NURBS have uniform
+  knots only, so the adaptivity is in the frames' parameter (spread by the path's travel
+  and turning, then moved to each frame's closest point, within half a knot span of its
+  normalized time) and the curve stays a plain clamped uniform NURBS. A clip that hugs
+  with uniform knots keeps them.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
 heights stay in the residual. Errors are distances from the root to the path (its
@@ -30,7 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import bspline
+from . import adaptive_knots, bspline
 from .arc_length import ArcLengthTable
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
 from .fit_quality import BOUNDS, FitQuality, estimated_leg_length, fit_error, measure
@@ -441,6 +444,70 @@ def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
     return _holding_folds(fit, stands, plain)
 
 
+def _through_ends_at(u: np.ndarray, target: np.ndarray, control_points: int, order: int,
+                     follow_height: bool, floor_height: float,
+                     smoothing: float) -> NurbsCurve:
+    """The B-spline fitted to ``target`` (N, 3) at parameters ``u`` (N,), through its
+    first and last rows (``u`` 0 and 1). The least squares does not depend on the order of
+    the samples: unsorted ``u`` (a corrected parameter) is sorted first, so the system is
+    summed per knot span (``BSplineSystem``)."""
+    ends = target[[0, -1]]
+    if np.any(u[1:] < u[:-1]):
+        order_of = np.argsort(u, kind="stable")
+        u, target = u[order_of], target[order_of]
+    control = _least_squares_control(u, target, control_points, order, smoothing, ends=ends)
+    if not follow_height:
+        control[:, 2] = floor_height
+    return NurbsCurve(control, order=order)
+
+
+def _adaptive_through_ends(moving: RootTrack, control_points: int, order: int,
+                           follow_height: bool, floor_height: float, smoothing: float,
+                           leg_length: float) -> tuple[NurbsCurve, np.ndarray]:
+    """The fit through the ends with adaptive knots (``core.adaptive_knots``) and the
+    frames' parameters (N,) it was fitted at: spread by the path's complexity, then
+    ``CORRECTIONS`` times moved to each frame's closest point and fitted again."""
+    u = moving.time_parameter
+    spans = adaptive_knots.knot_spans(control_points, order)
+    target = _ground(moving.positions, follow_height, floor_height)
+    v = adaptive_knots.complexity_parameter(u, moving.positions, leg_length, spans)
+    curve = _through_ends_at(v, target, control_points, order, follow_height, floor_height,
+                             smoothing)
+    for _ in range(adaptive_knots.CORRECTIONS):
+        v = adaptive_knots.corrected_parameter(curve, moving.positions, v, u, spans)
+        curve = _through_ends_at(v, target, control_points, order, follow_height,
+                                 floor_height, smoothing)
+    return curve, v
+
+
+def _miss(frames: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> float:
+    """How many times the bounds (``BOUNDS``, ``leg`` units) the fit's error is: it hugs
+    at 1 or less."""
+    rms, worst = fit_error(frames, curve, follow_height)
+    return max(rms / (BOUNDS.rms * leg), worst / (BOUNDS.max * leg))
+
+
+def adaptive_fit(moving: RootTrack, control_points: int, leg: float, order: int = 4,
+                 follow_height: bool = False, floor_height: float = 0.0) -> NurbsCurve | None:
+    """The fit through the ends of ``control_points`` points with adaptive knots
+    (``_adaptive_through_ends``) when it hugs ``moving`` (a track from its motion start),
+    else None. A track longer than ``AUTO_SEARCH_FRAMES`` is fitted on Auto's searched
+    frames (``_search_track``) and their parameters interpolated to all frames for one fit
+    there, kept when that hugs too. Without stand rows: the corrected parameter already
+    gathers a stand's frames at their closest point."""
+    searched = _search_track(moving)
+    heights = (order, follow_height, floor_height, 1e-6)
+    curve, v = _adaptive_through_ends(searched, control_points, *heights, leg)
+    if _miss(searched, curve, leg, follow_height) > 1.0:
+        return None
+    if searched is moving:
+        return curve
+    v = np.interp(moving.time_parameter, searched.time_parameter, v)
+    target = _ground(moving.positions, follow_height, floor_height)
+    curve = _through_ends_at(v, target, control_points, *heights)
+    return curve if _miss(moving, curve, leg, follow_height) <= 1.0 else None
+
+
 def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
     """The most control points Auto may use: one per leg of travel plus 6 (at most 64,
     at most one per frame, at least the order)."""
@@ -459,6 +526,7 @@ class AutoChoice:
     curve: NurbsCurve
     cap: int
     needed: int
+    adaptive: bool = False  # the curve is fitted with adaptive knots (core.adaptive_knots)
 
     @property
     def hugs(self) -> bool:
@@ -485,8 +553,11 @@ def auto_fit(
 
     Counts are tried from the order up, so every smaller count misses a bound (errors do
     not fall strictly with the count on uniform knots: no bisection). When the cap misses
-    too, the count that would hug is looked for up to 64 (for the verdict's advice) and the
-    cap's fit is returned. ``leg_length`` None: the root's height above the floor.
+    too, the fewest points up to the cap that hug with adaptive knots (``adaptive_fit``,
+    tried where the uniform fit missed by at most ``adaptive_knots.PROMISING`` times the
+    bounds; ``AutoChoice.adaptive``); when none does, the count that would hug with
+    uniform knots is looked for up to 64 (for the verdict's advice) and the cap's uniform
+    fit is returned. ``leg_length`` None: the root's height above the floor.
     """
     leg = estimated_leg_length(track, floor_height) if leg_length is None else leg_length
     if not leg > 0.0:
@@ -537,6 +608,13 @@ def auto_fit(
                 AutoChoice(cap, capped, cap, count)
         if count == cap:
             capped = curve
+            for tried in range(order, cap + 1):  # no uniform count hugs: adaptive knots
+                plain = plain_fits[(id(searched), tried)]
+                if _miss(searched, plain, leg, follow_height) > adaptive_knots.PROMISING:
+                    continue
+                spread = adaptive_fit(moving, tried, leg, order, follow_height, floor_height)
+                if spread is not None:
+                    return AutoChoice(tried, spread, cap, tried, adaptive=True)
     return AutoChoice(cap, capped, cap, 0)
 
 
@@ -616,12 +694,8 @@ def fit_path(
         choice = auto_fit(track, leg_length, order, follow_height, floor_height, fps)
         curve, control_points = choice.curve, choice.control_points
     elif method == AUTO:
-        curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
-                                 fps=fps, leg_length=stand_leg)
-        if stand_leg is not None and not _hugs(track, curve, stand_leg, follow_height):
-            plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
-            if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
-                curve = plain
+        curve = auto_fit_at(track, control_points, leg_length, order, follow_height,
+                            floor_height, fps)
     elif control_points is None:
         control_points = default_control_points(track, order, method=method)
     if method == POLYNOMIAL:
@@ -655,6 +729,36 @@ def fit_path(
         warnings.warn(note, stacklevel=2)
     return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
                    len(curve.points), quality, choice)
+
+
+def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None = None,
+                order: int = 4, follow_height: bool = False, floor_height: float = 0.0,
+                fps: float | None = None) -> NurbsCurve:
+    """Auto's curve of ``control_points`` points, the one ``auto_fit`` picks at that count
+    (a path file's recorded count refits to it): the fit through the ends held still where
+    the root stands (with ``fps``); where that misses a bound, the fit without stand rows;
+    where that misses too by at most ``adaptive_knots.PROMISING`` times the bounds (on
+    Auto's searched frames, as ``auto_fit`` gates it), the adaptive-knot fit
+    (``adaptive_fit``) when it hugs; else the uniform one. ``leg_length`` None: the
+    root's height above the floor (none: uniform)."""
+    stand_leg = _stand_height(track, leg_length, floor_height)
+    curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
+                             fps=fps, leg_length=stand_leg if fps is not None else None)
+    if stand_leg is None or _hugs(track, curve, stand_leg, follow_height):
+        return curve
+    if fps is not None:
+        plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
+        if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
+            return plain
+    moving = track.from_motion_start()
+    searched = _search_track(moving)  # the gate auto_fit tries adaptive knots behind
+    plain = _fit_moving_through_ends(searched, control_points, order, follow_height,
+                                     floor_height, 1e-6)
+    if _miss(searched, plain, stand_leg, follow_height) > adaptive_knots.PROMISING:
+        return curve
+    spread = adaptive_fit(moving, control_points, stand_leg, order, follow_height,
+                          floor_height)
+    return curve if spread is None else spread
 
 
 def _hugs(track: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> bool:
