@@ -12,12 +12,13 @@
   ends, so they are fixed and the inner points solved by least squares), with the fewest
   control points ``K`` for which the path hugs the root (``core.fit_quality.BOUNDS``:
   RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
-  6, with uniform knots. Where no uniform count within that cap hugs, the fewest points
-  that hug with adaptive knots (``core.adaptive_knots``): Blender's NURBS have uniform
-  knots only, so the adaptivity is in the frames' parameter (spread by the path's travel
-  and turning, then moved to each frame's closest point, within half a knot span of its
-  normalized time) and the curve stays a plain clamped uniform NURBS. A clip that hugs
-  with uniform knots keeps them.
+  6, with uniform knots. With ``AUTO_ADAPTIVE_KNOTS`` (off: see there), where no uniform
+  count within that cap hugs, the fewest points that hug with adaptive knots
+  (``core.adaptive_knots``): Blender's NURBS have uniform knots only, so the adaptivity
+  is in the frames' parameter (spread by the path's travel and turning, then moved to
+  each frame's closest point, within half a knot span of its normalized time) and the
+  curve stays a plain clamped uniform NURBS. A clip that hugs with uniform knots keeps
+  them.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
 heights stay in the residual. Errors are distances from the root to the path (its
@@ -48,6 +49,12 @@ METHODS = (AUTO, POLYNOMIAL, BSPLINE)
 MAX_CONTROL_POINTS = 64  # the add-on's and the CLI's Control Points limit
 AUTO_EXTRA_POINTS = 6  # Auto: at most one control point per leg of travel plus these
 AUTO_SEARCH_FRAMES = 8192  # Auto tries counts on at most this many evenly spaced frames
+# Auto's adaptive knots where no uniform count within the cap hugs. Off: on the 30 s dance
+# (the one clip they would change) the hugging curve carries the dancer's steps back and
+# forth, its bound path point sweeps round them up to 2.3x faster than the root with the
+# residual sweeping back, and any edit breaks that cancellation (the edit grid: Projected
+# 93 of 125 edits over 1.3x, worst 2.68x; Arc Length 21, 1.39x; uniform knots: 0 and 0).
+AUTO_ADAPTIVE_KNOTS = False
 NURBS = "NURBS"
 BEZIER = "BEZIER"
 CURVE_TYPES = (NURBS, BEZIER)
@@ -553,11 +560,12 @@ def auto_fit(
 
     Counts are tried from the order up, so every smaller count misses a bound (errors do
     not fall strictly with the count on uniform knots: no bisection). When the cap misses
-    too, the fewest points up to the cap that hug with adaptive knots (``adaptive_fit``,
-    tried where the uniform fit missed by at most ``adaptive_knots.PROMISING`` times the
-    bounds; ``AutoChoice.adaptive``); when none does, the count that would hug with
-    uniform knots is looked for up to 64 (for the verdict's advice) and the cap's uniform
-    fit is returned. ``leg_length`` None: the root's height above the floor.
+    too, with ``AUTO_ADAPTIVE_KNOTS`` the fewest points up to the cap that hug with
+    adaptive knots (``adaptive_fit``, tried where the uniform fit missed by at most
+    ``adaptive_knots.PROMISING`` times the bounds; ``AutoChoice.adaptive``); when none
+    does, the count that would hug with uniform knots is looked for up to 64 (for the
+    verdict's advice) and the cap's uniform fit is returned. ``leg_length`` None: the
+    root's height above the floor.
     """
     leg = estimated_leg_length(track, floor_height) if leg_length is None else leg_length
     if not leg > 0.0:
@@ -598,6 +606,18 @@ def auto_fit(
             found = found and hugs(moving, curve)
         return curve, found
 
+    def fewest_adaptive() -> AutoChoice | None:
+        """No uniform count within the cap hugs: the fewest that do with adaptive knots,
+        tried where the uniform fit (without stands) missed by at most ``PROMISING``."""
+        for count in range(order, cap + 1):
+            plain = plain_fits[(id(searched), count)]
+            if _miss(searched, plain, leg, follow_height) > adaptive_knots.PROMISING:
+                continue
+            spread = adaptive_fit(moving, count, leg, order, follow_height, floor_height)
+            if spread is not None:
+                return AutoChoice(count, spread, cap, count, adaptive=True)
+        return None
+
     capped = None
     for count in range(order, limit + 1):
         curve, found = attempt(count, stands)
@@ -608,13 +628,8 @@ def auto_fit(
                 AutoChoice(cap, capped, cap, count)
         if count == cap:
             capped = curve
-            for tried in range(order, cap + 1):  # no uniform count hugs: adaptive knots
-                plain = plain_fits[(id(searched), tried)]
-                if _miss(searched, plain, leg, follow_height) > adaptive_knots.PROMISING:
-                    continue
-                spread = adaptive_fit(moving, tried, leg, order, follow_height, floor_height)
-                if spread is not None:
-                    return AutoChoice(tried, spread, cap, tried, adaptive=True)
+            if AUTO_ADAPTIVE_KNOTS and (adaptive := fewest_adaptive()) is not None:
+                return adaptive
     return AutoChoice(cap, capped, cap, 0)
 
 
@@ -737,10 +752,11 @@ def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None 
     """Auto's curve of ``control_points`` points, the one ``auto_fit`` picks at that count
     (a path file's recorded count refits to it): the fit through the ends held still where
     the root stands (with ``fps``); where that misses a bound, the fit without stand rows;
-    where that misses too by at most ``adaptive_knots.PROMISING`` times the bounds (on
-    Auto's searched frames, as ``auto_fit`` gates it), the adaptive-knot fit
-    (``adaptive_fit``) when it hugs; else the uniform one. ``leg_length`` None: the
-    root's height above the floor (none: uniform)."""
+    where that misses too (with ``AUTO_ADAPTIVE_KNOTS``) by at most
+    ``adaptive_knots.PROMISING`` times the bounds (on Auto's searched frames, as
+    ``auto_fit`` gates it), the adaptive-knot fit (``adaptive_fit``) when it hugs; else
+    the uniform one. ``leg_length`` None: the root's height above the floor (none:
+    uniform)."""
     stand_leg = _stand_height(track, leg_length, floor_height)
     curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
                              fps=fps, leg_length=stand_leg if fps is not None else None)
@@ -750,6 +766,8 @@ def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None 
         plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
         if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
             return plain
+    if not AUTO_ADAPTIVE_KNOTS:
+        return curve
     moving = track.from_motion_start()
     searched = _search_track(moving)  # the gate auto_fit tries adaptive knots behind
     plain = _fit_moving_through_ends(searched, control_points, order, follow_height,

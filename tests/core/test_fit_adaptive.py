@@ -1,9 +1,10 @@
-"""Auto's adaptive knots (``core.adaptive_knots``): where no uniform count within the cap
-hugs, the frames' curve parameter is spread by the path and corrected to each frame's
-closest point, and the fit hugs within the cap, on a plain clamped uniform NURBS; a
-track that hugs with uniform knots within the cap keeps them, exactly. A path file's
-recorded count refits to the curve Auto picked. The shared-clip tests skip without
-../shared/mocap."""
+"""Auto's adaptive knots (``core.adaptive_knots``, behind ``core.fit.AUTO_ADAPTIVE_KNOTS``:
+off by default, on in this module but for the test that they are off by default): where
+no uniform count within the cap hugs, the frames' curve parameter is spread by the path
+and corrected to each frame's closest point, and the fit hugs within the cap, on a plain
+clamped uniform NURBS; a track that hugs with uniform knots within the cap keeps them,
+exactly. A path file's recorded count refits to the curve Auto picked. The shared-clip
+tests skip without ../shared/mocap."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import warnings
 import numpy as np
 import pytest
 
-from core import adaptive_knots, bspline
+from core import adaptive_knots, bspline, fit
 from core.curves import NurbsCurve
 from core.fit import (
     AUTO_SEARCH_FRAMES,
@@ -36,6 +37,32 @@ FPS = 30.0  # walk_track's frame rate: Auto holds the curve still at its pause
 @pytest.fixture(scope="module")
 def walk():
     return walk_track()
+
+
+DEFAULT_ADAPTIVE = fit.AUTO_ADAPTIVE_KNOTS  # as imported, before the fixture turns it on
+
+
+@pytest.fixture(autouse=True)
+def adaptive(monkeypatch):
+    """Adaptive knots on (the test that they are off by default sets them back)."""
+    monkeypatch.setattr(fit, "AUTO_ADAPTIVE_KNOTS", True)
+
+
+def test_adaptive_knots_are_off_by_default(walk, monkeypatch):
+    """Off (``AUTO_ADAPTIVE_KNOTS``: the edit grid on the long dance): the U-turn that
+    uniform knots cannot hug within the cap gets the cap's uniform fit, at Auto's count and
+    at a recorded one."""
+    assert DEFAULT_ADAPTIVE is False
+    monkeypatch.setattr(fit, "AUTO_ADAPTIVE_KNOTS", DEFAULT_ADAPTIVE)
+    track, leg = walk
+    u_turn = turned(track, 180.0, 0.3)
+    cap = auto_point_cap(u_turn, leg)
+    choice = auto_fit(u_turn, leg)
+    assert not choice.adaptive and not choice.hugs and choice.control_points == cap
+    np.testing.assert_array_equal(choice.curve.points, fit_through_ends(u_turn, cap).points)
+    again = fit_path(u_turn, control_points=cap, leg_length=leg)
+    np.testing.assert_array_equal(again.curve.points, choice.curve.points)
+
 
 
 def uniform_needs(track: RootTrack, leg: float) -> int:
