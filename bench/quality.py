@@ -151,7 +151,8 @@ def identity_table(loaded: list[clip_io.Clip], results: Results) -> tuple[Table,
             cells = []
             worst = 0.0
             for mode in PROGRESS_MODES:
-                solved = solve(bind(clip.track, fit.curve, mode, fps=clip.fps), fit.curve)
+                solved = solve(bind(clip.track, fit.curve, mode, fps=clip.fps,
+                                    parameter_frames=fit.parameter_frames), fit.curve)
                 position = float(np.abs(solved.positions - clip.track.positions).max())
                 angle = float(rotation_angle(solved.rotations, clip.track.rotations).max())
                 worst = max(worst, position / extent, angle)
@@ -193,7 +194,8 @@ def bend_table(loaded: list[clip_io.Clip], results: Results) -> Table:
             bent = NurbsCurve(bend_points(fit.curve.points), order=ORDER)
             old_distance = float(distance_to_path(track.positions, fit.curve).mean())
             for mode in PROGRESS_MODES:
-                binding = bind(track, fit.curve, mode, fps=clip.fps)
+                binding = bind(track, fit.curve, mode, fps=clip.fps,
+                               parameter_frames=fit.parameter_frames)
                 solved = solve(binding, bent)
                 speed = horizontal_speed(solved.positions, clip.fps)
                 median = p95 = float("nan")
@@ -265,7 +267,8 @@ def drift_tables(loaded: list[clip_io.Clip], results: Results) -> list[Table]:
             cells = []
             where = ""
             for mode in PROGRESS_MODES:
-                solved = solve(bind(track, fit.curve, mode, fps=clip.fps), bent)
+                solved = solve(bind(track, fit.curve, mode, fps=clip.fps,
+                                    parameter_frames=fit.parameter_frames), bent)
                 drift = np.array([run_drift(solved.positions, a, b) for a, b in standing])
                 excess = drift - source
                 results[clip.name].drift[(method, mode)] = float(excess.max()) / leg

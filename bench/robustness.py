@@ -43,10 +43,12 @@ QUICK_EDITS = ("scale 0.6", "scale 1.7", "bend 90°", "drag middle point", "turn
 
 
 def default_fit(clip: clip_io.Clip):
+    """The clip's Auto fit at its default count (``PathFit``: the curve and, with adaptive
+    knots, the parameter frames its bindings read)."""
     points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return fit_path(clip.track, 3, points, 4).curve
+        return fit_path(clip.track, 3, points, 4)
 
 
 def generated_walk() -> clip_io.Clip:
@@ -61,8 +63,11 @@ def ratio_table(clips: list[clip_io.Clip], edit_names) -> tuple[Table, dict]:
     worst = {mode: (0.0, "") for mode in PROGRESS_MODES}
     for clip in clips:
         body = edits.Body.of(clip)
-        curve = default_fit(clip)
-        bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps) for mode in PROGRESS_MODES}
+        fitted = default_fit(clip)
+        curve = fitted.curve
+        bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps,
+                               parameter_frames=fitted.parameter_frames)
+                    for mode in PROGRESS_MODES}
         for name in edit_names:
             edited = NurbsCurve(edits.EDITS[name](curve.points, clip.leg_length), order=4)
             cells = []
@@ -116,7 +121,8 @@ def drift_table(clips: list[clip_io.Clip]) -> tuple[Table, float]:
     worst = -np.inf
     for clip in clips:
         rig = Rig.of(clip)
-        curve = default_fit(clip)
+        fitted = default_fit(clip)
+        curve = fitted.curve
         legs = []
         for leg, contact in zip(rig.legs, rig.contacts, strict=True):
             ankle = rig.source_world[:, leg.ankle, :3, 3]
@@ -124,7 +130,8 @@ def drift_table(clips: list[clip_io.Clip]) -> tuple[Table, float]:
             legs.append((leg, parts, contact_drifts(rig.source_world, leg.ankle, parts)))
         rows = {name: [] for name in FOOT_EDITS}
         for mode in PROGRESS_MODES:
-            binding = bind(clip.track, curve, mode, fps=clip.fps)
+            binding = bind(clip.track, curve, mode, fps=clip.fps,
+                           parameter_frames=fitted.parameter_frames)
             plan = rig.plan(binding, curve, clip.fps)
             for name in FOOT_EDITS:
                 edited = NurbsCurve(edits.EDITS[name](curve.points, clip.leg_length), order=4)

@@ -1,29 +1,32 @@
-"""Adaptive knots that Blender can hold: the frames' curve parameter spread by the path.
+"""Adaptive knots that Blender can hold: the frames' curve parameter, corrected.
 
 Blender's NURBS have uniform knots only (Endpoint: clamped uniform), so a fit cannot put
-more knots where the path turns. Instead the fit puts more *frames' parameter* there: each
-frame gets a parameter ``v_f`` (the ``u`` it is fitted at) that runs faster than its
-normalized time ``t_f`` where the root's ground track is complex and slower where it is
-plain. A B-spline with uniform knots in ``v`` is, as a function of time, one with its
-knots at ``t = v^-1(i / S)``: dense where the path turns, and the curve is an ordinary
-clamped uniform NURBS.
+more knots where the path turns. Instead the fit moves the *frames' parameter*: each frame
+gets a parameter ``v_f`` (the ``u`` it is fitted at) in place of its normalized time
+``t_f``. A B-spline with uniform knots in ``v`` is, as a function of time, one with its
+knots at ``t = v^-1(i / S)``: where the frames' parameter runs fast, knots are dense in
+time, and the curve is an ordinary clamped uniform NURBS.
 
-1. ``complexity_parameter``: ``v`` is the cumulative share of time (``BLEND``) and of the
-   root's complexity: horizontal travel in legs plus ``TURN_WEIGHT`` legs per radian of
-   heading change of the ground track (box-averaged over ``SMOOTH_SPANS`` of a span, so a
-   step's sway is not a turn; where the root stands its sway's heading wanders, so the
-   parameter spreads there too: knots where the path stops).
-2. ``corrected_parameter`` (parameter correction, Hoschek 1988): each frame's ``v`` moves
-   to its closest point on the fitted curve (the local descent of PROJECTED progress),
-   and the curve is fitted again: the least squares then measures what the hug measure
-   does, the distance to the path, not to where the frame's time sits on it.
-
-Every ``v`` stays within ``SHIFT`` knot spans of ``t_f`` (``bounded``): the binding finds
-a frame's path point by descent from its normalized time (``core.progress``, window of
-two spans), and so does the hug measure (``core.fit_quality.fit_error``), so a fit whose
-parameters strayed further would be judged, and bound, on another branch of the path.
-TIME and ARC_LENGTH progress read the path at the frame's time: on such a fit the frame's
-path point then leads or lags its fitted point by at most ``SHIFT`` of a span.
+1. Parameter correction (Hoschek 1988, ``corrected_parameter``): the fit at the frames'
+   times; then each frame's ``v`` moves to its closest point on that curve (the local
+   descent of PROJECTED progress) and the curve is fitted again, ``CORRECTIONS`` times.
+   The least squares then measures what the hug measure does, the distance to the path,
+   not to where the frame's time sits on it: the parameter runs fast where the root
+   sweeps round a hairpin in a few frames and slow where it lingers.
+   Every ``v`` stays within ``SHIFT`` knot spans of ``t_f`` (``bounded``): the hug
+   measure (``core.fit_quality.fit_error``) finds a frame's closest point by descent from
+   its normalized time (window of two spans), so a fit whose parameters strayed further
+   would be judged on another branch of the path.
+2. ``smoothed_parameter``: after each correction the parameter is box-averaged over
+   ``CORRECTED_SPANS`` of a span and made non-decreasing: a closest point jumps from one
+   side of a sharp turn to the other, and a parameter that jumps carries the jump into
+   the frame's path point on any edit of the curve.
+3. ``parameter_frames``: the parameter is kept as the frames (``SAMPLES_PER_SPAN`` a knot
+   span) at which it reaches evenly spaced values, and read back at any frame by linear
+   interpolation (``frame_parameter``): the last fit is made at that parameter, and the
+   binding reads the path at it (``core.solve.bind``: TIME, ARC_LENGTH and the
+   projection's start read the frame's own point of the fit, not its normalized time).
+   A few dozen numbers a binding can store, the same for any subset of the frames.
 """
 
 from __future__ import annotations
@@ -32,12 +35,12 @@ import numpy as np
 
 from .progress import project_onto_curve
 
-BLEND = 0.5  # share of the parameter spread by time (the rest by the path's complexity)
-TURN_WEIGHT = 1.0  # legs of travel one radian of turning counts as
-SMOOTH_SPANS = 0.25  # the ground track is box-averaged over this share of a knot span
 SHIFT = 0.5  # knot spans: the most a frame's parameter moves from its normalized time
-CORRECTIONS = 3  # parameter corrections after the first adaptive fit
+CORRECTIONS = 5  # parameter corrections after the fit at the frames' times
 PROJECTION_STEPS = 4  # descent steps of each correction (it starts at the last closest point)
+CORRECTED_SPANS = 0.25  # knot spans: the box a corrected parameter is averaged over
+SAMPLES_PER_SPAN = 4  # the parameter's frames kept per knot span (``parameter_frames``)
+TIME_SHARE = 0.02  # of the kept parameter that is the frame's time: it rises strictly
 PROMISING = 3.0  # tried at a count whose uniform fit misses the bounds by at most this
 # factor (on the benchmark's clips adaptive knots came at most about 3x closer)
 
@@ -67,31 +70,6 @@ def _box(points: np.ndarray, width: int) -> np.ndarray:
     return (total[width:] - total[:-width]) / width
 
 
-def complexity_parameter(u: np.ndarray, positions: np.ndarray, leg_length: float,
-                         spans: int) -> np.ndarray:
-    """Each frame's parameter (N,) spread by the ground track's travel and turning.
-
-    With ``g`` the box-averaged ground track, per step ``c_f = |g_{f+1} - g_f| / leg +
-    TURN_WEIGHT |angle(g_f - g_{f-1}, g_{f+1} - g_f)|`` and the step's share
-    ``d_f = BLEND dt_f + (1 - BLEND) c_f / sum(c)``; ``v`` is the normalized cumulative
-    sum of ``d``, ``bounded`` about ``u``. ``u``: normalized times (N,), sorted.
-    """
-    u = np.asarray(u, dtype=float)
-    width = max(1, int(round(SMOOTH_SPANS * len(u) / spans)))
-    ground = _box(np.asarray(positions, dtype=float)[:, :2], width)
-    step = np.diff(ground, axis=0)
-    travel = np.linalg.norm(step, axis=1)
-    cross = step[:-1, 0] * step[1:, 1] - step[:-1, 1] * step[1:, 0]
-    dot = np.einsum("ij,ij->i", step[:-1], step[1:])
-    turn = np.concatenate(([0.0], np.abs(np.arctan2(cross, dot))))
-    complexity = travel / leg_length + TURN_WEIGHT * turn
-    share = np.diff(u)
-    if complexity.sum() > 0.0:
-        share = BLEND * share + (1.0 - BLEND) * complexity / complexity.sum()
-    v = np.concatenate(([0.0], np.cumsum(share)))
-    return bounded(v / v[-1], u, spans)
-
-
 def corrected_parameter(curve, positions: np.ndarray, v: np.ndarray, u: np.ndarray,
                         spans: int) -> np.ndarray:
     """Each frame's parameter moved to its closest point on ``curve`` (horizontal local
@@ -99,3 +77,32 @@ def corrected_parameter(curve, positions: np.ndarray, v: np.ndarray, u: np.ndarr
     ``bounded`` about its normalized time ``u``."""
     projected = project_onto_curve(curve, positions, v, 2.0 / spans, PROJECTION_STEPS)
     return bounded(projected, u, spans)
+
+
+def smoothed_parameter(v: np.ndarray, spans: int) -> np.ndarray:
+    """``v`` (N,) box-averaged over ``CORRECTED_SPANS`` of a knot span, made
+    non-decreasing (running maximum) and rescaled to run from 0 to 1."""
+    width = max(1, int(round(CORRECTED_SPANS * len(v) / spans)))
+    averaged = np.maximum.accumulate(_box(np.asarray(v, dtype=float)[:, None], width)[:, 0])
+    extent = averaged[-1] - averaged[0]
+    return (averaged - averaged[0]) / extent if extent > 0.0 else np.linspace(0.0, 1.0, len(v))
+
+
+def parameter_frames(v: np.ndarray, u: np.ndarray, frames: np.ndarray, spans: int) -> np.ndarray:
+    """The frames (M,) at which the parameter ``v`` (N,, non-decreasing from 0 to 1) of
+    the frames ``frames`` (N,, normalized times ``u``) reaches ``j / (M - 1)``,
+    ``M = SAMPLES_PER_SPAN spans + 1``: ``v`` blended with ``TIME_SHARE`` of ``u`` so that
+    it rises strictly, then inverted by linear interpolation. ``frame_parameter`` reads it
+    back."""
+    rising = ((1.0 - TIME_SHARE) * np.asarray(v, dtype=float)
+              + TIME_SHARE * np.asarray(u, dtype=float))
+    levels = np.linspace(0.0, 1.0, SAMPLES_PER_SPAN * spans + 1)
+    return np.interp(levels, rising, np.asarray(frames, dtype=float))
+
+
+def frame_parameter(frames: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """The curve parameter (N,) of ``frames`` under the parameter frames ``kept`` (M,,
+    ``parameter_frames``): ``j / (M - 1)`` at ``kept[j]``, linear between, 0 before the
+    first and 1 after the last."""
+    kept = np.asarray(kept, dtype=float)
+    return np.interp(np.asarray(frames, dtype=float), kept, np.linspace(0.0, 1.0, len(kept)))

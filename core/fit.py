@@ -12,13 +12,13 @@
   ends, so they are fixed and the inner points solved by least squares), with the fewest
   control points ``K`` for which the path hugs the root (``core.fit_quality.BOUNDS``:
   RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
-  6, with uniform knots. With ``AUTO_ADAPTIVE_KNOTS`` (off: see there), where no uniform
-  count within that cap hugs, the fewest points that hug with adaptive knots
-  (``core.adaptive_knots``): Blender's NURBS have uniform knots only, so the adaptivity
-  is in the frames' parameter (spread by the path's travel and turning, then moved to
-  each frame's closest point, within half a knot span of its normalized time) and the
-  curve stays a plain clamped uniform NURBS. A clip that hugs with uniform knots keeps
-  them.
+  6, with uniform knots. Where no uniform count within that cap hugs, the fewest points
+  that hug with adaptive knots (``core.adaptive_knots``): Blender's NURBS have uniform
+  knots only, so the adaptivity is in the frames' parameter (spread by the path's travel
+  and turning, moved to each frame's closest point and smoothed) and the curve stays a
+  plain clamped uniform NURBS; the fit's parameter frames (``PathFit.parameter_frames``)
+  go with it to the binding, which reads the path at each frame's parameter
+  (``core.solve.bind``). A clip that hugs with uniform knots keeps them.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
 heights stay in the residual. Errors are distances from the root to the path (its
@@ -49,12 +49,6 @@ METHODS = (AUTO, POLYNOMIAL, BSPLINE)
 MAX_CONTROL_POINTS = 64  # the add-on's and the CLI's Control Points limit
 AUTO_EXTRA_POINTS = 6  # Auto: at most one control point per leg of travel plus these
 AUTO_SEARCH_FRAMES = 8192  # Auto tries counts on at most this many evenly spaced frames
-# Auto's adaptive knots where no uniform count within the cap hugs. Off: on the 30 s dance
-# (the one clip they would change) the hugging curve carries the dancer's steps back and
-# forth, its bound path point sweeps round them up to 2.3x faster than the root with the
-# residual sweeping back, and any edit breaks that cancellation (the edit grid: Projected
-# 93 of 125 edits over 1.3x, worst 2.68x; Arc Length 21, 1.39x; uniform knots: 0 and 0).
-AUTO_ADAPTIVE_KNOTS = False
 NURBS = "NURBS"
 BEZIER = "BEZIER"
 CURVE_TYPES = (NURBS, BEZIER)
@@ -92,6 +86,9 @@ class PathFit:
     control_points: int = 0  # of the B-spline fitted (a Bezier path shows fewer points)
     quality: FitQuality | None = None  # errors in % of a leg, gaps at the ends, verdict
     choice: AutoChoice | None = None  # Auto's search (cap, count that hugs), when it ran
+    parameter_frames: np.ndarray | None = None  # adaptive knots: the frames at which the
+    # curve parameter reaches evenly spaced values (core.adaptive_knots; bind reads the
+    # path there); None: uniform knots, the path read at the frames' normalized time
 
 
 def _check_degree(degree: int, frame_count: int) -> tuple[int, list[str]]:
@@ -469,22 +466,26 @@ def _through_ends_at(u: np.ndarray, target: np.ndarray, control_points: int, ord
 
 
 def _adaptive_through_ends(moving: RootTrack, control_points: int, order: int,
-                           follow_height: bool, floor_height: float, smoothing: float,
-                           leg_length: float) -> tuple[NurbsCurve, np.ndarray]:
-    """The fit through the ends with adaptive knots (``core.adaptive_knots``) and the
-    frames' parameters (N,) it was fitted at: spread by the path's complexity, then
-    ``CORRECTIONS`` times moved to each frame's closest point and fitted again."""
+                           follow_height: bool, floor_height: float,
+                           smoothing: float) -> tuple[NurbsCurve, np.ndarray]:
+    """The fit through the ends with adaptive knots (``core.adaptive_knots``) and its
+    parameter frames (``adaptive_knots.parameter_frames``): fitted at the frames' times,
+    then ``CORRECTIONS`` times the parameter moved to each frame's closest point, smoothed
+    (``smoothed_parameter``) and fitted again; the last fit is made at the parameter read
+    back from the frames kept (what a binding reads)."""
     u = moving.time_parameter
     spans = adaptive_knots.knot_spans(control_points, order)
     target = _ground(moving.positions, follow_height, floor_height)
-    v = adaptive_knots.complexity_parameter(u, moving.positions, leg_length, spans)
-    curve = _through_ends_at(v, target, control_points, order, follow_height, floor_height,
-                             smoothing)
+    heights = (control_points, order, follow_height, floor_height, smoothing)
+    v = u
+    curve = _through_ends_at(v, target, *heights)  # uniform in time: the first to correct
     for _ in range(adaptive_knots.CORRECTIONS):
         v = adaptive_knots.corrected_parameter(curve, moving.positions, v, u, spans)
-        curve = _through_ends_at(v, target, control_points, order, follow_height,
-                                 floor_height, smoothing)
-    return curve, v
+        v = adaptive_knots.smoothed_parameter(v, spans)
+        curve = _through_ends_at(v, target, *heights)
+    kept = adaptive_knots.parameter_frames(v, u, moving.frames, spans)
+    v = adaptive_knots.frame_parameter(moving.frames, kept)
+    return _through_ends_at(v, target, *heights), kept
 
 
 def _miss(frames: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> float:
@@ -495,24 +496,25 @@ def _miss(frames: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool)
 
 
 def adaptive_fit(moving: RootTrack, control_points: int, leg: float, order: int = 4,
-                 follow_height: bool = False, floor_height: float = 0.0) -> NurbsCurve | None:
-    """The fit through the ends of ``control_points`` points with adaptive knots
-    (``_adaptive_through_ends``) when it hugs ``moving`` (a track from its motion start),
-    else None. A track longer than ``AUTO_SEARCH_FRAMES`` is fitted on Auto's searched
-    frames (``_search_track``) and their parameters interpolated to all frames for one fit
-    there, kept when that hugs too. Without stand rows: the corrected parameter already
-    gathers a stand's frames at their closest point."""
+                 follow_height: bool = False, floor_height: float = 0.0
+                 ) -> tuple[NurbsCurve, np.ndarray] | None:
+    """The fit through the ends of ``control_points`` points with adaptive knots and its
+    parameter frames (``_adaptive_through_ends``) when it hugs ``moving`` (a track from its
+    motion start), else None. A track longer than ``AUTO_SEARCH_FRAMES`` is fitted on
+    Auto's searched frames (``_search_track``); its parameter frames then give every
+    frame's parameter for one fit on all frames, kept when that hugs too. Without stand
+    rows: the corrected parameter already gathers a stand's frames at their closest point."""
     searched = _search_track(moving)
     heights = (order, follow_height, floor_height, 1e-6)
-    curve, v = _adaptive_through_ends(searched, control_points, *heights, leg)
+    curve, kept = _adaptive_through_ends(searched, control_points, *heights)
     if _miss(searched, curve, leg, follow_height) > 1.0:
         return None
     if searched is moving:
-        return curve
-    v = np.interp(moving.time_parameter, searched.time_parameter, v)
+        return curve, kept
+    v = adaptive_knots.frame_parameter(moving.frames, kept)
     target = _ground(moving.positions, follow_height, floor_height)
     curve = _through_ends_at(v, target, control_points, *heights)
-    return curve if _miss(moving, curve, leg, follow_height) <= 1.0 else None
+    return (curve, kept) if _miss(moving, curve, leg, follow_height) <= 1.0 else None
 
 
 def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
@@ -533,7 +535,13 @@ class AutoChoice:
     curve: NurbsCurve
     cap: int
     needed: int
-    adaptive: bool = False  # the curve is fitted with adaptive knots (core.adaptive_knots)
+    parameter_frames: np.ndarray | None = None  # adaptive knots: the curve's parameter
+    # frames (core.adaptive_knots.parameter_frames); None: uniform, read at normalized time
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether the curve is fitted with adaptive knots (``core.adaptive_knots``)."""
+        return self.parameter_frames is not None
 
     @property
     def hugs(self) -> bool:
@@ -560,7 +568,7 @@ def auto_fit(
 
     Counts are tried from the order up, so every smaller count misses a bound (errors do
     not fall strictly with the count on uniform knots: no bisection). When the cap misses
-    too, with ``AUTO_ADAPTIVE_KNOTS`` the fewest points up to the cap that hug with
+    too, the fewest points up to the cap that hug with
     adaptive knots (``adaptive_fit``, tried where the uniform fit missed by at most
     ``adaptive_knots.PROMISING`` times the bounds; ``AutoChoice.adaptive``); when none
     does, the count that would hug with uniform knots is looked for up to 64 (for the
@@ -615,7 +623,7 @@ def auto_fit(
                 continue
             spread = adaptive_fit(moving, count, leg, order, follow_height, floor_height)
             if spread is not None:
-                return AutoChoice(count, spread, cap, count, adaptive=True)
+                return AutoChoice(count, spread[0], cap, count, spread[1])
         return None
 
     capped = None
@@ -628,7 +636,7 @@ def auto_fit(
                 AutoChoice(cap, capped, cap, count)
         if count == cap:
             capped = curve
-            if AUTO_ADAPTIVE_KNOTS and (adaptive := fewest_adaptive()) is not None:
+            if (adaptive := fewest_adaptive()) is not None:
                 return adaptive
     return AutoChoice(cap, capped, cap, 0)
 
@@ -704,13 +712,15 @@ def fit_path(
     notes: list[str] = []
     conversion_error = 0.0
     choice = None
+    parameter_frames = None  # adaptive knots' (Auto)
     stand_leg = _stand_height(track, leg_length, floor_height) if fps is not None else None
     if method == AUTO and control_points is None:
         choice = auto_fit(track, leg_length, order, follow_height, floor_height, fps)
         curve, control_points = choice.curve, choice.control_points
+        parameter_frames = choice.parameter_frames
     elif method == AUTO:
-        curve = auto_fit_at(track, control_points, leg_length, order, follow_height,
-                            floor_height, fps)
+        curve, parameter_frames = auto_fit_at(track, control_points, leg_length, order,
+                                              follow_height, floor_height, fps)
     elif control_points is None:
         control_points = default_control_points(track, order, method=method)
     if method == POLYNOMIAL:
@@ -743,17 +753,17 @@ def fit_path(
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
-                   len(curve.points), quality, choice)
+                   len(curve.points), quality, choice, parameter_frames)
 
 
 def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None = None,
                 order: int = 4, follow_height: bool = False, floor_height: float = 0.0,
-                fps: float | None = None) -> NurbsCurve:
-    """Auto's curve of ``control_points`` points, the one ``auto_fit`` picks at that count
-    (a path file's recorded count refits to it): the fit through the ends held still where
-    the root stands (with ``fps``); where that misses a bound, the fit without stand rows;
-    where that misses too (with ``AUTO_ADAPTIVE_KNOTS``) by at most
-    ``adaptive_knots.PROMISING`` times the bounds (on Auto's searched frames, as
+                fps: float | None = None) -> tuple[NurbsCurve, np.ndarray | None]:
+    """Auto's curve of ``control_points`` points and its parameter frames (None: uniform
+    knots), the ones ``auto_fit`` picks at that count (a path file's recorded count refits
+    to them): the fit through the ends held still where the root stands (with ``fps``);
+    where that misses a bound, the fit without stand rows; where that misses too by at
+    most ``adaptive_knots.PROMISING`` times the bounds (on Auto's searched frames, as
     ``auto_fit`` gates it), the adaptive-knot fit (``adaptive_fit``) when it hugs; else
     the uniform one. ``leg_length`` None: the root's height above the floor (none:
     uniform)."""
@@ -761,22 +771,20 @@ def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None 
     curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
                              fps=fps, leg_length=stand_leg if fps is not None else None)
     if stand_leg is None or _hugs(track, curve, stand_leg, follow_height):
-        return curve
+        return curve, None
     if fps is not None:
         plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
         if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
-            return plain
-    if not AUTO_ADAPTIVE_KNOTS:
-        return curve
+            return plain, None
     moving = track.from_motion_start()
     searched = _search_track(moving)  # the gate auto_fit tries adaptive knots behind
     plain = _fit_moving_through_ends(searched, control_points, order, follow_height,
                                      floor_height, 1e-6)
     if _miss(searched, plain, stand_leg, follow_height) > adaptive_knots.PROMISING:
-        return curve
+        return curve, None
     spread = adaptive_fit(moving, control_points, stand_leg, order, follow_height,
                           floor_height)
-    return curve if spread is None else spread
+    return (curve, None) if spread is None else spread
 
 
 def _hugs(track: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> bool:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .adaptive_knots import frame_parameter
 from .arc_length import ArcLengthTable
 from .curves import is_closed
 from .frames import HEADING, heading_components, heading_halves, path_frames
@@ -212,6 +213,7 @@ def bind(
     distance: np.ndarray | None = None,
     frames: np.ndarray | None = None,
     stats: BindStats | None = None,
+    parameter_frames: np.ndarray | None = None,
 ) -> PathBinding:
     """Store ``track`` relative to ``curve`` (the unedited fitted path).
 
@@ -231,13 +233,17 @@ def bind(
     windows are the whole track's, the binding holds those frames (as ``solve``'s
     ``frames``: equal to the whole binding there but where the path's tangent vanishes).
     ``stats``: ``bind_stats(track, curve, distance, fps)`` when already known (with
-    ``distance``).
+    ``distance``). ``parameter_frames``: an adaptive-knot fit's (``PathFit``,
+    ``core.adaptive_knots``): each frame's curve parameter is read from them
+    (``frame_parameter``), not its normalized time; TIME and ARC_LENGTH read the path
+    there and PROJECTED's descent starts there.
     """
     check_progress_mode(progress)
     table = ArcLengthTable.for_curve(curve) if stats is None else stats.table
     if not table.length > 0.0:
         raise ValueError("the path has zero length: fit with a clip whose root travels")
-    u_time = track.time_parameter
+    u_time = track.time_parameter if parameter_frames is None else \
+        frame_parameter(track.frames, parameter_frames)
     if distance is None:
         distance = progress_distances(
             progress, curve, table, track.positions, u_time, backtrack_tolerance

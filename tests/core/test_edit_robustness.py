@@ -53,8 +53,11 @@ def prepared(name: str):
     points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        curve = fit_path(clip.track, 3, points, 4, fps=clip.fps).curve  # as Fit Path
-    bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps) for mode in PROGRESS_MODES}
+        fitted = fit_path(clip.track, 3, points, 4, fps=clip.fps)  # as Fit Path
+    curve = fitted.curve
+    bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps,
+                           parameter_frames=fitted.parameter_frames)
+                for mode in PROGRESS_MODES}
     return clip, edits.Body.of(clip), curve, bindings
 
 
