@@ -1,10 +1,9 @@
-"""Auto's adaptive knots (``core.adaptive_knots``, behind ``core.fit.AUTO_ADAPTIVE_KNOTS``:
-off by default, on in this module but for the test that they are off by default): where
-no uniform count within the cap hugs, the frames' curve parameter is spread by the path
-and corrected to each frame's closest point, and the fit hugs within the cap, on a plain
-clamped uniform NURBS; a track that hugs with uniform knots within the cap keeps them,
-exactly. A path file's recorded count refits to the curve Auto picked. The shared-clip
-tests skip without ../shared/mocap."""
+"""Auto's adaptive knots (``core.adaptive_knots``): where no uniform count within the cap
+hugs, the frames' curve parameter is corrected to each frame's closest point and smoothed,
+and the fit hugs within the cap, on a plain clamped uniform NURBS; the fit's parameter
+frames go to the binding, which reads the path at each frame's parameter. A track that
+hugs with uniform knots within the cap keeps them, exactly. A path file's recorded count
+refits to the curve Auto picked. The shared-clip tests skip without ../shared/mocap."""
 
 from __future__ import annotations
 
@@ -13,7 +12,7 @@ import warnings
 import numpy as np
 import pytest
 
-from core import adaptive_knots, bspline, fit
+from core import adaptive_knots, bspline
 from core.curves import NurbsCurve
 from core.fit import (
     AUTO_SEARCH_FRAMES,
@@ -27,6 +26,7 @@ from core.fit import (
 )
 from core.fit_quality import BOUNDS
 from core.sample_tracks import turned, walk_track
+from core.solve import bind, solve
 from core.track import RootTrack
 from tests.core.test_fit_auto import closest_distances, misses_bounds, shared_track
 
@@ -37,32 +37,6 @@ FPS = 30.0  # walk_track's frame rate: Auto holds the curve still at its pause
 @pytest.fixture(scope="module")
 def walk():
     return walk_track()
-
-
-DEFAULT_ADAPTIVE = fit.AUTO_ADAPTIVE_KNOTS  # as imported, before the fixture turns it on
-
-
-@pytest.fixture(autouse=True)
-def adaptive(monkeypatch):
-    """Adaptive knots on (the test that they are off by default sets them back)."""
-    monkeypatch.setattr(fit, "AUTO_ADAPTIVE_KNOTS", True)
-
-
-def test_adaptive_knots_are_off_by_default(walk, monkeypatch):
-    """Off (``AUTO_ADAPTIVE_KNOTS``: the edit grid on the long dance): the U-turn that
-    uniform knots cannot hug within the cap gets the cap's uniform fit, at Auto's count and
-    at a recorded one."""
-    assert DEFAULT_ADAPTIVE is False
-    monkeypatch.setattr(fit, "AUTO_ADAPTIVE_KNOTS", DEFAULT_ADAPTIVE)
-    track, leg = walk
-    u_turn = turned(track, 180.0, 0.3)
-    cap = auto_point_cap(u_turn, leg)
-    choice = auto_fit(u_turn, leg)
-    assert not choice.adaptive and not choice.hugs and choice.control_points == cap
-    np.testing.assert_array_equal(choice.curve.points, fit_through_ends(u_turn, cap).points)
-    again = fit_path(u_turn, control_points=cap, leg_length=leg)
-    np.testing.assert_array_equal(again.curve.points, choice.curve.points)
-
 
 
 def uniform_needs(track: RootTrack, leg: float) -> int:
@@ -128,34 +102,75 @@ def test_the_adaptive_path_is_a_plain_clamped_uniform_nurbs(walk):
                                rtol=0.0, atol=1e-12)
 
 
-def test_each_frames_parameter_stays_within_half_a_span_of_its_time(walk):
-    """The binding and the hug measure find a frame's path point by descent from its
-    normalized time: the fitted parameter never strays beyond ``SHIFT`` spans of it."""
-    track, leg = walk
+def test_each_frames_parameter_stays_near_its_time_and_rises(walk):
+    """The hug measure finds a frame's path point by descent from its normalized time: the
+    kept parameter strays at most ``SHIFT`` spans (and the smoothing's box) from it, runs
+    from 0 to 1, never falls, and does move."""
+    track, _leg = walk
     tight = turned(track, 90.0, 0.2)
     for count in (5, 7, 9):
-        _curve, v = _adaptive_through_ends(tight, count, 4, False, 0.0, 1e-6, leg)
+        _curve, kept = _adaptive_through_ends(tight, count, 4, False, 0.0, 1e-6)
         spans = adaptive_knots.knot_spans(count, 4)
-        assert np.abs(v - tight.time_parameter).max() <= adaptive_knots.SHIFT / spans + 1e-12
-        assert v[0] == 0.0 and v[-1] == 1.0
+        assert kept.shape == (adaptive_knots.SAMPLES_PER_SPAN * spans + 1,)
+        v = adaptive_knots.frame_parameter(tight.frames, kept)
+        reach = (adaptive_knots.SHIFT + adaptive_knots.CORRECTED_SPANS) / spans
+        assert np.abs(v - tight.time_parameter).max() <= reach
+        assert v[0] == 0.0 and v[-1] == 1.0 and np.all(np.diff(v) >= 0.0)
         assert np.abs(v - tight.time_parameter).max() > 0.1 / spans  # it does move
 
 
-def test_the_parameter_runs_faster_where_the_path_turns(walk):
-    """Per unit of time, more of the parameter (more knots) goes to the turn's frames than
-    to the straight frames either side of it."""
+def test_a_smoothed_parameter_spreads_a_jump_and_never_falls():
+    """A closest point that jumps across a sharp turn (and back a little) becomes a ramp
+    over ``CORRECTED_SPANS`` of a span: non-decreasing, from 0 to 1."""
+    u = np.linspace(0.0, 1.0, 1001)
+    jumped = u.copy()
+    jumped[500:] += 0.05
+    jumped[520:540] -= 0.02  # a frame beside the apex projects back
+    jumped = np.clip(jumped, 0.0, 1.0)
+    spans = 10
+    v = adaptive_knots.smoothed_parameter(jumped, spans)
+    assert v[0] == 0.0 and v[-1] == 1.0 and np.all(np.diff(v) >= 0.0)
+    width = adaptive_knots.CORRECTED_SPANS * len(u) / spans
+    assert np.diff(v).max() <= 0.05 / width + 2.0 / len(u)  # spread over the box
+    assert np.diff(jumped).max() > 0.04  # it was a jump
+
+
+def test_parameter_frames_read_back_the_parameter():
+    """``frame_parameter`` of the kept frames gives the parameter back between them (to
+    the time share that makes it rise strictly and the linear interpolation), 0 before
+    the first frame and 1 after the last, on any subset of the frames."""
+    frames = np.arange(100, 1101, dtype=float)
+    u = (frames - frames[0]) / (frames[-1] - frames[0])
+    v = u + 0.03 * np.sin(2 * np.pi * 3 * u)  # rises: slope 1 +- 0.57
+    kept = adaptive_knots.parameter_frames(v, u, frames, 12)
+    assert np.all(np.diff(kept) > 0.0) and kept[0] == frames[0] and kept[-1] == frames[-1]
+    back = adaptive_knots.frame_parameter(frames, kept)
+    assert np.abs(back - v).max() <= adaptive_knots.TIME_SHARE * 0.03 + 1e-3
+    subset = frames[::7]
+    np.testing.assert_array_equal(adaptive_knots.frame_parameter(subset, kept), back[::7])
+    assert adaptive_knots.frame_parameter(np.array([0.0, 5000.0]), kept).tolist() == [0.0, 1.0]
+
+
+def test_the_binding_reads_the_path_at_the_fits_parameter(walk):
+    """With the fit's parameter frames, every mode's frame sits on the path where the fit
+    put it: the residual is within the fit's error; at the frames' normalized time the
+    adaptive fit's point lags or leads the root along the path. The unedited path gives
+    the motion back exactly either way."""
     track, leg = walk
-    tight = turned(track, 90.0, 0.4)
-    origin = track.positions[0]
-    forward = track.positions[-1, :2] - origin[:2]
-    along = (track.positions[:, :2] - origin[:2]) @ (forward / np.linalg.norm(forward))
-    in_turn = (along > 1.5) & (along < 1.5 + 0.4 * np.pi / 2)  # turned()'s start, arc
-    u = tight.time_parameter
-    v = adaptive_knots.complexity_parameter(u, tight.positions, leg, 3)
-    rate = np.gradient(v, u)
-    before = along < 1.0
-    assert rate[in_turn].mean() > 1.2 * rate[before].mean()
-    assert np.all(np.diff(v) >= 0.0)  # spread, never reordered
+    u_turn = turned(track, 180.0, 0.3)
+    path = fit_path(u_turn, leg_length=leg, fps=FPS)
+    assert path.parameter_frames is not None
+    for mode in ("TIME", "ARC_LENGTH", "PROJECTED"):
+        read = bind(u_turn, path.curve, mode, fps=FPS, parameter_frames=path.parameter_frames)
+        timed = bind(u_turn, path.curve, mode, fps=FPS)
+        if mode == "TIME":
+            at_fit, at_time = (np.linalg.norm(path.curve.evaluate(b.u_time, 0)[0][:, :2]
+                                              - u_turn.positions[:, :2], axis=1)
+                               for b in (read, timed))
+            assert at_fit.max() <= BOUNDS.max * leg
+            assert at_time.max() > 4.0 * at_fit.max()  # 0.46 legs against 0.09
+        solved = solve(read, path.curve)
+        np.testing.assert_allclose(solved.positions, u_turn.positions, rtol=0, atol=1e-9)
 
 
 def test_unsorted_parameters_fit_as_if_sorted():
@@ -208,9 +223,9 @@ def test_a_recorded_count_refits_to_the_curve_auto_picked(walk, fps):
 
 @pytest.mark.shared
 def test_the_long_dance_hugs_within_its_cap(shared_clip):
-    """The 30 s dance wound round a small floor: uniform knots miss at its cap of 31
-    (RMS 5.6%, max 32.9% of a leg); adaptive knots hug within the cap, and its recorded
-    count refits to the same curve."""
+    """The 30 s dance wound round a small floor: uniform knots miss at its cap (RMS 5.6%,
+    max 32.9% of a leg at 31 points); adaptive knots hug within the cap, and its recorded
+    count refits to the same curve and parameter frames."""
     shared_clip(DANCE)  # skips without ../shared/mocap
     track, leg = shared_track(DANCE)
     with warnings.catch_warnings():
@@ -224,6 +239,7 @@ def test_the_long_dance_hugs_within_its_cap(shared_clip):
     assert path.quality.verdict.startswith("Good fit")
     assert_hugs_everywhere(track, path.curve, leg)
     np.testing.assert_array_equal(again.curve.points, path.curve.points)
+    np.testing.assert_array_equal(again.parameter_frames, path.parameter_frames)
 
 
 @pytest.mark.shared
@@ -234,3 +250,25 @@ def test_auto_hugs_every_shared_clip(shared_mocap_dir):
     for name in SHARED_CLIPS:
         track, leg = shared_track(name)
         assert auto_fit(track, leg).hugs, name
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("index", "sideways"), [(10, -2.0), (14, 2.0)])
+def test_the_long_dances_adaptive_path_holds_edits_read_at_its_parameter(
+        shared_clip, index, sideways):
+    """The long dance's Auto curve (29 points, adaptive) with point 10 (14) dragged two
+    legs right (left): every mode holds within issue 12's 1.3x when the binding reads
+    the fit's parameter frames; read at the frames' normalized time instead, PROJECTED's
+    descent starts up to half a span from the fit's own point and lands elsewhere round
+    the dancer's hairpins: 1.86x (1.85x)."""
+    from bench import edits
+    from tests.core.test_edit_robustness import TARGET, check, drag_point, prepared
+
+    shared_clip(DANCE)  # skips without ../shared/mocap
+    edit = drag_point(index, sideways, 0.0)
+    check(DANCE, edit, TARGET)
+    clip, body, curve, _bindings = prepared(DANCE)
+    timed = bind(clip.track, curve, "PROJECTED", fps=clip.fps)
+    edited = NurbsCurve(edit[1](curve.points, clip.leg_length), order=curve.order)
+    solved = solve(timed, edited)
+    assert edits.one_frame_ratio(body, solved.positions, solved.rotations).ratio > TARGET
