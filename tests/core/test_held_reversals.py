@@ -5,7 +5,7 @@ import pytest
 
 from core.arc_length import ArcLengthTable
 from core.curves import NurbsCurve
-from core.fit import fit_path
+from core.fit import fit_path, fit_through_ends
 from core.rotations import yaw_quat
 from core.solve import bind, solve, stretched_binding
 from core.timing_path import stretched_curve
@@ -184,7 +184,7 @@ def rounding_side_stepper(radius=0.1, leg=3.0):
     y = -radius * (1.0 - np.cos(turn))
     positions = np.stack((x, y, np.full_like(x, 0.95)), axis=1)
     track = RootTrack(np.arange(len(x)), positions, yaw_quat(np.full(len(x), 0.5 * np.pi)))
-    return track, fit_path(track, 3, 8, 4).curve
+    return track, fit_through_ends(track, 8, 4)  # uniform knots: Auto at 8 would adapt
 
 
 @pytest.mark.parametrize("shift", [-0.5, 0.5])
