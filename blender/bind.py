@@ -275,6 +275,7 @@ def _install(ob, action, slot, bone, path_fit, object_matrix, world, fitted, cre
     settings.fitted_frame_end = float(world.frames[fitted][-1])
     stored = io.read_curve(curve_object)  # as Blender stores it (float32)
     _store_points(settings, stored)
+    _store_parameter_frames(settings, path_fit.parameter_frames)
     settings.fit_rms = path_fit.rms
     settings.fit_max = path_fit.max
     quality = path_fit.quality
@@ -321,6 +322,17 @@ def _store_points(settings, curve) -> None:
         for co, weight in zip(curve.points, curve.weights, strict=True):
             point = settings.original_points.add()
             point.co, point.weight = co, weight
+
+
+def _store_parameter_frames(settings, parameter_frames) -> None:
+    """An adaptive fit's parameter frames into the binding (none for uniform knots)."""
+    rows = settings.parameter_frames
+    rows.clear()
+    if parameter_frames is None:
+        return
+    for _ in range(len(parameter_frames)):
+        rows.add()
+    rows.foreach_set("frame", np.asarray(parameter_frames, dtype=np.float32))
 
 
 def _remove_id(datablock) -> None:

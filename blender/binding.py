@@ -113,6 +113,17 @@ def original_curve(settings):
     return io.NurbsCurve(co, order=min(settings.fitted_order, len(co)), weights=weights)
 
 
+def parameter_frames(settings) -> np.ndarray | None:
+    """The fit's parameter frames as stored (adaptive knots, ``core.adaptive_knots``);
+    None for uniform knots (the path read at the frames' normalized time)."""
+    rows = settings.parameter_frames
+    if not len(rows):
+        return None
+    frames = np.empty(len(rows), dtype=np.float32)
+    rows.foreach_get("frame", frames)
+    return frames.astype(float)
+
+
 OWNER_KEY = "mocap_path_owner"
 # on a curve the animator made and an armature follows (Follow Curve): it is the user's
 # data, never replaced, reset or deleted by the binding

@@ -102,6 +102,7 @@ def remove(ob) -> list[str]:
     settings.locked_bones = ""
     binding.mark_pending(ob, False)  # nothing is left to lock
     settings.original_points.clear()
+    settings.parameter_frames.clear()
     settings.source_slot = ""
     settings.status = "NONE"
     settings.status_message = ""

@@ -68,6 +68,14 @@ class MOCAP_PATH_PG_point(bpy.types.PropertyGroup):
     weight: FloatProperty(name="Weight", default=1.0, min=1e-6)
 
 
+class MOCAP_PATH_PG_parameter_frame(bpy.types.PropertyGroup):
+    """One of an adaptive fit's parameter frames (``core.adaptive_knots``)."""
+
+    frame: FloatProperty(name="Frame",
+                         description="Frame at which the path's parameter reaches its next "
+                                     "evenly spaced value (adaptive knots)")
+
+
 def _marks_changed(self, context):
     """A mark's frame or distance edited: its timeline marker follows, then a re-solve."""
     timing.sync_markers(self.id_data)
@@ -131,6 +139,10 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
     bone: StringProperty(name="Motion Bone",
                          description="Bone carrying the root motion (empty: found from the data)")
     original_points: CollectionProperty(type=MOCAP_PATH_PG_point)
+    parameter_frames: CollectionProperty(
+        type=MOCAP_PATH_PG_parameter_frame, name="Parameter Frames",
+        description="Adaptive knots: the frames at which the fitted path's parameter "
+                    "reaches evenly spaced values (empty: uniform, the frame's time)")
     fit_matrix: FloatVectorProperty(name="Fit Matrix", size=16,
                                     description="The armature's world matrix at fit time")
     fitted_frame_start: FloatProperty(name="First Fitted Frame",
@@ -262,8 +274,8 @@ class MOCAP_PATH_PG_binding(bpy.types.PropertyGroup):
         return self.source_action is not None or self.status != "NONE"
 
 
-classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_mark, MOCAP_PATH_PG_contact,
-           MOCAP_PATH_PG_binding)
+classes = (MOCAP_PATH_PG_point, MOCAP_PATH_PG_parameter_frame, MOCAP_PATH_PG_mark,
+           MOCAP_PATH_PG_contact, MOCAP_PATH_PG_binding)
 
 
 def register() -> None:

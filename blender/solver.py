@@ -141,6 +141,7 @@ def _stamp(ob) -> str:
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
+        tuple(row.frame for row in settings.parameter_frames),
         settings.lock_feet, settings.foot_bones, binding.binding_fps(settings),
         starts.tobytes(), ends.tobytes(),
     )
@@ -172,6 +173,7 @@ def _build_cache(ob, fingerprint: str) -> CachedBinding:
     path_binding = bind(
         binding.root_track(world, fitted), binding.original_curve(settings), settings.progress,
         settings.orientation, fps=binding.binding_fps(settings),
+        parameter_frames=binding.parameter_frames(settings),
     )
     entry = CachedBinding(
         fingerprint, bone, world.frames, fitted, world.matrices, np.linalg.inv(parent_rest),

@@ -36,6 +36,14 @@ def blender_name(name: str) -> str:
     return joined.encode("utf-8")[:MAX_NAME_BYTES].decode("utf-8", errors="ignore")
 
 
+def stored_parameter_frames(parameter_frames):
+    """An adaptive fit's parameter frames (``core.adaptive_knots``) as the binding's
+    settings hold them: float32 (None stays None: uniform knots)."""
+    if parameter_frames is None:
+        return None
+    return np.asarray(parameter_frames, dtype=np.float32).astype(float)
+
+
 def stored_curve(curve):
     """``curve`` as a Blender curve holds it: coordinates and weights in float32 (Fit
     Path binds the stored curve, and a path file's curve is read into one). Any curve

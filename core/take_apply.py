@@ -95,7 +95,7 @@ def apply_take(take: Take, fit_settings: FitSettings, curve,
     timings["fit"] = time.perf_counter() - mark
     mark = time.perf_counter()
     binding = bind(fit.track, fit.curve, settings.progress, settings.orientation,
-                   fps=take.fps)
+                   fps=take.fps, parameter_frames=fit.parameter_frames)
     solved = solve(binding, stored_curve(curve))
     world = solved_world(fit, solved)
     result = TakeResult(take.clip, fit, binding, solved, world)

@@ -28,7 +28,7 @@ from .fit_quality import FitQuality, mean_leg_length
 from .progress import PROJECTED
 from .rotations import quat_from_linear
 from .skeleton import rest_pose
-from .take import Take, stored_curve
+from .take import Take, stored_curve, stored_parameter_frames
 from .track import RootTrack
 
 
@@ -63,9 +63,10 @@ class TakeFit:
     """A fitted take: the motion ``joint``, the ``fitted`` key frame indices, its world
     transforms (N, 4, 4) on every frame, the ``track`` of the fitted frames, the fitted
     ``path`` and its ``curve`` as Blender stores it (float32, ``stored_curve``: the
-    curve written and bound); ``quality`` that curve's (``core.fit.path_quality``, judged
-    by the skeleton's leg as ``blender.bind`` judges it); ``notes`` are the fit's
-    warnings."""
+    curve written and bound), with its ``parameter_frames`` (adaptive knots, float32 as
+    stored, ``stored_parameter_frames``; None: uniform); ``quality`` that curve's
+    (``core.fit.path_quality``, judged by the skeleton's leg as ``blender.bind`` judges
+    it); ``notes`` are the fit's warnings."""
 
     joint: int
     fitted: slice
@@ -75,6 +76,7 @@ class TakeFit:
     curve: object
     quality: FitQuality
     notes: tuple[str, ...]
+    parameter_frames: np.ndarray | None = None
 
     @property
     def first_frame(self) -> int:
@@ -130,7 +132,8 @@ def fit_take(take: Take, settings: FitSettings) -> TakeFit:
     curve = stored_curve(path.curve)
     quality = path_quality(track, curve, settings.method, path.control_points, leg,
                            settings.follow_height, 0.0, order, path.choice)
-    return TakeFit(joint, fitted, world, track, path, curve, quality, tuple(notes))
+    return TakeFit(joint, fitted, world, track, path, curve, quality, tuple(notes),
+                   stored_parameter_frames(path.parameter_frames))
 
 
 def leg_length(take: Take, joint: int) -> float | None:
