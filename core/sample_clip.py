@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -38,6 +38,7 @@ __all__ = [
     "walk_skeleton",
     "make_walk",
     "make_walk_clip",
+    "make_u_turn_clip",
     "walk_contacts",
     "main",
 ]
@@ -396,6 +397,27 @@ def walk_contacts(
     """Ground-truth plants of make_walk_clip with the same arguments: foot joint name
     ("LeftFoot", "RightFoot") -> inclusive (start_frame, end_frame) intervals."""
     return _contacts(_plan(seed, fps, walk_seconds, pause_seconds))
+
+
+def make_u_turn_clip(radius: float = 30.0, start: float = 60.0, seed: int = 0,
+                     fps: float = 30.0) -> BvhClip:
+    """The generated walk side-stepped round a U-turn: its root's ground track (BVH X, Z,
+    centimetres) carried ``start`` cm straight along +Z, round a half circle of ``radius``
+    cm to +X and back along -Z, facing +Z the whole way (the feet keep the walk's own
+    plants: a test clip for the path, not for the feet). Auto cannot hug it with uniform
+    knots within its cap: the adaptive-knot test clip (``core.adaptive_knots``)."""
+    clip = make_walk_clip(seed, fps)
+    motion = clip.motion.copy()
+    x_column = clip.skeleton.column("Hips", "Xposition")
+    z_column = clip.skeleton.column("Hips", "Zposition")
+    side = motion[:, x_column] - motion[0, x_column]
+    along = motion[:, z_column] - motion[0, z_column]
+    angle = np.clip(along - start, 0.0, radius * np.pi) / radius
+    back = np.maximum(along - start - radius * np.pi, 0.0)
+    motion[:, z_column] = motion[0, z_column] + np.minimum(along, start) \
+        + radius * np.sin(angle) - back
+    motion[:, x_column] = motion[0, x_column] + radius * (1.0 - np.cos(angle)) + side
+    return replace(clip, motion=motion)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,7 +39,8 @@ import pytest
 from core import bvh
 from tests.blender.test_batch import BATCH, bend_nurbs, check_ok, run_cli
 
-CLIPS = ["generated", "cmu_02_01_walk_straight.bvh", "bandai2_walk_turn_left_normal_007.bvh"]
+CLIPS = ["generated", "generated u-turn", "cmu_02_01_walk_straight.bvh",
+         "bandai2_walk_turn_left_normal_007.bvh"]  # the u-turn: Auto's adaptive knots
 POINT_TOLERANCE = 1e-6  # metres
 POSITION_TOLERANCE = 1e-3  # metres, any joint
 ROTATION_TOLERANCE = 0.25  # degrees, any joint's world rotation
@@ -109,6 +110,8 @@ BLOCK_BPY = textwrap.dedent("""
 def clip_file(name: str, work: Path, request) -> Path:
     if name == "generated":
         return work / "walk.bvh"
+    if name == "generated u-turn":
+        return work / "u_turn.bvh"
     return request.getfixturevalue("shared_clip")(name)
 
 
@@ -123,10 +126,11 @@ def changed_columns(clip: bvh.BvhClip, source: bvh.BvhClip) -> set[int]:
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
-    from core.sample_clip import make_walk_clip
+    from core.sample_clip import make_u_turn_clip, make_walk_clip
 
     folder = tmp_path_factory.mktemp("core_route")
     bvh.write_bvh(folder / "walk.bvh", make_walk_clip())
+    bvh.write_bvh(folder / "u_turn.bvh", make_u_turn_clip())
     return folder
 
 
