@@ -1028,3 +1028,47 @@ def test_linked_armature_is_rejected(clean_scene, walk_bvh, tmp_path):
     for op in OPS:
         assert_poll_fails(op, "is linked from a library and read-only: make it local first")
     assert datablock_names() == names
+
+
+# ---------------------------------------------------------------------------------------
+# Adaptive knots
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def u_turn_bvh(tmp_path_factory) -> Path:
+    """The generated walk side-stepped round a U-turn: Auto fits it with adaptive knots."""
+    from core.bvh import write_bvh
+    from core.sample_clip import make_u_turn_clip
+
+    path = tmp_path_factory.mktemp("clips") / "u_turn.bvh"
+    write_bvh(path, make_u_turn_clip())
+    return path
+
+
+def test_fit_path_keeps_the_adaptive_fits_parameter_frames(clean_scene, mp, u_turn_bvh):
+    """Fit Path stores the adaptive fit's parameter frames (float32), the binding reads
+    the path at them (each fitted frame's parameter, not its normalized time), the
+    unedited path gives the source back, and Remove Path clears them."""
+    from core.adaptive_knots import SAMPLES_PER_SPAN, frame_parameter
+
+    bound = bind(import_bvh(u_turn_bvh, fit=False))
+    settings = bound.settings
+    spans = settings.fitted_control_points - settings.fitted_order + 1
+    assert len(settings.parameter_frames) == SAMPLES_PER_SPAN * spans + 1
+    kept = mp.blender.binding.parameter_frames(settings)
+    assert np.all(np.diff(kept) > 0.0)
+    assert kept[0] == settings.fitted_frame_start and kept[-1] == settings.fitted_frame_end
+    entry = mp.blender.solver.cached_binding(bound.ob)
+    fitted = entry.frames[entry.fitted]
+    np.testing.assert_allclose(entry.path_binding.u_time, frame_parameter(fitted, kept))
+    normalized = (fitted - fitted[0]) / (fitted[-1] - fitted[0])
+    assert np.abs(entry.path_binding.u_time - normalized).max() > 0.01
+    frames = bound.fitted_frames
+    solved, _ = bone_world(bound.ob, bound.bone, frames)
+    bound.ob.animation_data.action = bpy.data.actions[bound.source_name]
+    raw, _ = bone_world(bound.ob, bound.bone, frames)
+    assert np.abs(solved - raw).max() < 1e-4 * bound.leg
+    bound.ob.animation_data.action = settings.output_action
+    assert bpy.ops.mocap_path.remove_path() == {"FINISHED"}
+    assert len(bound.settings.parameter_frames) == 0
