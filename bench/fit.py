@@ -12,7 +12,7 @@ and with a leading T-pose frame whose root sits 1.4 m away) and the shared clips
 
 Before: the cubic polynomial at the polynomial rule's control points (the default until
 now) and the direct B-spline at 16 points (its default). After: Auto, with the knots it
-picked (uniform, or adaptive: ``core.adaptive_knots``, with ``AUTO_ADAPTIVE_KNOTS``).
+picked (uniform, or adaptive: ``core.adaptive_knots``, where no uniform count hugs).
 """
 
 from __future__ import annotations
@@ -119,11 +119,10 @@ def run(quick: bool) -> tuple[Section, list[dict]]:
     after.notes = [
         f"Bounds: RMS ≤ {100 * BOUNDS.rms:g}%, max ≤ {100 * BOUNDS.max:g}%, ends ≤ "
         f"{100 * BOUNDS.end_gap:g}% of a leg (thigh + shin). Cap: one control point per leg "
-        "of travel plus 6 (at most 64). Knots: uniform, or with "
-        "`core.fit.AUTO_ADAPTIVE_KNOTS` (off) where no uniform count within the cap hugs, "
-        "adaptive (`core.adaptive_knots`: the frames' parameter spread by the path's travel "
-        "and turning and corrected to each frame's closest point, within half a knot span "
-        "of its time). Auto hugs "
+        "of travel plus 6 (at most 64). Knots: uniform, or where no uniform count within "
+        "the cap hugs, adaptive (`core.adaptive_knots`: each frame's parameter corrected to "
+        "its closest point and smoothed, within half a knot span of its time; the binding "
+        "reads the path at it). Auto hugs "
         f"{hugged} of {len(auto_rows)} clips. Verdicts where the path is not a fair "
         "abstraction of the motion:" + ("" if poor else " none."),
         *([""] + poor if poor else []),

@@ -131,7 +131,10 @@ def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
     check(name, edit)
 
 
-LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
+LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"  # its Auto curve is now the 29-point
+# adaptive one (core.adaptive_knots), bound at its parameter frames: the long dance's
+# tests below were found on the 30-point uniform curve before, and their figures are
+# that curve's; they hold on the adaptive one too (the grid: at most 1.21 on it)
 MODERN_DANCE = "cmu_05_20_modern_dance_mb.bvh"
 
 
