@@ -278,6 +278,8 @@ class WindowedPath:
     held: np.ndarray | None = None  # (K, 4) held reversals: u and arc length beyond an end
     # of the chords either side (before, after), curve parameters of the bound curve
     held_turns: np.ndarray | None = None  # (K,) their half turns on the bound curve (odd)
+    turned: np.ndarray | None = None  # (J, 2) arc lengths of the chords either side of the
+    # reversals the bound motion turns through (those ``holds`` did not pick)
 
     def held_on(self, table: ArcLengthTable) -> np.ndarray:
         """The arc lengths (K, 2) on a curve with arc-length ``table`` (the bound or an
@@ -339,7 +341,7 @@ class WindowedPath:
         chord_origin = float(s[half])
         span = 2 * half * spacing
         travel = angle  # the chord angles the origins test against (not held)
-        held, held_turns = None, None
+        held, held_turns, turned = None, None, None
         if not is_closed(curve) and (reference is not None or holds is not None):
             reversals = _reversal_runs(flat, span)
             centres = chord_origin + spacing * np.arange(len(angle))
@@ -357,6 +359,7 @@ class WindowedPath:
                 chosen = ((np.mod(half_turns, 2.0) == 1.0)
                           & np.asarray(holds(centres[flanks], swing), dtype=bool))
                 regions = centres[reversals[chosen]]
+                turned = centres[reversals[~chosen & (np.mod(half_turns, 2.0) == 1.0)]]
                 held_turns = half_turns[chosen]
                 inside = np.clip(regions, 0.0, length)
                 held = np.stack((table.u_of_s(inside[:, 0]), regions[:, 0] - inside[:, 0],
@@ -374,7 +377,7 @@ class WindowedPath:
         samples[:, 5] = slope
         return cls(float(s[2 * half]), spacing, samples, np.diff(samples, axis=0), ends,
                    length if is_closed(curve) else 0.0, travel, chord_origin, table,
-                   held, held_turns)
+                   held, held_turns, turned)
 
     def stretched(self, factor: float, about: np.ndarray,
                   table: ArcLengthTable) -> WindowedPath:
@@ -398,24 +401,42 @@ class WindowedPath:
             held[:, 1::2] *= factor
         return WindowedPath(self.origin * factor, self.spacing * factor, samples, steps,
                             self.ends, 0.0, self.chord_angles, self.chord_origin * factor,
-                            table, held, self.held_turns)
+                            table, held, self.held_turns,
+                            None if self.turned is None else self.turned * factor)
 
     def at(self, distance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
         interpolated linearly between the samples (the directions so nearly unit: a
         sample's heading differs from the next by at most a turn over 8 samples)."""
+        values = self._interpolated(distance, slice(None))
+        return self._continued(values[:, :3], distance), values[:, 3:]
+
+    def directions_at(self, distance: np.ndarray) -> np.ndarray:
+        """Frame directions (N, 3) at arc lengths ``distance`` (``at``'s directions)."""
+        return self._interpolated(distance, slice(3, 6))
+
+    def _wrapped(self, distance: np.ndarray) -> np.ndarray:
         distance = np.asarray(distance, dtype=float)
-        if self.period > 0.0:
-            distance = np.mod(distance, self.period)
+        return np.mod(distance, self.period) if self.period > 0.0 else distance
+
+    def _interpolated(self, distance: np.ndarray, columns: slice) -> np.ndarray:
+        """The samples' ``columns`` at arc lengths ``distance`` (N,), linear between
+        samples, held at the first and the last."""
         last = len(self.samples) - 1
-        position = (distance - self.origin) / self.spacing
+        position = (self._wrapped(distance) - self.origin) / self.spacing
         clipped = np.clip(position, 0.0, last)
         cell = np.minimum(clipped.astype(np.intp), last - 1)
-        values = self.samples[cell] + (clipped - cell)[:, None] * self.steps[cell]
-        points, directions = values[:, :3], values[:, 3:]
-        beyond = (position - clipped) * self.spacing
+        return (self.samples[cell, columns]
+                + (clipped - cell)[:, None] * self.steps[cell, columns])
+
+    def _continued(self, points: np.ndarray, distance: np.ndarray) -> np.ndarray:
+        """Origins ``points`` (N, 3) at arc lengths ``distance`` moved on straight along
+        ``ends`` by the arc length past the samples."""
+        last = len(self.samples) - 1
+        position = (self._wrapped(distance) - self.origin) / self.spacing
+        beyond = (position - np.clip(position, 0.0, last)) * self.spacing
         outside = beyond != 0.0
         if outside.any():
             ahead = beyond[outside, None]
             points[outside] += ahead * np.where(ahead > 0.0, self.ends[1], self.ends[0])
-        return points, directions
+        return points

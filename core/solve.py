@@ -12,6 +12,12 @@ wraps instead: s_f is taken modulo its length, the motion walks round it); then
 
     p'_f = C'(u'_f) + R'_f r_f,         root_q'_f = quat(R'_f) * q_f.
 
+PROJECTED progress through a reversal the root turns through (a turnaround on the
+spot, ``core.path_window``'s ``turned``) gives the root's rotation its own arc length
+h_f (``PathBinding.heading_distance``, ``_turned_heading``): q_f = quat(R(h_f))^-1 *
+root_q_f and root_q'_f = quat(R'(h_f)) * q_f, while the position keeps the frame at
+s_f (held over the stands: a standing root stays put, its drift the source's).
+
 With the unedited curve this reproduces the input to rounding. No per-frame loops.
 """
 
@@ -55,6 +61,8 @@ class PathBinding:
     heading_window: float = 0.0
     point_window: float | None = None  # the frame origins' window (None: heading_window)
     path: WindowedPath | None = None  # the bound curve's path: edited reversals swing as its
+    heading_distance: np.ndarray | None = None  # (N,) arc lengths of the direction the
+    # root's rotation rides on (None: ``distance``; PROJECTED's, ``_turned_heading``)
 
 
 @dataclass(frozen=True)
@@ -98,6 +106,17 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
     return point, direction, u
+
+
+def _path_directions(curve, table: ArcLengthTable, distance: np.ndarray,
+                     path: WindowedPath | None) -> np.ndarray:
+    """The frame directions (N, 3) ``_path_points`` gives at arc lengths ``distance``
+    (N,), ``path`` the curve's windowed path (None: the tangent)."""
+    if is_closed(curve):
+        distance = np.mod(distance, table.length)
+    if path is not None:
+        return path.directions_at(distance)
+    return curve.evaluate(table.u_of_s(distance), derivatives=1)[1]
 
 
 def _windowed(curve, table: ArcLengthTable, window: float, point_window: float | None,
@@ -260,6 +279,7 @@ def bind(
     point_window = min(float(heading_window), default_point_window(height, table, offset))
     holds = None  # the reversals the root does not turn through (core.held_reversals)
     path = None
+    heading_distance = None  # the frame directions' arc lengths (None: ``distance``)
     if progress != PROJECTED:
         holds = holds_of(track.rotations, table.s_of_u(u_time) if progress == TIME else distance)
     elif fps is not None:
@@ -272,11 +292,16 @@ def bind(
             distance = paced_through(distance, table.s_of_u(u_time), path.held_on(table),
                                      0.5 * float(heading_window))
         distance = hold_standing(distance, track.positions, sample_rate, height)
+        if path is not None and path.turned is not None and len(path.turned):
+            heading_distance = _turned_heading(distance, table.s_of_u(u_time), path.turned,
+                                               0.5 * float(heading_window))
     frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
     if frames is not None:
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)
         frame_numbers, positions = frame_numbers[frames], positions[frames]
         root_rotations, u_time, distance = root_rotations[frames], u_time[frames], distance[frames]
+        if heading_distance is not None:
+            heading_distance = heading_distance[frames]
     if path is None:
         path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
     if progress == TIME:
@@ -286,6 +311,9 @@ def bind(
         point, tangent, _ = _path_points(curve, table, distance, heading_window, point_window,
                                          path=path)
     rotation, frame_rotation = path_frames(tangent, orientation)
+    if heading_distance is not None:  # the root's rotation rides on its own frame
+        frame_rotation = path_frames(_path_directions(curve, table, heading_distance, path),
+                                     orientation)[1]
     residual = np.einsum("nji,nj->ni", rotation, positions - point)
     residual_rotation = quat_multiply(quat_conjugate(frame_rotation), root_rotations)
     return PathBinding(
@@ -300,7 +328,20 @@ def bind(
         heading_window=float(heading_window),
         point_window=point_window,
         path=path,
+        heading_distance=heading_distance,
     )
+
+
+def _turned_heading(held: np.ndarray, arc: np.ndarray, regions: np.ndarray,
+                    margin: float) -> np.ndarray:
+    """The arc lengths (N,) the root's rotation takes its frame direction at: PROJECTED's
+    ``held`` progress blended into ARC_LENGTH's ``arc`` through the reversals the root
+    turns through (``regions`` (J, 2), eased over ``margin`` either side:
+    ``core.held_pace.paced_through``), where the projection stalls at the cusp and
+    ``hold_standing`` holds it over the stands while the actor turns on the spot: the
+    frame's half turn is spread over the turnaround at the clip's pace instead of landing
+    on the frames after the stands. Positions keep the held frame (``PathBinding``)."""
+    return paced_through(held, arc, regions, margin)
 
 
 def stretched_binding(binding: PathBinding, factor: float, about: np.ndarray,
@@ -322,6 +363,8 @@ def stretched_binding(binding: PathBinding, factor: float, about: np.ndarray,
     return replace(
         binding,
         distance=binding.distance * factor,
+        heading_distance=(None if binding.heading_distance is None
+                          else binding.heading_distance * factor),
         residual_translation=residual,
         original_length=binding.original_length * factor,
         heading_window=binding.heading_window * factor,
@@ -364,6 +407,8 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
     table = ArcLengthTable.for_curve(curve) if table is None else table
     window = binding.heading_window
     path = binding.path if on_bound and binding.path is not None else None
+    if path is None and binding.heading_distance is not None:  # made once for both
+        path = _windowed(curve, table, window, binding.point_window, binding.path)
     if binding.progress == TIME:
         u = binding.u_time
         point, tangent = _time_points(curve, table, u, window, binding.point_window,
@@ -371,12 +416,19 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
     else:
         point, tangent, u = _path_points(curve, table, binding.distance, window,
                                          binding.point_window, binding.path, path)
+    turning = tangent  # the directions the root's rotation rides on
+    if binding.heading_distance is not None:
+        turning = _path_directions(curve, table, binding.heading_distance, path)
     if binding.orientation == HEADING:
-        positions, rotations, frames = _compose_heading(tangent, point, binding)
+        positions, rotations, frames = _compose_heading(tangent, point, binding, turning)
         return SolvedMotion(positions, rotations, u, table.length, frames)
     rotation, frame_rotation = path_frames(tangent, binding.orientation)
     positions = point + np.einsum("nij,nj->ni", rotation, binding.residual_translation)
-    rotations = quat_multiply(frame_rotation, binding.residual_rotation)
+    if binding.heading_distance is not None:
+        frame_rotation_turning = path_frames(turning, binding.orientation)[1]
+    else:
+        frame_rotation_turning = frame_rotation
+    rotations = quat_multiply(frame_rotation_turning, binding.residual_rotation)
     return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length,
                         frame_rotation)
 
@@ -388,13 +440,18 @@ def _restricted(binding: PathBinding, frames: np.ndarray) -> PathBinding:
         frames=binding.frames[frames],
         u_time=binding.u_time[frames],
         distance=binding.distance[frames],
+        heading_distance=(None if binding.heading_distance is None
+                          else binding.heading_distance[frames]),
         residual_translation=binding.residual_translation[frames],
         residual_rotation=binding.residual_rotation[frames],
     )
 
 
-def _compose_heading(tangent, point, binding: PathBinding):
-    """``p' = C' + Rz r`` and ``q' = qz * q_res`` written out for rotations about +Z.
+def _compose_heading(tangent, point, binding: PathBinding, turning=None):
+    """``p' = C' + Rz r`` and ``q' = qz' * q_res`` written out for rotations about +Z,
+    ``Rz`` the heading of ``tangent``, ``qz'`` that of ``turning`` (default ``tangent``:
+    ``PathBinding.heading_distance``). Returns positions, rotations and the frames
+    ``Rz`` (as quaternions).
 
     Both factors are continuous in sign, so the product is too.
     """
@@ -405,9 +462,12 @@ def _compose_heading(tangent, point, binding: PathBinding):
     positions[:, 1] += sine * residual[:, 0] + cosine * residual[:, 1]
     positions[:, 2] += residual[:, 2]
     w0, z0 = heading_halves(cosine, sine)
+    zero = np.zeros_like(w0)
+    frames = np.stack((w0, zero, zero, z0), axis=1)
+    if turning is not None and turning is not tangent:
+        w0, z0 = heading_halves(*heading_components(turning))
     w, x, y, z = binding.residual_rotation.T
     rotations = np.stack(
         (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1
     )
-    zero = np.zeros_like(w0)
-    return positions, rotations, np.stack((w0, zero, zero, z0), axis=1)
+    return positions, rotations, frames

@@ -270,3 +270,19 @@ def test_dragging_a_point_sideways_by_the_long_dances_hairpins_makes_no_jump(
     differently. Held (``core.held_reversals``) with Projected progress blended into
     Arc Length's through it (``core.held_pace``): 1.09 (1.04)."""
     check(LONG_DANCE, drag_point(index, sideways, 0.0), TARGET)
+
+
+JUMPS = "cmu_01_01_forward_jumps_turnaround.bvh"
+
+
+@needs_shared_clip(JUMPS)
+def test_dragging_the_jump_clips_point_6_right_makes_no_jump():
+    """Issue 12's grid: point 6 of the jumps clip's Auto curve dragged two legs right,
+    PROJECTED 1.304 (frame 1286, 25 frames after the turnaround). The path doubles back
+    there (a cusp at 3.75 m) and the actor turns through it on the spot; Projected held
+    its progress over the stands, so the frame's half turn (and the drag's whole turn
+    relative to it) fell on the jumps away: the frame turned -1.0 degrees a frame where
+    the bound one turned +1.4 and the body -0.6. The root's rotation now takes its
+    frame direction at Arc Length's pace through the turnaround (``core.solve``'s
+    ``heading_distance``), the position the held frame's: PROJECTED 1.234 (frame 2426)."""
+    check(JUMPS, drag_point(6, -2.0, 0.0), TARGET)
