@@ -424,11 +424,9 @@ def solve(binding: PathBinding, curve, frames: np.ndarray | None = None,
         return SolvedMotion(positions, rotations, u, table.length, frames)
     rotation, frame_rotation = path_frames(tangent, binding.orientation)
     positions = point + np.einsum("nij,nj->ni", rotation, binding.residual_translation)
-    if binding.heading_distance is not None:
-        frame_rotation_turning = path_frames(turning, binding.orientation)[1]
-    else:
-        frame_rotation_turning = frame_rotation
-    rotations = quat_multiply(frame_rotation_turning, binding.residual_rotation)
+    turning_rotation = (frame_rotation if binding.heading_distance is None
+                        else path_frames(turning, binding.orientation)[1])
+    rotations = quat_multiply(turning_rotation, binding.residual_rotation)
     return SolvedMotion(positions, quat_make_continuous(rotations), u, table.length,
                         frame_rotation)
 

@@ -95,9 +95,12 @@ def test_the_positions_keep_the_held_frame_so_a_stand_drifts_as_in_the_source():
                 run_drift(track.positions, start, stop), abs=1e-9)
 
 
-def test_a_turnaround_binding_reproduces_its_track_and_a_rigid_move_changes_no_step():
+@pytest.mark.parametrize("orientation", ["HEADING", "TANGENT"])
+def test_a_turnaround_binding_reproduces_its_track_and_a_rigid_move_changes_no_step(
+        orientation):
     track, curve = turnaround()
-    binding = bind(track, curve, "PROJECTED", fps=FPS)
+    binding = bind(track, curve, "PROJECTED", orientation, fps=FPS)
+    assert binding.heading_distance is not None
     for on_bound in (False, True):
         same = solve(binding, curve, on_bound=on_bound)
         np.testing.assert_allclose(same.positions, track.positions, atol=1e-9)
@@ -106,7 +109,8 @@ def test_a_turnaround_binding_reproduces_its_track_and_a_rigid_move_changes_no_s
     c, s = np.cos(0.7), np.sin(0.7)
     points = curve.points @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
     moved = NurbsCurve(points + np.array([4.0, -2.0, 0.0]), order=4)
-    steps = largest_steps(solve(binding, moved).positions, solve(binding, moved).rotations)
+    solved = solve(binding, moved)
+    steps = largest_steps(solved.positions, solved.rotations)
     np.testing.assert_allclose(steps, largest_steps(track.positions, track.rotations),
                                rtol=1e-6)
 
