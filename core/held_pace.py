@@ -26,6 +26,22 @@ between close hairpins). Scene units; a clip without held reversals
 keeps its distances bit for bit, the bound curve's distances keep them exact on any
 rigid move, and a stretch of track and curve by ``k`` stretches them by ``k`` (with the
 margin).
+
+Except where the root stands. ``a_f`` is the curve's arc length at the frame's time
+parameter, smooth in time within each of the curve's knot spans: it does not stop
+for a stand shorter than a span but runs on through it, and ahead of or behind the
+root on either side (the long dance's Auto curve, 27 spans of 133 frames: 20.7 cm over
+the 51 frames of its stand at frames 3046-3097, which lies in a held hairpin; the
+projection 2.3 cm). ``core.progress.hold_standing``, which holds a run at its middle
+frame's distance, then eased that advance into the approach: the progress ran at 1.4
+cm a frame where the root moves 0.7, and an edit that moved those frames to where the
+path runs the other way under the held heading (the curve scaled 0.6x: past its end,
+on the straight continuation) stepped the root 2.1 cm a frame (1.32x its largest
+source step). So over each standing run, and eased over one knot span of the time
+parameter either side of it, the blend gives way to the projection, which stands with
+the root (``standing_weights``): ``s'_f = s_f + (1 - h_f) w_f (a_f - s_f)``, ``h_f``
+1 over the run, ``e(1 - |u_f - u_edge| / span)`` beside it, the largest over the runs.
+The time parameters and the knots are kept by a rigid move and a stretch of the ground.
 """
 
 from __future__ import annotations
@@ -36,10 +52,11 @@ from .easing import smoothstep
 
 
 def paced_through(distance: np.ndarray, arc: np.ndarray, regions: np.ndarray,
-                  margin: float) -> np.ndarray:
+                  margin: float, standing: np.ndarray | None = None) -> np.ndarray:
     """Progress distances ``distance`` (N,) blended into the arc-length progress ``arc``
-    (N,) through the arc-length ``regions`` (K, 2), eased over ``margin`` either side
-    (the module's formula). One pass per region."""
+    (N,) through the arc-length ``regions`` (K, 2), eased over ``margin`` either side,
+    and not where ``standing`` (N,) is 1 (``standing_weights``; None: nowhere) (the
+    module's formulas). One pass per region."""
     distance = np.asarray(distance, dtype=float)
     regions = np.asarray(regions, dtype=float).reshape(-1, 2)
     if not len(regions) or not margin > 0.0:
@@ -48,4 +65,36 @@ def paced_through(distance: np.ndarray, arc: np.ndarray, regions: np.ndarray,
     for start, stop in regions:
         apart *= 1.0 - (smoothstep((distance - start) / margin + 1.0)
                         * smoothstep((stop - distance) / margin + 1.0))
-    return distance + (1.0 - apart) * (np.asarray(arc, dtype=float) - distance)
+    weight = 1.0 - apart
+    if standing is not None:
+        weight *= 1.0 - np.asarray(standing, dtype=float)
+    return distance + weight * (np.asarray(arc, dtype=float) - distance)
+
+
+def standing_weights(u: np.ndarray, runs: list[tuple[int, int]],
+                     breakpoints: np.ndarray) -> np.ndarray:
+    """``h`` (N,) of the module's formula at the frames' time parameters ``u`` (N,,
+    ascending) for the standing ``runs`` ((start, stop) frame ranges,
+    ``core.progress.standing_runs``) on a curve whose knot spans end at ``breakpoints``
+    (ascending, 0 .. 1): 1 over each run, eased (smoothstep) to 0 over the knot span
+    holding the run's edge, the largest over the runs. One pass per run, over the frames
+    within a span of it."""
+    u = np.asarray(u, dtype=float)
+    breakpoints = np.asarray(breakpoints, dtype=float)
+    weights = np.zeros(len(u))
+    last = len(breakpoints) - 2
+
+    def span(at: float) -> float:
+        index = min(max(int(np.searchsorted(breakpoints, at, side="right")) - 1, 0), last)
+        return float(breakpoints[index + 1] - breakpoints[index])
+
+    for start, stop in runs:
+        first, final = u[start], u[stop - 1]
+        before, after = span(first), span(final)
+        lo = int(np.searchsorted(u, first - before, side="right"))
+        hi = int(np.searchsorted(u, final + after, side="left"))
+        near = u[lo:hi]
+        eased = np.where(near < first, smoothstep(1.0 - (first - near) / before),
+                         np.where(near > final, smoothstep(1.0 - (near - final) / after), 1.0))
+        np.maximum(weights[lo:hi], eased, out=weights[lo:hi])
+    return weights

@@ -204,7 +204,8 @@ def walking_pace(positions: np.ndarray, fps: float) -> float:
 
 
 def hold_standing(
-    distance: np.ndarray, positions: np.ndarray, fps: float, height: float
+    distance: np.ndarray, positions: np.ndarray, fps: float, height: float,
+    runs: list[tuple[int, int]] | None = None,
 ) -> np.ndarray:
     """Distances held still over each standing run, eased in and out beside it.
 
@@ -216,11 +217,13 @@ def hold_standing(
     of it) and over ``HOLD_BLEND`` seconds or longer, so that the path point never gains
     more than ``HOLD_RATE`` x the root's median moving step a frame on the root (faster, the
     edited path would drag the root sideways). Where the gap is too short for that, the
-    run is held only partly (its correction scaled down). One pass per run.
+    run is held only partly (its correction scaled down). One pass per run. ``runs``:
+    ``standing_runs(positions, fps, height)`` when already found.
     """
     distance = np.asarray(distance, dtype=float)
     count = len(distance)
-    runs = standing_runs(positions, fps, height)
+    if runs is None:
+        runs = standing_runs(positions, fps, height)
     if not runs:
         return distance
     steps = np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1)

@@ -24,7 +24,7 @@ import numpy as np
 from .arc_length import ArcLengthTable
 from .curves import is_closed
 from .frames import HEADING, heading_components, heading_halves, path_frames
-from .held_pace import paced_through
+from .held_pace import paced_through, standing_weights
 from .held_reversals import holds_of
 from .path_window import WindowedPath
 from .progress import (
@@ -35,6 +35,7 @@ from .progress import (
     hold_standing,
     progress_distances,
     smoothed,
+    standing_runs,
 )
 from .rotations import quat_conjugate, quat_make_continuous, quat_multiply
 from .track import RootTrack
@@ -268,10 +269,14 @@ def bind(
         distance = smoothed(distance, int(round(SMOOTH_SECONDS * sample_rate / 2)))
         holds = holds_of(track.rotations, distance)
         path = _windowed(curve, table, float(heading_window), point_window, holds=holds)
-        if path is not None:  # through the held reversals: ARC_LENGTH's progress
-            distance = paced_through(distance, table.s_of_u(u_time), path.held_on(table),
-                                     0.5 * float(heading_window))
-        distance = hold_standing(distance, track.positions, sample_rate, height)
+        runs = standing_runs(track.positions, sample_rate, height)
+        regions = np.empty((0, 2)) if path is None else path.held_on(table)
+        if len(regions):  # through the held reversals: ARC_LENGTH's progress, but not
+            # where the root stands
+            distance = paced_through(distance, table.s_of_u(u_time), regions,
+                                     0.5 * float(heading_window),
+                                     standing_weights(u_time, runs, curve.breakpoints()))
+        distance = hold_standing(distance, track.positions, sample_rate, height, runs)
     frame_numbers, positions, root_rotations = track.frames, track.positions, track.rotations
     if frames is not None:
         frames = np.asarray(frames, dtype=np.int64).reshape(-1)

@@ -270,3 +270,29 @@ def test_dragging_a_point_sideways_by_the_long_dances_hairpins_makes_no_jump(
     differently. Held (``core.held_reversals``) with Projected progress blended into
     Arc Length's through it (``core.held_pace``): 1.09 (1.04)."""
     check(LONG_DANCE, drag_point(index, sideways, 0.0), TARGET)
+
+
+@needs_shared_clip(LONG_DANCE)
+def test_scaling_the_long_dances_bench_curve_0_6x_makes_no_jump():
+    """The benchmark's edit table (``bench.robustness``: its fit, without the frame rate)
+    scaled 0.6x about the first point: PROJECTED 1.323 (frame 3025, joint 13). The
+    fitted curve's arc length runs on through the dancer's stand at frames 3046-3097
+    (20.7 cm; the projection 2.3 cm), which lies in a held hairpin: blended into it
+    there (``core.held_pace``) and held at the stand's middle frame, the progress ran at
+    1.4 cm a frame into the stand where the root moves 0.7, and past the scaled curve's
+    end, where the straight continuation runs the other way under the held heading,
+    the root stepped 2.1 cm. The blend now gives way to the projection over the stand
+    and a knot span either side: 1.18 (the grid's curve scaled 0.5x and 0.75x: 1.2995
+    -> 1.17)."""
+    from bench.robustness import default_fit
+
+    clip, body, _, _ = prepared(LONG_DANCE)
+    curve = default_fit(clip)
+    edited = NurbsCurve(edits.EDITS["scale 0.6"](curve.points, clip.leg_length), order=4)
+    for mode in PROGRESS_MODES:
+        solved = solve(bind(clip.track, curve, mode, fps=clip.fps), edited)
+        allowance = edits.stretch(curve, edited, solved.parameters) if mode == "TIME" else None
+        jump = edits.one_frame_ratio(body, solved.positions, solved.rotations, allowance)
+        assert jump.ratio <= TARGET, (mode, jump)
+    for factor in (0.5, 0.75):
+        check(LONG_DANCE, scale_about_first(factor), TARGET)

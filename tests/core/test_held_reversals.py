@@ -6,11 +6,12 @@ import pytest
 from core.arc_length import ArcLengthTable
 from core.curves import NurbsCurve
 from core.fit import fit_path
+from core.progress import SPEED_LIMIT
 from core.rotations import yaw_quat
 from core.solve import bind, solve, stretched_binding
 from core.timing_path import stretched_curve
 from core.track import RootTrack
-from tests.core.test_path_window import jump_ratio, largest_steps
+from tests.core.test_path_window import jump_ratio, largest_steps, scaled
 
 FPS = 60
 MODES = ["TIME", "ARC_LENGTH", "PROJECTED"]  # every mode holds (PROJECTED: core.held_pace)
@@ -203,3 +204,49 @@ def test_projected_progress_does_not_stall_through_a_held_hairpin(shift):
     moved[0, 0] += shift
     solved = solve(binding, NurbsCurve(moved, order=4))
     assert jump_ratio(track, solved) < 1.6
+
+
+def pausing_side_stepper(before=0.6, seconds=0.6, radius=0.1, leg=3.0):
+    """``rounding_side_stepper`` standing still for ``seconds`` ``before`` m short of the
+    apex, and its path fitted with 8 points: its arc length at the frame's time runs on
+    through the stand (a knot span is about 1.3 s)."""
+    total = 2 * leg + np.pi * radius
+    t = np.arange(int((total + seconds) * FPS)) / FPS
+    stop = leg - before
+    s = np.minimum(np.where(t < stop, t, np.maximum(t - seconds, stop)), total)
+    turn = np.clip(s - leg, 0.0, np.pi * radius) / radius
+    x = np.minimum(s, leg) + radius * np.sin(turn) - np.clip(s - leg - np.pi * radius, 0.0, leg)
+    y = -radius * (1.0 - np.cos(turn))
+    positions = np.stack((x, y, np.full_like(x, 0.95)), axis=1)
+    track = RootTrack(np.arange(len(x)), positions, yaw_quat(np.full(len(x), 0.5 * np.pi)))
+    return track, fit_path(track, 3, 8, 4).curve
+
+
+@pytest.mark.parametrize("seconds", [0.3, 0.6])
+def test_projected_progress_stands_with_the_root_beside_a_held_hairpin(seconds):
+    """The fitted curve's arc length goes on through the stand before the hairpin (in the
+    held reversal's ease), which ``core.progress.hold_standing`` holds at its middle
+    frame's distance: blended into it there, the progress caught up with it after the
+    stand at 1.60x (1.66x) the root's step, past Projected's own speed limit. Over the
+    stand and a knot span either side the blend gives way to the projection
+    (``core.held_pace.standing_weights``): 1.32x, at the hairpin."""
+    track, curve = pausing_side_stepper(seconds=seconds)
+    binding = bind(track, curve, "PROJECTED", fps=FPS)
+    assert len(binding.path.held) == 1
+    root = np.linalg.norm(np.diff(track.positions[:, :2], axis=0), axis=1)
+    moving = root > 1e-6
+    assert (np.diff(binding.distance)[moving] / root[moving]).max() <= SPEED_LIMIT
+
+
+@pytest.mark.parametrize("seconds", [0.3, 0.6])
+def test_a_held_hairpin_past_the_edited_end_with_a_stand_before_it_does_not_jump(seconds):
+    """The path scaled to 0.4 about its start (2.31 m long): the stand comes to the
+    edited end and the hairpin after it (2.79-3.03 m) past it, on the straight
+    continuation. The progress that caught up after the stand at 1.6x the root's step
+    stepped the body there 2.36x (2.46x) its largest source step (frame 186, 2.53 m);
+    standing with the root, 1.77x (frame 187)."""
+    track, curve = pausing_side_stepper(seconds=seconds)
+    binding = bind(track, curve, "PROJECTED", fps=FPS)
+    edited = scaled(curve, 0.4)
+    assert ArcLengthTable.for_curve(edited).length < binding.distance[-1] - 3.0
+    assert jump_ratio(track, solve(binding, edited)) < 2.0
