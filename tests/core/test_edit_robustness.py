@@ -165,7 +165,8 @@ def test_scaling_the_long_dance_1_9x_makes_no_jump():
     progress blended into ARC_LENGTH's through the held reversals (``core.held_pace``:
     the projection stalls at the hairpin's apex, 0.8 cm a frame against the root's 1.6,
     and held without the blend 46 cells of issue 12's grid went over 1.3 at frame 2134):
-    PROJECTED 1.41 -> 1.23 (now at frame 3026, no longer the hairpin)."""
+    PROJECTED 1.41 -> 1.23 (then at frame 3026, no longer the hairpin; 1.228 at frame
+    2074 since the blend gives way to the projection where the dancer stands)."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
