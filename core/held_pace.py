@@ -42,6 +42,10 @@ parameter either side of it, the blend gives way to the projection, which stands
 the root (``standing_weights``): ``s'_f = s_f + (1 - h_f) w_f (a_f - s_f)``, ``h_f``
 1 over the run, ``e(1 - |u_f - u_edge| / span)`` beside it, the largest over the runs.
 The time parameters and the knots are kept by a rigid move and a stretch of the ground.
+A hairpin within a span of a stand loses the blend with it, and the projection's stall
+there is back: a side-stepper standing 0.6 s 0.3 m past the apex of its hairpin, its
+path's start moved 0.5 m on, 1.61x -> 1.83x (standing 0.6 m before the apex, its
+path scaled 0.4x, 2.46x -> 1.77x; ``tests/core/test_held_reversals.py``).
 """
 
 from __future__ import annotations
