@@ -250,3 +250,35 @@ def test_a_held_hairpin_past_the_edited_end_with_a_stand_before_it_does_not_jump
     edited = scaled(curve, 0.4)
     assert ArcLengthTable.for_curve(edited).length < binding.distance[-1] - 3.0
     assert jump_ratio(track, solve(binding, edited)) < 2.0
+
+
+def test_a_side_stepper_standing_by_its_held_hairpin_keeps_the_bindings_invariants():
+    """``side_stepper`` standing half a second at frame 150, by its held hairpin (the
+    blend gives way to the projection there: 0.13 m of progress): the binding still
+    reproduces the track, a rigid move of the path changes no step, and its stretch is
+    the stretched track bound again (the time parameters, the knots and the standing
+    runs are the stretched track's)."""
+    track, curve = side_stepper()
+    frames = np.concatenate((np.arange(150), np.full(30, 150), np.arange(150, len(track))))
+    track = RootTrack(np.arange(len(frames)), track.positions[frames], track.rotations[frames])
+    binding = bind(track, curve, "PROJECTED", heading_window=0.3, fps=FPS)
+    assert len(binding.path.held) == 1
+    same = solve(binding, curve)
+    np.testing.assert_allclose(same.positions, track.positions, atol=1e-9)
+    c, s = np.cos(0.7), np.sin(0.7)
+    points = curve.points @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    steps = largest_steps(*_pose(solve(binding, NurbsCurve(points + [4.0, -2.0, 0.0], order=4))))
+    np.testing.assert_allclose(steps, largest_steps(track.positions, track.rotations),
+                               rtol=1e-6)
+    factor, about = 1.4, track.positions[0]
+    moved = track.positions.copy()
+    moved[:, :2] = about[:2] + factor * (moved[:, :2] - about[:2])
+    fresh = bind(RootTrack(track.frames, moved, track.rotations),
+                 stretched_curve(curve, about, factor), "PROJECTED",
+                 heading_window=0.3 * factor, fps=FPS)
+    stretched = stretched_binding(binding, factor, about,
+                                  ArcLengthTable.for_curve(curve).stretched(factor))
+    np.testing.assert_allclose(stretched.distance, fresh.distance, atol=1e-8)
+    edited = hairpin(1.0, gap=0.6 * factor)
+    np.testing.assert_allclose(solve(stretched, edited).positions,
+                               solve(fresh, edited).positions, atol=1e-8)
