@@ -171,7 +171,8 @@ def test_scaling_the_long_dance_1_9x_makes_no_jump():
     progress blended into ARC_LENGTH's through the held reversals (``core.held_pace``:
     the projection stalls at the hairpin's apex, 0.8 cm a frame against the root's 1.6,
     and held without the blend 46 cells of issue 12's grid went over 1.3 at frame 2134):
-    PROJECTED 1.41 -> 1.23 (now at frame 3026, no longer the hairpin)."""
+    PROJECTED 1.41 -> 1.23 (then at frame 3026, no longer the hairpin; 1.228 at frame
+    2074 since the blend gives way to the projection where the dancer stands)."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
@@ -292,3 +293,32 @@ def test_dragging_the_jump_clips_point_6_right_makes_no_jump():
     frame direction at Arc Length's pace through the turnaround (``core.solve``'s
     ``heading_distance``), the position the held frame's: PROJECTED 1.234 (frame 2426)."""
     check(JUMPS, drag_point(6, -2.0, 0.0), TARGET)
+
+
+@needs_shared_clip(LONG_DANCE)
+def test_scaling_the_long_dances_bench_curve_0_6x_makes_no_jump():
+    """The benchmark's edit table (``bench.robustness``: its fit, without the frame rate)
+    scaled 0.6x about the first point: PROJECTED 1.323 (frame 3025, joint 13). The
+    fitted curve's arc length runs on through the dancer's stand at frames 3046-3097
+    (20.7 cm; the projection 2.3 cm), which lies in a held hairpin: blended into it
+    there (``core.held_pace``) and held at the stand's middle frame, the progress ran at
+    1.4 cm a frame into the stand where the root moves 0.7, and past the scaled curve's
+    end, where the straight continuation runs the other way under the held heading,
+    the root stepped 2.1 cm. The blend now gives way to the projection over the stand
+    and a knot span either side: 1.18 (the grid's curve scaled 0.5x and 0.75x: 1.2995
+    -> 1.17). Measured on the 30-point uniform curve; the bench's curve is now the
+    adaptive one (1.05), on which this holds too."""
+    from bench.robustness import default_fit
+
+    clip, body, _, _ = prepared(LONG_DANCE)
+    fitted = default_fit(clip)
+    curve = fitted.curve
+    edited = NurbsCurve(edits.EDITS["scale 0.6"](curve.points, clip.leg_length), order=4)
+    for mode in PROGRESS_MODES:
+        solved = solve(bind(clip.track, curve, mode, fps=clip.fps,
+                            parameter_frames=fitted.parameter_frames), edited)
+        allowance = edits.stretch(curve, edited, solved.parameters) if mode == "TIME" else None
+        jump = edits.one_frame_ratio(body, solved.positions, solved.rotations, allowance)
+        assert jump.ratio <= TARGET, (mode, jump)
+    for factor in (0.5, 0.75):
+        check(LONG_DANCE, scale_about_first(factor), TARGET)
