@@ -114,6 +114,13 @@ def test_a_held_binding_reproduces_its_track_and_a_rigid_move_changes_no_step(mo
     track, curve = side_stepper()
     binding = bind(track, curve, mode, fps=FPS)
     assert len(binding.path.held) == 1
+    assert_reproduces_and_moves_rigidly(binding, track, curve)
+
+
+def assert_reproduces_and_moves_rigidly(binding, track, curve) -> None:
+    """``binding`` of ``track`` to ``curve`` gives the track back on the curve (on the
+    bound curve's path and on one made afresh), and the curve turned 0.7 rad and moved
+    changes no step of the motion."""
     for on_bound in (False, True):
         same = solve(binding, curve, on_bound=on_bound)
         np.testing.assert_allclose(same.positions, track.positions, atol=1e-9)
@@ -179,13 +186,7 @@ def rounding_side_stepper(radius=0.1, leg=3.0):
     back ``leg`` m, facing +Y the whole way; and its path fitted with 8 points, which
     cuts the apex short: the root's closest point stalls there while the root goes
     round it."""
-    s = np.arange(int((2 * leg + np.pi * radius) * FPS)) / FPS
-    turn = np.clip(s - leg, 0.0, np.pi * radius) / radius
-    x = np.minimum(s, leg) + radius * np.sin(turn) - np.clip(s - leg - np.pi * radius, 0.0, leg)
-    y = -radius * (1.0 - np.cos(turn))
-    positions = np.stack((x, y, np.full_like(x, 0.95)), axis=1)
-    track = RootTrack(np.arange(len(x)), positions, yaw_quat(np.full(len(x), 0.5 * np.pi)))
-    return track, fit_through_ends(track, 8, 4)  # uniform knots: Auto at 8 would adapt
+    return pausing_side_stepper(seconds=0.0, radius=radius, leg=leg)
 
 
 @pytest.mark.parametrize("shift", [-0.5, 0.5])
@@ -208,8 +209,9 @@ def test_projected_progress_does_not_stall_through_a_held_hairpin(shift):
 
 def pausing_side_stepper(before=0.6, seconds=0.6, radius=0.1, leg=3.0):
     """``rounding_side_stepper`` standing still for ``seconds`` ``before`` m short of the
-    apex, and its path fitted with 8 points: its arc length at the frame's time runs on
-    through the stand (a knot span is about 1.3 s)."""
+    apex (none with ``seconds`` 0: the rounding side-stepper itself), and its path fitted
+    with 8 points: its arc length at the frame's time runs on through the stand (a knot
+    span is about 1.3 s)."""
     total = 2 * leg + np.pi * radius
     t = np.arange(int((total + seconds) * FPS)) / FPS
     stop = leg - before

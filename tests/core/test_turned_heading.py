@@ -14,7 +14,8 @@ from core.rotations import yaw_quat
 from core.solve import bind, solve, stretched_binding
 from core.timing_path import stretched_curve
 from core.track import RootTrack
-from tests.core.test_path_window import jump_ratio, largest_steps
+from tests.core.test_held_reversals import assert_reproduces_and_moves_rigidly
+from tests.core.test_path_window import jump_ratio
 
 FPS = 60
 
@@ -101,18 +102,7 @@ def test_a_turnaround_binding_reproduces_its_track_and_a_rigid_move_changes_no_s
     track, curve = turnaround()
     binding = bind(track, curve, "PROJECTED", orientation, fps=FPS)
     assert binding.heading_distance is not None
-    for on_bound in (False, True):
-        same = solve(binding, curve, on_bound=on_bound)
-        np.testing.assert_allclose(same.positions, track.positions, atol=1e-9)
-        np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", same.rotations,
-                                                    track.rotations)), 1.0, atol=1e-12)
-    c, s = np.cos(0.7), np.sin(0.7)
-    points = curve.points @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
-    moved = NurbsCurve(points + np.array([4.0, -2.0, 0.0]), order=4)
-    solved = solve(binding, moved)
-    steps = largest_steps(solved.positions, solved.rotations)
-    np.testing.assert_allclose(steps, largest_steps(track.positions, track.rotations),
-                               rtol=1e-6)
+    assert_reproduces_and_moves_rigidly(binding, track, curve)
 
 
 def test_a_turnaround_solved_on_some_frames_equals_the_whole_solve_there():
