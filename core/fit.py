@@ -587,7 +587,7 @@ def auto_fit(
     # a count's fit without stands is made once: the held attempt measures its folds on
     # it, and the attempt without stands after a held miss is that same curve
     plain_fits: dict[tuple[int, int], NurbsCurve] = {}
-    verdicts: dict[tuple[int, int], tuple[NurbsCurve, bool]] = {}  # the curve kept: its id
+    verdicts: dict[tuple[int, int], tuple[NurbsCurve, float]] = {}  # the curve kept: its id
 
     def fitted(frames: RootTrack, count: int, held: Stands | None) -> NurbsCurve:
         key = (id(frames), count)
@@ -599,12 +599,15 @@ def auto_fit(
         return _fit_moving_through_ends(frames, count, order, follow_height, floor_height,
                                         1e-6, held, plain=plain_fits[key])
 
-    def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
+    def miss(frames: RootTrack, curve: NurbsCurve) -> float:
+        """``_miss``, measured once per curve (the adaptive gate reads the plain fits')."""
         key = (id(frames), id(curve))
         if key not in verdicts:
-            rms, worst = fit_error(frames, curve, follow_height)
-            verdicts[key] = (curve, bool(rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg))
+            verdicts[key] = (curve, _miss(frames, curve, leg, follow_height))
         return verdicts[key][1]
+
+    def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
+        return miss(frames, curve) <= 1.0
 
     def attempt(count: int, held: Stands | None) -> tuple[NurbsCurve, bool]:
         curve = fitted(searched, count, held)
@@ -619,7 +622,7 @@ def auto_fit(
         tried where the uniform fit (without stands) missed by at most ``PROMISING``."""
         for count in range(order, cap + 1):
             plain = plain_fits[(id(searched), count)]
-            if _miss(searched, plain, leg, follow_height) > adaptive_knots.PROMISING:
+            if miss(searched, plain) > adaptive_knots.PROMISING:
                 continue
             spread = adaptive_fit(moving, count, leg, order, follow_height, floor_height)
             if spread is not None:
