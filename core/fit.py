@@ -12,9 +12,13 @@
   ends, so they are fixed and the inner points solved by least squares), with the fewest
   control points ``K`` for which the path hugs the root (``core.fit_quality.BOUNDS``:
   RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
-  6. Knots stay uniform: Blender's NURBS have no knot vector of their own, and the path
-  parameter is the frame's normalized time (``TIME`` progress reads it), so adaptive knots
-  could not be drawn.
+  6, with uniform knots. Where no uniform count within that cap hugs, the fewest points
+  that hug with adaptive knots (``core.adaptive_knots``): Blender's NURBS have uniform
+  knots only, so the adaptivity is in the frames' parameter (spread by the path's travel
+  and turning, moved to each frame's closest point and smoothed) and the curve stays a
+  plain clamped uniform NURBS; the fit's parameter frames (``PathFit.parameter_frames``)
+  go with it to the binding, which reads the path at each frame's parameter
+  (``core.solve.bind``). A clip that hugs with uniform knots keeps them.
 
 Without ``follow_height`` the path lies on the ground plane ``z = floor_height`` and
 heights stay in the residual. Errors are distances from the root to the path (its
@@ -30,7 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from . import bspline
+from . import adaptive_knots, bspline
 from .arc_length import ArcLengthTable
 from .curves import BezierCurve, NurbsCurve, nurbs_to_bezier
 from .fit_quality import BOUNDS, FitQuality, estimated_leg_length, fit_error, measure
@@ -82,6 +86,9 @@ class PathFit:
     control_points: int = 0  # of the B-spline fitted (a Bezier path shows fewer points)
     quality: FitQuality | None = None  # errors in % of a leg, gaps at the ends, verdict
     choice: AutoChoice | None = None  # Auto's search (cap, count that hugs), when it ran
+    parameter_frames: np.ndarray | None = None  # adaptive knots: the frames at which the
+    # curve parameter reaches evenly spaced values (core.adaptive_knots; bind reads the
+    # path there); None: uniform knots, the path read at the frames' normalized time
 
 
 def _check_degree(degree: int, frame_count: int) -> tuple[int, list[str]]:
@@ -441,6 +448,75 @@ def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
     return _holding_folds(fit, stands, plain)
 
 
+def _through_ends_at(u: np.ndarray, target: np.ndarray, control_points: int, order: int,
+                     follow_height: bool, floor_height: float,
+                     smoothing: float) -> NurbsCurve:
+    """The B-spline fitted to ``target`` (N, 3) at parameters ``u`` (N,), through its
+    first and last rows (``u`` 0 and 1). The least squares does not depend on the order of
+    the samples: unsorted ``u`` (a corrected parameter) is sorted first, so the system is
+    summed per knot span (``BSplineSystem``)."""
+    ends = target[[0, -1]]
+    if np.any(u[1:] < u[:-1]):
+        order_of = np.argsort(u, kind="stable")
+        u, target = u[order_of], target[order_of]
+    control = _least_squares_control(u, target, control_points, order, smoothing, ends=ends)
+    if not follow_height:
+        control[:, 2] = floor_height
+    return NurbsCurve(control, order=order)
+
+
+def _adaptive_through_ends(moving: RootTrack, control_points: int, order: int,
+                           follow_height: bool, floor_height: float,
+                           smoothing: float) -> tuple[NurbsCurve, np.ndarray]:
+    """The fit through the ends with adaptive knots (``core.adaptive_knots``) and its
+    parameter frames (``adaptive_knots.parameter_frames``): fitted at the frames' times,
+    then ``CORRECTIONS`` times the parameter moved to each frame's closest point, smoothed
+    (``smoothed_parameter``) and fitted again; the last fit is made at the parameter read
+    back from the frames kept (what a binding reads)."""
+    u = moving.time_parameter
+    spans = adaptive_knots.knot_spans(control_points, order)
+    target = _ground(moving.positions, follow_height, floor_height)
+    heights = (control_points, order, follow_height, floor_height, smoothing)
+    v = u
+    curve = _through_ends_at(v, target, *heights)  # uniform in time: the first to correct
+    for _ in range(adaptive_knots.CORRECTIONS):
+        v = adaptive_knots.corrected_parameter(curve, moving.positions, v, u, spans)
+        v = adaptive_knots.smoothed_parameter(v, spans)
+        curve = _through_ends_at(v, target, *heights)
+    kept = adaptive_knots.parameter_frames(v, u, moving.frames, spans)
+    v = adaptive_knots.frame_parameter(moving.frames, kept)
+    return _through_ends_at(v, target, *heights), kept
+
+
+def _miss(frames: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> float:
+    """How many times the bounds (``BOUNDS``, ``leg`` units) the fit's error is: it hugs
+    at 1 or less."""
+    rms, worst = fit_error(frames, curve, follow_height)
+    return max(rms / (BOUNDS.rms * leg), worst / (BOUNDS.max * leg))
+
+
+def adaptive_fit(moving: RootTrack, control_points: int, leg: float, order: int = 4,
+                 follow_height: bool = False, floor_height: float = 0.0
+                 ) -> tuple[NurbsCurve, np.ndarray] | None:
+    """The fit through the ends of ``control_points`` points with adaptive knots and its
+    parameter frames (``_adaptive_through_ends``) when it hugs ``moving`` (a track from its
+    motion start), else None. A track longer than ``AUTO_SEARCH_FRAMES`` is fitted on
+    Auto's searched frames (``_search_track``); its parameter frames then give every
+    frame's parameter for one fit on all frames, kept when that hugs too. Without stand
+    rows: the corrected parameter already gathers a stand's frames at their closest point."""
+    searched = _search_track(moving)
+    heights = (order, follow_height, floor_height, 1e-6)
+    curve, kept = _adaptive_through_ends(searched, control_points, *heights)
+    if _miss(searched, curve, leg, follow_height) > 1.0:
+        return None
+    if searched is moving:
+        return curve, kept
+    v = adaptive_knots.frame_parameter(moving.frames, kept)
+    target = _ground(moving.positions, follow_height, floor_height)
+    curve = _through_ends_at(v, target, control_points, *heights)
+    return (curve, kept) if _miss(moving, curve, leg, follow_height) <= 1.0 else None
+
+
 def auto_point_cap(track: RootTrack, leg_length: float, order: int = 4) -> int:
     """The most control points Auto may use: one per leg of travel plus 6 (at most 64,
     at most one per frame, at least the order)."""
@@ -459,6 +535,13 @@ class AutoChoice:
     curve: NurbsCurve
     cap: int
     needed: int
+    parameter_frames: np.ndarray | None = None  # adaptive knots: the curve's parameter
+    # frames (core.adaptive_knots.parameter_frames); None: uniform, read at normalized time
+
+    @property
+    def adaptive(self) -> bool:
+        """Whether the curve is fitted with adaptive knots (``core.adaptive_knots``)."""
+        return self.parameter_frames is not None
 
     @property
     def hugs(self) -> bool:
@@ -485,8 +568,12 @@ def auto_fit(
 
     Counts are tried from the order up, so every smaller count misses a bound (errors do
     not fall strictly with the count on uniform knots: no bisection). When the cap misses
-    too, the count that would hug is looked for up to 64 (for the verdict's advice) and the
-    cap's fit is returned. ``leg_length`` None: the root's height above the floor.
+    too, the fewest points up to the cap that hug with
+    adaptive knots (``adaptive_fit``, tried where the uniform fit missed by at most
+    ``adaptive_knots.PROMISING`` times the bounds; ``AutoChoice.adaptive``); when none
+    does, the count that would hug with uniform knots is looked for up to 64 (for the
+    verdict's advice) and the cap's uniform fit is returned. ``leg_length`` None: the
+    root's height above the floor.
     """
     leg = estimated_leg_length(track, floor_height) if leg_length is None else leg_length
     if not leg > 0.0:
@@ -500,7 +587,7 @@ def auto_fit(
     # a count's fit without stands is made once: the held attempt measures its folds on
     # it, and the attempt without stands after a held miss is that same curve
     plain_fits: dict[tuple[int, int], NurbsCurve] = {}
-    verdicts: dict[tuple[int, int], tuple[NurbsCurve, bool]] = {}  # the curve kept: its id
+    verdicts: dict[tuple[int, int], tuple[NurbsCurve, float]] = {}  # the curve kept: its id
 
     def fitted(frames: RootTrack, count: int, held: Stands | None) -> NurbsCurve:
         key = (id(frames), count)
@@ -512,12 +599,15 @@ def auto_fit(
         return _fit_moving_through_ends(frames, count, order, follow_height, floor_height,
                                         1e-6, held, plain=plain_fits[key])
 
-    def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
+    def miss(frames: RootTrack, curve: NurbsCurve) -> float:
+        """``_miss``, measured once per curve (the adaptive gate reads the plain fits')."""
         key = (id(frames), id(curve))
         if key not in verdicts:
-            rms, worst = fit_error(frames, curve, follow_height)
-            verdicts[key] = (curve, bool(rms <= BOUNDS.rms * leg and worst <= BOUNDS.max * leg))
+            verdicts[key] = (curve, _miss(frames, curve, leg, follow_height))
         return verdicts[key][1]
+
+    def hugs(frames: RootTrack, curve: NurbsCurve) -> bool:
+        return miss(frames, curve) <= 1.0
 
     def attempt(count: int, held: Stands | None) -> tuple[NurbsCurve, bool]:
         curve = fitted(searched, count, held)
@@ -526,6 +616,18 @@ def auto_fit(
             curve = fitted(moving, count, held)
             found = found and hugs(moving, curve)
         return curve, found
+
+    def fewest_adaptive() -> AutoChoice | None:
+        """No uniform count within the cap hugs: the fewest that do with adaptive knots,
+        tried where the uniform fit (without stands) missed by at most ``PROMISING``."""
+        for count in range(order, cap + 1):
+            plain = plain_fits[(id(searched), count)]
+            if miss(searched, plain) > adaptive_knots.PROMISING:
+                continue
+            spread = adaptive_fit(moving, count, leg, order, follow_height, floor_height)
+            if spread is not None:
+                return AutoChoice(count, spread[0], cap, count, spread[1])
+        return None
 
     capped = None
     for count in range(order, limit + 1):
@@ -537,6 +639,8 @@ def auto_fit(
                 AutoChoice(cap, capped, cap, count)
         if count == cap:
             capped = curve
+            if (adaptive := fewest_adaptive()) is not None:
+                return adaptive
     return AutoChoice(cap, capped, cap, 0)
 
 
@@ -611,17 +715,15 @@ def fit_path(
     notes: list[str] = []
     conversion_error = 0.0
     choice = None
+    parameter_frames = None  # adaptive knots' (Auto)
     stand_leg = _stand_height(track, leg_length, floor_height) if fps is not None else None
     if method == AUTO and control_points is None:
         choice = auto_fit(track, leg_length, order, follow_height, floor_height, fps)
         curve, control_points = choice.curve, choice.control_points
+        parameter_frames = choice.parameter_frames
     elif method == AUTO:
-        curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
-                                 fps=fps, leg_length=stand_leg)
-        if stand_leg is not None and not _hugs(track, curve, stand_leg, follow_height):
-            plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
-            if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
-                curve = plain
+        curve, parameter_frames = auto_fit_at(track, control_points, leg_length, order,
+                                              follow_height, floor_height, fps)
     elif control_points is None:
         control_points = default_control_points(track, order, method=method)
     if method == POLYNOMIAL:
@@ -654,7 +756,38 @@ def fit_path(
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return PathFit(path, rms, worst, method, degree, conversion_error, tuple(notes),
-                   len(curve.points), quality, choice)
+                   len(curve.points), quality, choice, parameter_frames)
+
+
+def auto_fit_at(track: RootTrack, control_points: int, leg_length: float | None = None,
+                order: int = 4, follow_height: bool = False, floor_height: float = 0.0,
+                fps: float | None = None) -> tuple[NurbsCurve, np.ndarray | None]:
+    """Auto's curve of ``control_points`` points and its parameter frames (None: uniform
+    knots), the ones ``auto_fit`` picks at that count (a path file's recorded count refits
+    to them): the fit through the ends held still where the root stands (with ``fps``);
+    where that misses a bound, the fit without stand rows; where that misses too by at
+    most ``adaptive_knots.PROMISING`` times the bounds (on Auto's searched frames, as
+    ``auto_fit`` gates it), the adaptive-knot fit (``adaptive_fit``) when it hugs; else
+    the uniform one. ``leg_length`` None: the root's height above the floor (none:
+    uniform)."""
+    stand_leg = _stand_height(track, leg_length, floor_height)
+    curve = fit_through_ends(track, control_points, order, follow_height, floor_height,
+                             fps=fps, leg_length=stand_leg if fps is not None else None)
+    if stand_leg is None or _hugs(track, curve, stand_leg, follow_height):
+        return curve, None
+    if fps is not None:
+        plain = fit_through_ends(track, control_points, order, follow_height, floor_height)
+        if _hugs(track, plain, stand_leg, follow_height):  # hugging first, as auto_fit
+            return plain, None
+    moving = track.from_motion_start()
+    searched = _search_track(moving)  # the gate auto_fit tries adaptive knots behind
+    plain = _fit_moving_through_ends(searched, control_points, order, follow_height,
+                                     floor_height, 1e-6)
+    if _miss(searched, plain, stand_leg, follow_height) > adaptive_knots.PROMISING:
+        return curve, None
+    spread = adaptive_fit(moving, control_points, stand_leg, order, follow_height,
+                          floor_height)
+    return (curve, None) if spread is None else spread
 
 
 def _hugs(track: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> bool:

@@ -53,8 +53,11 @@ def prepared(name: str):
     points = default_control_points(clip.track, 4, units_per_metre=1.0, fps=clip.fps)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        curve = fit_path(clip.track, 3, points, 4, fps=clip.fps).curve  # as Fit Path
-    bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps) for mode in PROGRESS_MODES}
+        fitted = fit_path(clip.track, 3, points, 4, fps=clip.fps)  # as Fit Path
+    curve = fitted.curve
+    bindings = {mode: bind(clip.track, curve, mode, fps=clip.fps,
+                           parameter_frames=fitted.parameter_frames)
+                for mode in PROGRESS_MODES}
     return clip, edits.Body.of(clip), curve, bindings
 
 
@@ -128,7 +131,10 @@ def test_no_everyday_edit_makes_a_shared_clip_jump(name, edit):
     check(name, edit)
 
 
-LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"
+LONG_DANCE = "cmu_94_01_indian_dance_long.bvh"  # its Auto curve is now the 29-point
+# adaptive one (core.adaptive_knots), bound at its parameter frames: the long dance's
+# tests below were found on the 30-point uniform curve before, and their figures are
+# that curve's; they hold on the adaptive one too (the grid: at most 1.21 on it)
 MODERN_DANCE = "cmu_05_20_modern_dance_mb.bvh"
 
 
@@ -165,7 +171,8 @@ def test_scaling_the_long_dance_1_9x_makes_no_jump():
     progress blended into ARC_LENGTH's through the held reversals (``core.held_pace``:
     the projection stalls at the hairpin's apex, 0.8 cm a frame against the root's 1.6,
     and held without the blend 46 cells of issue 12's grid went over 1.3 at frame 2134):
-    PROJECTED 1.41 -> 1.23 (now at frame 3026, no longer the hairpin)."""
+    PROJECTED 1.41 -> 1.23 (then at frame 3026, no longer the hairpin; 1.228 at frame
+    2074 since the blend gives way to the projection where the dancer stands)."""
     check("cmu_94_01_indian_dance_long.bvh", scale_about_first(1.90625), TARGET)
 
 
@@ -270,3 +277,48 @@ def test_dragging_a_point_sideways_by_the_long_dances_hairpins_makes_no_jump(
     differently. Held (``core.held_reversals``) with Projected progress blended into
     Arc Length's through it (``core.held_pace``): 1.09 (1.04)."""
     check(LONG_DANCE, drag_point(index, sideways, 0.0), TARGET)
+
+
+JUMPS = "cmu_01_01_forward_jumps_turnaround.bvh"
+
+
+@needs_shared_clip(JUMPS)
+def test_dragging_the_jump_clips_point_6_right_makes_no_jump():
+    """Issue 12's grid: point 6 of the jumps clip's Auto curve dragged two legs right,
+    PROJECTED 1.304 (frame 1286, 25 frames after the turnaround). The path doubles back
+    there (a cusp at 3.75 m) and the actor turns through it on the spot; Projected held
+    its progress over the stands, so the frame's half turn (and the drag's whole turn
+    relative to it) fell on the jumps away: the frame turned -1.0 degrees a frame where
+    the bound one turned +1.4 and the body -0.6. The root's rotation now takes its
+    frame direction at Arc Length's pace through the turnaround (``core.solve``'s
+    ``heading_distance``), the position the held frame's: PROJECTED 1.234 (frame 2426)."""
+    check(JUMPS, drag_point(6, -2.0, 0.0), TARGET)
+
+
+@needs_shared_clip(LONG_DANCE)
+def test_scaling_the_long_dances_bench_curve_0_6x_makes_no_jump():
+    """The benchmark's edit table (``bench.robustness``: its fit, without the frame rate)
+    scaled 0.6x about the first point: PROJECTED 1.323 (frame 3025, joint 13). The
+    fitted curve's arc length runs on through the dancer's stand at frames 3046-3097
+    (20.7 cm; the projection 2.3 cm), which lies in a held hairpin: blended into it
+    there (``core.held_pace``) and held at the stand's middle frame, the progress ran at
+    1.4 cm a frame into the stand where the root moves 0.7, and past the scaled curve's
+    end, where the straight continuation runs the other way under the held heading,
+    the root stepped 2.1 cm. The blend now gives way to the projection over the stand
+    and a knot span either side: 1.18 (the grid's curve scaled 0.5x and 0.75x: 1.2995
+    -> 1.17). Measured on the 30-point uniform curve; the bench's curve is now the
+    adaptive one (1.05), on which this holds too."""
+    from bench.robustness import default_fit
+
+    clip, body, _, _ = prepared(LONG_DANCE)
+    fitted = default_fit(clip)
+    curve = fitted.curve
+    edited = NurbsCurve(edits.EDITS["scale 0.6"](curve.points, clip.leg_length), order=4)
+    for mode in PROGRESS_MODES:
+        solved = solve(bind(clip.track, curve, mode, fps=clip.fps,
+                            parameter_frames=fitted.parameter_frames), edited)
+        allowance = edits.stretch(curve, edited, solved.parameters) if mode == "TIME" else None
+        jump = edits.one_frame_ratio(body, solved.positions, solved.rotations, allowance)
+        assert jump.ratio <= TARGET, (mode, jump)
+    for factor in (0.5, 0.75):
+        check(LONG_DANCE, scale_about_first(factor), TARGET)

@@ -165,7 +165,7 @@ def test_heading_shortcuts_are_the_plain_heading(seed, count, standing, reverse)
     assert np.array_equal(w, plain_w) and np.array_equal(z, plain_z)
 
 
-def reference_compose_heading(tangent, point, binding):
+def reference_compose_heading(tangent, point, binding, turning=None):
     """``core.solve._compose_heading`` as it was: stacked quaternion columns."""
     cosine, sine = reference_heading_components(tangent)
     residual = binding.residual_translation
@@ -174,11 +174,14 @@ def reference_compose_heading(tangent, point, binding):
     positions[:, 1] += sine * residual[:, 0] + cosine * residual[:, 1]
     positions[:, 2] += residual[:, 2]
     w0, z0 = reference_heading_halves(cosine, sine)
+    zero = np.zeros_like(w0)
+    frames = np.stack((w0, zero, zero, z0), axis=1)
+    if turning is not None and turning is not tangent:
+        w0, z0 = reference_heading_halves(*reference_heading_components(turning))
     w, x, y, z = binding.residual_rotation.T
     rotations = np.stack(
         (w0 * w - z0 * z, w0 * x - z0 * y, w0 * y + z0 * x, w0 * z + z0 * w), axis=1)
-    zero = np.zeros_like(w0)
-    return positions, rotations, np.stack((w0, zero, zero, z0), axis=1)
+    return positions, rotations, frames
 
 
 def reference_curve_points(curve, table, distance):
@@ -216,10 +219,12 @@ def test_heading_composition_is_the_stacked_formula():
     bent = NurbsCurve(curve.points + RNG.normal(scale=0.5, size=curve.points.shape))
     table = ArcLengthTable.for_curve(bent)
     point, tangent, _ = reference_curve_points(bent, table, binding.distance)
-    for mine, theirs in zip(_compose_heading(tangent, point.copy(), binding),
-                            reference_compose_heading(tangent, point.copy(), binding),
-                            strict=True):
-        assert np.array_equal(mine, theirs)
+    turning = np.roll(tangent, 40, axis=0)  # a heading of its own (a turned binding's)
+    for other in (None, tangent, turning):
+        for mine, theirs in zip(_compose_heading(tangent, point.copy(), binding, other),
+                                reference_compose_heading(tangent, point.copy(), binding,
+                                                          other), strict=True):
+            assert np.array_equal(mine, theirs)
 
 
 @pytest.mark.parametrize("shift", [0.0, -3.0, 4.0, np.nan])
