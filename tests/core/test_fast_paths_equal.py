@@ -239,3 +239,61 @@ def test_curve_points_on_and_past_the_ends_are_the_plain_ones(shift):
     for mine, theirs in zip(_path_points(curve, table, distance, 0.0),
                             reference_curve_points(curve, table, distance), strict=True):
         assert np.array_equal(mine, theirs, equal_nan=True)
+
+
+def reference_table(curve, subdivisions=None, nodes=6):
+    """``ArcLengthTable.for_curve`` as it was: the quadrature laid out for every curve,
+    the speed the norm of the whole evaluation's derivative."""
+    spans = curve.breakpoints()
+    if subdivisions is None:
+        subdivisions = max(8, -(-256 // max(len(spans) - 1, 1)))
+    fractions = np.linspace(0.0, 1.0, subdivisions + 1)[:-1]
+    starts = (spans[:-1, None] + np.diff(spans)[:, None] * fractions).ravel()
+    u = np.append(starts, spans[-1])
+    widths = np.diff(u)
+    gauss_nodes, gauss_weights = np.polynomial.legendre.leggauss(nodes)
+    samples = u[:-1, None] + widths[:, None] * (gauss_nodes + 1.0) / 2.0
+    inside = (u[:-1] + 1e-9 * widths, u[1:] - 1e-9 * widths)
+    queries = np.concatenate((samples.ravel(), *inside))
+    speeds = np.linalg.norm(curve.evaluate(queries, derivatives=1)[1], axis=1)
+    piece_speed = speeds[: samples.size].reshape(samples.shape)
+    start_speed, end_speed = np.split(speeds[samples.size:], 2)
+    pieces = piece_speed @ gauss_weights * widths / 2.0
+    s = np.concatenate(([0.0], np.cumsum(pieces)))
+    return ArcLengthTable(u=u, s=s, speed=np.append(start_speed, end_speed[-1]),
+                          end_speed=end_speed)
+
+
+def reference_inverse_coefficients(table):
+    """The first ten rows of ``ArcLengthTable._inverse_coefficients`` as they were."""
+    width = np.diff(table.u)
+    chord = np.diff(table.s)
+    m0 = table.speed[:-1] * width
+    m1 = table._end_speed * width
+    positive = chord > 0.0
+    inverse_chord = np.where(positive, 1.0 / np.where(positive, chord, 1.0), 0.0)
+    n0 = np.clip(np.where(m0 > 0.0, chord / np.where(m0 > 0.0, m0, 1.0), 0.0), 0.0, 3.0)
+    n1 = np.clip(np.where(m1 > 0.0, chord / np.where(m1 > 0.0, m1, 1.0), 0.0), 0.0, 3.0)
+    return np.stack((table.s[:-1], inverse_chord, m0, 3.0 * chord - 2.0 * m0 - m1,
+                     m0 + m1 - 2.0 * chord, n0, 3.0 - 2.0 * n0 - n1, n0 + n1 - 2.0,
+                     table.u[:-1], width))
+
+
+@pytest.mark.parametrize("curve", CURVES, ids=lambda c: type(c).__name__)
+@pytest.mark.parametrize("subdivisions", [None, 3])
+def test_arc_length_table_is_the_plain_quadrature(curve, subdivisions):
+    for _ in range(2):  # the second from the cached layout
+        table = ArcLengthTable.for_curve(curve, subdivisions)
+        plain = reference_table(curve, subdivisions)
+        for name in ("u", "s", "speed", "end_speed"):
+            assert np.array_equal(getattr(table, name), getattr(plain, name)), name
+        assert table.u.flags.writeable  # the table's own copy, not the cached layout
+        assert np.array_equal(table._inverse_coefficients[:10],
+                              reference_inverse_coefficients(plain))
+
+
+def test_inverse_coefficients_of_standing_intervals_are_the_masked_ones():
+    table = ArcLengthTable(np.linspace(0.0, 1.0, 6), np.array([0.0, 1.0, 1.0, 1.0, 2.5, 3.0]),
+                           np.array([5.0, 0.0, 0.0, 0.0, 7.0, 2.0]))
+    assert np.array_equal(table._inverse_coefficients[:10],
+                          reference_inverse_coefficients(table))
