@@ -297,3 +297,17 @@ def test_inverse_coefficients_of_standing_intervals_are_the_masked_ones():
                            np.array([5.0, 0.0, 0.0, 0.0, 7.0, 2.0]))
     assert np.array_equal(table._inverse_coefficients[:10],
                           reference_inverse_coefficients(table))
+
+
+def test_curves_of_one_layout_share_the_quadrature_and_the_slope_rows_are_per_interval():
+    from core.arc_length import _quadrature
+
+    points = np.cumsum(RNG.normal(size=(9, 3)), axis=0)
+    ArcLengthTable.for_curve(NurbsCurve(points))
+    hits = _quadrature.cache_info().hits
+    table = ArcLengthTable.for_curve(NurbsCurve(points + 1.0))  # an edit: same breakpoints
+    assert _quadrature.cache_info().hits == hits + 1
+    rows = table._inverse_coefficients
+    assert rows.shape == (13, len(table.u) - 1)
+    assert np.array_equal(rows[10], 1e-3 / np.maximum(rows[1], 1e-300))
+    assert np.array_equal(rows[11], 2.0 * rows[3]) and np.array_equal(rows[12], 3.0 * rows[4])
