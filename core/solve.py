@@ -103,13 +103,21 @@ def _path_points(curve, table: ArcLengthTable, distance: np.ndarray, window: flo
     point, direction = curve.evaluate(u, derivatives=1)
     if distance.min(initial=0.0) >= 0.0 and distance.max(initial=0.0) <= table.length:
         return point, direction, u  # all on the curve (a NaN distance goes on below)
-    beyond = distance - np.clip(distance, 0.0, table.length)
+    return _past_the_ends(point, direction, distance, table.length), direction, u
+
+
+def _past_the_ends(point: np.ndarray, direction: np.ndarray, distance: np.ndarray,
+                   length: float) -> np.ndarray:
+    """``point`` (N, 3) carried on along the end tangent ``direction`` by how far each
+    distance (N,) lies beyond ``[0, length]``: the curve extended straight past its ends
+    (in place; returned)."""
+    beyond = distance - np.clip(distance, 0.0, length)
     outside = beyond != 0.0
     if outside.any():
         step = direction[outside]
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
-    return point, direction, u
+    return point
 
 
 def _path_directions(curve, table: ArcLengthTable, distance: np.ndarray,

@@ -8,36 +8,35 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from numpy.polynomial import polynomial as P
 
 from core import curves
 from core.arc_length import ArcLengthTable
 from core.curves import BezierCurve, NurbsCurve, PolyCurve, nurbs_to_bezier
 from core.frames import heading_components, heading_halves
+from core.solve import _past_the_ends
 
 RNG = np.random.default_rng(23)
 _RELATIVE_ZERO = 1e-9
 
 
 def reference_pieces(coefficients, u, derivatives):
-    """``_evaluate_pieces`` as it was: every factor multiplied, the point times 1."""
-    order, _, count = coefficients.shape
+    """``_evaluate_pieces`` by another formula: each piece's polynomial and its
+    derivatives by ``numpy.polynomial`` (power sums, not Horner's rule)."""
+    order, dimensions, count = coefficients.shape
     scaled = np.asarray(u, dtype=float) * count
     index = np.clip(scaled.astype(np.intp), 0, count - 1)
     t = scaled - index
-    local = np.take(coefficients, index, axis=2)
     results = []
-    powers = np.arange(order, dtype=float)
-    factor = np.ones(order)
     for level in range(derivatives + 1):
-        if level >= order:
-            results.append(np.zeros((len(t), coefficients.shape[1])))
-            continue
-        value = factor[order - 1] * local[order - 1]
-        for m in range(order - 2, level - 1, -1):
-            value *= t
-            value += factor[m] * local[m]
-        results.append(value.T * float(count) ** level)
-        factor = factor * np.maximum(powers - level, 0.0)
+        value = np.zeros((len(t), dimensions))
+        for piece in np.unique(index):
+            rows = index == piece
+            for axis in range(dimensions):
+                series = P.polyder(coefficients[:, axis, piece], level) if level else \
+                    coefficients[:, axis, piece]
+                value[rows, axis] = P.polyval(t[rows], series)
+        results.append(value * float(count) ** level)
     return results
 
 
@@ -108,15 +107,19 @@ U = np.concatenate((RNG.random(3000), [0.0, 1.0, 0.5, 1e-300, 1.0 - 1e-16]))
 
 @pytest.mark.parametrize("curve", CURVES, ids=lambda c: type(c).__name__)
 @pytest.mark.parametrize("derivatives", [0, 1, 2, 3])
-def test_horner_without_unit_factors_is_the_plain_horner(curve, derivatives):
+def test_horner_without_unit_factors_is_the_plain_polynomial(curve, derivatives):
+    """The pieces' values and derivatives are their polynomials' (to rounding), and the
+    derivatives asked from ``lowest`` up alone are those of the whole evaluation, bit for
+    bit."""
     fast = curves._evaluate_pieces(curve._pieces, U, derivatives)
     plain = reference_pieces(curve._pieces, U, derivatives)
     for mine, theirs in zip(fast, plain, strict=True):
-        assert np.array_equal(mine, theirs)
+        scale = max(float(np.abs(theirs).max()), 1.0)
+        np.testing.assert_allclose(mine, theirs, rtol=0.0, atol=1e-12 * scale)
     for lowest in range(derivatives + 1):
         alone = curves._evaluate_pieces(curve._pieces, U, derivatives, lowest=lowest)
         assert len(alone) == derivatives + 1 - lowest
-        for mine, theirs in zip(alone, plain[lowest:], strict=True):
+        for mine, theirs in zip(alone, fast[lowest:], strict=True):
             assert np.array_equal(mine, theirs)
 
 
@@ -185,16 +188,11 @@ def reference_compose_heading(tangent, point, binding, turning=None):
 
 
 def reference_curve_points(curve, table, distance):
-    """``core.solve._path_points`` with a heading window of 0, as it was."""
+    """``core.solve._path_points`` with a heading window of 0 without its shortcut for
+    distances all on the curve (every point through ``_past_the_ends``)."""
     u = table.u_of_s(distance)
     point, direction = curve.evaluate(u, derivatives=1)
-    beyond = distance - np.clip(distance, 0.0, table.length)
-    outside = beyond != 0.0
-    if outside.any():
-        step = direction[outside]
-        norm = np.linalg.norm(step, axis=1, keepdims=True)
-        point[outside] += beyond[outside, None] * step / np.where(norm > 0.0, norm, 1.0)
-    return point, direction, u
+    return _past_the_ends(point, direction, distance, table.length), direction, u
 
 
 def bound_walk(count=800):
