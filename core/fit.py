@@ -14,8 +14,8 @@
   RMS <= 3%, max <= 10% of a leg), ``K`` from the order up to one per leg of travel plus
   6, with uniform knots. Where no uniform count within that cap hugs, the fewest points
   that hug with adaptive knots (``core.adaptive_knots``): Blender's NURBS have uniform
-  knots only, so the adaptivity is in the frames' parameter (spread by the path's travel
-  and turning, moved to each frame's closest point and smoothed) and the curve stays a
+  knots only, so the adaptivity is in the frames' parameter (moved to each frame's
+  closest point and smoothed, from the frames' times) and the curve stays a
   plain clamped uniform NURBS; the fit's parameter frames (``PathFit.parameter_frames``)
   go with it to the binding, which reads the path at each frame's parameter
   (``core.solve.bind``). A clip that hugs with uniform knots keeps them.
@@ -451,15 +451,11 @@ def _fit_moving_through_ends(moving: RootTrack, control_points: int, order: int,
 def _through_ends_at(u: np.ndarray, target: np.ndarray, control_points: int, order: int,
                      follow_height: bool, floor_height: float,
                      smoothing: float) -> NurbsCurve:
-    """The B-spline fitted to ``target`` (N, 3) at parameters ``u`` (N,), through its
-    first and last rows (``u`` 0 and 1). The least squares does not depend on the order of
-    the samples: unsorted ``u`` (a corrected parameter) is sorted first, so the system is
-    summed per knot span (``BSplineSystem``)."""
-    ends = target[[0, -1]]
-    if np.any(u[1:] < u[:-1]):
-        order_of = np.argsort(u, kind="stable")
-        u, target = u[order_of], target[order_of]
-    control = _least_squares_control(u, target, control_points, order, smoothing, ends=ends)
+    """The B-spline fitted to ``target`` (N, 3) at parameters ``u`` (N,, the adaptive fit's:
+    non-decreasing, so the system is summed per knot span, ``BSplineSystem``), through its
+    first and last rows (``u`` 0 and 1)."""
+    control = _least_squares_control(u, target, control_points, order, smoothing,
+                                     ends=target[[0, -1]])
     if not follow_height:
         control[:, 2] = floor_height
     return NurbsCurve(control, order=order)
@@ -476,16 +472,16 @@ def _adaptive_through_ends(moving: RootTrack, control_points: int, order: int,
     u = moving.time_parameter
     spans = adaptive_knots.knot_spans(control_points, order)
     target = _ground(moving.positions, follow_height, floor_height)
-    heights = (control_points, order, follow_height, floor_height, smoothing)
+    options = (control_points, order, follow_height, floor_height, smoothing)
     v = u
-    curve = _through_ends_at(v, target, *heights)  # uniform in time: the first to correct
+    curve = _through_ends_at(v, target, *options)  # uniform in time: the first to correct
     for _ in range(adaptive_knots.CORRECTIONS):
         v = adaptive_knots.corrected_parameter(curve, moving.positions, v, u, spans)
         v = adaptive_knots.smoothed_parameter(v, spans)
-        curve = _through_ends_at(v, target, *heights)
+        curve = _through_ends_at(v, target, *options)
     kept = adaptive_knots.parameter_frames(v, u, moving.frames, spans)
     v = adaptive_knots.frame_parameter(moving.frames, kept)
-    return _through_ends_at(v, target, *heights), kept
+    return _through_ends_at(v, target, *options), kept
 
 
 def _miss(frames: RootTrack, curve: NurbsCurve, leg: float, follow_height: bool) -> float:
@@ -505,15 +501,15 @@ def adaptive_fit(moving: RootTrack, control_points: int, leg: float, order: int 
     frame's parameter for one fit on all frames, kept when that hugs too. Without stand
     rows: the corrected parameter already gathers a stand's frames at their closest point."""
     searched = _search_track(moving)
-    heights = (order, follow_height, floor_height, 1e-6)
-    curve, kept = _adaptive_through_ends(searched, control_points, *heights)
+    options = (order, follow_height, floor_height, 1e-6)
+    curve, kept = _adaptive_through_ends(searched, control_points, *options)
     if _miss(searched, curve, leg, follow_height) > 1.0:
         return None
     if searched is moving:
         return curve, kept
     v = adaptive_knots.frame_parameter(moving.frames, kept)
     target = _ground(moving.positions, follow_height, floor_height)
-    curve = _through_ends_at(v, target, control_points, *heights)
+    curve = _through_ends_at(v, target, control_points, *options)
     return (curve, kept) if _miss(moving, curve, leg, follow_height) <= 1.0 else None
 
 

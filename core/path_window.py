@@ -408,32 +408,35 @@ class WindowedPath:
         """Frame origins (N, 3) and directions (N, 3) at arc lengths ``distance``:
         interpolated linearly between the samples (the directions so nearly unit: a
         sample's heading differs from the next by at most a turn over 8 samples)."""
-        values = self._interpolated(distance, slice(None))
-        return self._continued(values[:, :3], distance), values[:, 3:]
+        position = self._position(distance)
+        values = self._interpolated(position, slice(None))
+        return self._continued(values[:, :3], position), values[:, 3:]
 
     def directions_at(self, distance: np.ndarray) -> np.ndarray:
         """Frame directions (N, 3) at arc lengths ``distance`` (``at``'s directions)."""
-        return self._interpolated(distance, slice(3, 6))
+        return self._interpolated(self._position(distance), slice(3, 6))
 
-    def _wrapped(self, distance: np.ndarray) -> np.ndarray:
+    def _position(self, distance: np.ndarray) -> np.ndarray:
+        """Arc lengths ``distance`` (N,) in sample steps from the first sample (wrapped
+        round a closed path)."""
         distance = np.asarray(distance, dtype=float)
-        return np.mod(distance, self.period) if self.period > 0.0 else distance
+        if self.period > 0.0:
+            distance = np.mod(distance, self.period)
+        return (distance - self.origin) / self.spacing
 
-    def _interpolated(self, distance: np.ndarray, columns: slice) -> np.ndarray:
-        """The samples' ``columns`` at arc lengths ``distance`` (N,), linear between
-        samples, held at the first and the last."""
+    def _interpolated(self, position: np.ndarray, columns: slice) -> np.ndarray:
+        """The samples' ``columns`` at sample positions ``position`` (N,, ``_position``),
+        linear between samples, held at the first and the last."""
         last = len(self.samples) - 1
-        position = (self._wrapped(distance) - self.origin) / self.spacing
         clipped = np.clip(position, 0.0, last)
         cell = np.minimum(clipped.astype(np.intp), last - 1)
         return (self.samples[cell, columns]
                 + (clipped - cell)[:, None] * self.steps[cell, columns])
 
-    def _continued(self, points: np.ndarray, distance: np.ndarray) -> np.ndarray:
-        """Origins ``points`` (N, 3) at arc lengths ``distance`` moved on straight along
-        ``ends`` by the arc length past the samples."""
+    def _continued(self, points: np.ndarray, position: np.ndarray) -> np.ndarray:
+        """Origins ``points`` (N, 3) at sample positions ``position`` moved on straight
+        along ``ends`` by the arc length past the samples."""
         last = len(self.samples) - 1
-        position = (self._wrapped(distance) - self.origin) / self.spacing
         beyond = (position - np.clip(position, 0.0, last)) * self.spacing
         outside = beyond != 0.0
         if outside.any():

@@ -174,8 +174,8 @@ def test_the_binding_reads_the_path_at_the_fits_parameter(walk):
 
 
 def test_unsorted_parameters_fit_as_if_sorted():
-    """The least squares is the same in any sample order: corrected (unsorted) parameters
-    are sorted first and summed per knot span."""
+    """The least squares is the same in any sample order (``BSplineSystem`` sums sorted
+    parameters per knot span, others per sample)."""
     rng = np.random.default_rng(5)
     u = np.concatenate(([0.0], np.sort(rng.random(400)), [1.0]))
     target = np.column_stack((np.cos(3 * u), np.sin(5 * u), np.zeros_like(u)))
