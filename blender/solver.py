@@ -141,11 +141,18 @@ def _stamp(ob) -> str:
         settings.fitted_frame_start, settings.fitted_frame_end, key_count,
         tuple(settings.fit_matrix), settings.fitted_curve_type, settings.fitted_order,
         tuple(tuple(p.co) + (p.weight,) for p in settings.original_points),
-        tuple(row.frame for row in settings.parameter_frames),
+        _parameter_frames_bytes(settings),
         settings.lock_feet, settings.foot_bones, binding.binding_fps(settings),
         starts.tobytes(), ends.tobytes(),
     )
     return hashlib.sha1(repr(parts).encode()).hexdigest()
+
+
+def _parameter_frames_bytes(settings) -> bytes:
+    """The binding's parameter frames read in bulk (a drag step stamps them: up to 4 a
+    knot span), as bytes (empty for uniform knots)."""
+    frames = binding.parameter_frames(settings)
+    return b"" if frames is None else frames.tobytes()
 
 
 def _contact_feet(settings) -> tuple[str, ...]:
